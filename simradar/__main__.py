@@ -1,0 +1,5 @@
+import sys
+
+from simradar.cli.main import main
+
+sys.exit(main())

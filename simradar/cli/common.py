@@ -1,0 +1,96 @@
+"""Options shared by the conversion commands and their translation into a SimConfig."""
+
+from __future__ import annotations
+
+import argparse
+
+from simradar.config import SimConfig, with_changes
+from simradar.errors import UserError
+
+
+def parse_density(text: str) -> float:
+    """'0.03%' or '0.03' -> 0.03 (percent)."""
+    t = text.strip().rstrip("%")
+    try:
+        v = float(t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"density must look like 0.03%, got '{text}'") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError("density must be > 0")
+    return v
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must look like 576x320, got '{text}'") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError("size must be positive")
+    return w, h
+
+
+def fraction(text: str) -> float:
+    v = float(text)
+    if not 0.0 <= v < 1.0:
+        raise argparse.ArgumentTypeError(f"fraction must be in [0, 1), got {text}")
+    return v
+
+
+def add_sim_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("radar model")
+    dens = g.add_mutually_exclusive_group()
+    dens.add_argument("--density", type=parse_density, default=None, metavar="P%",
+                      help="radar points inside the reference view per pixel of it (default 0.03%%)")
+    dens.add_argument("--points", type=int, default=None, metavar="N",
+                      help="target points inside the reference view per sweep (instead of --density)")
+    g.add_argument("--reference-size", type=parse_size, default=None, metavar="WxH",
+                   help="reference image the density refers to (default 576x320)")
+    g.add_argument("--seed", type=int, default=None, help="run seed (default 0)")
+    g.add_argument("--ghosts", type=fraction, default=None, metavar="F",
+                   help="fraction of detections that get a multipath ghost (default 0.12)")
+    g.add_argument("--see-through", type=fraction, default=None, metavar="F",
+                   help="share of detections from surfaces hidden from the camera (default 0.10)")
+    g.add_argument("--clutter", type=float, default=None, metavar="MEAN",
+                   help="mean random false alarms per sweep (default 1.0)")
+    g.add_argument("--keep-elevation", action="store_true",
+                   help="keep z (a 4-D radar) instead of collapsing it to 0")
+    g.add_argument("--config", default=None, metavar="YAML",
+                   help="a full SimConfig YAML (as stored in meta.json); flags override it")
+    run = p.add_argument_group("run")
+    run.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    run.add_argument("--shard", default=None, metavar="I/N", help="process only shard I of N (0-based)")
+    run.add_argument("--overwrite", action="store_true", help="redo frames that are already written")
+
+
+def sim_config_from_args(args: argparse.Namespace) -> SimConfig:
+    cfg = SimConfig()
+    if args.config:
+        import yaml
+
+        try:
+            with open(args.config) as f:
+                cfg = SimConfig.from_dict(yaml.safe_load(f) or {})
+        except FileNotFoundError:
+            raise UserError("config file not found", args.config) from None
+        except (yaml.YAMLError, ValueError, TypeError) as e:
+            raise UserError(f"bad config: {e}".splitlines()[0], args.config) from None
+    if args.workers < 1:
+        raise UserError("--workers must be >= 1")
+    density = {} if args.reference_size is None else {"reference_wh": tuple(args.reference_size)}
+    if args.points is not None:
+        if args.points < 0:
+            raise UserError("--points must be >= 0")
+        density.update(points_in_view=args.points, density_percent=None)
+    elif args.density is not None:
+        density.update(density_percent=args.density, points_in_view=None)
+    art = {}
+    if args.ghosts is not None:
+        art["ghost_fraction"] = args.ghosts
+    if args.see_through is not None:
+        art["see_through_fraction"] = args.see_through
+    if args.clutter is not None:
+        art["clutter_per_sweep"] = max(0.0, args.clutter)
+    meas = {"collapse_elevation": not args.keep_elevation} if args.keep_elevation else {}
+    seed = cfg.seed if args.seed is None else args.seed
+    return with_changes(cfg, seed=seed, density=density, artefacts=art, measurement=meas)

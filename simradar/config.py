@@ -1,0 +1,158 @@
+"""Simulator configuration: one frozen dataclass per concern, serialisable to YAML / JSON."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import yaml
+
+# Object-level radar cross sections (dBsm) by class, typical 77 GHz figures for the whole object.
+DEFAULT_CLASS_RCS_DBSM: dict[str, float] = {
+    "car": 10.0,
+    "truck": 18.0,
+    "bus": 20.0,
+    "trailer": 15.0,
+    "construction_vehicle": 15.0,
+    "motorcycle": 3.0,
+    "bicycle": 0.0,
+    "pedestrian": -3.0,
+    "barrier": 3.0,
+    "traffic_cone": -8.0,
+}
+
+
+@dataclass(frozen=True)
+class DensityConfig:
+    """Target density of radar points that project into the reference camera view.
+
+    `density_percent` (e.g. 0.03 means 0.03 %) is points inside the view per pixel of the
+    reference image (`reference_wh`, the 576x320 network input); `points_in_view` replaces it when
+    set. Points outside the view but inside the radar FoV are added in `out_of_view_ratio`
+    proportion (out / in), the ratio of the real RADAR_FRONT (about 9 out per 55 in).
+    """
+
+    density_percent: float | None = 0.03
+    points_in_view: int | None = None
+    reference_wh: tuple[int, int] = (576, 320)
+    out_of_view_ratio: float = 0.16
+
+    def target_in_view(self) -> float:
+        if self.points_in_view is not None:
+            return float(self.points_in_view)
+        if self.density_percent is None:
+            return math.inf
+        w, h = self.reference_wh
+        return self.density_percent / 100.0 * w * h
+
+
+@dataclass(frozen=True)
+class DetectionConfig:
+    """Radar-viewpoint visibility, RCS model and the per-cell detection decision."""
+
+    visibility_azimuth_bin_deg: float = 0.5
+    visibility_elevation_bin_deg: float = 1.0
+    visibility_depth_tolerance_m: float = 0.5
+    class_rcs_dbsm: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_CLASS_RCS_DBSM))
+    # Unknown class: base + gain * reflectance + 10 log10(cos^2 incidence), floored.
+    unknown_rcs_base_dbsm: float = 6.0
+    unknown_rcs_reflectance_gain_db: float = 10.0
+    unknown_rcs_floor_dbsm: float = -25.0
+    normal_neighbours: int = 12
+    rcs_fluctuation: bool = True  # Swerling-1-like: exponential power fluctuation per detection.
+    # RCS (dBsm) detected with probability 0.5 at 100 m, per beam; scales with 40 log10(r / 100 m).
+    rcs50_at_100m_near_dbsm: float = 5.0
+    rcs50_at_100m_far_dbsm: float = -2.0
+    detection_slope_db: float = 3.0
+
+
+@dataclass(frozen=True)
+class ArtefactConfig:
+    """Radar artefacts: multipath ghosts, see-through returns, clutter."""
+
+    ghost_fraction: float = 0.12
+    ghost_mirror_share: float = 0.6
+    ghost_rcs_drop_db: float = 12.0
+    reflector_max_range_m: float = 60.0
+    reflector_max_normal_z: float = 0.3
+    see_through_fraction: float = 0.10
+    see_through_margin_m: float = 1.5
+    camera_zbuffer_dilate_px: int = 2
+    clutter_per_sweep: float = 1.0
+
+
+@dataclass(frozen=True)
+class MeasurementConfig:
+    """Noise, quantisation and field conventions."""
+
+    collapse_elevation: bool = True
+    position_noise: bool = True
+    velocity_noise: bool = True
+    quantise: bool = True
+    moving_threshold_mps: float = 0.5
+    stationary_candidate_share: float = 0.25
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    spec: str = "ars408"
+    seed: int = 0
+    density: DensityConfig = field(default_factory=DensityConfig)
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
+    artefacts: ArtefactConfig = field(default_factory=ArtefactConfig)
+    measurement: MeasurementConfig = field(default_factory=MeasurementConfig)
+
+    def to_dict(self) -> dict:
+        return _plain(dataclasses.asdict(self))
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+    @staticmethod
+    def from_dict(d: dict) -> SimConfig:
+        def build(cls, values):
+            kw = {}
+            for f in dataclasses.fields(cls):
+                if f.name not in values:
+                    continue
+                v = values[f.name]
+                sub = _SUBCONFIGS.get(f.name)
+                if sub is not None:
+                    v = build(sub, v)
+                elif isinstance(v, list):
+                    v = tuple(v)
+                kw[f.name] = v
+            unknown = set(values) - {f.name for f in dataclasses.fields(cls)}
+            if unknown:
+                raise ValueError(f"unknown {cls.__name__} keys: {sorted(unknown)}")
+            return cls(**kw)
+
+        return build(SimConfig, d)
+
+
+_SUBCONFIGS = {
+    "density": DensityConfig,
+    "detection": DetectionConfig,
+    "artefacts": ArtefactConfig,
+    "measurement": MeasurementConfig,
+}
+
+
+def _plain(v):
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
+
+
+def with_changes(cfg: SimConfig, **sections) -> SimConfig:
+    """Replace fields of sub-configs: with_changes(cfg, density={'points_in_view': 80})."""
+    out = cfg
+    for name, changes in sections.items():
+        if name in _SUBCONFIGS:
+            out = dataclasses.replace(out, **{name: dataclasses.replace(getattr(out, name), **changes)})
+        else:
+            out = dataclasses.replace(out, **{name: changes})
+    return out

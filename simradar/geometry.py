@@ -1,0 +1,88 @@
+"""Rigid transforms, projection and image-geometry helpers (numpy; the simulator never imports torch)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def make_transform(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+    """4x4 homogeneous transform from a (3,3) rotation matrix and a (3,) translation."""
+    T = np.eye(4)
+    T[:3, :3] = np.asarray(rotation, float).reshape(3, 3)
+    T[:3, 3] = np.asarray(translation, float).reshape(3)
+    return T
+
+
+def transform_from_quaternion(q_wxyz, translation) -> np.ndarray:
+    """4x4 transform from a nuScenes-style (w, x, y, z) quaternion and a translation."""
+    w, x, y, z = (float(v) for v in q_wxyz)
+    return make_transform(Rotation.from_quat([x, y, z, w]).as_matrix(), translation)
+
+
+def transform_from_xyz_yaw(x: float, y: float, z: float, yaw_rad: float = 0.0) -> np.ndarray:
+    return make_transform(Rotation.from_euler("z", yaw_rad).as_matrix(), [x, y, z])
+
+
+def invert_transform(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid 4x4 transform (T_b_from_a from T_a_from_b)."""
+    R = T[:3, :3]
+    Ti = np.eye(4)
+    Ti[:3, :3] = R.T
+    Ti[:3, 3] = -R.T @ T[:3, 3]
+    return Ti
+
+
+def apply_transform(T: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 transform to (N,3) points."""
+    return points @ T[:3, :3].T + T[:3, 3]
+
+
+def rotate_vectors(T: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """Rotate (N,3) free vectors (velocities, normals) by the rotation part of T."""
+    return vectors @ T[:3, :3].T
+
+
+def project_points(points_src: np.ndarray, T_cam_from_src: np.ndarray, K: np.ndarray,
+                   size_wh: tuple[int, int], min_depth_m: float = 0.1):
+    """Pinhole projection of (N,3) points.
+
+    Returns uv (N,2) pixel coordinates (u column, v row), depth_m (N,) camera z, and inside (N,)
+    for points in front of the camera (z > min_depth_m) that land in [0,W) x [0,H).
+    """
+    p_cam = apply_transform(T_cam_from_src, np.asarray(points_src, float).reshape(-1, 3))
+    z = p_cam[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uvw = p_cam @ np.asarray(K, float).T
+        uv = uvw[:, :2] / uvw[:, 2:3]
+    w, h = size_wh
+    inside = (z > min_depth_m) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    inside &= np.isfinite(uv).all(axis=1)
+    return uv, z, inside
+
+
+def crop_resize_intrinsics(K: np.ndarray, crop_xywh: tuple[float, float, float, float],
+                           out_wh: tuple[int, int]) -> np.ndarray:
+    """Intrinsics after cropping the window (x0, y0, w, h) and resizing it to out_wh.
+
+    Uses cx' = (cx - x0) * s, the convention of the KITTI / Monodepth2 tooling (SPEC.md section 4).
+    """
+    x0, y0, w, h = crop_xywh
+    sx = out_wh[0] / w
+    sy = out_wh[1] / h
+    K2 = np.array(K, dtype=float).copy()
+    K2[0, 0] *= sx
+    K2[1, 1] *= sy
+    K2[0, 2] = (K[0, 2] - x0) * sx
+    K2[1, 2] = (K[1, 2] - y0) * sy
+    return K2
+
+
+def aspect_crop_window(image_wh: tuple[int, int], aspect: float) -> tuple[int, int, int, int]:
+    """Largest centred window (x0, y0, w, h) of the given width/height aspect inside an image."""
+    W, H = image_wh
+    if W / H >= aspect:
+        w = int(round(H * aspect))
+        return ((W - w) // 2, 0, w, H)
+    h = int(round(W / aspect))
+    return (0, (H - h) // 2, W, h)

@@ -1,0 +1,143 @@
+"""The radar model: one LiDAR sweep in, one radar sweep (nuScenes fields + provenance) out.
+
+Stage order: mount -> field of view -> radar visibility -> detection per resolution cell ->
+density subsampling -> see-through -> multipath ghosts -> clutter -> detection cap ->
+elevation collapse -> measurement noise -> Doppler and fields (with quantisation).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from simradar.config import SimConfig
+from simradar.spec import PRESETS, RadarSpec
+from simradar.stages.clutter import make_clutter
+from simradar.stages.density import real_detection_targets, subsample_to_targets
+from simradar.stages.detect import cell_candidates
+from simradar.stages.doppler import to_records
+from simradar.stages.elevation import collapse_elevation
+from simradar.stages.fov import crop_fov
+from simradar.stages.mount import to_radar_frame
+from simradar.stages.multipath import find_reflectors, make_ghosts
+from simradar.stages.noise import add_position_noise
+from simradar.stages.seethrough import make_see_through, reported_xyz
+from simradar.stages.visibility import radar_visibility
+from simradar.sweep import (
+    PROV_CLUTTER,
+    PROV_GHOST_DOUBLE,
+    PROV_GHOST_MIRROR,
+    PROV_SEE_THROUGH,
+    CameraView,
+    EgoMotion,
+    LidarSweep,
+    RadarPoints,
+)
+
+
+def sweep_rng(seed: int, key: str) -> np.random.Generator:
+    """Per-sweep generator from the run seed and a stable sweep key (drive/frame, file name), so a
+    resumed or sharded run writes the same bytes as one full run."""
+    digest = hashlib.sha256(key.encode("utf-8")).digest()
+    stable = int.from_bytes(digest[:8], "little")
+    return np.random.default_rng(np.random.SeedSequence([int(seed), stable]))
+
+
+@dataclass
+class SimResult:
+    records: np.ndarray  # RADAR_DTYPE, radar frame
+    provenance: np.ndarray  # PROVENANCE_DTYPE, same order
+    in_view: np.ndarray  # (N,) bool: projects into the reference view
+    stage_ms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def points_in_view(self) -> int:
+        return int(self.in_view.sum())
+
+    def counts(self) -> dict[str, int]:
+        p = self.provenance["provenance"]
+        return {
+            "points": int(len(p)),
+            "in_view": self.points_in_view,
+            "ghost": int(np.isin(p, (PROV_GHOST_MIRROR, PROV_GHOST_DOUBLE)).sum()),
+            "see_through": int((p == PROV_SEE_THROUGH).sum()),
+            "clutter": int((p == PROV_CLUTTER).sum()),
+        }
+
+
+def _in_view(view: CameraView | None, xyz_radar_m: np.ndarray) -> np.ndarray:
+    if view is None:
+        return np.ones(len(xyz_radar_m), dtype=bool)
+    return view.project(xyz_radar_m)[2]
+
+
+def simulate(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, ego: EgoMotion, view: CameraView | None,
+             cfg: SimConfig, rng: np.random.Generator, spec: RadarSpec | None = None) -> SimResult:
+    """Run every stage on one sweep. `view` is the reference camera (None: no camera, all points
+    count as in view and see-through is off)."""
+    spec = spec or PRESETS[cfg.spec]()
+    times: dict[str, float] = {}
+    t = time.perf_counter()
+
+    def lap(name: str) -> None:
+        nonlocal t
+        now = time.perf_counter()
+        times[name] = (now - t) * 1e3
+        t = now
+
+    det_cfg, art, meas = cfg.detection, cfg.artefacts, cfg.measurement
+    collapse = meas.collapse_elevation
+    all_pts = to_radar_frame(sweep, T_radar_from_lidar)
+    lap("mount")
+    fov = crop_fov(all_pts, spec)
+    lap("fov")
+    fov = radar_visibility(fov, math.radians(det_cfg.visibility_azimuth_bin_deg),
+                           math.radians(det_cfg.visibility_elevation_bin_deg),
+                           det_cfg.visibility_depth_tolerance_m)
+    lap("visibility")
+    cands, detected, p_detect = cell_candidates(fov, spec, det_cfg, rng)
+    lap("detect")
+
+    clutter = make_clutter(spec, art.clutter_per_sweep, rng)
+    clutter_in = _in_view(view, clutter.xyz_m)
+    target_in = cfg.density.target_in_view()
+    r_in, r_out = real_detection_targets(
+        target_in, cfg.density.out_of_view_ratio, art.ghost_fraction,
+        art.see_through_fraction if view is not None else 0.0,
+        float(clutter_in.sum()), float((~clutter_in).sum()))
+    dets = subsample_to_targets(cands, _in_view(view, reported_xyz(cands, collapse)), r_in, r_out, rng,
+                                detected=detected, p_detect=p_detect)
+    lap("density")
+
+    s = art.see_through_fraction
+    n_st = int(round(s / (1.0 - s) * len(dets))) if s < 1 else 0
+    st = make_see_through(fov, all_pts, dets, view, n_st, collapse, art.see_through_margin_m,
+                          art.camera_zbuffer_dilate_px, rng)
+    lap("seethrough")
+    direct = RadarPoints.concat([dets, st])
+    ghosts = make_ghosts(direct, find_reflectors(dets, art), spec, art, ego.radar_velocity_mps(), rng)
+    lap("multipath")
+    pts = RadarPoints.concat([direct, ghosts, clutter])
+    total_target = target_in * (1.0 + cfg.density.out_of_view_ratio)
+    cap = max(spec.max_detections, int(math.ceil(total_target)) if math.isfinite(total_target) else 0)
+    if len(pts) > cap:
+        # The sensor reports at most `cap` clusters: it keeps the strongest.
+        pts = pts.take(np.sort(np.argsort(-pts.rcs_dbsm, kind="stable")[:cap]))
+    lap("clutter+cap")
+
+    true_xyz = pts.xyz_m.copy()
+    pts = collapse_elevation(pts, keep=not collapse)
+    lap("elevation")
+    if meas.position_noise:
+        pts = add_position_noise(pts, spec, rng)
+    lap("noise")
+    records, prov = to_records(pts, true_xyz, ego, spec, meas, rng)
+    lap("doppler")
+    xyz_rep = np.column_stack([records["x"], records["y"], records["z"]]).astype(np.float64)
+    in_view = _in_view(view, xyz_rep)
+    prov["in_view"] = in_view
+    return SimResult(records=records, provenance=prov, in_view=in_view, stage_ms=times)

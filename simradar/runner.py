@@ -1,0 +1,189 @@
+"""Shared conversion loop for the `kitti` and `nuscenes` commands: resume, shard, workers, summary.
+
+A frame is done when its PCD exists: the provenance sidecar (and optional depth PNG) are written
+first, the PCD last, each atomically, so a crash never leaves a frame that looks finished.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from simradar.errors import UserError
+from simradar.io.atomic import atomic_save_npy, atomic_write_text
+from simradar.io.pcd import write_radar_pcd
+from simradar.pipeline import SimResult
+from simradar.sweep import PROV_CLUTTER, PROV_GHOST_DOUBLE, PROV_GHOST_MIRROR, PROV_SEE_THROUGH
+
+
+@dataclass(frozen=True)
+class FrameJob:
+    """One sweep to convert: a stable key (seeds the sweep's randomness) and its output paths."""
+
+    key: str
+    pcd_path: Path
+    provenance_path: Path
+    payload: object  # source-specific, picklable description of the input
+    depth_png_path: Path | None = None
+
+
+def parse_shard(text: str | None) -> tuple[int, int]:
+    """'I/N' (0-based I) -> (I, N)."""
+    if not text:
+        return 0, 1
+    try:
+        i, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise UserError(f"--shard must look like I/N (e.g. 0/4), got '{text}'") from None
+    if n < 1 or not 0 <= i < n:
+        raise UserError(f"--shard {text}: need 0 <= I < N")
+    return i, n
+
+
+def select_shard(jobs: Sequence[FrameJob], shard: tuple[int, int]) -> list[FrameJob]:
+    i, n = shard
+    ordered = sorted(jobs, key=lambda j: j.key)
+    return ordered[i::n]
+
+
+def write_frame(job: FrameJob, result: SimResult, depth_png: bytes | None = None) -> None:
+    """Sidecar, optional depth PNG, then the PCD (the completion marker)."""
+    atomic_save_npy(job.provenance_path, result.provenance)
+    if depth_png is not None and job.depth_png_path is not None:
+        from simradar.io.atomic import atomic_write_bytes
+
+        atomic_write_bytes(job.depth_png_path, depth_png)
+    write_radar_pcd(job.pcd_path, result.records)
+
+
+def frame_summary(provenance: np.ndarray) -> dict[str, int]:
+    p = provenance["provenance"]
+    return {
+        "points": int(len(p)),
+        "in_view": int(provenance["in_view"].sum()),
+        "ghost": int(np.isin(p, (PROV_GHOST_MIRROR, PROV_GHOST_DOUBLE)).sum()),
+        "see_through": int((p == PROV_SEE_THROUGH).sum()),
+        "clutter": int((p == PROV_CLUTTER).sum()),
+    }
+
+
+_WORK: Callable[[FrameJob], dict] | None = None
+
+
+def _call(job: FrameJob) -> dict:
+    assert _WORK is not None
+    return _WORK(job)
+
+
+def run_jobs(jobs: list[FrameJob], work: Callable[[FrameJob], dict], workers: int, overwrite: bool,
+             desc: str) -> tuple[dict[str, dict], set[str]]:
+    """Run `work` on every unfinished job; return ({job key: frame summary} incl. skipped frames,
+    the keys skipped because they were already done).
+
+    Workers are forked processes that inherit `work` (and whatever it closes over, e.g. an open
+    dataset index), so nothing large is pickled per job.
+    """
+    from tqdm import tqdm
+
+    global _WORK
+    todo, summaries = [], {}
+    for job in jobs:
+        if not overwrite and job.pcd_path.is_file() and job.provenance_path.is_file():
+            summaries[job.key] = frame_summary(np.load(job.provenance_path))
+        else:
+            todo.append(job)
+    skipped = set(summaries)
+    bar = tqdm(total=len(todo), desc=desc, unit="sweep", disable=not sys.stderr.isatty() and not todo,
+               file=sys.stderr, dynamic_ncols=True)
+    _WORK = work
+    try:
+        if workers > 1 and len(todo) > 1:
+            ctx = mp.get_context("fork")
+            with ctx.Pool(workers) as pool:
+                for job, s in zip(todo, pool.imap(_call, todo, chunksize=4), strict=True):
+                    summaries[job.key] = s
+                    bar.update()
+        else:
+            for job in todo:
+                summaries[job.key] = work(job)
+                bar.update()
+    finally:
+        _WORK = None
+        bar.close()
+    return summaries, skipped
+
+
+def summarise(summaries: list[dict], reference_wh: tuple[int, int], seconds: float, skipped: int) -> dict:
+    n = len(summaries)
+    if n == 0:
+        return {"frames": 0, "skipped": skipped, "seconds": round(seconds, 3)}
+    arr = {k: np.array([s[k] for s in summaries], float) for k in summaries[0]}
+    total = max(arr["points"].sum(), 1.0)
+    w, h = reference_wh
+    return {
+        "frames": n,
+        "skipped": skipped,
+        "points_per_sweep_mean": round(float(arr["points"].mean()), 2),
+        "points_per_sweep_min": int(arr["points"].min()),
+        "points_per_sweep_max": int(arr["points"].max()),
+        "in_view_per_sweep_mean": round(float(arr["in_view"].mean()), 2),
+        "achieved_density_percent": round(float(arr["in_view"].mean()) / (w * h) * 100.0, 5),
+        "ghost_share": round(float(arr["ghost"].sum() / total), 4),
+        "see_through_share": round(float(arr["see_through"].sum() / total), 4),
+        "clutter_share": round(float(arr["clutter"].sum() / total), 4),
+        "seconds": round(seconds, 3),
+        "sweeps_per_second": round((n - skipped) / seconds, 2) if seconds > 0 and n > skipped else None,
+    }
+
+
+def format_summary(summary: dict, target_density_percent: float | None) -> str:
+    rows = [
+        ("frames converted", summary["frames"] - summary["skipped"]),
+        ("frames skipped (done)", summary["skipped"]),
+    ]
+    if summary["frames"]:
+        rows += [
+            ("points per sweep (mean, min-max)",
+             f"{summary['points_per_sweep_mean']:.1f} ({summary['points_per_sweep_min']}-"
+             f"{summary['points_per_sweep_max']})"),
+            ("points in view per sweep", f"{summary['in_view_per_sweep_mean']:.1f}"),
+            ("achieved density", f"{summary['achieved_density_percent']:.4f} %"
+             + (f" (target {target_density_percent:.4f} %)" if target_density_percent else "")),
+            ("ghost share", f"{summary['ghost_share'] * 100:.1f} %"),
+            ("see-through share", f"{summary['see_through_share'] * 100:.1f} %"),
+            ("clutter share", f"{summary['clutter_share'] * 100:.1f} %"),
+        ]
+    rows.append(("time", f"{summary['seconds']:.2f} s"
+                 + (f" ({summary['sweeps_per_second']:.1f} sweeps/s)" if summary.get("sweeps_per_second") else "")))
+    width = max(len(r[0]) for r in rows)
+    return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
+
+
+def write_meta(path: Path, meta: dict) -> None:
+    atomic_write_text(path, json.dumps(meta, indent=2, sort_keys=False) + "\n")
+
+
+def meta_name(shard: tuple[int, int]) -> str:
+    i, n = shard
+    return "meta.json" if n == 1 else f"meta.shard-{i}-of-{n}.json"
+
+
+def default_workers() -> int:
+    return max(1, min(os.cpu_count() or 1, 2))
+
+
+class Timer:
+    def __enter__(self):
+        self.t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        self.seconds = time.perf_counter() - self.t0

@@ -1,0 +1,163 @@
+"""nuScenes as a simulator source: LIDAR_TOP sweeps with box classes and velocities, ego motion
+from ego poses, RADAR_FRONT and CAM_FRONT calibration, all through the nuscenes-devkit.
+
+Frames: points stay in the LIDAR_TOP sensor frame; `T_radar_from_lidar` maps them into the
+RADAR_FRONT sensor frame of the same sample (both calibrations at the LiDAR's ego pose).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from simradar.errors import UserError
+from simradar.geometry import invert_transform, transform_from_quaternion
+from simradar.stages.mount import NUSCENES_T_EGO_FROM_RADAR_FRONT
+from simradar.sweep import UNKNOWN_CLASS, CameraView, EgoMotion, LidarSweep, class_id_from_name
+
+NUSCENES_IMAGE_WH = (1600, 900)
+
+
+def open_nuscenes(dataroot: str | Path, version: str):
+    """NuScenes(...) with one-line errors for a missing root or tables."""
+    root = Path(dataroot)
+    if not root.is_dir():
+        raise UserError("nuScenes dataroot not found", root)
+    if not (root / version).is_dir():
+        raise UserError(f"no table folder '{version}' (wrong --version?)", root)
+    from nuscenes.nuscenes import NuScenes
+
+    try:
+        return NuScenes(version=version, dataroot=str(root), verbose=False)
+    except (AssertionError, FileNotFoundError, KeyError, ValueError) as e:
+        raise UserError(f"devkit could not load the tables: {e}", root / version) from None
+
+
+def sim_file_name(lidar_filename: str) -> str:
+    """'samples/LIDAR_TOP/X.pcd.bin' -> 'X.pcd' (the LiDAR file name stem plus .pcd)."""
+    name = Path(lidar_filename).name
+    return name[: -len(".pcd.bin")] + ".pcd" if name.endswith(".pcd.bin") else Path(name).stem + ".pcd"
+
+
+def lidar_tokens(nusc) -> list[str]:
+    """All LIDAR_TOP sample_data tokens (key frames and sweeps), sorted by timestamp."""
+    recs = [sd for sd in nusc.sample_data if sd["channel"] == "LIDAR_TOP"]
+    return [sd["token"] for sd in sorted(recs, key=lambda sd: (sd["timestamp"], sd["token"]))]
+
+
+def _pose(rec) -> np.ndarray:
+    return transform_from_quaternion(rec["rotation"], rec["translation"])
+
+
+def _sensor_record(nusc, sample_token: str, channel: str):
+    sample = nusc.get("sample", sample_token)
+    tok = sample["data"].get(channel)
+    return None if tok is None else nusc.get("sample_data", tok)
+
+
+def ego_motion_ego_frame(nusc, sd_token: str) -> tuple[np.ndarray, np.ndarray]:
+    """(velocity_mps, angular_velocity_rps) of the ego frame at a sample_data, in the ego frame,
+    by central differences of the ego poses of the neighbouring records of the same channel."""
+    sd = nusc.get("sample_data", sd_token)
+    prev_sd = nusc.get("sample_data", sd["prev"]) if sd["prev"] else sd
+    next_sd = nusc.get("sample_data", sd["next"]) if sd["next"] else sd
+    if prev_sd["token"] == next_sd["token"]:
+        return np.zeros(3), np.zeros(3)
+    Ta = _pose(nusc.get("ego_pose", prev_sd["ego_pose_token"]))
+    Tb = _pose(nusc.get("ego_pose", next_sd["ego_pose_token"]))
+    T = _pose(nusc.get("ego_pose", sd["ego_pose_token"]))
+    dt = (next_sd["timestamp"] - prev_sd["timestamp"]) * 1e-6
+    v_global = (Tb[:3, 3] - Ta[:3, 3]) / dt
+    from scipy.spatial.transform import Rotation
+
+    dR = Rotation.from_matrix(Ta[:3, :3].T @ Tb[:3, :3]).as_rotvec() / dt  # body rates, frame a
+    return T[:3, :3].T @ v_global, dR
+
+
+@dataclass(frozen=True)
+class NuscenesFrame:
+    key: str
+    lidar: LidarSweep
+    T_radar_from_lidar: np.ndarray
+    ego: EgoMotion
+    view: CameraView
+    n_boxes: int
+
+
+def reference_view(nusc, sample_token: str, T_ego_from_radar: np.ndarray,
+                   reference_wh: tuple[int, int]) -> CameraView:
+    """CAM_FRONT resized (no crop, as the R4Dyn group does) to the reference size."""
+    cam = _sensor_record(nusc, sample_token, "CAM_FRONT")
+    if cam is None:
+        raise UserError(f"sample {sample_token} has no CAM_FRONT record")
+    cs = nusc.get("calibrated_sensor", cam["calibrated_sensor_token"])
+    K = np.array(cs["camera_intrinsic"], float)
+    W, H = cam.get("width") or NUSCENES_IMAGE_WH[0], cam.get("height") or NUSCENES_IMAGE_WH[1]
+    sx, sy = reference_wh[0] / W, reference_wh[1] / H
+    K = np.diag([sx, sy, 1.0]) @ K
+    T_cam_from_radar = invert_transform(_pose(cs)) @ T_ego_from_radar
+    return CameraView(K=K, size_wh=tuple(reference_wh), T_cam_from_radar=T_cam_from_radar)
+
+
+def load_frame(nusc, sd_token: str, reference_wh: tuple[int, int]) -> NuscenesFrame:
+    from nuscenes.utils.data_classes import LidarPointCloud
+    from nuscenes.utils.geometry_utils import points_in_box
+    from pyquaternion import Quaternion
+
+    sd = nusc.get("sample_data", sd_token)
+    path = Path(nusc.dataroot) / sd["filename"]
+    if not path.is_file():
+        raise UserError("LIDAR_TOP file listed in sample_data is missing", path)
+    if path.stat().st_size == 0 or path.stat().st_size % 20:
+        raise UserError("LIDAR_TOP .pcd.bin size is not a multiple of 20 bytes (5 float32)", path)
+    pc = LidarPointCloud.from_file(str(path))
+    pts = pc.points[:3].T.astype(np.float64)
+    if not np.isfinite(pts).all():
+        raise UserError("LIDAR_TOP sweep contains NaN/inf points", path)
+    intensity = np.clip(pc.points[3].astype(np.float64) / 255.0, 0.0, 1.0)
+    cs_lidar = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
+    T_ego_from_lidar = _pose(cs_lidar)
+    ego_pose = nusc.get("ego_pose", sd["ego_pose_token"])
+    T_global_from_ego = _pose(ego_pose)
+    radar_sd = _sensor_record(nusc, sd["sample_token"], "RADAR_FRONT")
+    T_ego_from_radar = (_pose(nusc.get("calibrated_sensor", radar_sd["calibrated_sensor_token"]))
+                        if radar_sd is not None else NUSCENES_T_EGO_FROM_RADAR_FRONT)
+    T_radar_from_lidar = invert_transform(T_ego_from_radar) @ T_ego_from_lidar
+
+    # Boxes at the LiDAR timestamp (interpolated for sweeps), into the LiDAR frame.
+    velocity = np.zeros_like(pts)
+    class_id = np.full(len(pts), UNKNOWN_CLASS, dtype=np.int16)
+    instance = np.full(len(pts), -1, dtype=np.int32)
+    T_lidar_from_global = invert_transform(T_global_from_ego @ T_ego_from_lidar)
+    boxes = nusc.get_boxes(sd_token)
+    inst_index = {rec["token"]: i for i, rec in enumerate(nusc.instance)}
+    for box in boxes:
+        ann = nusc.get("sample_annotation", box.token)
+        v_global = nusc.box_velocity(box.token)
+        v_global = np.nan_to_num(v_global, nan=0.0)
+        box.rotate(Quaternion(matrix=T_lidar_from_global[:3, :3], atol=1e-6))
+        box.translate(T_lidar_from_global[:3, 3])
+        inside = points_in_box(box, pts.T)
+        velocity[inside] = T_lidar_from_global[:3, :3] @ v_global
+        class_id[inside] = class_id_from_name(ann["category_name"])
+        instance[inside] = inst_index.get(ann["instance_token"], -1)
+
+    v_ego, w_ego = ego_motion_ego_frame(nusc, sd_token)
+    R_radar_from_ego = T_ego_from_radar[:3, :3].T
+    ego = EgoMotion(
+        velocity_mps=R_radar_from_ego @ v_ego,
+        angular_velocity_rps=R_radar_from_ego @ w_ego,
+        lever_arm_m=R_radar_from_ego @ T_ego_from_radar[:3, 3],
+    )
+    sweep = LidarSweep(points_m=pts, intensity=intensity, velocity_mps=velocity, class_id=class_id,
+                       instance=instance, frame="LIDAR_TOP", timestamp_s=sd["timestamp"] * 1e-6)
+    view = reference_view(nusc, sd["sample_token"], T_ego_from_radar, reference_wh)
+    return NuscenesFrame(key=sim_file_name(sd["filename"]), lidar=sweep, T_radar_from_lidar=T_radar_from_lidar,
+                         ego=ego, view=view, n_boxes=len(boxes))
+
+
+def is_key_frame(nusc, sd_token: str) -> bool:
+    return bool(nusc.get("sample_data", sd_token)["is_key_frame"])
+

@@ -1,0 +1,145 @@
+"""Stage 4, detections: one per range-azimuth resolution cell, chosen with a probability that rises
+with the RCS margin over the radar-equation threshold.
+
+RCS per LiDAR point (dBsm): the object-level class value when the class is known, otherwise
+base + gain * reflectance + 10 log10(cos^2 incidence) from a PCA surface normal.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from simradar.config import DetectionConfig
+from simradar.spec import BeamSpec, RadarSpec, interp_table
+from simradar.stages.fov import FAR, NEAR, beam_index
+from simradar.sweep import CLASS_ID, UNKNOWN_CLASS, RadarPoints
+
+
+def estimate_normals(xyz_all_m: np.ndarray, query_index: np.ndarray, k: int = 12) -> np.ndarray:
+    """Unit normals (M,3) at xyz_all_m[query_index] from PCA of the k nearest neighbours.
+
+    The normal is the eigenvector of the smallest covariance eigenvalue, oriented towards the
+    sensor origin. Points with fewer than 3 neighbours get a zero normal.
+    """
+    out = np.zeros((len(query_index), 3))
+    if len(query_index) == 0 or len(xyz_all_m) < 3:
+        return out
+    k = min(k, len(xyz_all_m))
+    tree = cKDTree(xyz_all_m)
+    _, nn = tree.query(xyz_all_m[query_index], k=k)
+    nbrs = xyz_all_m[nn]  # (M,k,3)
+    centred = nbrs - nbrs.mean(axis=1, keepdims=True)
+    cov = np.einsum("mki,mkj->mij", centred, centred) / k
+    _, vecs = np.linalg.eigh(cov)
+    n = vecs[:, :, 0]
+    towards_sensor = -xyz_all_m[query_index]
+    flip = np.einsum("mi,mi->m", n, towards_sensor) < 0
+    n[flip] *= -1
+    return n
+
+
+def class_rcs_table(cfg: DetectionConfig) -> np.ndarray:
+    """Lookup (n_classes,) of object RCS in dBsm; index with class_id."""
+    table = np.full(len(CLASS_ID), np.nan)
+    for name, val in cfg.class_rcs_dbsm.items():
+        table[CLASS_ID[name]] = val
+    return table
+
+
+def estimate_rcs_dbsm(points: RadarPoints, cfg: DetectionConfig) -> np.ndarray:
+    """Mean RCS (dBsm) of each point; needs `normal` filled for unknown-class points."""
+    rcs = np.empty(len(points))
+    known = points.class_id != UNKNOWN_CLASS
+    table = class_rcs_table(cfg)
+    rcs[known] = table[points.class_id[known]]
+    u = ~known
+    if u.any():
+        ray = points.xyz_m[u] / np.maximum(np.linalg.norm(points.xyz_m[u], axis=1, keepdims=True), 1e-9)
+        cos_inc = np.abs(np.einsum("ij,ij->i", points.normal[u], ray))
+        has_normal = np.linalg.norm(points.normal[u], axis=1) > 0.5
+        cos_inc = np.where(has_normal, cos_inc, 1.0)
+        val = (cfg.unknown_rcs_base_dbsm + cfg.unknown_rcs_reflectance_gain_db * points.intensity[u]
+               + 10.0 * np.log10(np.maximum(cos_inc**2, 1e-6)))
+        rcs[u] = np.maximum(val, cfg.unknown_rcs_floor_dbsm)
+    return np.nan_to_num(rcs, nan=cfg.unknown_rcs_base_dbsm)
+
+
+@lru_cache(maxsize=16)
+def _azimuth_cell_table(resolution: tuple[tuple[float, float], ...], half_az: float):
+    grid = np.linspace(0.0, half_az + 1e-6, 2048)
+    inv_w = 1.0 / interp_table(resolution, grid)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (inv_w[1:] + inv_w[:-1]) * np.diff(grid))])
+    return grid, cum
+
+
+def azimuth_cell(beam: BeamSpec, azimuth_rad: np.ndarray) -> np.ndarray:
+    """Index of the azimuth resolution cell (cells widen with |azimuth| as the beam's table says)."""
+    grid, cum = _azimuth_cell_table(beam.azimuth_resolution, beam.half_azimuth_rad)
+    u = np.interp(np.abs(azimuth_rad), grid, cum)
+    return (np.sign(azimuth_rad) * np.floor(u) + (azimuth_rad < 0) * -1).astype(np.int64)
+
+
+def resolution_cells(spec: RadarSpec, points: RadarPoints) -> np.ndarray:
+    """A unique int64 id of the range-azimuth resolution cell of every point (-1 outside the FoV)."""
+    r = points.range_m
+    az = points.azimuth_rad
+    beam = beam_index(spec, r, az)
+    cell = np.full(len(points), -1, dtype=np.int64)
+    for b_id, beam_spec in ((NEAR, spec.near), (FAR, spec.far)):
+        m = beam == b_id
+        ir = np.floor(r[m] / beam_spec.range_resolution_m).astype(np.int64)
+        ia = azimuth_cell(beam_spec, az[m]) + 4096
+        cell[m] = (b_id * 1 << 40) + (ir << 16) + ia
+    return cell
+
+
+def detection_probability(spec: RadarSpec, cfg: DetectionConfig, rcs_dbsm: np.ndarray,
+                          range_m: np.ndarray, azimuth_rad: np.ndarray) -> np.ndarray:
+    """P(detect) = sigmoid((rcs - rcs50(r)) / slope), rcs50(r) = rcs50(100 m) + 40 log10(r / 100 m)."""
+    beam = beam_index(spec, range_m, azimuth_rad)
+    rcs50 = np.where(beam == FAR, cfg.rcs50_at_100m_far_dbsm, cfg.rcs50_at_100m_near_dbsm)
+    rcs50 = rcs50 + 40.0 * np.log10(np.maximum(range_m, 0.5) / 100.0)
+    return 1.0 / (1.0 + np.exp(-(rcs_dbsm - rcs50) / cfg.detection_slope_db))
+
+
+def detect(points: RadarPoints, spec: RadarSpec, cfg: DetectionConfig,
+           rng: np.random.Generator) -> RadarPoints:
+    """The detected cells of `cell_candidates`."""
+    cand, detected, _ = cell_candidates(points, spec, cfg, rng)
+    return cand.take(detected)
+
+
+def cell_candidates(points: RadarPoints, spec: RadarSpec, cfg: DetectionConfig,
+                    rng: np.random.Generator) -> tuple[RadarPoints, np.ndarray, np.ndarray]:
+    """One candidate per resolution cell among visible points, with (detected (M,) bool, p (M,)).
+
+    Each candidate is detected with its probability p. The undetected ones are kept so that a
+    density above the real sensor's (a "future radar") can be filled with the next most likely
+    cells instead of running dry.
+
+    The cell's representative is its nearest labelled point, else its nearest point; the RCS carries
+    a Swerling-1-like fluctuation (exponential power) when cfg.rcs_fluctuation is set.
+    """
+    vis = points.take(points.visible)
+    if len(vis) == 0:
+        return vis, np.zeros(0, dtype=bool), np.zeros(0)
+    # Representative per cell: labelled objects first (they dominate real returns), then nearest.
+    cell = resolution_cells(spec, vis)
+    known = vis.class_id != UNKNOWN_CLASS
+    order = np.lexsort((vis.range_m, ~known, cell))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = cell[order][1:] != cell[order][:-1]
+    rep = order[first & (cell[order] >= 0)]
+    cand = vis.take(rep)
+    # Normals for every representative: RCS of unknown points, and reflectors for multipath.
+    cand = cand.with_(normal=estimate_normals(vis.xyz_m, rep, cfg.normal_neighbours))
+    cand = cand.with_(rcs_dbsm=estimate_rcs_dbsm(cand, cfg))
+    rcs = cand.rcs_dbsm
+    if cfg.rcs_fluctuation:
+        rcs = rcs + 10.0 * np.log10(np.maximum(rng.exponential(1.0, len(cand)), 1e-6))
+    p = detection_probability(spec, cfg, rcs, cand.range_m, cand.azimuth_rad)
+    detected = rng.random(len(cand)) < p
+    return cand.with_(rcs_dbsm=rcs), detected, p

@@ -1,0 +1,46 @@
+"""Stage 1, radar mount: LiDAR-frame points and velocities into the radar frame (x fwd, y left, z up)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simradar.geometry import apply_transform, invert_transform, rotate_vectors, transform_from_quaternion
+from simradar.sweep import LidarSweep, RadarPoints
+
+# nuScenes RADAR_FRONT and LIDAR_TOP calibration (calibrated_sensor.json, ego frame = rear axle on
+# the ground), used when a dataset carries no radar calibration of its own.
+NUSCENES_T_EGO_FROM_RADAR_FRONT = transform_from_quaternion(
+    [0.9999974259839071, 0.0, 0.0, -0.0022689260808398757], [3.412, 0.0, 0.5]
+)
+NUSCENES_T_EGO_FROM_LIDAR_TOP = transform_from_quaternion(
+    [0.706749235646644, -0.015300993788500868, 0.01739745181256607, -0.7070846669051719],
+    [0.985793, 0.0, 1.84019],
+)
+
+# KITTI: the HDL-64E sits 1.73 m above the road. A bumper radar 0.5 m above the road (as on
+# nuScenes), 2.4 m ahead of the velodyne (approximate front bumper of the VW Passat), facing forward.
+KITTI_VELODYNE_HEIGHT_M = 1.73
+KITTI_RADAR_IN_VELO_XYZ_M = (2.4, 0.0, 0.5 - KITTI_VELODYNE_HEIGHT_M)
+
+
+def nuscenes_default_T_radar_from_lidar() -> np.ndarray:
+    return invert_transform(NUSCENES_T_EGO_FROM_RADAR_FRONT) @ NUSCENES_T_EGO_FROM_LIDAR_TOP
+
+
+def kitti_default_T_velo_from_radar() -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = KITTI_RADAR_IN_VELO_XYZ_M
+    return T
+
+
+def to_radar_frame(sweep: LidarSweep, T_radar_from_lidar: np.ndarray) -> RadarPoints:
+    """All LiDAR points as a RadarPoints set in the radar frame (no filtering yet)."""
+    xyz = apply_transform(T_radar_from_lidar, sweep.points_m)
+    return RadarPoints.from_arrays(
+        xyz,
+        velocity_mps=rotate_vectors(T_radar_from_lidar, sweep.velocity_mps),
+        intensity=sweep.intensity,
+        class_id=sweep.class_id,
+        instance=sweep.instance,
+        source_index=np.arange(len(sweep), dtype=np.int32),
+    )

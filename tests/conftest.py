@@ -1,0 +1,24 @@
+import os
+from pathlib import Path
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def real_data() -> Path:
+    """The shared real-data excerpts (R4DYN_REAL_DATA); tests using it skip when unset."""
+    root = os.environ.get("R4DYN_REAL_DATA")
+    if not root or not Path(root).is_dir():
+        pytest.skip("R4DYN_REAL_DATA not set: real-data test skipped")
+    return Path(root)
+
+
+@pytest.fixture(autouse=True)
+def _reset_devkit_radar_filters():
+    """RadarPointCloud filters are class-level state; never let one test leak into another."""
+    yield
+    try:
+        from nuscenes.utils.data_classes import RadarPointCloud
+    except ImportError:
+        return
+    RadarPointCloud.default_filters()

@@ -1,0 +1,112 @@
+import numpy as np
+import pytest
+from scenes import box_points, reference_view, sweep_from, wall
+
+from simradar.config import SimConfig, with_changes
+from simradar.io.pcd import encode_radar_pcd
+from simradar.pipeline import simulate, sweep_rng
+from simradar.sweep import PROV_REAL, EgoMotion
+
+
+def poles(n=400, seed=0):
+    """n thin posts (10 points each, 0-2 m high) scattered over 5-38 m ahead: many resolution cells."""
+    g = np.random.default_rng(seed)
+    xy = np.column_stack([g.uniform(5, 38, n), g.uniform(-25, 25, n)])
+    z = np.linspace(-0.4, 2.0, 10)
+    return np.column_stack([np.repeat(xy, len(z), axis=0), np.tile(z, n)])
+
+
+def street_scene():
+    """A wide wall at 40 m, a side wall, posts, two cars (one leading at 8 m/s, one oncoming) and a
+    crossing pedestrian, in the radar frame."""
+    parts = [
+        (poles(), None, None),
+        (wall(40.0, y_range=(-30, 30), z_range=(-0.4, 3.0), step_m=0.1), None, None),
+        (np.column_stack([np.linspace(3, 38, 3000), np.full(3000, 8.0), np.tile(np.linspace(-0.4, 2, 30), 100)]),
+         None, None),
+        (box_points((15.0, 0.0, 0.3), (4.2, 1.8, 1.4)), "car", (8.0, 0.0, 0.0)),
+        (box_points((25.0, -3.5, 0.3), (4.2, 1.8, 1.4)), "car", (-10.0, 0.0, 0.0)),
+        (box_points((12.0, 4.0, 0.4), (0.4, 0.6, 1.7)), "pedestrian", (0.0, -1.2, 0.0)),
+    ]
+    return sweep_from(parts)
+
+
+EGO = EgoMotion(velocity_mps=np.array([8.0, 0, 0]))
+
+
+def test_same_seed_same_bytes_other_seed_other_bytes():
+    sw = street_scene()
+    a = simulate(sw, np.eye(4), EGO, reference_view(), SimConfig(), sweep_rng(1, "k"))
+    b = simulate(sw, np.eye(4), EGO, reference_view(), SimConfig(), sweep_rng(1, "k"))
+    c = simulate(sw, np.eye(4), EGO, reference_view(), SimConfig(), sweep_rng(2, "k"))
+    assert encode_radar_pcd(a.records) == encode_radar_pcd(b.records)
+    assert a.provenance.tobytes() == b.provenance.tobytes()
+    assert encode_radar_pcd(a.records) != encode_radar_pcd(c.records)
+
+
+def test_plane_at_10m_gives_10m_ranges():
+    sw = sweep_from([(wall(10.0, y_range=(-2, 2), z_range=(-0.4, 0.8)), None, None)])
+    cfg = with_changes(SimConfig(), density={"points_in_view": 10},
+                       artefacts={"ghost_fraction": 0.0, "see_through_fraction": 0.0, "clutter_per_sweep": 0.0})
+    res = simulate(sw, np.eye(4), EgoMotion(), reference_view(), cfg, sweep_rng(0, "plane"))
+    r = res.records
+    assert len(r) == 10
+    assert (np.abs(r["x"] - 10.0) <= 0.1 + 3 * 0.10).all()  # quantisation 0.2 m plus 3 sigma of noise
+    assert (r["z"] == 0).all()
+
+
+@pytest.mark.parametrize("factor", [1, 2, 4])
+def test_density_target_met_within_20_percent(factor):
+    cfg = with_changes(SimConfig(), density={"density_percent": 0.03 * factor})
+    target = 0.0003 * factor * 576 * 320
+    counts = [simulate(street_scene(), np.eye(4), EGO, reference_view(), cfg, sweep_rng(s, "d")).points_in_view
+              for s in range(4)]
+    assert abs(np.mean(counts) - target) <= 0.2 * target, (counts, target)
+
+
+def test_artefact_shares_follow_config():
+    cfg = with_changes(SimConfig(), density={"density_percent": 0.06},
+                       artefacts={"ghost_fraction": 0.2, "see_through_fraction": 0.15})
+    res = [simulate(street_scene(), np.eye(4), EGO, reference_view(), cfg, sweep_rng(s, "a")) for s in range(4)]
+    c = {k: sum(r.counts()[k] for r in res) for k in ("points", "ghost", "see_through")}
+    assert c["see_through"] / c["points"] == pytest.approx(0.15 / (1.2 + 0.0), abs=0.06)
+    assert c["ghost"] > 0
+    real = np.concatenate([r.provenance["provenance"] for r in res]) == PROV_REAL
+    assert real.mean() > 0.5
+
+
+def test_moving_objects_get_their_doppler():
+    cfg = with_changes(SimConfig(), density={"density_percent": 0.2},
+                       artefacts={"ghost_fraction": 0.0, "see_through_fraction": 0.0, "clutter_per_sweep": 0.0},
+                       measurement={"velocity_noise": False, "position_noise": False})
+    res = simulate(street_scene(), np.eye(4), EGO, reference_view(), cfg, sweep_rng(0, "v"))
+    r, p = res.records, res.provenance
+    lead = p["instance"] == 3
+    oncoming = p["instance"] == 4
+    assert lead.any() and oncoming.any()
+    # leading car at ego speed: zero relative radial velocity, +8 m/s compensated along x
+    assert np.allclose(r["vx"][lead], 0.0, atol=0.5)
+    assert np.all(r["dyn_prop"][lead] == 0) and np.all(r["dyn_prop"][oncoming] == 2)
+    assert np.allclose(np.hypot(r["vx_comp"][oncoming], r["vy_comp"][oncoming]), 10.0, atol=0.3)
+
+
+def test_empty_sweep_gives_empty_or_clutter_only():
+    sw = sweep_from([(np.array([[-5.0, 0, 0]]), None, None)])  # behind the radar
+    cfg = with_changes(SimConfig(), artefacts={"clutter_per_sweep": 0.0})
+    res = simulate(sw, np.eye(4), EgoMotion(), reference_view(), cfg, sweep_rng(0, "e"))
+    assert len(res.records) == 0
+
+
+def test_keep_elevation_for_4d_radar():
+    cfg = with_changes(SimConfig(), measurement={"collapse_elevation": False})
+    res = simulate(street_scene(), np.eye(4), EGO, reference_view(), cfg, sweep_rng(0, "z"))
+    assert (res.records["z"] != 0).any()
+
+
+def test_config_yaml_roundtrip():
+    cfg = with_changes(SimConfig(), seed=5, density={"points_in_view": 80, "density_percent": None})
+    import yaml
+
+    assert SimConfig.from_dict(yaml.safe_load(cfg.to_yaml())) == cfg
+    with pytest.raises(ValueError, match="unknown"):
+        SimConfig.from_dict({"density": {"bogus": 1}})

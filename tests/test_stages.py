@@ -1,0 +1,309 @@
+import math
+
+import numpy as np
+import pytest
+from scenes import box_points, reference_view, sweep_from, wall
+
+from simradar.config import ArtefactConfig, DetectionConfig, MeasurementConfig
+from simradar.spec import ars408
+from simradar.stages.clutter import make_clutter
+from simradar.stages.density import (
+    real_detection_targets,
+    subsample_to_targets,
+    weighted_sample_without_replacement,
+)
+from simradar.stages.detect import (
+    azimuth_cell,
+    detect,
+    detection_probability,
+    estimate_normals,
+    estimate_rcs_dbsm,
+    resolution_cells,
+)
+from simradar.stages.doppler import DYN_CROSSING_MOVING, DYN_MOVING, DYN_ONCOMING, rms_code, to_records
+from simradar.stages.elevation import collapse_elevation
+from simradar.stages.fov import FAR, NEAR, OUTSIDE, beam_index, fov_mask
+from simradar.stages.mount import nuscenes_default_T_radar_from_lidar, to_radar_frame
+from simradar.stages.multipath import make_ghosts, mirror_across_planes
+from simradar.stages.noise import add_position_noise
+from simradar.stages.seethrough import make_see_through
+from simradar.stages.visibility import radar_visibility_mask
+from simradar.sweep import (
+    CLASS_ID,
+    PROV_CLUTTER,
+    PROV_GHOST_DOUBLE,
+    PROV_GHOST_MIRROR,
+    PROV_SEE_THROUGH,
+    EgoMotion,
+    LidarSweep,
+    RadarPoints,
+)
+
+SPEC = ars408()
+
+
+def rng(seed=0):
+    return np.random.default_rng(seed)
+
+
+# --- 1. mount -------------------------------------------------------------------------------------
+def test_mount_moves_points_and_rotates_velocities():
+    T = np.eye(4)
+    T[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]  # 90 deg yaw
+    T[:3, 3] = [1.0, 2.0, 3.0]
+    sw = LidarSweep.from_points(np.array([[1.0, 0, 0]]))
+    sw = LidarSweep(sw.points_m, sw.intensity, np.array([[5.0, 0, 0]]), sw.class_id, sw.instance)
+    p = to_radar_frame(sw, T)
+    np.testing.assert_allclose(p.xyz_m, [[1.0, 3.0, 3.0]])
+    np.testing.assert_allclose(p.velocity_mps, [[0.0, 5.0, 0.0]])
+
+
+def test_nuscenes_default_mount_puts_lidar_behind_and_above_radar():
+    # LIDAR_TOP at x 0.986, z 1.840 in ego; RADAR_FRONT at x 3.412, z 0.5: lidar origin in radar frame
+    T = nuscenes_default_T_radar_from_lidar()
+    np.testing.assert_allclose(T[:3, 3], [0.986 - 3.412, 0.0, 1.840 - 0.5], atol=0.02)
+
+
+# --- 2. field of view ------------------------------------------------------------------------------
+@pytest.mark.parametrize("xy, expected", [
+    ((100.0, 0.0), FAR),          # far beam only (near reaches 70 m)
+    ((50.0, 5.0), NEAR),          # both: the near beam wins
+    ((100.0, 20.0), OUTSIDE),     # 11.3 deg > 9 deg and 102 m > 70 m
+    ((10.0, 12.0), NEAR),         # 50 deg, 15.6 m < 20 m
+    ((15.0, 20.0), OUTSIDE),      # 53 deg, 25 m > 20 m
+    ((-5.0, 0.0), OUTSIDE),       # behind
+])
+def test_beam_membership(xy, expected):
+    r = math.hypot(*xy)
+    az = math.atan2(xy[1], xy[0])
+    assert beam_index(SPEC, np.array([r]), np.array([az]))[0] == expected
+
+
+def test_fov_min_range_and_elevation():
+    pts = np.array([[0.1, 0, 0], [10, 0, 1.0], [10, 0, 1.5], [200, 0, 0], [260, 0, 0]])
+    # 1 m at 10 m is 5.7 deg (inside 7), 1.5 m is 8.5 deg (outside); 260 m beyond the far beam
+    assert fov_mask(SPEC, pts).tolist() == [False, True, False, True, False]
+
+
+# --- 3. visibility ---------------------------------------------------------------------------------
+def test_visibility_hides_a_wall_behind_a_nearer_wall():
+    near = wall(10.0, y_range=(-2, 2), z_range=(-0.4, 0.4))
+    far = wall(20.0, y_range=(-2, 2), z_range=(-0.4, 0.4))
+    vis = radar_visibility_mask(np.vstack([near, far]), math.radians(0.5), math.radians(1.0), 0.5)
+    assert vis[: len(near)].all()
+    # the far wall's centre strip sits entirely in the near wall's angular shadow
+    far_centre = np.abs(far[:, 1]) < 0.8
+    assert not vis[len(near):][far_centre].any()
+
+
+def test_visibility_keeps_far_points_above_an_occluder():
+    near = wall(10.0, y_range=(-2, 2), z_range=(-0.4, 0.2))
+    far = wall(20.0, y_range=(-1, 1), z_range=(1.5, 2.0))  # 4.3-5.7 deg up, above the near wall (<1.1 deg)
+    vis = radar_visibility_mask(np.vstack([near, far]), math.radians(0.5), math.radians(1.0), 0.5)
+    assert vis.all()
+
+
+# --- 4. detection ----------------------------------------------------------------------------------
+def test_azimuth_cells_follow_resolution_table():
+    # near beam: 3.2 deg cells around boresight
+    cells = azimuth_cell(SPEC.near, np.radians([0.5, 3.1, 3.3, -0.5, -3.3]))
+    assert cells.tolist() == [0, 0, 1, -1, -2]
+
+
+def test_points_within_range_resolution_share_a_cell():
+    p = RadarPoints.from_arrays(np.array([[10.0, 0, 0], [10.1, 0, 0], [10.5, 0, 0]]))
+    c = resolution_cells(SPEC, p)
+    assert c[0] == c[1] != c[2]  # 0.39 m range cells: 10.0 and 10.1 in bin 25, 10.5 in bin 26
+
+
+def test_detection_probability_is_half_at_rcs50():
+    rcs = np.array([5.0 + 40 * math.log10(0.5), -2.0 + 40 * math.log10(2.0), 40.0])
+    p = detection_probability(SPEC, DetectionConfig(), rcs, np.array([50.0, 200.0, 60.0]), np.zeros(3))
+    # near beam at 50 m: rcs50 = 5 - 12.04 dBsm; far beam at 200 m: -2 + 12.04; far above it, p -> 1
+    np.testing.assert_allclose(p[:2], [0.5, 0.5], atol=1e-9)
+    assert p[2] > 0.999
+
+
+def test_normals_of_a_plane_point_to_the_sensor():
+    pts = wall(10.0, y_range=(-1, 1), z_range=(-1, 1), step_m=0.1)
+    n = estimate_normals(pts, np.arange(0, len(pts), 37))
+    np.testing.assert_allclose(n, np.tile([-1.0, 0, 0], (len(n), 1)), atol=1e-6)
+
+
+def test_rcs_from_class_or_reflectance_and_incidence():
+    cfg = DetectionConfig()
+    pts = RadarPoints.from_arrays(
+        np.array([[10.0, 0, 0], [10.0, 0, 0], [10.0, 0, 0]]),
+        class_id=[CLASS_ID["truck"], -1, -1],
+        intensity=[0.0, 0.5, 0.5],
+        normal=[[0, 0, 0], [-1, 0, 0], [-math.cos(math.radians(60)), math.sin(math.radians(60)), 0]],
+    )
+    rcs = estimate_rcs_dbsm(pts, cfg)
+    # truck: table value; facing plane: 6 + 10 * 0.5 = 11; at 60 deg incidence: 11 + 10 log10(0.25)
+    np.testing.assert_allclose(rcs, [18.0, 11.0, 11.0 + 10 * math.log10(0.25)], atol=1e-9)
+
+
+def test_detections_of_a_plane_at_10m_have_10m_range():
+    sw = sweep_from([(wall(10.0, y_range=(-3, 3)), None, None)])
+    pts = to_radar_frame(sw, np.eye(4)).with_(visible=np.ones(len(sw), bool))
+    dets = detect(pts, SPEC, DetectionConfig(), rng())
+    assert len(dets) > 5
+    # a resolution cell's representative is its nearest point: the plane's x = 10 m exactly
+    np.testing.assert_allclose(dets.xyz_m[:, 0], 10.0)
+    assert len(np.unique(resolution_cells(SPEC, dets))) == len(dets)  # one per cell
+
+
+# --- 5. elevation ----------------------------------------------------------------------------------
+def test_elevation_collapse_keeps_true_height_in_provenance():
+    p = RadarPoints.from_arrays(np.array([[10.0, 1.0, 1.3]]))
+    c = collapse_elevation(p)
+    assert c.xyz_m[0, 2] == 0.0 and c.elevation_m[0] == pytest.approx(1.3)
+    assert collapse_elevation(p, keep=True).xyz_m[0, 2] == pytest.approx(1.3)
+
+
+# --- 6. density ------------------------------------------------------------------------------------
+def test_real_detection_targets_hand_computed():
+    r_in, r_out = real_detection_targets(55.0, 0.16, 0.12, 0.10, 1.0, 0.0)
+    assert r_in == pytest.approx(54 * 0.9 / 1.12)
+    assert r_out == pytest.approx(8.8 / 1.12)
+
+
+def test_weighted_sampling_distinct_and_prefers_heavy_items():
+    w = np.array([1.0] * 99 + [1000.0])
+    hits = sum(99 in weighted_sample_without_replacement(w, 5, rng(s)) for s in range(50))
+    assert hits == 50
+    idx = weighted_sample_without_replacement(np.ones(20), 7, rng())
+    assert len(np.unique(idx)) == 7
+
+
+def test_subsample_hits_in_and_out_of_view_targets():
+    n = 400
+    p = RadarPoints.from_arrays(np.zeros((n, 3)))
+    in_view = np.arange(n) < 300
+    kept = [subsample_to_targets(p, in_view, 55.0, 9.0, rng(s)) for s in range(3)]
+    for k in kept:
+        assert (k.source_index < 300).sum() == 55 and (k.source_index >= 300).sum() == 9
+
+
+# --- 7. noise --------------------------------------------------------------------------------------
+def test_position_noise_matches_spec_sigmas():
+    n = 20000
+    az = math.radians(45.0)
+    p = RadarPoints.from_arrays(np.tile([30 * math.cos(az), 30 * math.sin(az), 0.0], (n, 1)))
+    noisy = add_position_noise(p, SPEC, rng())
+    assert np.std(noisy.range_m) == pytest.approx(0.10, rel=0.05)  # near beam range accuracy
+    assert np.degrees(np.std(noisy.azimuth_rad)) == pytest.approx(1.0, rel=0.05)  # 1 deg at 45 deg
+
+
+# --- 8. multipath ----------------------------------------------------------------------------------
+def test_mirror_across_a_wall():
+    ghost, _ = mirror_across_planes(np.array([[10.0, 0, 0]]), np.array([[8.0, 5.0, 0]]),
+                                    np.array([[0.0, -1.0, 0.2]]))
+    np.testing.assert_allclose(ghost, [[10.0, 10.0, 0.0]])
+
+
+def test_ghosts_mirror_or_double_bounce():
+    det = RadarPoints.from_arrays(np.array([[10.0, 0, 0]] * 10), velocity_mps=[[3.0, 0, 0]] * 10,
+                                  rcs_dbsm=np.full(10, 10.0))
+    refl = RadarPoints.from_arrays(np.array([[8.0, 5.0, 0]]), normal=[[0.0, -1.0, 0.0]])
+    cfg = ArtefactConfig(ghost_fraction=1.0, ghost_mirror_share=1.0)
+    g = make_ghosts(det, refl, SPEC, cfg, np.zeros(3), rng())
+    assert (g.provenance == PROV_GHOST_MIRROR).all() and len(g) == 10
+    np.testing.assert_allclose(g.xyz_m, np.tile([10.0, 10.0, 0.0], (10, 1)))
+    assert (g.rcs_dbsm < 10.0 - 4).all()
+    cfg = ArtefactConfig(ghost_fraction=0.5, ghost_mirror_share=0.0)
+    g = make_ghosts(det, refl, SPEC, cfg, np.array([10.0, 0, 0]), rng())
+    assert len(g) == 5 and (g.provenance == PROV_GHOST_DOUBLE).all()
+    np.testing.assert_allclose(g.xyz_m, np.tile([20.0, 0.0, 0.0], (5, 1)))
+    # relative velocity 3 - 10 = -7 m/s doubles to -14: over ground 2*3 - 10 = -4 m/s
+    np.testing.assert_allclose(g.velocity_mps[:, 0], -4.0)
+
+
+# --- 9. see-through --------------------------------------------------------------------------------
+def test_see_through_returns_sit_behind_the_foreground_object_in_the_image():
+    car = box_points((10.0, 0.0, 0.3), (4.0, 1.8, 1.4))  # face at x = 8 m, z -0.4..1.0 (radar frame)
+    back = wall(25.0, y_range=(-6, 6), z_range=(-0.4, 4.0))
+    sw = sweep_from([(car, "car", None), (back, None, None)])
+    pts = to_radar_frame(sw, np.eye(4))
+    view = reference_view()
+    no_dets = RadarPoints.empty()
+    st = make_see_through(pts, pts, no_dets, view, 20, True, 1.5, 2, rng())
+    assert len(st) == 20 and (st.provenance == PROV_SEE_THROUGH).all()
+    # all are wall points (true range 25 m) whose collapsed position projects onto the car
+    np.testing.assert_allclose(st.xyz_m[:, 0], 25.0)
+    collapsed = st.xyz_m.copy()
+    collapsed[:, 2] = 0.0
+    uv, depth, inside = view.project(collapsed)
+    car_uv, _, _ = view.project(car)
+    assert inside.all() and (depth > 20).all()
+    assert (uv[:, 0] >= car_uv[:, 0].min() - 3).all() and (uv[:, 0] <= car_uv[:, 0].max() + 3).all()
+
+
+# --- 10. clutter -----------------------------------------------------------------------------------
+def test_clutter_counts_and_fov():
+    assert len(make_clutter(SPEC, 0.0, rng())) == 0
+    c = make_clutter(SPEC, 200.0, rng())
+    assert 150 < len(c) < 250 and (c.provenance == PROV_CLUTTER).all()
+    assert fov_mask(SPEC, c.xyz_m).all() and (c.source_index == -1).all()
+
+
+# --- 11. doppler and fields ------------------------------------------------------------------------
+def _records(xyz, vel, ego, **meas):
+    p = RadarPoints.from_arrays(np.array(xyz, float), velocity_mps=np.array(vel, float))
+    cfg = MeasurementConfig(velocity_noise=False, stationary_candidate_share=0.0, **meas)
+    return to_records(p, p.xyz_m, ego, SPEC, cfg, rng())[0]
+
+
+def test_box_moving_away_at_5mps_with_static_ego():
+    r = _records([[20.0, 0, 0]], [[5.0, 0, 0]], EgoMotion())
+    assert r["vx"][0] == 5.0 and r["vy"][0] == 0.0
+    assert r["vx_comp"][0] == pytest.approx(5.0) and r["dyn_prop"][0] == DYN_MOVING
+
+
+def test_static_world_seen_from_a_moving_ego():
+    az = math.radians(30.0)
+    r = _records([[20 * math.cos(az), 20 * math.sin(az), 0]], [[0, 0, 0]],
+                 EgoMotion(velocity_mps=np.array([10.0, 0, 0])))
+    # Doppler -10 cos 30 = -8.66 m/s, resolved along x: vx = -10; compensated radial velocity 0
+    assert r["vx"][0] == -10.0 and r["vy"][0] == 0.0
+    assert abs(r["vx_comp"][0]) < 1e-5 and abs(r["vy_comp"][0]) < 1e-5
+    assert r["dyn_prop"][0] == 1
+
+
+def test_oncoming_and_crossing_objects():
+    ego = EgoMotion(velocity_mps=np.array([10.0, 0, 0]))
+    r = _records([[30.0, 0, 0], [30.0, 0.0, 0]], [[-5.0, 0, 0], [0, 4.0, 0]], ego)
+    order = np.argsort(r["vx"])
+    oncoming, crossing = r[order[0]], r[order[1]]
+    assert oncoming["vx"] == -15.0 and oncoming["dyn_prop"] == DYN_ONCOMING
+    assert oncoming["vx_comp"] == pytest.approx(-5.0)
+    assert crossing["dyn_prop"] == DYN_CROSSING_MOVING
+
+
+def test_yaw_rate_times_lever_arm_moves_the_radar():
+    # pure yaw 0.5 rad/s, radar 3.4 m ahead of the ego origin: radar velocity (0, 1.7, 0) m/s
+    ego = EgoMotion(angular_velocity_rps=np.array([0, 0, 0.5]), lever_arm_m=np.array([3.4, 0, 0]))
+    np.testing.assert_allclose(ego.radar_velocity_mps(), [0, 1.7, 0])
+    r = _records([[10.0, 10.0, 0]], [[0, 0, 0]], ego, quantise=False)
+    los = np.array([1, 1, 0]) / math.sqrt(2)
+    v_d = -1.7 * los[1]
+    assert r["vx"][0] * los[0] + r["vy"][0] * los[1] == pytest.approx(v_d, abs=1e-5)
+    assert abs(r["vx_comp"][0]) < 1e-5
+
+
+def test_quantisation_and_constant_fields():
+    r = _records([[12.345, -3.21, 0]], [[0.3, 0, 0]], EgoMotion())
+    assert r["x"][0] == pytest.approx(12.4) and r["y"][0] == pytest.approx(-3.2)
+    assert r["rcs"][0] % 0.5 == 0
+    assert (r["ambig_state"] == 3).all() and (r["invalid_state"] == 0).all() and (r["pdh0"] == 1).all()
+
+
+def test_rms_codes():
+    assert rms_code(np.array([0.001, 0.005, 10.0, 50.0])).tolist() == [0, 0, 30, 30]
+    # 0.1 m -> code round(30 * log(20) / log(2000)) = 12
+    assert rms_code(np.array([0.1]))[0] == 12
+
+
+def test_records_sorted_by_range_with_sequential_ids():
+    r = _records([[30.0, 0, 0], [5.0, 0, 0], [12.0, 1, 0]], np.zeros((3, 3)), EgoMotion())
+    assert np.all(np.diff(np.hypot(r["x"], r["y"])) >= 0) and r["id"].tolist() == [0, 1, 2]
