@@ -37,6 +37,9 @@ class DensityConfig:
     points_in_view: int | None = None
     reference_wh: tuple[int, int] = (576, 320)
     out_of_view_ratio: float = 0.16
+    # Subsampling weight (r / 10 m)^a: calibrated on the real RADAR_FRONT of scene-0523, whose
+    # range median (47 m) is far beyond that of LiDAR-supported resolution cells (~15 m).
+    range_weight_exponent: float = 2.0
 
     def target_in_view(self) -> float:
         if self.points_in_view is not None:
@@ -65,13 +68,15 @@ class DetectionConfig:
     rcs50_at_100m_near_dbsm: float = 5.0
     rcs50_at_100m_far_dbsm: float = -2.0
     detection_slope_db: float = 3.0
+    # Bird's-eye grid (m) within which detected cells merge into one reported cluster; 0 = off.
+    cluster_grid_m: float = 2.5
 
 
 @dataclass(frozen=True)
 class ArtefactConfig:
     """Radar artefacts: multipath ghosts, see-through returns, clutter."""
 
-    ghost_fraction: float = 0.12
+    ghost_fraction: float = 0.25
     ghost_mirror_share: float = 0.6
     ghost_rcs_drop_db: float = 12.0
     reflector_max_range_m: float = 60.0

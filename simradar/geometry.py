@@ -34,13 +34,15 @@ def invert_transform(T: np.ndarray) -> np.ndarray:
 
 
 def apply_transform(T: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply a 4x4 transform to (N,3) points."""
-    return points @ T[:3, :3].T + T[:3, 3]
+    """Apply a 4x4 transform to (N,3) points; float32 points stay float32."""
+    dt = points.dtype if points.dtype in (np.float32, np.float64) else np.float64
+    return np.asarray(points, dt) @ T[:3, :3].T.astype(dt) + T[:3, 3].astype(dt)
 
 
 def rotate_vectors(T: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     """Rotate (N,3) free vectors (velocities, normals) by the rotation part of T."""
-    return vectors @ T[:3, :3].T
+    dt = vectors.dtype if vectors.dtype in (np.float32, np.float64) else np.float64
+    return np.asarray(vectors, dt) @ T[:3, :3].T.astype(dt)
 
 
 def project_points(points_src: np.ndarray, T_cam_from_src: np.ndarray, K: np.ndarray,
@@ -50,11 +52,14 @@ def project_points(points_src: np.ndarray, T_cam_from_src: np.ndarray, K: np.nda
     Returns uv (N,2) pixel coordinates (u column, v row), depth_m (N,) camera z, and inside (N,)
     for points in front of the camera (z > min_depth_m) that land in [0,W) x [0,H).
     """
-    p_cam = apply_transform(T_cam_from_src, np.asarray(points_src, float).reshape(-1, 3))
-    z = p_cam[:, 2]
+    # One 3x4 product P = K [R|t]: camera z is its third row because K's third row is (0, 0, 1).
+    pts = np.asarray(points_src)
+    dt = pts.dtype if pts.dtype in (np.float32, np.float64) else np.float64
+    P = (np.asarray(K, float) @ np.asarray(T_cam_from_src, float)[:3, :4]).astype(dt)
+    uvw = pts.astype(dt, copy=False).reshape(-1, 3) @ P[:, :3].T + P[:, 3]
+    z = uvw[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        uvw = p_cam @ np.asarray(K, float).T
-        uv = uvw[:, :2] / uvw[:, 2:3]
+        uv = uvw[:, :2] / z[:, None]
     w, h = size_wh
     inside = (z > min_depth_m) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
     inside &= np.isfinite(uv).all(axis=1)

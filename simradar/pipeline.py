@@ -15,13 +15,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from simradar.config import SimConfig
+from simradar.geometry import apply_transform
 from simradar.spec import PRESETS, RadarSpec
 from simradar.stages.clutter import make_clutter
 from simradar.stages.density import real_detection_targets, subsample_to_targets
 from simradar.stages.detect import cell_candidates
 from simradar.stages.doppler import to_records
 from simradar.stages.elevation import collapse_elevation
-from simradar.stages.fov import crop_fov
+from simradar.stages.fov import fov_mask
 from simradar.stages.mount import to_radar_frame
 from simradar.stages.multipath import find_reflectors, make_ghosts
 from simradar.stages.noise import add_position_noise
@@ -91,9 +92,11 @@ def simulate(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, ego: EgoMotion, 
 
     det_cfg, art, meas = cfg.detection, cfg.artefacts, cfg.measurement
     collapse = meas.collapse_elevation
-    all_pts = to_radar_frame(sweep, T_radar_from_lidar)
+    xyz_all = apply_transform(T_radar_from_lidar, sweep.points_m)
     lap("mount")
-    fov = crop_fov(all_pts, spec)
+    # Only FoV points become a RadarPoints set: the other attributes of the ~100k points outside
+    # are never copied.
+    fov = to_radar_frame(sweep, T_radar_from_lidar, np.flatnonzero(fov_mask(spec, xyz_all)), xyz_all)
     lap("fov")
     fov = radar_visibility(fov, math.radians(det_cfg.visibility_azimuth_bin_deg),
                            math.radians(det_cfg.visibility_elevation_bin_deg),
@@ -110,12 +113,13 @@ def simulate(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, ego: EgoMotion, 
         art.see_through_fraction if view is not None else 0.0,
         float(clutter_in.sum()), float((~clutter_in).sum()))
     dets = subsample_to_targets(cands, _in_view(view, reported_xyz(cands, collapse)), r_in, r_out, rng,
-                                detected=detected, p_detect=p_detect)
+                                detected=detected, p_detect=p_detect,
+                                range_weight_exponent=cfg.density.range_weight_exponent)
     lap("density")
 
     s = art.see_through_fraction
     n_st = int(round(s / (1.0 - s) * len(dets))) if s < 1 else 0
-    st = make_see_through(fov, all_pts, dets, view, n_st, collapse, art.see_through_margin_m,
+    st = make_see_through(fov, xyz_all, dets, view, n_st, collapse, art.see_through_margin_m,
                           art.camera_zbuffer_dilate_px, rng)
     lap("seethrough")
     direct = RadarPoints.concat([dets, st])

@@ -56,6 +56,8 @@ def select_shard(jobs: Sequence[FrameJob], shard: tuple[int, int]) -> list[Frame
 
 def write_frame(job: FrameJob, result: SimResult, depth_png: bytes | None = None) -> None:
     """Sidecar, optional depth PNG, then the PCD (the completion marker)."""
+    # Drop an old PCD first (--overwrite): an interrupted rewrite must not look finished with mixed files.
+    job.pcd_path.unlink(missing_ok=True)
     atomic_save_npy(job.provenance_path, result.provenance)
     if depth_png is not None and job.depth_png_path is not None:
         from simradar.io.atomic import atomic_write_bytes
@@ -75,11 +77,25 @@ def frame_summary(provenance: np.ndarray) -> dict[str, int]:
     }
 
 
+def finished_summary(job: FrameJob) -> dict[str, int] | None:
+    """The frame summary of a finished job, or None when it must be (re)done: PCD or sidecar
+    missing, or a sidecar that does not load (then the frame is simply converted again)."""
+    if not (job.pcd_path.is_file() and job.provenance_path.is_file()):
+        return None
+    try:
+        return frame_summary(np.load(job.provenance_path, allow_pickle=False))
+    except (OSError, ValueError, EOFError, KeyError):
+        return None
+
+
 _WORK: Callable[[FrameJob], dict] | None = None
+_STOP = None  # multiprocessing Event, inherited by forked workers: set on error, queued jobs are skipped
 
 
-def _call(job: FrameJob) -> dict:
+def _call(job: FrameJob) -> dict | None:
     assert _WORK is not None
+    if _STOP is not None and _STOP.is_set():
+        return None
     return _WORK(job)
 
 
@@ -93,30 +109,40 @@ def run_jobs(jobs: list[FrameJob], work: Callable[[FrameJob], dict], workers: in
     """
     from tqdm import tqdm
 
-    global _WORK
+    global _WORK, _STOP
     todo, summaries = [], {}
     for job in jobs:
-        if not overwrite and job.pcd_path.is_file() and job.provenance_path.is_file():
-            summaries[job.key] = frame_summary(np.load(job.provenance_path))
+        done = None if overwrite else finished_summary(job)
+        if done is not None:
+            summaries[job.key] = done
         else:
             todo.append(job)
     skipped = set(summaries)
-    bar = tqdm(total=len(todo), desc=desc, unit="sweep", disable=not sys.stderr.isatty() and not todo,
+    bar = tqdm(total=len(todo), desc=desc, unit="sweep", disable=not todo or not sys.stderr.isatty(),
                file=sys.stderr, dynamic_ncols=True)
     _WORK = work
     try:
         if workers > 1 and len(todo) > 1:
             ctx = mp.get_context("fork")
+            _STOP = ctx.Event()
             with ctx.Pool(workers) as pool:
-                for job, s in zip(todo, pool.imap(_call, todo, chunksize=4), strict=True):
-                    summaries[job.key] = s
-                    bar.update()
+                try:
+                    for job, s in zip(todo, pool.imap(_call, todo, chunksize=4), strict=True):
+                        summaries[job.key] = s
+                        bar.update()
+                except Exception:
+                    # Let the other workers finish the frame they are writing (terminate() would kill
+                    # them mid-write and leave temp files), skip the rest, then report the error.
+                    _STOP.set()
+                    pool.close()
+                    pool.join()
+                    raise
         else:
             for job in todo:
                 summaries[job.key] = work(job)
                 bar.update()
     finally:
-        _WORK = None
+        _WORK = _STOP = None
         bar.close()
     return summaries, skipped
 

@@ -67,7 +67,7 @@ PROVENANCE_NAMES = {
 class LidarSweep:
     """One LiDAR sweep in the sensor frame named by `frame`.
 
-    points_m (N,3) float64 metres; intensity (N,) in [0,1] (KITTI reflectance, nuScenes / 255);
+    points_m (N,3) float32 or float64 metres; intensity (N,) in [0,1] (KITTI reflectance, nuScenes / 255);
     velocity_mps (N,3) over-ground velocity of each point expressed in the same frame (0 for the
     static world); class_id (N,) int16 (UNKNOWN_CLASS when unlabelled); instance (N,) int32 (-1).
     """
@@ -83,13 +83,14 @@ class LidarSweep:
     @staticmethod
     def from_points(points_m: np.ndarray, intensity: np.ndarray | None = None, frame: str = "lidar",
                     timestamp_s: float = 0.0) -> LidarSweep:
-        pts = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+        pts = np.asarray(points_m)
+        pts = pts.astype(pts.dtype if pts.dtype == np.float32 else np.float64, copy=False).reshape(-1, 3)
         n = len(pts)
-        inten = np.zeros(n) if intensity is None else np.asarray(intensity, dtype=np.float64).reshape(n)
+        inten = np.zeros(n) if intensity is None else np.asarray(intensity).reshape(n)
         return LidarSweep(
             points_m=pts,
             intensity=inten,
-            velocity_mps=np.zeros((n, 3)),
+            velocity_mps=np.zeros((n, 3), dtype=np.float32),
             class_id=np.full(n, UNKNOWN_CLASS, dtype=np.int16),
             instance=np.full(n, -1, dtype=np.int32),
             frame=frame,

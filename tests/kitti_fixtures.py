@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from simradar.demo import tracklet_xml
+
 DATE = "2011_09_26"
 DRIVE = "0001"
 DRIVE_DIR = f"{DATE}_drive_{DRIVE}_sync"
@@ -140,32 +142,6 @@ def static_scene_points() -> tuple[np.ndarray, np.ndarray]:
 def write_bin(path: Path, points: np.ndarray, reflectance: np.ndarray) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     np.hstack([points, reflectance[:, None]]).astype("<f4").tofile(path)
-
-
-def tracklet_xml(tracks: list[dict]) -> str:
-    """KITTI boost-serialization tracklet XML; each track: type, h, w, l, first_frame, poses [(6,)]."""
-    out = ['<?xml version="1.0" encoding="UTF-8" standalone="yes" ?>', "<!DOCTYPE boost_serialization>",
-           '<boost_serialization signature="serialization::archive" version="9">',
-           '<tracklets class_id="0" tracking_level="0" version="0">',
-           f"\t<count>{len(tracks)}</count>", "\t<item_version>1</item_version>"]
-    for t in tracks:
-        out += ['\t<item class_id="1" tracking_level="0" version="1">',
-                f"\t\t<objectType>{t['type']}</objectType>",
-                f"\t\t<h>{t['h']!r}</h>", f"\t\t<w>{t['w']!r}</w>", f"\t\t<l>{t['l']!r}</l>",
-                f"\t\t<first_frame>{t['first_frame']}</first_frame>",
-                '\t\t<poses class_id="2" tracking_level="0" version="0">',
-                f"\t\t\t<count>{len(t['poses'])}</count>", "\t\t\t<item_version>2</item_version>"]
-        for p in t["poses"]:
-            keys = ("tx", "ty", "tz", "rx", "ry", "rz")
-            fields = "".join(f"<{k}>{float(v)!r}</{k}>" for k, v in zip(keys, p, strict=True))
-            out.append('\t\t\t<item class_id="3" tracking_level="0" version="2">' + fields
-                       + "<state>1</state><occlusion>0</occlusion><occlusion_kf>0</occlusion_kf>"
-                       "<truncation>0</truncation><amt_occlusion>0.0</amt_occlusion>"
-                       "<amt_occlusion_kf>-1</amt_occlusion_kf><amt_border_l>0.0</amt_border_l>"
-                       "<amt_border_r>0.0</amt_border_r><amt_border_kf>-1</amt_border_kf></item>")
-        out += ["\t\t</poses>", "\t\t<finished>1</finished>", "\t</item>"]
-    out += ["</tracklets>", "</boost_serialization>"]
-    return "\n".join(out) + "\n"
 
 
 def _write_timestamps(path: Path, n_frames: int, offset_ns: int = 0) -> None:

@@ -47,7 +47,7 @@ def _bin(path: Path, rows) -> Path:
 def test_read_velodyne_bin_roundtrip(tmp_path):
     path = _bin(tmp_path / "a.bin", [[1.5, -2.0, 0.25, 0.5], [10.0, 0.0, -1.0, 0.0]])
     pts, refl = kio.read_velodyne_bin(path)
-    assert pts.dtype == np.float64 and pts.shape == (2, 3) and refl.shape == (2,)
+    assert pts.dtype == np.float32 and pts.shape == (2, 3) and refl.shape == (2,)
     np.testing.assert_array_equal(pts, [[1.5, -2.0, 0.25], [10.0, 0.0, -1.0]])
     np.testing.assert_array_equal(refl, [0.5, 0.0])
 

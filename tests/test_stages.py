@@ -18,6 +18,7 @@ from simradar.stages.detect import (
     detection_probability,
     estimate_normals,
     estimate_rcs_dbsm,
+    merge_clusters,
     resolution_cells,
 )
 from simradar.stages.doppler import DYN_CROSSING_MOVING, DYN_MOVING, DYN_ONCOMING, rms_code, to_records
@@ -146,11 +147,20 @@ def test_rcs_from_class_or_reflectance_and_incidence():
 def test_detections_of_a_plane_at_10m_have_10m_range():
     sw = sweep_from([(wall(10.0, y_range=(-3, 3)), None, None)])
     pts = to_radar_frame(sw, np.eye(4)).with_(visible=np.ones(len(sw), bool))
-    dets = detect(pts, SPEC, DetectionConfig(), rng())
+    dets = detect(pts, SPEC, DetectionConfig(cluster_grid_m=0.0), rng())
     assert len(dets) > 5
     # a resolution cell's representative is its nearest point: the plane's x = 10 m exactly
     np.testing.assert_allclose(dets.xyz_m[:, 0], 10.0)
     assert len(np.unique(resolution_cells(SPEC, dets))) == len(dets)  # one per cell
+
+
+def test_cluster_merge_keeps_the_strongest_cell_per_grid_square():
+    xyz = np.array([[10.1, 0.2, 0], [10.9, 0.8, 0], [11.2, 0.3, 0], [30.0, 5.0, 0]])
+    rcs = np.array([1.0, 7.0, 3.0, -5.0])
+    out = merge_clusters(xyz, rcs, np.array([True, True, True, True]), 1.0)
+    # squares (10,0): cells 0 and 1 -> 1 wins; (11,0): cell 2; (30,5): cell 3
+    assert out.tolist() == [False, True, True, True]
+    assert merge_clusters(xyz, rcs, np.array([True, False, True, False]), 5.0).tolist() == [False, False, True, False]
 
 
 # --- 5. elevation ----------------------------------------------------------------------------------
@@ -227,7 +237,7 @@ def test_see_through_returns_sit_behind_the_foreground_object_in_the_image():
     pts = to_radar_frame(sw, np.eye(4))
     view = reference_view()
     no_dets = RadarPoints.empty()
-    st = make_see_through(pts, pts, no_dets, view, 20, True, 1.5, 2, rng())
+    st = make_see_through(pts, pts.xyz_m, no_dets, view, 20, True, 1.5, 2, rng())
     assert len(st) == 20 and (st.provenance == PROV_SEE_THROUGH).all()
     # all are wall points (true range 25 m) whose collapsed position projects onto the car
     np.testing.assert_allclose(st.xyz_m[:, 0], 25.0)

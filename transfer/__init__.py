@@ -1,0 +1,1 @@
+"""The nuScenes -> KITTI transfer study (scripts arrive with the evaluation issue)."""

@@ -48,7 +48,7 @@ def add_sim_options(p: argparse.ArgumentParser) -> None:
                    help="reference image the density refers to (default 576x320)")
     g.add_argument("--seed", type=int, default=None, help="run seed (default 0)")
     g.add_argument("--ghosts", type=fraction, default=None, metavar="F",
-                   help="fraction of detections that get a multipath ghost (default 0.12)")
+                   help="fraction of detections that get a multipath ghost (default 0.25)")
     g.add_argument("--see-through", type=fraction, default=None, metavar="F",
                    help="share of detections from surfaces hidden from the camera (default 0.10)")
     g.add_argument("--clutter", type=float, default=None, metavar="MEAN",

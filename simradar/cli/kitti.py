@@ -198,7 +198,10 @@ def run(args: argparse.Namespace) -> int:
         meta = {
             "tool": "simradar kitti", "version": __version__, "root": str(root.resolve()),
             "layout": args.layout, "shard": list(shard), "frame": "radar (x forward, y left, z up)",
-            "T_velo_from_radar": T_velo_from_radar.tolist(), "config": cfg.to_dict(),
+            "T_velo_from_radar": T_velo_from_radar.tolist(), "seed": cfg.seed,
+            "options": {"date": args.date, "drive": args.drive, "depth_png": bool(args.depth_png),
+                        "workers": args.workers},
+            "config": cfg.to_dict(),
             "summary": summarise(mine, ref_wh, t.seconds * len(mine) / max(len(summaries), 1), group_skipped),
         }
         write_meta(out_dir / meta_name(shard), meta)

@@ -81,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
     meta = {
         "tool": "simradar nuscenes", "version": __version__, "dataroot": str(Path(args.dataroot).resolve()),
         "table_version": args.version, "shard": list(shard), "frame": "RADAR_FRONT sensor frame",
+        "seed": cfg.seed, "options": {"key_frames_only": bool(args.key_frames_only), "workers": args.workers},
         "config": cfg.to_dict(), "summary": summary,
     }
     write_meta(out / f"RADAR_FRONT_SIM_{meta_name(shard)}", meta)

@@ -113,7 +113,7 @@ def load_frame(nusc, sd_token: str, reference_wh: tuple[int, int]) -> NuscenesFr
     if path.stat().st_size == 0 or path.stat().st_size % 20:
         raise UserError("LIDAR_TOP .pcd.bin size is not a multiple of 20 bytes (5 float32)", path)
     pc = LidarPointCloud.from_file(str(path))
-    pts = pc.points[:3].T.astype(np.float64)
+    pts = np.ascontiguousarray(pc.points[:3].T, dtype=np.float32)
     if not np.isfinite(pts).all():
         raise UserError("LIDAR_TOP sweep contains NaN/inf points", path)
     intensity = np.clip(pc.points[3].astype(np.float64) / 255.0, 0.0, 1.0)
@@ -127,7 +127,7 @@ def load_frame(nusc, sd_token: str, reference_wh: tuple[int, int]) -> NuscenesFr
     T_radar_from_lidar = invert_transform(T_ego_from_radar) @ T_ego_from_lidar
 
     # Boxes at the LiDAR timestamp (interpolated for sweeps), into the LiDAR frame.
-    velocity = np.zeros_like(pts)
+    velocity = np.zeros(pts.shape)
     class_id = np.full(len(pts), UNKNOWN_CLASS, dtype=np.int16)
     instance = np.full(len(pts), -1, dtype=np.int32)
     T_lidar_from_global = invert_transform(T_global_from_ego @ T_ego_from_lidar)

@@ -41,7 +41,7 @@ def real_detection_targets(target_in_view: float, out_of_view_ratio: float, ghos
 
 def subsample_to_targets(points: RadarPoints, in_view: np.ndarray, n_in: float, n_out: float,
                          rng: np.random.Generator, detected: np.ndarray | None = None,
-                         p_detect: np.ndarray | None = None) -> RadarPoints:
+                         p_detect: np.ndarray | None = None, range_weight_exponent: float = 0.0) -> RadarPoints:
     """Keep about n_in points inside the view and n_out outside, stronger returns preferred
     (weights = amplitude 10^(rcs/20)). Fractional targets round stochastically so that the mean
     over sweeps is exact; with too few candidates all are kept.
@@ -49,6 +49,8 @@ def subsample_to_targets(points: RadarPoints, in_view: np.ndarray, n_in: float, 
     With `detected` given, detected candidates come first; undetected ones only fill a target the
     detected cells cannot meet, weighted by their detection probability `p_detect`."""
     weights = 10.0 ** (points.rcs_dbsm / 20.0)
+    if range_weight_exponent:
+        weights = weights * (np.maximum(points.range_m, 1.0) / 10.0) ** range_weight_exponent
     if detected is not None:
         p = np.ones(len(points)) if p_detect is None else p_detect
         # Exponential keys: a 1e12 weight ratio puts every detected cell ahead of the others.

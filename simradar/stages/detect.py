@@ -28,11 +28,11 @@ def estimate_normals(xyz_all_m: np.ndarray, query_index: np.ndarray, k: int = 12
     if len(query_index) == 0 or len(xyz_all_m) < 3:
         return out
     k = min(k, len(xyz_all_m))
-    tree = cKDTree(xyz_all_m)
+    tree = cKDTree(xyz_all_m, balanced_tree=False, compact_nodes=False)  # 2x faster build here
     _, nn = tree.query(xyz_all_m[query_index], k=k)
     nbrs = xyz_all_m[nn]  # (M,k,3)
     centred = nbrs - nbrs.mean(axis=1, keepdims=True)
-    cov = np.einsum("mki,mkj->mij", centred, centred) / k
+    cov = centred.transpose(0, 2, 1) @ centred / k
     _, vecs = np.linalg.eigh(cov)
     n = vecs[:, :, 0]
     towards_sensor = -xyz_all_m[query_index]
@@ -142,4 +142,22 @@ def cell_candidates(points: RadarPoints, spec: RadarSpec, cfg: DetectionConfig,
         rcs = rcs + 10.0 * np.log10(np.maximum(rng.exponential(1.0, len(cand)), 1e-6))
     p = detection_probability(spec, cfg, rcs, cand.range_m, cand.azimuth_rad)
     detected = rng.random(len(cand)) < p
+    if cfg.cluster_grid_m > 0:
+        detected = merge_clusters(cand.xyz_m, rcs, detected, cfg.cluster_grid_m)
     return cand.with_(rcs_dbsm=rcs), detected, p
+
+
+def merge_clusters(xyz_radar_m: np.ndarray, rcs_dbsm: np.ndarray, detected: np.ndarray, grid_m: float) -> np.ndarray:
+    """The ARS 408 reports clusters, not cells: of the detected cells falling in one bird's-eye
+    grid square of `grid_m`, only the strongest stays detected (the others return to reserve)."""
+    idx = np.flatnonzero(detected)
+    if len(idx) == 0:
+        return detected
+    g = np.floor(xyz_radar_m[idx, :2] / grid_m).astype(np.int64)
+    key = (g[:, 0] << 32) + (g[:, 1] & 0xFFFFFFFF)
+    order = np.lexsort((-rcs_dbsm[idx], key))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = key[order][1:] != key[order][:-1]
+    out = np.zeros_like(detected)
+    out[idx[order[first]]] = True
+    return out

@@ -51,7 +51,7 @@ def rms_code(sigma: np.ndarray) -> np.ndarray:
 
 
 def quantise(x: np.ndarray, step: float) -> np.ndarray:
-    return np.round(np.asarray(x, float) / step) * step
+    return np.round(np.asarray(x, float) / step) * step + 0.0  # + 0.0 turns -0.0 into 0.0
 
 
 def dynamic_property(velocity_mps: np.ndarray, los_unit: np.ndarray, cfg: MeasurementConfig,

@@ -28,15 +28,27 @@ def beam_index(spec: RadarSpec, range_m: np.ndarray, azimuth_rad: np.ndarray) ->
 
 
 def fov_mask(spec: RadarSpec, xyz_radar_m: np.ndarray) -> np.ndarray:
-    """Points inside either beam, beyond min range and within the elevation acceptance."""
-    r = np.hypot(xyz_radar_m[:, 0], xyz_radar_m[:, 1])
-    az = np.arctan2(xyz_radar_m[:, 1], xyz_radar_m[:, 0])
-    el = np.arctan2(xyz_radar_m[:, 2], r)
-    return (
-        (r >= spec.min_range_m)
-        & (np.abs(el) <= spec.elevation_half_fov_rad)
-        & (beam_index(spec, r, az) != OUTSIDE)
-    )
+    """Points inside either beam, beyond min range and within the elevation acceptance.
+
+    Written without trigonometry per point (|y| <= tan(a) x, r^2 <= R^2, |z| <= tan(e) r): this
+    runs on every LiDAR point of a sweep.
+    """
+    x, y, z = xyz_radar_m[:, 0], xyz_radar_m[:, 1], xyz_radar_m[:, 2]
+    r2 = x * x + y * y
+    tan_e = np.tan(spec.elevation_half_fov_rad)
+    ok = (x > 0) & (r2 >= spec.min_range_m**2) & (z * z <= tan_e * tan_e * r2)
+    idx = np.flatnonzero(ok)  # the beam tests run on the front, elevation-accepted points only
+    xs, ays, r2s = x[idx], np.abs(y[idx]), r2[idx]
+    inside = np.zeros(len(idx), dtype=bool)
+    for beam in spec.beams:
+        for half_az, max_r in beam.azimuth_limits:
+            if half_az < np.pi / 2:
+                in_az = ays <= np.tan(half_az) * xs
+            else:
+                in_az = xs > np.cos(half_az) * np.sqrt(r2s)
+            inside |= in_az & (r2s <= max_r * max_r)
+    ok[idx] = inside
+    return ok
 
 
 def crop_fov(points: RadarPoints, spec: RadarSpec) -> RadarPoints:

@@ -33,14 +33,22 @@ def kitti_default_T_velo_from_radar() -> np.ndarray:
     return T
 
 
-def to_radar_frame(sweep: LidarSweep, T_radar_from_lidar: np.ndarray) -> RadarPoints:
-    """All LiDAR points as a RadarPoints set in the radar frame (no filtering yet)."""
-    xyz = apply_transform(T_radar_from_lidar, sweep.points_m)
+def to_radar_frame(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, index: np.ndarray | None = None,
+                   xyz_radar_m: np.ndarray | None = None) -> RadarPoints:
+    """LiDAR points (all, or those at `index`) as a RadarPoints set in the radar frame.
+
+    `xyz_radar_m` (N,3), the already transformed positions of all points, saves the transform.
+    """
+    idx = np.arange(len(sweep), dtype=np.int32) if index is None else np.asarray(index, dtype=np.int32)
+    if xyz_radar_m is None:
+        xyz = apply_transform(T_radar_from_lidar, sweep.points_m[idx])
+    else:
+        xyz = xyz_radar_m[idx]
     return RadarPoints.from_arrays(
         xyz,
-        velocity_mps=rotate_vectors(T_radar_from_lidar, sweep.velocity_mps),
-        intensity=sweep.intensity,
-        class_id=sweep.class_id,
-        instance=sweep.instance,
-        source_index=np.arange(len(sweep), dtype=np.int32),
+        velocity_mps=rotate_vectors(T_radar_from_lidar, sweep.velocity_mps[idx]),
+        intensity=sweep.intensity[idx],
+        class_id=sweep.class_id[idx],
+        instance=sweep.instance[idx],
+        source_index=idx,
     )

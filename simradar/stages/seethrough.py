@@ -19,20 +19,20 @@ def camera_zbuffer(view: CameraView, xyz_radar_m: np.ndarray, dilate_px: int) ->
     """(H,W) nearest camera depth (m) of the points, min-dilated by a (2d+1)^2 window; inf if empty."""
     w, h = view.size_wh
     uv, z, inside = view.project(xyz_radar_m)
-    zbuf = np.full(h * w, np.inf)
-    u = uv[inside, 0].astype(np.int64)
-    v = uv[inside, 1].astype(np.int64)
-    np.minimum.at(zbuf, v * w + u, z[inside])
+    pix = uv[inside, 1].astype(np.int64) * w + uv[inside, 0].astype(np.int64)
+    depth = z[inside].astype(np.float32)
+    # Nearest wins: write far to near (a sort beats np.minimum.at here by 3x).
+    order = np.argsort(-depth, kind="stable")
+    zbuf = np.full(h * w, np.inf, dtype=np.float32)
+    zbuf[pix[order]] = depth[order]
     zbuf = zbuf.reshape(h, w)
     if dilate_px > 0:
         import cv2
 
-        # Erosion on depth = min filter; inf is not representable in cv2 morphology for float32 max
-        # search, so substitute a large value.
-        big = np.where(np.isfinite(zbuf), zbuf, 1e9).astype(np.float32)
-        k = np.ones((2 * dilate_px + 1, 2 * dilate_px + 1), np.uint8)
-        zbuf = cv2.erode(big, k).astype(np.float64)
-        zbuf[zbuf >= 1e8] = np.inf
+        # Erosion of a depth image is a min filter (cv2 turns inf into FLT_MAX; restore it).
+        zbuf = cv2.erode(zbuf, np.ones((2 * dilate_px + 1, 2 * dilate_px + 1), np.uint8),
+                         borderType=cv2.BORDER_REPLICATE)
+        zbuf[zbuf >= np.finfo(np.float32).max] = np.inf
     return zbuf
 
 
@@ -59,13 +59,15 @@ def see_through_candidates(fov_points: RadarPoints, zbuf: np.ndarray, view: Came
     return idx[hidden]
 
 
-def make_see_through(fov_points: RadarPoints, all_points: RadarPoints, detections: RadarPoints,
+def make_see_through(fov_points: RadarPoints, xyz_all_radar_m: np.ndarray, detections: RadarPoints,
                      view: CameraView | None, n_target: int, collapse_elevation: bool, margin_m: float,
                      dilate_px: int, rng: np.random.Generator) -> RadarPoints:
     """Up to n_target see-through returns drawn uniformly from the candidates."""
     if view is None or n_target <= 0 or len(fov_points) == 0:
         return RadarPoints.empty()
-    zbuf = camera_zbuffer(view, all_points.xyz_m, dilate_px)
+    # Occluders for the camera are in front of the radar; the rear half of a sweep is skipped.
+    front = xyz_all_radar_m[xyz_all_radar_m[:, 0] > 0.0]
+    zbuf = camera_zbuffer(view, front, dilate_px)
     cand = see_through_candidates(fov_points, zbuf, view, detections.source_index, collapse_elevation, margin_m)
     if len(cand) == 0:
         return RadarPoints.empty()

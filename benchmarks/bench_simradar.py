@@ -1,0 +1,170 @@
+"""Benchmark of the radar model on one KITTI-sized scan, against a floor measured in the same run.
+
+Floor: read the .bin, transform the points into the radar frame, project them into image_02.
+Prints per-stage and total milliseconds per sweep on one core (median of --repeat runs), the
+ratio to the floor, then the throughput of `simradar kitti` over a whole drive with 1 and 2 workers.
+
+  python benchmarks/bench_simradar.py                 # synthetic HDL-64E-like scan (~120k points)
+  python benchmarks/bench_simradar.py --bin scan.bin  # any KITTI velodyne scan
+  R4DYN_REAL_DATA=../shared/data python benchmarks/bench_simradar.py   # a real KITTI scan
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core: set before numpy loads BLAS
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import contextlib  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from simradar.cli.kitti import T_velo_from_radar_for, reference_view_for  # noqa: E402
+from simradar.config import SimConfig  # noqa: E402
+from simradar.geometry import apply_transform, invert_transform, project_points  # noqa: E402
+from simradar.io.kitti import KittiCameraCalib, read_velodyne_bin  # noqa: E402
+from simradar.pipeline import simulate, sweep_rng  # noqa: E402
+from simradar.sweep import EgoMotion, LidarSweep  # noqa: E402
+
+# KITTI 2011_09_26 camera-2 calibration (P_rect_02, R_rect_00, Tr_velo_to_cam), rounded.
+K_CAM2 = np.array([[721.5377, 0, 609.5593], [0, 721.5377, 172.854], [0, 0, 1]])
+T_CAM2_FROM_VELO = np.array([
+    [7.533745e-03, -9.999714e-01, -6.166020e-04, 0.0621],
+    [1.480249e-02, 7.280733e-04, -9.998902e-01, -0.0763],
+    [9.998621e-01, 7.523790e-03, 1.480755e-02, -0.2717],
+    [0, 0, 0, 1.0],
+])
+
+
+def synthetic_hdl64_scan(seed: int = 0) -> np.ndarray:
+    """(N,4) float32 x y z r: 64 beams (+2..-24.8 deg) x 0.19 deg azimuth cast against a street:
+    road 1.73 m below, facades at y = +-9 m, a far wall at 70 m, a few parked boxes."""
+    g = np.random.default_rng(seed)
+    el = np.radians(np.linspace(2.0, -24.8, 64))
+    az = np.radians(np.arange(-180.0, 180.0, 0.19))
+    E, A = np.meshgrid(el, az, indexing="ij")
+    d = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], axis=-1).reshape(-1, 3)
+    t = np.full(len(d), np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for axis, value in ((2, -1.73), (1, 9.0), (1, -9.0), (0, 70.0), (0, -70.0)):
+            tt = value / d[:, axis]
+            t = np.where((tt > 0) & (tt < t), tt, t)
+        for cx, cy in ((8.0, 5.5), (15.0, -5.5), (25.0, 5.5), (-10.0, -5.5), (35.0, -2.0)):
+            tt = (cx - 2.0) / d[:, 0]  # the face of a 4 m long, 1.8 m wide, 1.5 m high box
+            hit = d * tt[:, None]
+            ok = (tt > 0) & (np.abs(hit[:, 1] - cy) < 0.9) & (hit[:, 2] < -0.23) & (tt < t)
+            t = np.where(ok, tt, t)
+    ok = np.isfinite(t) & (t < 120.0)
+    pts = d[ok] * t[ok, None] + g.normal(0, 0.01, (ok.sum(), 3))
+    refl = g.uniform(0.0, 0.6, ok.sum())
+    return np.column_stack([pts, refl]).astype(np.float32)
+
+
+def median_ms(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(times)
+
+
+def make_drive(root: Path, scan_path: Path, n_frames: int) -> Path:
+    """A KITTI raw tree with one drive of n_frames copies of the scan (synthetic calibration)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    import kitti_fixtures
+
+    tree = kitti_fixtures.make_raw_tree(root, n_frames=n_frames, with_tracklets=False)
+    data = scan_path.read_bytes()
+    for b in sorted(tree.glob("*/*/velodyne_points/data/*.bin")):
+        b.write_bytes(data)
+    return tree
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--bin", default=None, help="a KITTI velodyne .bin (default: real scan or synthetic)")
+    ap.add_argument("--repeat", type=int, default=30)
+    ap.add_argument("--frames", type=int, default=200, help="frames of the throughput drive")
+    ap.add_argument("--skip-throughput", action="store_true")
+    args = ap.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_simradar_"))
+    real = os.environ.get("R4DYN_REAL_DATA")
+    if args.bin:
+        scan_path, source = Path(args.bin), args.bin
+    elif real and (Path(real) / "kitti-object/training/velodyne/000001.bin").is_file():
+        scan_path, source = Path(real) / "kitti-object/training/velodyne/000001.bin", "real KITTI 000001.bin"
+    else:
+        scan_path, source = tmp / "synthetic.bin", "synthetic HDL-64E-like scan"
+        scan_path.write_bytes(synthetic_hdl64_scan().tobytes())
+
+    calib = KittiCameraCalib(T_cam2_from_velo=T_CAM2_FROM_VELO, K_cam2=K_CAM2, image_wh=(1242, 375),
+                             T_velo_from_imu=np.eye(4))
+    T_velo_from_radar = T_velo_from_radar_for(None)
+    T_radar_from_velo = invert_transform(T_velo_from_radar)
+    view = reference_view_for(calib, T_velo_from_radar, (576, 320))
+    cfg = SimConfig()
+    ego = EgoMotion(velocity_mps=np.array([10.0, 0, 0]))
+    pts, refl = read_velodyne_bin(scan_path)
+    print(f"scan: {source}, {len(pts)} points")
+
+    def floor():
+        p, _ = read_velodyne_bin(scan_path)
+        apply_transform(T_radar_from_velo, p)
+        project_points(p, calib.T_cam2_from_velo, calib.K_cam2, calib.image_wh)
+
+    stage_runs: list[dict[str, float]] = []
+
+    def full():
+        p, r = read_velodyne_bin(scan_path)
+        res = simulate(LidarSweep.from_points(p, r), T_radar_from_velo, ego, view, cfg, sweep_rng(0, "bench"))
+        stage_runs.append(res.stage_ms)
+
+    for _ in range(3):
+        floor()
+        full()
+    stage_runs.clear()
+    floor_ms = median_ms(floor, args.repeat)
+    read_ms = median_ms(lambda: read_velodyne_bin(scan_path), args.repeat)
+    total_ms = median_ms(full, args.repeat)
+
+    print(f"\n{'stage':<16}{'ms/sweep':>10}")
+    print(f"{'read .bin':<16}{read_ms:>10.2f}")
+    for name in stage_runs[0]:
+        print(f"{name:<16}{statistics.median(r[name] for r in stage_runs):>10.2f}")
+    print(f"{'total':<16}{total_ms:>10.2f}   (read + all stages)")
+    print(f"{'floor':<16}{floor_ms:>10.2f}   (read + transform + project)")
+    print(f"ratio total / floor: {total_ms / floor_ms:.2f}x (goal <= 4x)")
+
+    if not args.skip_throughput:
+        from simradar.cli.main import main as simradar_main
+
+        if hasattr(os, "sched_setaffinity"):
+            os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
+        tree = make_drive(tmp / "drive", scan_path, args.frames)
+        print(f"\nthroughput, one drive of {args.frames} frames ({source}):")
+        rates = {}
+        for workers in (1, 2):
+            out = tmp / f"out{workers}"
+            t0 = time.perf_counter()
+            with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
+                rc = simradar_main(["kitti", str(tree), "--out", str(out), "--workers", str(workers)])
+            dt = time.perf_counter() - t0
+            rates[workers] = args.frames / dt
+            print(f"  workers {workers}: {rates[workers]:7.1f} sweeps/s ({dt:.2f} s, rc {rc})", flush=True)
+        print(f"  speed-up 2 workers / 1: {rates[2] / rates[1]:.2f}x (goal >= 100 sweeps/s with 2)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

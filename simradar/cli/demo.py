@@ -1,0 +1,45 @@
+"""`simradar demo`: build the built-in synthetic KITTI-raw drive and convert it, no dataset needed."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from simradar.cli.common import add_sim_options
+
+EPILOG = """Writes OUT/kitti_raw/2011_09_26/2011_09_26_drive_0001_sync/ (velodyne scans ray cast from a
+synthetic street with a leading car, oncoming cars, a crossing pedestrian; OXTS; tracklets) and
+then runs `simradar kitti` on it, so the radar sweeps land in .../radar_sim/.
+
+examples:
+  simradar demo
+  simradar demo --out /tmp/demo --frames 20 --density 0.06% --depth-png
+"""
+
+
+def register(sub) -> None:
+    p = sub.add_parser("demo", help="convert a built-in synthetic KITTI drive (no data needed)",
+                       description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="simradar-demo", help="output folder (default ./simradar-demo)")
+    p.add_argument("--frames", type=int, default=10, help="frames of the drive, 10 Hz (default 10)")
+    p.add_argument("--depth-png", action="store_true", help="also write sparse depth PNGs")
+    add_sim_options(p)
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from simradar.cli import kitti
+    from simradar.demo import write_demo_drive
+    from simradar.errors import UserError
+
+    if args.frames < 1:
+        raise UserError("--frames must be >= 1")
+    root = Path(args.out) / "kitti_raw"
+    print(f"simradar demo: writing a {args.frames}-frame synthetic KITTI raw drive to {root}", file=sys.stderr)
+    write_demo_drive(root, n_frames=args.frames, seed=args.seed or 0)
+    for name, value in (("root", str(root)), ("layout", "raw"), ("date", None), ("drive", None),
+                        ("mount", None)):
+        setattr(args, name, value)
+    args.out = None  # radar sweeps go inside the demo tree
+    return kitti.run(args)

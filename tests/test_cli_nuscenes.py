@@ -1,0 +1,134 @@
+"""`simradar nuscenes` and `simradar stats` on the real nuScenes scene-0523 excerpt (v1.0-mini)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simradar.cli.main import main
+
+VERSION = "v1.0-mini"
+TARGET_DENSITY_PERCENT = 0.03
+N_SWEEPS = 40
+
+
+def run_cli(*args) -> int:
+    return main([str(a) for a in args])
+
+
+def one_error_line(err: str) -> str:
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+def snapshot(folder: Path) -> dict[str, tuple[int, int, str]]:
+    """{relative path: (size, mtime_ns, sha1)} of every file under folder."""
+    return {str(p.relative_to(folder)): (p.stat().st_size, p.stat().st_mtime_ns,
+                                         hashlib.sha1(p.read_bytes()).hexdigest())
+            for p in sorted(Path(folder).rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def dataroot(real_data) -> Path:
+    root = real_data / "nuscenes-scene-0523"
+    if not (root / VERSION).is_dir():
+        pytest.skip(f"no {VERSION} tables under {root}")
+    return root
+
+
+@pytest.fixture(scope="module")
+def converted(dataroot, tmp_path_factory):
+    """(out folder, dataroot snapshot taken before the run): one conversion shared by the module."""
+    before = snapshot(dataroot)
+    out = tmp_path_factory.mktemp("nusc_sim")
+    assert run_cli("nuscenes", dataroot, "--version", VERSION, "--out", out) == 0
+    return out, before
+
+
+def lidar_top_files(dataroot: Path) -> list[str]:
+    rows = json.loads((dataroot / VERSION / "sample_data.json").read_text())
+    return sorted(r["filename"] for r in rows if "/LIDAR_TOP/" in r["filename"])
+
+
+def test_writes_one_devkit_loadable_pcd_per_lidar_top_sweep(converted, dataroot):
+    from nuscenes.utils.data_classes import RadarPointCloud
+
+    out, _ = converted
+    lidar = lidar_top_files(dataroot)
+    assert len(lidar) == N_SWEEPS and all(f.startswith("samples/LIDAR_TOP/") for f in lidar)
+    expected = sorted(Path(f).name[: -len(".pcd.bin")] + ".pcd" for f in lidar)
+    sim_dir = out / "samples" / "RADAR_FRONT_SIM"
+    assert sorted(p.name for p in sim_dir.iterdir()) == expected
+    assert not (out / "sweeps").exists()
+    for name in expected:
+        RadarPointCloud.disable_filters()
+        raw = RadarPointCloud.from_file(str(sim_dir / name))
+        prov = np.load(out / "samples" / "RADAR_FRONT_SIM_PROVENANCE" / (name[: -len(".pcd")] + ".npy"))
+        assert raw.points.shape == (18, len(prov)) and raw.points.shape[1] > 0
+        RadarPointCloud.default_filters()
+        assert RadarPointCloud.from_file(str(sim_dir / name)).points.shape[1] > 0
+    assert not [p for p in out.rglob(".*")]
+
+
+def test_meta_density_and_provenance(converted):
+    out, _ = converted
+    meta = json.loads((out / "RADAR_FRONT_SIM_meta.json").read_text())
+    assert meta["tool"] == "simradar nuscenes" and meta["version"] and meta["table_version"] == VERSION
+    assert meta["seed"] == meta["config"]["seed"] == 0
+    s = meta["summary"]
+    assert s["frames"] == N_SWEEPS and s["skipped"] == 0
+    assert s["achieved_density_percent"] == pytest.approx(TARGET_DENSITY_PERCENT, rel=0.2)
+
+
+def test_dataroot_untouched(converted, dataroot):
+    _, before = converted
+    assert snapshot(dataroot) == before
+
+
+def test_rerun_skips_all(converted, dataroot, capsys):
+    out, _ = converted
+    pcds = sorted((out / "samples" / "RADAR_FRONT_SIM").glob("*.pcd"))
+    mtimes = [p.stat().st_mtime_ns for p in pcds]
+    capsys.readouterr()
+    assert run_cli("nuscenes", dataroot, "--version", VERSION, "--out", out) == 0
+    table = capsys.readouterr().out
+    assert [p.stat().st_mtime_ns for p in pcds] == mtimes
+    assert json.loads((out / "RADAR_FRONT_SIM_meta.json").read_text())["summary"]["skipped"] == N_SWEEPS
+    rows = dict(line.strip().rsplit(None, 1) for line in table.splitlines() if line.strip().startswith("frames"))
+    assert rows == {"frames converted": "0", "frames skipped (done)": str(N_SWEEPS)}
+
+
+def test_missing_dataroot(tmp_path, capsys):
+    missing = tmp_path / "no_nuscenes"
+    assert run_cli("nuscenes", missing, "--version", VERSION, "--out", tmp_path / "out") == 2
+    assert str(missing) in one_error_line(capsys.readouterr().err)
+    assert not (tmp_path / "out").exists()
+
+
+def test_wrong_version(dataroot, tmp_path, capsys):
+    assert run_cli("nuscenes", dataroot, "--version", "v1.0-nope", "--out", tmp_path / "out") == 2
+    line = one_error_line(capsys.readouterr().err)
+    assert "v1.0-nope" in line and str(dataroot) in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_stats_real_vs_sim(converted, dataroot, capsys):
+    out, _ = converted
+    png = out / "s.png"
+    capsys.readouterr()
+    assert run_cli("stats", dataroot / "samples" / "RADAR_FRONT", out / "samples" / "RADAR_FRONT_SIM",
+                   "--nuscenes", dataroot, "--version", VERSION, "--plot", png) == 0
+    table = capsys.readouterr().out
+    rows = {line.split()[0]: line.split()[1:] for line in table.splitlines() if line.strip()}
+    for row in ("sweeps", "lidar_support_share", "in_box_share"):
+        assert row in rows, table
+    assert rows["sweeps"][:2] == [str(N_SWEEPS), str(N_SWEEPS)]
+    for share in rows["lidar_support_share"][:2] + rows["in_box_share"][:2]:
+        assert 0.0 <= float(share) <= 1.0
+    assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
