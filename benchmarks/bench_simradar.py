@@ -18,6 +18,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import contextlib  # noqa: E402
+import json  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -160,8 +161,10 @@ def main() -> int:
             with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
                 rc = simradar_main(["kitti", str(tree), "--out", str(out), "--workers", str(workers)])
             dt = time.perf_counter() - t0
-            rates[workers] = args.frames / dt
-            print(f"  workers {workers}: {rates[workers]:7.1f} sweeps/s ({dt:.2f} s, rc {rc})", flush=True)
+            meta = json.loads(next(out.rglob("meta.json")).read_text())
+            rates[workers] = meta["summary"]["sweeps_per_second"]
+            print(f"  workers {workers}: {rates[workers]:7.1f} sweeps/s converting "
+                  f"({args.frames / dt:.1f} sweeps/s counting start-up: {dt:.2f} s, rc {rc})", flush=True)
         print(f"  speed-up 2 workers / 1: {rates[2] / rates[1]:.2f}x (goal >= 100 sweeps/s with 2)")
     return 0
 

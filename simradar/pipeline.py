@@ -94,9 +94,11 @@ def simulate(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, ego: EgoMotion, 
     collapse = meas.collapse_elevation
     xyz_all = apply_transform(T_radar_from_lidar, sweep.points_m)
     lap("mount")
-    # Only FoV points become a RadarPoints set: the other attributes of the ~100k points outside
-    # are never copied.
-    fov = to_radar_frame(sweep, T_radar_from_lidar, np.flatnonzero(fov_mask(spec, xyz_all)), xyz_all)
+    # Everything downstream lives in front of the radar (FoV, camera occluders): split once.
+    front = np.flatnonzero(xyz_all[:, 0] > 0.0)
+    xyz_front = xyz_all[front]
+    # Only FoV points become a RadarPoints set: the attributes of the points outside are never copied.
+    fov = to_radar_frame(sweep, T_radar_from_lidar, front[fov_mask(spec, xyz_front)], xyz_all)
     lap("fov")
     fov = radar_visibility(fov, math.radians(det_cfg.visibility_azimuth_bin_deg),
                            math.radians(det_cfg.visibility_elevation_bin_deg),
@@ -119,7 +121,7 @@ def simulate(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, ego: EgoMotion, 
 
     s = art.see_through_fraction
     n_st = int(round(s / (1.0 - s) * len(dets))) if s < 1 else 0
-    st = make_see_through(fov, xyz_all, dets, view, n_st, collapse, art.see_through_margin_m,
+    st = make_see_through(fov, xyz_front, dets, view, n_st, collapse, art.see_through_margin_m,
                           art.camera_zbuffer_dilate_px, rng)
     lap("seethrough")
     direct = RadarPoints.concat([dets, st])

@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -205,10 +206,14 @@ class RadarPoints:
             **{f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(RadarPoints)}
         )
 
-    @property
+    # Cached: stages ask for these repeatedly; `with_` and `take` build new objects, so a cache
+    # never outlives the positions it was computed from (the arrays are not mutated in place).
+    @cached_property
     def range_m(self) -> np.ndarray:
-        return np.linalg.norm(self.xyz_m[:, :2], axis=1)
+        """Horizontal range sqrt(x^2 + y^2) (N,) metres, radar frame."""
+        return np.hypot(self.xyz_m[:, 0], self.xyz_m[:, 1])
 
-    @property
+    @cached_property
     def azimuth_rad(self) -> np.ndarray:
+        """Azimuth atan2(y, x) (N,) radians, radar frame (positive to the left)."""
         return np.arctan2(self.xyz_m[:, 1], self.xyz_m[:, 0])

@@ -59,16 +59,25 @@ def see_through_candidates(fov_points: RadarPoints, zbuf: np.ndarray, view: Came
     return idx[hidden]
 
 
-def make_see_through(fov_points: RadarPoints, xyz_all_radar_m: np.ndarray, detections: RadarPoints,
+def make_see_through(fov_points: RadarPoints, xyz_occluders_radar_m: np.ndarray, detections: RadarPoints,
                      view: CameraView | None, n_target: int, collapse_elevation: bool, margin_m: float,
                      dilate_px: int, rng: np.random.Generator) -> RadarPoints:
-    """Up to n_target see-through returns drawn uniformly from the candidates."""
+    """Up to n_target see-through returns drawn uniformly from the candidates (FoV points).
+
+    `xyz_occluders_radar_m` (M,3): the points that make the camera's z-buffer (the whole sweep, or
+    just its part in front of the radar)."""
     if view is None or n_target <= 0 or len(fov_points) == 0:
         return RadarPoints.empty()
-    # Occluders for the camera are in front of the radar; the rear half of a sweep is skipped.
-    front = xyz_all_radar_m[xyz_all_radar_m[:, 0] > 0.0]
-    zbuf = camera_zbuffer(view, front, dilate_px)
-    cand = see_through_candidates(fov_points, zbuf, view, detections.source_index, collapse_elevation, margin_m)
+    zbuf = camera_zbuffer(view, xyz_occluders_radar_m, dilate_px)
+    # Test a uniform random subset first (a uniform draw from it is a uniform draw from all
+    # candidates); fall back to every FoV point when the subset holds too few hidden ones.
+    pool = np.arange(len(fov_points))
+    if len(pool) > 40 * n_target:
+        pool = np.sort(rng.choice(pool, size=40 * n_target, replace=False))
+    cand = pool[see_through_candidates(fov_points.take(pool), zbuf, view, detections.source_index,
+                                       collapse_elevation, margin_m)]
+    if len(cand) < n_target and len(pool) < len(fov_points):
+        cand = see_through_candidates(fov_points, zbuf, view, detections.source_index, collapse_elevation, margin_m)
     if len(cand) == 0:
         return RadarPoints.empty()
     pick = np.sort(rng.choice(cand, size=min(n_target, len(cand)), replace=False))
