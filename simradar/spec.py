@@ -16,8 +16,8 @@ import numpy as np
 class BeamSpec:
     """One antenna beam of a 2-D automotive radar.
 
-    `azimuth_limits` is a piecewise range limit: a tuple of (half_azimuth_rad, max_range_m) pairs,
-    sorted by angle; a direction with |azimuth| <= a_i reaches max_range_i (the first that holds).
+    `azimuth_limits` gives the range limit over azimuth: (|azimuth| rad, max_range_m) knots sorted
+    by angle, linearly interpolated between knots, no coverage past the last knot.
     """
 
     name: str
@@ -79,7 +79,7 @@ def ars408() -> RadarSpec:
     """The Continental ARS 408-21 as mounted on nuScenes (RADAR_FRONT)."""
     far = BeamSpec(
         name="far",
-        azimuth_limits=_deg_pairs(((9.0, 250.0),), scale_second=False),
+        azimuth_limits=_deg_pairs(((0.0, 250.0), (9.0, 250.0)), scale_second=False),
         range_resolution_m=1.79,
         range_accuracy_m=0.40,
         azimuth_accuracy=_deg_pairs(((0.0, 0.1), (9.0, 0.1)), scale_second=True),
@@ -87,7 +87,9 @@ def ars408() -> RadarSpec:
     )
     near = BeamSpec(
         name="near",
-        azimuth_limits=_deg_pairs(((45.0, 70.0), (60.0, 20.0)), scale_second=False),
+        # Datasheet: 0.2-100 m at boresight and 70 m at +-45 deg, 20 m at +-60 deg (the real
+        # RADAR_FRONT sweeps of scene-0523 do reach ~90 m at 10-30 deg).
+        azimuth_limits=_deg_pairs(((0.0, 100.0), (45.0, 70.0), (60.0, 20.0)), scale_second=False),
         range_resolution_m=0.39,
         range_accuracy_m=0.10,
         azimuth_accuracy=_deg_pairs(((0.0, 0.3), (45.0, 1.0), (60.0, 5.0)), scale_second=True),

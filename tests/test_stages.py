@@ -67,11 +67,11 @@ def test_nuscenes_default_mount_puts_lidar_behind_and_above_radar():
 
 # --- 2. field of view ------------------------------------------------------------------------------
 @pytest.mark.parametrize("xy, expected", [
-    ((100.0, 0.0), FAR),          # far beam only (near reaches 70 m)
+    ((150.0, 0.0), FAR),          # far beam only (near reaches 100 m at boresight)
     ((50.0, 5.0), NEAR),          # both: the near beam wins
-    ((100.0, 20.0), OUTSIDE),     # 11.3 deg > 9 deg and 102 m > 70 m
-    ((10.0, 12.0), NEAR),         # 50 deg, 15.6 m < 20 m
-    ((15.0, 20.0), OUTSIDE),      # 53 deg, 25 m > 20 m
+    ((100.0, 20.0), OUTSIDE),     # 11.3 deg > 9 deg and 102 m > 92.5 m (100 -> 70 m over 0..45 deg)
+    ((10.0, 12.0), NEAR),         # 50.2 deg: near limit 70 - 50 * 5.2 / 15 = 52.7 m > 15.6 m
+    ((15.0, 25.0), OUTSIDE),      # 59 deg: near limit 23.3 m < 29.2 m
     ((-5.0, 0.0), OUTSIDE),       # behind
 ])
 def test_beam_membership(xy, expected):

@@ -11,13 +11,11 @@ NEAR, FAR, OUTSIDE = 0, 1, -1
 
 
 def beam_range_limit_m(beam: BeamSpec, azimuth_rad: np.ndarray) -> np.ndarray:
-    """Max range (m) of a beam in each direction; 0 outside its azimuth span."""
-    a = np.abs(azimuth_rad)
-    limit = np.zeros_like(a, dtype=float)
-    # Limits are sorted by angle: assign from the widest to the narrowest so the first that holds wins.
-    for half_az, max_r in sorted(beam.azimuth_limits, reverse=True):
-        limit = np.where(a <= half_az, max_r, limit)
-    return limit
+    """Max range (m) of a beam in each direction (knots interpolated); 0 outside its azimuth span."""
+    a = np.abs(np.asarray(azimuth_rad, float))
+    knots_a = np.array([k for k, _ in beam.azimuth_limits])
+    knots_r = np.array([r for _, r in beam.azimuth_limits])
+    return np.where(a <= knots_a[-1], np.interp(a, knots_a, knots_r), 0.0)
 
 
 def beam_index(spec: RadarSpec, range_m: np.ndarray, azimuth_rad: np.ndarray) -> np.ndarray:
@@ -30,26 +28,18 @@ def beam_index(spec: RadarSpec, range_m: np.ndarray, azimuth_rad: np.ndarray) ->
 def fov_mask(spec: RadarSpec, xyz_radar_m: np.ndarray) -> np.ndarray:
     """Points inside either beam, beyond min range and within the elevation acceptance.
 
-    Written without trigonometry per point (|y| <= tan(a) x, r^2 <= R^2, |z| <= tan(e) r): this
-    runs on every LiDAR point of a sweep.
+    Cheap tests without trigonometry first (they run on every LiDAR point of a sweep), the
+    azimuth-dependent beam limits only on the points that pass them.
     """
     x, y, z = xyz_radar_m[:, 0], xyz_radar_m[:, 1], xyz_radar_m[:, 2]
     r2 = x * x + y * y
     tan_e = np.tan(spec.elevation_half_fov_rad)
-    ok = (x > 0) & (r2 >= spec.min_range_m**2) & (z * z <= tan_e * tan_e * r2)
-    idx = np.flatnonzero(ok)  # the beam tests run on the front, elevation-accepted points only
-    xs, ays, r2s = x[idx], np.abs(y[idx]), r2[idx]
-    inside = np.zeros(len(idx), dtype=bool)
-    for beam in spec.beams:
-        for half_az, max_r in beam.azimuth_limits:
-            if half_az < np.pi / 2:
-                in_az = ays <= np.tan(half_az) * xs
-            else:
-                in_az = xs > np.cos(half_az) * np.sqrt(r2s)
-            inside |= in_az & (r2s <= max_r * max_r)
-    ok[idx] = inside
+    half = max(b.half_azimuth_rad for b in spec.beams)
+    max_r = max(b.max_range_m for b in spec.beams)
+    ok = (x > np.cos(half) * np.sqrt(r2)) if half < np.pi / 2 else np.ones(len(x), dtype=bool)
+    ok &= (r2 >= spec.min_range_m**2) & (r2 <= max_r * max_r) & (z * z <= tan_e * tan_e * r2)
+    idx = np.flatnonzero(ok)  # the per-beam tests need azimuths: only for the points still in
+    r = np.sqrt(r2[idx])
+    az = np.arctan2(y[idx], x[idx])
+    ok[idx] = beam_index(spec, r, az) != OUTSIDE
     return ok
-
-
-def crop_fov(points: RadarPoints, spec: RadarSpec) -> RadarPoints:
-    return points.take(fov_mask(spec, points.xyz_m))
