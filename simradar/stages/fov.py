@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 from simradar.spec import BeamSpec, RadarSpec
-from simradar.sweep import RadarPoints
 
 NEAR, FAR, OUTSIDE = 0, 1, -1
 
