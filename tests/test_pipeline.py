@@ -110,3 +110,20 @@ def test_config_yaml_roundtrip():
     assert SimConfig.from_dict(yaml.safe_load(cfg.to_yaml())) == cfg
     with pytest.raises(ValueError, match="unknown"):
         SimConfig.from_dict({"density": {"bogus": 1}})
+
+
+def test_config_from_a_previous_meta_json(tmp_path):
+    import argparse
+    import json
+
+    from simradar.cli.common import add_sim_options, sim_config_from_args
+
+    cfg = with_changes(SimConfig(), seed=9, artefacts={"ghost_fraction": 0.4})
+    meta = tmp_path / "meta.json"
+    meta.write_text(json.dumps({"tool": "simradar kitti", "config": cfg.to_dict()}))
+    p = argparse.ArgumentParser()
+    add_sim_options(p)
+    assert sim_config_from_args(p.parse_args(["--config", str(meta)])) == cfg
+    # a flag given on the command line wins over the file
+    got = sim_config_from_args(p.parse_args(["--config", str(meta), "--ghosts", "0.1", "--seed", "3"]))
+    assert got.artefacts.ghost_fraction == 0.1 and got.seed == 3 and got.density == cfg.density

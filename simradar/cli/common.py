@@ -56,7 +56,8 @@ def add_sim_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--keep-elevation", action="store_true",
                    help="keep z (a 4-D radar) instead of collapsing it to 0")
     g.add_argument("--config", default=None, metavar="YAML",
-                   help="a full SimConfig YAML (as stored in meta.json); flags override it")
+                   help="a SimConfig in YAML or JSON, or a meta.json of an earlier run (its 'config' is "
+                        "used); flags given override it")
     run = p.add_argument_group("run")
     run.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     run.add_argument("--shard", default=None, metavar="I/N", help="process only shard I of N (0-based)")
@@ -70,7 +71,10 @@ def sim_config_from_args(args: argparse.Namespace) -> SimConfig:
 
         try:
             with open(args.config) as f:
-                cfg = SimConfig.from_dict(yaml.safe_load(f) or {})
+                data = yaml.safe_load(f) or {}
+            if not isinstance(data, dict):
+                raise ValueError("expected a mapping")
+            cfg = SimConfig.from_dict(data["config"] if "tool" in data and "config" in data else data)
         except FileNotFoundError:
             raise UserError("config file not found", args.config) from None
         except (yaml.YAMLError, ValueError, TypeError) as e:

@@ -41,6 +41,16 @@ _OXTS = {name: i for i, name in enumerate(OXTS_FIELDS)}
 # Velodyne scans
 
 
+def read_ascii(path: Path, what: str) -> str:
+    """Text of a small ASCII file; a missing or unreadable file is a one-line UserError."""
+    try:
+        return path.read_text(encoding="ascii")
+    except FileNotFoundError:
+        raise UserError(f"{what} not found", path) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise UserError(f"cannot read {what} ({type(e).__name__})", path) from None
+
+
 def read_velodyne_bin(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     """Read a KITTI velodyne .bin (little-endian float32 records x y z reflectance).
 
@@ -78,12 +88,7 @@ def read_calib_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
     skipped. UserError if the file is missing, not text, or holds no numeric line at all.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="ascii")
-    except FileNotFoundError:
-        raise UserError("calibration file not found", path) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise UserError(f"cannot read calibration file ({type(e).__name__})", path) from None
+    text = read_ascii(path, "calibration file")
     calib: dict[str, np.ndarray] = {}
     for line in text.splitlines():
         key, sep, value = line.partition(":")
@@ -269,12 +274,7 @@ def oxts_motion_from_values(values: np.ndarray) -> OxtsMotion:
 def read_oxts_motion(oxts_txt: str | os.PathLike) -> OxtsMotion:
     """Read one oxts/data/XXXXXXXXXX.txt (30 whitespace-separated numbers)."""
     oxts_txt = Path(oxts_txt)
-    try:
-        tokens = oxts_txt.read_text(encoding="ascii").split()
-    except FileNotFoundError:
-        raise UserError("OXTS file not found", oxts_txt) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise UserError(f"cannot read OXTS file ({type(e).__name__})", oxts_txt) from None
+    tokens = read_ascii(oxts_txt, "OXTS file").split()
     if len(tokens) != 30:
         raise UserError(f"OXTS packet has {len(tokens)} values, expected 30", oxts_txt)
     try:
@@ -327,12 +327,7 @@ def parse_timestamp_ns(text: str) -> int:
 def read_timestamps_ns(path: str | os.PathLike) -> np.ndarray:
     """int64 nanoseconds since the epoch, one per non-blank line of a KITTI timestamps.txt."""
     path = Path(path)
-    try:
-        lines = path.read_text(encoding="ascii").splitlines()
-    except FileNotFoundError:
-        raise UserError("timestamps file not found", path) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise UserError(f"cannot read timestamps file ({type(e).__name__})", path) from None
+    lines = read_ascii(path, "timestamps file").splitlines()
     out = []
     for n, line in enumerate(lines, start=1):
         if not line.strip():
