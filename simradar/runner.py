@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -18,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from simradar.errors import UserError
-from simradar.io.atomic import atomic_save_npy, atomic_write_text
+from simradar.io.atomic import atomic_save_npy, atomic_write_bytes, atomic_write_text
 from simradar.io.pcd import write_radar_pcd
 from simradar.pipeline import SimResult
 from simradar.sweep import PROV_CLUTTER, PROV_GHOST_DOUBLE, PROV_GHOST_MIRROR, PROV_SEE_THROUGH
@@ -60,8 +59,6 @@ def write_frame(job: FrameJob, result: SimResult, depth_png: bytes | None = None
     job.pcd_path.unlink(missing_ok=True)
     atomic_save_npy(job.provenance_path, result.provenance)
     if depth_png is not None and job.depth_png_path is not None:
-        from simradar.io.atomic import atomic_write_bytes
-
         atomic_write_bytes(job.depth_png_path, depth_png)
     write_radar_pcd(job.pcd_path, result.records)
 
@@ -200,10 +197,6 @@ def write_meta(path: Path, meta: dict) -> None:
 def meta_name(shard: tuple[int, int]) -> str:
     i, n = shard
     return "meta.json" if n == 1 else f"meta.shard-{i}-of-{n}.json"
-
-
-def default_workers() -> int:
-    return max(1, min(os.cpu_count() or 1, 2))
 
 
 class Timer:

@@ -156,8 +156,3 @@ def load_frame(nusc, sd_token: str, reference_wh: tuple[int, int]) -> NuscenesFr
     view = reference_view(nusc, sd["sample_token"], T_ego_from_radar, reference_wh)
     return NuscenesFrame(key=sim_file_name(sd["filename"]), lidar=sweep, T_radar_from_lidar=T_radar_from_lidar,
                          ego=ego, view=view, n_boxes=len(boxes))
-
-
-def is_key_frame(nusc, sd_token: str) -> bool:
-    return bool(nusc.get("sample_data", sd_token)["is_key_frame"])
-
