@@ -128,6 +128,17 @@ def simulate(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, ego: EgoMotion, 
     ghosts = make_ghosts(direct, find_reflectors(dets, art), spec, art, ego.radar_velocity_mps(), rng)
     lap("multipath")
     pts = RadarPoints.concat([direct, ghosts, clutter])
+    if math.isfinite(target_in):
+        # Ghosts that left the FoV and a short supply of see-through candidates leave the view
+        # below target: top up with further cells, as the density stage would have picked them.
+        deficit = target_in - _in_view(view, reported_xyz(pts, collapse)).sum()
+        if deficit >= 1.0:
+            rest = ~np.isin(cands.source_index, pts.source_index)
+            extra = subsample_to_targets(cands.take(rest), _in_view(view, reported_xyz(cands, collapse))[rest],
+                                         math.floor(deficit), 0.0, rng, detected=detected[rest],
+                                         p_detect=p_detect[rest],
+                                         range_weight_exponent=cfg.density.range_weight_exponent)
+            pts = RadarPoints.concat([pts, extra])
     total_target = target_in * (1.0 + cfg.density.out_of_view_ratio)
     cap = max(spec.max_detections, int(math.ceil(total_target)) if math.isfinite(total_target) else 0)
     if len(pts) > cap:
