@@ -36,7 +36,9 @@ def invert_transform(T: np.ndarray) -> np.ndarray:
 def apply_transform(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply a 4x4 transform to (N,3) points; float32 points stay float32."""
     dt = points.dtype if points.dtype in (np.float32, np.float64) else np.float64
-    return np.asarray(points, dt) @ T[:3, :3].T.astype(dt) + T[:3, 3].astype(dt)
+    out = np.asarray(points, dt) @ np.ascontiguousarray(T[:3, :3].T, dtype=dt)
+    out += T[:3, 3].astype(dt)
+    return out
 
 
 def rotate_vectors(T: np.ndarray, vectors: np.ndarray) -> np.ndarray:
@@ -61,8 +63,8 @@ def project_points(points_src: np.ndarray, T_cam_from_src: np.ndarray, K: np.nda
     with np.errstate(divide="ignore", invalid="ignore"):
         uv = uvw[:, :2] / z[:, None]
     w, h = size_wh
+    # NaN coordinates fail every comparison, so no separate finiteness test is needed.
     inside = (z > min_depth_m) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
-    inside &= np.isfinite(uv).all(axis=1)
     return uv, z, inside
 
 

@@ -40,15 +40,19 @@ def to_radar_frame(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, index: np.
     `xyz_radar_m` (N,3), the already transformed positions of all points, saves the transform.
     """
     idx = np.arange(len(sweep), dtype=np.int32) if index is None else np.asarray(index, dtype=np.int32)
-    if xyz_radar_m is None:
-        xyz = apply_transform(T_radar_from_lidar, sweep.points_m[idx])
-    else:
-        xyz = xyz_radar_m[idx]
-    return RadarPoints.from_arrays(
-        xyz,
-        velocity_mps=rotate_vectors(T_radar_from_lidar, sweep.velocity_mps[idx]),
-        intensity=sweep.intensity[idx],
-        class_id=sweep.class_id[idx],
-        instance=sweep.instance[idx],
+    xyz = apply_transform(T_radar_from_lidar, sweep.points_m[idx]) if xyz_radar_m is None else xyz_radar_m[idx]
+    vel = sweep.velocity_mps[idx]
+    n = len(idx)
+    return RadarPoints(
+        xyz_m=xyz.astype(np.float64),
+        velocity_mps=rotate_vectors(T_radar_from_lidar, vel).astype(np.float64) if vel.any() else np.zeros((n, 3)),
+        rcs_dbsm=np.zeros(n),
+        intensity=sweep.intensity[idx].astype(np.float64),
+        class_id=sweep.class_id[idx].astype(np.int16, copy=False),
+        instance=sweep.instance[idx].astype(np.int32, copy=False),
+        provenance=np.zeros(n, dtype=np.uint8),
         source_index=idx,
+        elevation_m=xyz[:, 2].astype(np.float64),
+        visible=np.ones(n, dtype=bool),
+        normal=np.zeros((n, 3)),
     )
