@@ -93,3 +93,36 @@ def aspect_crop_window(image_wh: tuple[int, int], aspect: float) -> tuple[int, i
         return ((W - w) // 2, 0, w, H)
     h = int(round(W / aspect))
     return (0, (H - h) // 2, W, h)
+
+
+def points_in_oriented_boxes(points_m: np.ndarray, centers_m: np.ndarray, sizes_lwh_m: np.ndarray,
+                             yaws_rad: np.ndarray | None = None, rotations: np.ndarray | None = None) -> np.ndarray:
+    """Index (N,) int64 of the first box holding each point, -1 for none (faces inclusive).
+
+    Boxes (B of them) in the points' frame: centre (B,3), size length x width x height (B,3),
+    orientation either `yaws_rad` (B,) about z (upright boxes, length along the heading) or
+    `rotations` (B,3,3) whose columns are the box's length, width and height axes. Each box first
+    selects candidates with a bounding square in x-y, so the cost is about four comparisons per
+    point and box.
+    """
+    pts = np.asarray(points_m).reshape(-1, 3)
+    out = np.full(len(pts), -1, dtype=np.int64)
+    centers = np.asarray(centers_m, float).reshape(-1, 3)
+    sizes = np.asarray(sizes_lwh_m, float).reshape(-1, 3)
+    if rotations is None:
+        c, s = np.cos(np.asarray(yaws_rad, float)), np.sin(np.asarray(yaws_rad, float))
+        rotations = np.zeros((len(centers), 3, 3))
+        rotations[:, 0, 0], rotations[:, 0, 1], rotations[:, 1, 0], rotations[:, 1, 1] = c, -s, s, c
+        rotations[:, 2, 2] = 1.0
+    rotations = np.asarray(rotations, float).reshape(-1, 3, 3)
+    x, y = pts[:, 0], pts[:, 1]
+    for i in range(len(centers)):
+        half = sizes[i] / 2.0
+        r = float(np.linalg.norm(half))
+        cand = np.flatnonzero((np.abs(x - centers[i, 0]) <= r) & (np.abs(y - centers[i, 1]) <= r))
+        if len(cand) == 0:
+            continue
+        local = (pts[cand].astype(np.float64) - centers[i]) @ rotations[i]
+        hit = cand[np.all(np.abs(local) <= half, axis=1)]
+        out[hit[out[hit] < 0]] = i
+    return out

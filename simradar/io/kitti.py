@@ -543,17 +543,12 @@ def points_in_boxes(points_velo_m: np.ndarray, boxes: Sequence[BoxState]) -> np.
     Oriented test: the point is rotated by -yaw about z around the box centre and compared with
     the half sizes (faces inclusive).
     """
-    pts = np.asarray(points_velo_m, dtype=np.float64).reshape(-1, 3)
-    box_index = np.full(len(pts), -1, dtype=np.int64)
-    for i, box in enumerate(boxes):
-        d = pts - box.centre_velo_m
-        c, s = np.cos(box.yaw_rad), np.sin(box.yaw_rad)
-        x_local = c * d[:, 0] + s * d[:, 1]
-        y_local = -s * d[:, 0] + c * d[:, 1]
-        half = np.asarray(box.size_lwh_m, dtype=np.float64) / 2.0
-        inside = (np.abs(x_local) <= half[0]) & (np.abs(y_local) <= half[1]) & (np.abs(d[:, 2]) <= half[2])
-        box_index[inside & (box_index < 0)] = i
-    return box_index
+    from simradar.geometry import points_in_oriented_boxes
+
+    if not boxes:
+        return np.full(len(np.asarray(points_velo_m).reshape(-1, 3)), -1, dtype=np.int64)
+    return points_in_oriented_boxes(points_velo_m, np.stack([b.centre_velo_m for b in boxes]),
+                                    np.stack([b.size_lwh_m for b in boxes]), np.array([b.yaw_rad for b in boxes]))
 
 
 def world_from_velo_poses(T_world_from_imu: np.ndarray, T_velo_from_imu: np.ndarray) -> np.ndarray:

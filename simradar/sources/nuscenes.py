@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from simradar.errors import UserError
-from simradar.geometry import invert_transform, transform_from_quaternion
+from simradar.geometry import invert_transform, points_in_oriented_boxes, transform_from_quaternion
 from simradar.stages.mount import NUSCENES_T_EGO_FROM_RADAR_FRONT
 from simradar.sweep import UNKNOWN_CLASS, CameraView, EgoMotion, LidarSweep, class_id_from_name
 
@@ -76,6 +76,15 @@ def ego_motion_ego_frame(nusc, sd_token: str) -> tuple[np.ndarray, np.ndarray]:
     return T[:3, :3].T @ v_global, dR
 
 
+def _instance_index(nusc) -> dict[str, int]:
+    """instance token -> row of instance.json, built once per NuScenes object."""
+    cached = getattr(nusc, "_simradar_instance_index", None)
+    if cached is None:
+        cached = {rec["token"]: i for i, rec in enumerate(nusc.instance)}
+        nusc._simradar_instance_index = cached
+    return cached
+
+
 @dataclass(frozen=True)
 class NuscenesFrame:
     key: str
@@ -103,8 +112,6 @@ def reference_view(nusc, sample_token: str, T_ego_from_radar: np.ndarray,
 
 def load_frame(nusc, sd_token: str, reference_wh: tuple[int, int]) -> NuscenesFrame:
     from nuscenes.utils.data_classes import LidarPointCloud
-    from nuscenes.utils.geometry_utils import points_in_box
-    from pyquaternion import Quaternion
 
     sd = nusc.get("sample_data", sd_token)
     path = Path(nusc.dataroot) / sd["filename"]
@@ -132,17 +139,20 @@ def load_frame(nusc, sd_token: str, reference_wh: tuple[int, int]) -> NuscenesFr
     instance = np.full(len(pts), -1, dtype=np.int32)
     T_lidar_from_global = invert_transform(T_global_from_ego @ T_ego_from_lidar)
     boxes = nusc.get_boxes(sd_token)
-    inst_index = {rec["token"]: i for i, rec in enumerate(nusc.instance)}
-    for box in boxes:
-        ann = nusc.get("sample_annotation", box.token)
-        v_global = nusc.box_velocity(box.token)
-        v_global = np.nan_to_num(v_global, nan=0.0)
-        box.rotate(Quaternion(matrix=T_lidar_from_global[:3, :3], atol=1e-6))
-        box.translate(T_lidar_from_global[:3, 3])
-        inside = points_in_box(box, pts.T)
-        velocity[inside] = T_lidar_from_global[:3, :3] @ v_global
-        class_id[inside] = class_id_from_name(ann["category_name"])
-        instance[inside] = inst_index.get(ann["instance_token"], -1)
+    if boxes:
+        inst_index = _instance_index(nusc)
+        R = T_lidar_from_global[:3, :3]
+        centers = np.stack([box.center for box in boxes]) @ R.T + T_lidar_from_global[:3, 3]
+        # Full box orientation in the LiDAR frame: LIDAR_TOP is tilted ~1-2 deg against the upright boxes.
+        rotations = np.stack([R @ box.rotation_matrix for box in boxes])
+        sizes = np.stack([[box.wlh[1], box.wlh[0], box.wlh[2]] for box in boxes])  # wlh -> lwh
+        which = points_in_oriented_boxes(pts, centers, sizes, rotations=rotations)
+        anns = [nusc.get("sample_annotation", box.token) for box in boxes]
+        v_boxes = np.stack([np.nan_to_num(nusc.box_velocity(box.token), nan=0.0) for box in boxes]) @ R.T
+        inside = which >= 0
+        velocity[inside] = v_boxes[which[inside]]
+        class_id[inside] = np.array([class_id_from_name(a["category_name"]) for a in anns], np.int16)[which[inside]]
+        instance[inside] = np.array([inst_index.get(a["instance_token"], -1) for a in anns], np.int32)[which[inside]]
 
     v_ego, w_ego = ego_motion_ego_frame(nusc, sd_token)
     R_radar_from_ego = T_ego_from_radar[:3, :3].T

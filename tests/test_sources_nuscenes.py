@@ -1,0 +1,69 @@
+import numpy as np
+import pytest
+
+from simradar.geometry import apply_transform, invert_transform, points_in_oriented_boxes
+from simradar.sources import nuscenes as src
+from simradar.sweep import CLASS_ID
+
+
+@pytest.fixture(scope="module")
+def nusc(real_data):
+    return src.open_nuscenes(real_data / "nuscenes-scene-0523", "v1.0-mini")
+
+
+def test_box_labels_match_the_devkit_points_in_box(nusc):
+    from nuscenes.utils.data_classes import LidarPointCloud
+    from nuscenes.utils.geometry_utils import points_in_box
+    from pyquaternion import Quaternion
+
+    tok = src.lidar_tokens(nusc)[5]
+    frame = src.load_frame(nusc, tok, (576, 320))
+    sd = nusc.get("sample_data", tok)
+    pc = LidarPointCloud.from_file(str(nusc.dataroot + "/" + sd["filename"]))
+    cs = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
+    pose = nusc.get("ego_pose", sd["ego_pose_token"])
+    expected = np.zeros(pc.points.shape[1], dtype=bool)
+    for box in nusc.get_boxes(tok):
+        box.translate(-np.array(pose["translation"]))
+        box.rotate(Quaternion(pose["rotation"]).inverse)
+        box.translate(-np.array(cs["translation"]))
+        box.rotate(Quaternion(cs["rotation"]).inverse)
+        expected |= points_in_box(box, pc.points[:3])
+    labelled = frame.lidar.instance >= 0
+    assert expected.sum() > 1000
+    # same membership up to float32 rounding of points lying on a face
+    assert (labelled != expected).sum() <= 2
+    # categories outside our table (pushable_pullable, bicycle_rack, ...) stay unknown (-1)
+    classes = set(np.unique(frame.lidar.class_id[labelled]).tolist())
+    assert CLASS_ID["car"] in classes and classes <= set(CLASS_ID.values()) | {-1}
+
+
+def test_moving_bus_points_carry_the_annotation_velocity(nusc):
+    for tok in src.lidar_tokens(nusc):
+        frame = src.load_frame(nusc, tok, (576, 320))
+        bus = frame.lidar.class_id == CLASS_ID["bus"]
+        if bus.sum() > 50:
+            speed = np.linalg.norm(frame.lidar.velocity_mps[bus], axis=1)
+            assert np.median(speed) > 1.0  # scene-0523's bus is annotated as moving
+            return
+    pytest.fail("no frame with bus points")
+
+
+def test_radar_frame_and_camera_view(nusc):
+    tok = src.lidar_tokens(nusc)[0]
+    frame = src.load_frame(nusc, tok, (576, 320))
+    # the LiDAR origin sits ~2.4 m behind and ~1.3 m above RADAR_FRONT
+    origin_in_radar = apply_transform(frame.T_radar_from_lidar, np.zeros((1, 3)))[0]
+    np.testing.assert_allclose(origin_in_radar, [0.986 - 3.412, 0.0, 1.84 - 0.5], atol=0.05)
+    # 20 m ahead of the radar, which sits 1.69 m ahead of CAM_FRONT: near the centre column
+    uv, z, inside = frame.view.project(np.array([[20.0, 0.0, 0.0]]))
+    assert inside[0] and abs(uv[0, 0] - 288) < 40 and z[0] == pytest.approx(20.0 + 3.412 - 1.722, abs=0.05)
+    assert frame.view.K[0, 0] == pytest.approx(1252.8 * 576 / 1600, rel=1e-3)
+    assert invert_transform(frame.T_radar_from_lidar).shape == (4, 4)
+
+
+def test_points_in_oriented_boxes_hand_made():
+    pts = np.array([[0.0, 0.0, 0.0], [1.9, 0.0, 0.0], [0.0, 1.9, 0.0], [0.0, 0.0, 2.0], [5.0, 5.0, 0.0]])
+    # a 4 x 2 x 2 box turned by 90 deg: its length now runs along y
+    idx = points_in_oriented_boxes(pts, [[0, 0, 0], [5, 5, 0]], [[4, 2, 2], [1, 1, 1]], [np.pi / 2, 0.0])
+    assert idx.tolist() == [0, -1, 0, -1, 1]
