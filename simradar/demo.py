@@ -54,10 +54,33 @@ T: -8.086759e-01 3.195559e-01 -7.997231e-01
 """
 
 
+def _rigid_from_text(text: str) -> np.ndarray:
+    vals = {k: np.array(v.split(), float) for k, _, v in (ln.partition(":") for ln in text.splitlines())
+            if k in ("R", "T")}
+    T = np.eye(4)
+    T[:3, :3] = vals["R"].reshape(3, 3)
+    T[:3, 3] = vals["T"]
+    return T
+
+
+T_VELO_FROM_IMU = _rigid_from_text(_IMU_TO_VELO)
+# The scene lives in pykitti's OXTS world frame (IMU of frame 0 at the origin, x east, z up); the
+# road lies VELO_HEIGHT_M below the velodyne, i.e. this far below the IMU:
+GROUND_Z_M = float(np.linalg.inv(T_VELO_FROM_IMU)[2, 3]) - VELO_HEIGHT_M
+
+
+def T_world_from_velo(t_s: float) -> np.ndarray:
+    """Velodyne pose at time t_s, as pykitti computes it: oxts T_w_imu (level, heading east,
+    EGO_SPEED_MPS * t east of the start) composed with inv(T_velo_from_imu)."""
+    T_w_imu = np.eye(4)
+    T_w_imu[0, 3] = EGO_SPEED_MPS * t_s
+    return T_w_imu @ np.linalg.inv(T_VELO_FROM_IMU)
+
+
 @dataclass(frozen=True)
 class Actor:
-    """A box-shaped object: KITTI type, size (l, w, h) m, world position of its bottom centre at
-    t = 0 (m, x east, y north, z up), constant world velocity (m/s), reflectance."""
+    """A box-shaped object: KITTI type, size (l, w, h) m, position of its bottom centre at t = 0
+    (m, x east, y north, z height above the road), constant world velocity (m/s), reflectance."""
 
     kind: str
     size_lwh: tuple[float, float, float]
@@ -66,7 +89,8 @@ class Actor:
     reflectance: float = 0.4
 
     def position(self, t_s: float) -> np.ndarray:
-        return np.asarray(self.start_xyz) + t_s * np.asarray(self.velocity)
+        """World position (m) of the bottom centre at t_s."""
+        return np.asarray(self.start_xyz) + t_s * np.asarray(self.velocity) + [0.0, 0.0, GROUND_Z_M]
 
 
 EGO_SPEED_MPS = 10.0
@@ -100,20 +124,20 @@ def _static_meshes():
     return parts
 
 
-def _tr(x, y, z):
+def _tr(x, y, z_above_road):
     T = np.eye(4)
-    T[:3, 3] = (x, y, z)
+    T[:3, 3] = (x, y, z_above_road + GROUND_Z_M)
     return T
 
 
-def cast_hdl64(ego_x_m: float, actors: list[Actor], t_s: float, seed: int) -> np.ndarray:
+def cast_hdl64(actors: list[Actor], t_s: float, seed: int) -> np.ndarray:
     """(N,4) float32 velodyne-frame x y z reflectance of one revolution at time t_s."""
     import open3d as o3d
     import trimesh
 
     static = _static_meshes()
     meshes = static + [trimesh.creation.box(extents=a.size_lwh, transform=_tr(*(a.position(t_s)
-                                            + [0, 0, a.size_lwh[2] / 2]))) for a in actors]
+                                            + [0, 0, a.size_lwh[2] / 2 - GROUND_Z_M]))) for a in actors]
     refl = np.concatenate([[0.08], np.full(len(static) - 1, 0.25)])
     refl = np.concatenate([refl, [a.reflectance for a in actors]])
     scene = o3d.t.geometry.RaycastingScene()
@@ -124,8 +148,8 @@ def cast_hdl64(ego_x_m: float, actors: list[Actor], t_s: float, seed: int) -> np
     az = np.radians(np.arange(-180.0, 180.0, 0.17))
     E, A = np.meshgrid(el, az, indexing="ij")
     d = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], axis=-1).reshape(-1, 3)
-    origin = np.array([ego_x_m, 0.0, VELO_HEIGHT_M])
-    rays = np.hstack([np.broadcast_to(origin, d.shape), d]).astype(np.float32)
+    T = T_world_from_velo(t_s)
+    rays = np.hstack([np.broadcast_to(T[:3, 3], d.shape), d @ T[:3, :3].T]).astype(np.float32)
     hit = scene.cast_rays(o3d.core.Tensor(rays))
     t = hit["t_hit"].numpy()
     geom = hit["geometry_ids"].numpy()
@@ -198,15 +222,17 @@ def write_demo_drive(root: str | Path, n_frames: int = 10, seed: int = 0) -> Pat
         atomic_write_text(drive / "oxts" / "data" / f"{k:010d}.txt", _oxts_line(t))
         path = drive / "velodyne_points" / "data" / f"{k:010d}.bin"
         if not path.is_file():
-            atomic_write_bytes(path, cast_hdl64(EGO_SPEED_MPS * t, actors, t, seed * 100_003 + k).tobytes())
+            atomic_write_bytes(path, cast_hdl64(actors, t, seed * 100_003 + k).tobytes())
     tracks = []
     for a in actors:
         l, w, h = a.size_lwh
         yaw = math.atan2(a.velocity[1], a.velocity[0]) if any(a.velocity) else 0.0
         poses = []
         for t in times:
-            p = a.position(t) - np.array([EGO_SPEED_MPS * t, 0.0, VELO_HEIGHT_M])
-            poses.append((p[0], p[1], p[2], 0.0, 0.0, yaw))
+            T_velo_from_world = np.linalg.inv(T_world_from_velo(t))
+            p = T_velo_from_world[:3, :3] @ a.position(t) + T_velo_from_world[:3, 3]
+            heading = T_velo_from_world[:3, :3] @ np.array([math.cos(yaw), math.sin(yaw), 0.0])
+            poses.append((p[0], p[1], p[2], 0.0, 0.0, math.atan2(heading[1], heading[0])))
         tracks.append({"type": a.kind, "h": h, "w": w, "l": l, "first_frame": 0, "poses": poses})
     atomic_write_text(drive / "tracklet_labels.xml", tracklet_xml(tracks))
     return root
