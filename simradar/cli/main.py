@@ -9,7 +9,7 @@ from simradar import __version__
 from simradar.errors import UserError
 
 # Each module defines register(subparsers) that adds its parser with set_defaults(run=...).
-_COMMANDS = ("demo", "kitti", "nuscenes", "stats")
+_COMMANDS = ("demo", "kitti", "nuscenes", "stats", "synth")
 
 EPILOG = """examples:
   simradar kitti /data/kitti_raw --density 0.03%

@@ -1,0 +1,80 @@
+"""`simradar synth`: synthetic dynamic driving scenes in the nuScenes and KITTI-raw formats."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from simradar.errors import UserError
+
+EPILOG = """Writes OUT/nuscenes/ (dataroot, version folder v1.0-synth, NuScenes(version='v1.0-synth',
+dataroot=OUT/nuscenes) loads it; splits in v1.0-synth/splits.json) and/or OUT/kitti/ (KITTI raw
+root, one drive per scene; pykitti.raw loads it). Dense depth and instance maps per camera frame in
+OUT/nuscenes/gt/ and in each KITTI drive's gt/. Presets: tiny (CI-sized: quarter resolution
+images, thinned LiDAR), study (576x324 images, full LiDAR), full (real resolutions).
+A rerun skips finished scenes.
+
+examples:
+  simradar synth /tmp/synth --format nuscenes --scenes 2 --seconds 4 --preset tiny
+  simradar synth /data/synth --format both --scenes 40 --seconds 20 --preset study --workers 2
+  simradar synth --preview frame.png --preset full --conditions night
+"""
+
+
+def _conditions(text: str) -> tuple[str, ...]:
+    from simradar.synth.dataset import CONDITIONS
+
+    vals = tuple(v.strip() for v in text.split(",") if v.strip())
+    bad = [v for v in vals if v not in CONDITIONS]
+    if not vals or bad:
+        raise argparse.ArgumentTypeError(f"conditions must be from {','.join(CONDITIONS)}, got '{text}'")
+    return vals
+
+
+def register(sub) -> None:
+    p = sub.add_parser("synth", help="generate synthetic dynamic scenes in nuScenes / KITTI-raw format",
+                       description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("out", nargs="?", help="output folder")
+    p.add_argument("--format", choices=("nuscenes", "kitti", "both"), default="nuscenes")
+    p.add_argument("--scenes", type=int, default=2, help="number of scenes (default 2)")
+    p.add_argument("--seconds", type=float, default=20.0, help="seconds per scene (default 20)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--preset", choices=("tiny", "study", "full"), default="tiny")
+    p.add_argument("--conditions", type=_conditions, default=("clear", "rain", "night"),
+                   help="comma list cycled over the scenes (default clear,rain,night)")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--overwrite", action="store_true", help="re-render finished scenes")
+    p.add_argument("--preview", metavar="PNG", default=None,
+                   help="render one frame with LiDAR, radar and boxes overlaid to PNG instead")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.preview:
+        from simradar.synth.preview import write_preview
+
+        write_preview(Path(args.preview), seed=args.seed, preset=args.preset, condition=args.conditions[0])
+        print(f"simradar synth: wrote preview {args.preview}", file=sys.stderr)
+        return 0
+    if not args.out:
+        raise UserError("give an output folder (or --preview PNG)")
+    if args.scenes < 1 or args.seconds < 1.0 or args.workers < 1:
+        raise UserError("--scenes and --workers must be >= 1 and --seconds >= 1")
+    from tqdm import tqdm
+
+    from simradar.synth.dataset import synthesize
+
+    out = Path(args.out)
+    n_jobs = args.scenes * (2 if args.format == "both" else 1)
+    t0 = time.perf_counter()
+    with tqdm(total=n_jobs, desc="synth", unit="scene", file=sys.stderr, disable=not sys.stderr.isatty()) as bar:
+        summary = synthesize(out, args.format, args.scenes, args.seconds, args.seed, args.preset, args.conditions,
+                             args.workers, args.overwrite, progress=bar.update)
+    dt = time.perf_counter() - t0
+    rows = [(k.replace("_", " "), v) for k, v in summary.items()] + [("time", f"{dt:.1f} s")]
+    width = max(len(k) for k, _ in rows)
+    print(f"simradar synth: {out}", file=sys.stderr)
+    print("\n".join(f"  {k:<{width}}  {v if not isinstance(v, list) else ', '.join(v)}" for k, v in rows))
+    return 0

@@ -1,0 +1,121 @@
+"""Generate whole synthetic datasets: scenes rendered in parallel, then the nuScenes tables.
+
+Layout: OUT/nuscenes/ (a dataroot with the version folder `v1.0-synth`, samples/, sweeps/,
+lidarseg/, maps/, gt/) and OUT/kitti/ (a KITTI raw root: one date folder, one drive per scene).
+A scene is done when its manifest OUT/.synth/<format>/<scene>.pkl exists (written last, after all
+its files), so a rerun resumes with the scenes still missing.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import pickle
+from dataclasses import dataclass
+from pathlib import Path
+
+from simradar.io.atomic import atomic_write_bytes
+from simradar.synth.generate import PRESETS, SynthPreset, render_kitti_scene, render_nuscenes_scene
+from simradar.synth.world import generate_scene
+
+NUSCENES_VERSION = "v1.0-synth"
+CONDITIONS = ("clear", "rain", "night")
+
+
+@dataclass(frozen=True)
+class SceneJob:
+    index: int
+    seed: int
+    condition: str
+    seconds: float
+    fmt: str  # 'nuscenes' | 'kitti'
+    out: Path
+    preset: SynthPreset
+
+    @property
+    def name(self) -> str:
+        return f"synth-{self.seed:06d}"
+
+    @property
+    def manifest(self) -> Path:
+        return self.out / ".synth" / self.fmt / f"{self.name}.pkl"
+
+
+def scene_seed(seed: int, index: int) -> int:
+    return int(seed) * 1000 + index
+
+
+def make_jobs(out: Path, fmt: str, n_scenes: int, seconds: float, seed: int, preset: str,
+              conditions: tuple[str, ...]) -> list[SceneJob]:
+    formats = ("nuscenes", "kitti") if fmt == "both" else (fmt,)
+    return [SceneJob(i, scene_seed(seed, i), conditions[i % len(conditions)], seconds, f, out, PRESETS[preset])
+            for f in formats for i in range(n_scenes)]
+
+
+def run_scene(job: SceneJob):
+    """Render one scene in one format; returns its SceneRecording (nuScenes) or drive path."""
+    scene = generate_scene(job.seed, job.seconds, job.condition, name=job.name, density=job.preset.scene_density)
+    if job.fmt == "nuscenes":
+        result = render_nuscenes_scene(scene, job.index, job.out / "nuscenes", job.preset)
+    else:
+        result = render_kitti_scene(scene, job.index, job.out / "kitti", job.preset)
+    atomic_write_bytes(job.manifest, pickle.dumps(result, protocol=4))
+    return result
+
+
+def load_or_run(job: SceneJob, overwrite: bool):
+    if not overwrite and job.manifest.is_file():
+        try:
+            return pickle.loads(job.manifest.read_bytes()), True
+        except (pickle.UnpicklingError, EOFError, AttributeError, ValueError):
+            pass
+    return run_scene(job), False
+
+
+def _worker(args):
+    job, overwrite = args
+    return load_or_run(job, overwrite)
+
+
+def split_of(names: list[str]) -> dict[str, str]:
+    """Every fifth scene (and at least one when there are two or more) goes to val."""
+    out = {}
+    for i, n in enumerate(sorted(names)):
+        out[n] = "val" if (len(names) > 1 and (i % 5 == 4 or (i == len(names) - 1 and len(names) < 5))) else "train"
+    return out
+
+
+def synthesize(out: Path, fmt: str, n_scenes: int, seconds: float, seed: int, preset: str,
+               conditions: tuple[str, ...], workers: int = 1, overwrite: bool = False,
+               progress=None) -> dict:
+    """Generate the dataset; returns a summary dict (scenes, skipped, key frames, files)."""
+    from simradar.synth.write_nuscenes import write_nuscenes_tables
+
+    jobs = make_jobs(out, fmt, n_scenes, seconds, seed, preset, conditions)
+    results, skipped = {}, 0
+    if workers > 1 and len(jobs) > 1:
+        with mp.get_context("fork").Pool(workers) as pool:
+            for job, (res, was_done) in zip(jobs, pool.imap(_worker, [(j, overwrite) for j in jobs]), strict=True):
+                results[(job.fmt, job.index)] = res
+                skipped += was_done
+                if progress:
+                    progress()
+    else:
+        for job in jobs:
+            res, was_done = load_or_run(job, overwrite)
+            results[(job.fmt, job.index)] = res
+            skipped += was_done
+            if progress:
+                progress()
+    summary = {"scenes": n_scenes, "formats": [f for f in ("nuscenes", "kitti") if any(k[0] == f for k in results)],
+               "skipped_scene_renders": skipped}
+    recs = [results[k] for k in sorted(results) if k[0] == "nuscenes"]
+    if recs:
+        write_nuscenes_tables(out / "nuscenes", NUSCENES_VERSION, recs, split_of([r.name for r in recs]))
+        summary["nuscenes_key_frames"] = sum(len(r.key_frames) for r in recs)
+        summary["nuscenes_sample_data"] = sum(len(r.samples) for r in recs)
+        summary["nuscenes_boxes"] = sum(len(k.boxes) for r in recs for k in r.key_frames)
+    drives = [results[k] for k in sorted(results) if k[0] == "kitti"]
+    if drives:
+        summary["kitti_drives"] = len(drives)
+        summary["kitti_frames"] = sum(len(list((d / "velodyne_points" / "data").glob("*.bin"))) for d in drives)
+    return summary
