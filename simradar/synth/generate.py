@@ -239,7 +239,8 @@ def render_nuscenes_scene(scene: Scene, scene_index: int, root: Path, preset: Sy
                 res = simulate_radar_mesh(fg, T_ws, ego, ref_view, cfg, rng)
                 write_radar_pcd(root / rel, res.records)
                 if k >= 0:
-                    inst = res.provenance["instance"]
+                    # direct returns only: a ghost carries its target's instance but lies elsewhere
+                    inst = res.provenance["instance"][res.provenance["provenance"] == 0]
                     ids, cnt = np.unique(inst[inst > 0], return_counts=True)
                     radar_counts[k] = dict(zip(ids.tolist(), cnt.tolist(), strict=True))
             samples.append(SensorSample(ch, ts_us, T_we, rel, k, seg))

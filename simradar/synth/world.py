@@ -269,11 +269,14 @@ def generate_scene(seed: int, duration_s: float = 20.0, condition: str = "clear"
     ego = _road_trajectory(road, t, s_ego, -LANE_W / 2)
 
     # Leading vehicle at about ego speed (the "infinite depth" case).
-    gap = rng.uniform(10.0, 22.0)
-    lag = rng.uniform(0.2, 1.0)
-    s_lead = np.interp(t - lag, t, s_ego, left=s_ego[0] - lag * v[0]) + gap
+    # It replays the ego's speed profile `lag` seconds later; its rear stays at least 6 m ahead of
+    # the ego's front bumper (3.9 m ahead of the ego origin, the rear axle).
     kind = "car" if rng.random() < 0.75 else ("truck" if rng.random() < 0.5 else "bus")
     cat, size = VEHICLE_TYPES[kind]
+    gap = 3.9 + size[0] / 2 + rng.uniform(8.0, 20.0)
+    lag = rng.uniform(0.2, 0.8)
+    s_lead = np.interp(t - lag, t, s_ego, left=s_ego[0] - lag * v[0]) + gap + lag * v[0]
+    s_lead = np.maximum(s_lead, s_ego + 3.9 + size[0] / 2 + 6.0)
     add("lead", cat, vehicle_mesh(kind, size, PAINTS[int(rng.integers(0, len(PAINTS)))]),
         _road_trajectory(road, t, s_lead, -LANE_W / 2), size)
 
