@@ -204,10 +204,9 @@ class FrameGeometry:
         flip = np.einsum("ij,ij->i", normal, d) > 0
         normal[flip] *= -1
         point = np.asarray(o, np.float64) + d * np.where(hit, t, 0.0)[:, None]
-        point_body = np.zeros_like(point)
-        for b in np.unique(body[hit]):
-            m = body == b
-            Tb = self.T_body_from_world[b]
-            point_body[m] = point[m] @ Tb[:3, :3].T + Tb[:3, 3]
+        # Per-ray gather of the hit body's transform: one pass, however many bodies are in view.
+        Tb = self.T_body_from_world[np.maximum(body, 0)]
+        point_body = np.einsum("nij,nj->ni", Tb[:, :3, :3], point) + Tb[:, :3, 3]
+        point_body[~hit] = 0.0
         return Hits(t_m=np.where(hit, t, np.inf), point_world_m=point, normal_world=normal, body=body,
                     instance=instance, material=material, point_body_m=point_body)

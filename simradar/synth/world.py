@@ -138,7 +138,7 @@ def vehicle_mesh(kind: str, size, paint: str):
     else:
         parts.append(_box((L / 2 - 0.05, 0, body_h * 0.75), (0.12, W * 0.9, body_h * 0.4), "glass"))
     for x in (L * 0.32, -L * 0.32):
-        for y in (W / 2 - 0.15, -W / 2 + 0.15):
+        for y in (W / 2 - 0.16, -W / 2 + 0.16):  # 1 cm inside the body sides: no coplanar faces
             parts.append(_box((x, y, 0.33), (0.66, 0.3, 0.66), "tyre"))
     for y in (W / 2 - 0.3, -W / 2 + 0.3):
         parts.append(_box((L / 2 + 0.01, y, 0.7), (0.04, 0.3, 0.15), "headlight"))
