@@ -191,3 +191,12 @@ def test_cli_synth_and_preview(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["synth", str(tmp_path / "x"), "--conditions", "fog"])
     assert e.value.code == 2
+
+
+def test_simradar_kitti_converts_the_synthetic_drive(out, tmp_path, capsys):
+    from nuscenes.utils.data_classes import RadarPointCloud
+
+    assert main(["kitti", str(out / "kitti"), "--out", str(tmp_path / "radar")]) == 0
+    pcds = sorted((tmp_path / "radar").rglob("*.pcd"))
+    assert len(pcds) == int(SECONDS * 10)
+    assert RadarPointCloud.from_file(str(pcds[0])).points.shape[1] > 10

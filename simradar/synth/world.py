@@ -258,12 +258,18 @@ def generate_scene(seed: int, duration_s: float = 20.0, condition: str = "clear"
                 add("parked", cat, vehicle_mesh(kind, size, paint),
                     Trajectory.static((xy[0, 0], xy[0, 1], 0.0), h[0] + (np.pi if side > 0 else 0.0)),
                     size, "vehicle.parked")
-        if rng.random() < 0.5:  # a few cones or a barrier by the kerb
+        if rng.random() < 0.6:  # a few cones and a barrier by the kerb
             s_c = rng.uniform(10, length - 10)
             for k in range(4):
                 xy, h = road.frame(s_c + 1.5 * k, side * (ROAD_HALF - 0.4))
                 add("cone", "movable_object.trafficcone", _cylinder((0, 0, 0.35), 0.15, 0.7, "orange", 8),
                     Trajectory.static((xy[0, 0], xy[0, 1], 0.0), h[0]), (0.3, 0.3, 0.7))
+            xy, h = road.frame(s_c + 7.0, side * (ROAD_HALF - 0.5))
+            add("barrier", "movable_object.barrier",
+                _merge([_box((0, 0, 0.75), (2.0, 0.4, 0.5), "paint_white"),
+                        _box((0.8, 0, 0.25), (0.2, 0.4, 0.5), "metal"),
+                        _box((-0.8, 0, 0.25), (0.2, 0.4, 0.5), "metal")]),
+                Trajectory.static((xy[0, 0], xy[0, 1], 0.0), h[0]), (2.0, 0.4, 1.0))
 
     # Ego: right lane.
     ego = _road_trajectory(road, t, s_ego, -LANE_W / 2)
