@@ -142,7 +142,7 @@ def test_fast_cast_matches_frame_geometry_cast(wall_scene):
 
 
 def test_fallback_without_raycaster_handle(wall_scene, wall_frame):
-    """Through the public FrameGeometry.cast only (no private raycaster), the image is the same."""
+    """Through FrameGeometry.cast only (an object without the raycaster handle), the image is the same."""
     fg = FrameGeometry(wall_scene, 0.0)
 
     class PublicOnly:

@@ -355,7 +355,7 @@ def _cast_rays(fg: FrameGeometry, origin: np.ndarray, rays: np.ndarray) -> _RayH
     loop and float64 copies of every ray (several times faster with many bodies in view); uses
     fg.cast when the raycaster is not reachable."""
     n = len(rays)
-    rc = getattr(fg, "_rc", None)
+    rc = getattr(fg, "raycaster", None)
     if rc is None:
         h = fg.cast(origin, np.ascontiguousarray(rays[:, 3:]))
         idx = np.flatnonzero(h.hit)
@@ -388,7 +388,7 @@ def _cast_rays(fg: FrameGeometry, origin: np.ndarray, rays: np.ndarray) -> _RayH
 
 def _occluded(fg: FrameGeometry, rays: np.ndarray) -> np.ndarray:
     """(n,) bool: does anything block each of the (n,6) float32 rays?"""
-    rc = getattr(fg, "_rc", None)
+    rc = getattr(fg, "raycaster", None)
     if rc is None or not hasattr(rc, "test_occlusions"):
         return fg.cast(rays[:, :3], np.ascontiguousarray(rays[:, 3:])).hit
     import open3d as o3d

@@ -166,8 +166,8 @@ class FrameGeometry:
         self.tri_body = np.concatenate(tri_body)
         self.tri_material = np.concatenate(tri_mat)
         self.body_instance = np.array([b.instance_id for b in scene.bodies], dtype=np.int32)
-        self._rc = o3d.t.geometry.RaycastingScene()
-        self._rc.add_triangles(o3d.core.Tensor(self.vertices), o3d.core.Tensor(self.faces))
+        self.raycaster = o3d.t.geometry.RaycastingScene()
+        self.raycaster.add_triangles(o3d.core.Tensor(self.vertices), o3d.core.Tensor(self.faces))
         self.T_body_from_world = np.stack([invert_transform(T) for T in self.T_world_from_body])
 
     def body_velocity_world(self, body_index: np.ndarray, point_world_m: np.ndarray) -> np.ndarray:
@@ -189,7 +189,7 @@ class FrameGeometry:
 
         o = np.broadcast_to(np.asarray(origins_world_m, np.float32), directions_world.shape)
         rays = np.hstack([o, np.asarray(directions_world, np.float32)])
-        res = self._rc.cast_rays(o3d.core.Tensor(np.ascontiguousarray(rays)))
+        res = self.raycaster.cast_rays(o3d.core.Tensor(np.ascontiguousarray(rays)))
         t = res["t_hit"].numpy().astype(np.float64)
         prim = res["primitive_ids"].numpy().astype(np.int64)
         hit = np.isfinite(t)
