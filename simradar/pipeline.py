@@ -70,7 +70,8 @@ class SimResult:
         }
 
 
-def _in_view(view: CameraView | None, xyz_radar_m: np.ndarray) -> np.ndarray:
+def in_view_mask(view: CameraView | None, xyz_radar_m: np.ndarray) -> np.ndarray:
+    """(N,) bool: the radar-frame points project into the reference view (all True without one)."""
     if view is None:
         return np.ones(len(xyz_radar_m), dtype=bool)
     return view.project(xyz_radar_m)[2]
@@ -108,13 +109,13 @@ def simulate(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, ego: EgoMotion, 
     lap("detect")
 
     clutter = make_clutter(spec, art.clutter_per_sweep, rng)
-    clutter_in = _in_view(view, clutter.xyz_m)
+    clutter_in = in_view_mask(view, clutter.xyz_m)
     target_in = cfg.density.target_in_view()
     r_in, r_out = real_detection_targets(
         target_in, cfg.density.out_of_view_ratio, art.ghost_fraction,
         art.see_through_fraction if view is not None else 0.0,
         float(clutter_in.sum()), float((~clutter_in).sum()))
-    dets = subsample_to_targets(cands, _in_view(view, reported_xyz(cands, collapse)), r_in, r_out, rng,
+    dets = subsample_to_targets(cands, in_view_mask(view, reported_xyz(cands, collapse)), r_in, r_out, rng,
                                 detected=detected, p_detect=p_detect,
                                 range_weight_exponent=cfg.density.range_weight_exponent)
     lap("density")
@@ -131,30 +132,42 @@ def simulate(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, ego: EgoMotion, 
     if math.isfinite(target_in):
         # Ghosts that left the FoV and a short supply of see-through candidates leave the view
         # below target: top up with further cells, as the density stage would have picked them.
-        deficit = target_in - _in_view(view, reported_xyz(pts, collapse)).sum()
+        deficit = target_in - in_view_mask(view, reported_xyz(pts, collapse)).sum()
         if deficit >= 1.0:
             rest = ~np.isin(cands.source_index, pts.source_index)
-            extra = subsample_to_targets(cands.take(rest), _in_view(view, reported_xyz(cands, collapse))[rest],
+            extra = subsample_to_targets(cands.take(rest), in_view_mask(view, reported_xyz(cands, collapse))[rest],
                                          math.floor(deficit), 0.0, rng, detected=detected[rest],
                                          p_detect=p_detect[rest],
                                          range_weight_exponent=cfg.density.range_weight_exponent)
             pts = RadarPoints.concat([pts, extra])
-    total_target = target_in * (1.0 + cfg.density.out_of_view_ratio)
+    pts = cap_detections(pts, spec, target_in, cfg.density.out_of_view_ratio)
+    lap("clutter+cap")
+    records, prov, in_view = measure_and_encode(pts, spec, cfg, ego, view, rng)
+    lap("measure+fields")
+    return SimResult(records=records, provenance=prov, in_view=in_view, stage_ms=times)
+
+
+def cap_detections(pts: RadarPoints, spec: RadarSpec, target_in_view: float, out_of_view_ratio: float) -> RadarPoints:
+    """The sensor reports at most max_detections clusters (more when a denser "future radar" is
+    asked for): it keeps the strongest."""
+    total_target = target_in_view * (1.0 + out_of_view_ratio)
     cap = max(spec.max_detections, int(math.ceil(total_target)) if math.isfinite(total_target) else 0)
     if len(pts) > cap:
-        # The sensor reports at most `cap` clusters: it keeps the strongest.
         pts = pts.take(np.sort(np.argsort(-pts.rcs_dbsm, kind="stable")[:cap]))
-    lap("clutter+cap")
+    return pts
 
+
+def measure_and_encode(pts: RadarPoints, spec: RadarSpec, cfg: SimConfig, ego: EgoMotion, view: CameraView | None,
+                       rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Elevation collapse, measurement noise, then the nuScenes fields: (records, provenance with
+    in_view filled, in_view). The Doppler uses the true (pre-noise, pre-collapse) line of sight."""
+    meas = cfg.measurement
     true_xyz = pts.xyz_m.copy()
-    pts = collapse_elevation(pts, keep=not collapse)
-    lap("elevation")
+    pts = collapse_elevation(pts, keep=not meas.collapse_elevation)
     if meas.position_noise:
         pts = add_position_noise(pts, spec, rng)
-    lap("noise")
     records, prov = to_records(pts, true_xyz, ego, spec, meas, rng)
-    lap("doppler")
     xyz_rep = np.column_stack([records["x"], records["y"], records["z"]]).astype(np.float64)
-    in_view = _in_view(view, xyz_rep)
+    in_view = in_view_mask(view, xyz_rep)
     prov["in_view"] = in_view
-    return SimResult(records=records, provenance=prov, in_view=in_view, stage_ms=times)
+    return records, prov, in_view

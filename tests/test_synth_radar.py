@@ -214,7 +214,7 @@ def test_street_sweep_is_deterministic_and_meets_the_density_target(street):
     assert abs(res.points_in_view - target) <= 2
     assert (res.provenance["in_view"] == res.in_view).all()
     assert np.isfinite(res.records["vx_comp"]).all()
-    assert {"cast", "detect", "doppler"} <= set(res.stage_ms)
+    assert {"cast", "detect", "measure+fields"} <= set(res.stage_ms)
     assert np.isin(res.provenance["provenance"], [PROV_REAL]).sum() >= 0.3 * len(res.records)
 
 

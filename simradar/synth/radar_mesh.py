@@ -48,15 +48,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from simradar.config import SimConfig
-from simradar.pipeline import SimResult
+from simradar.pipeline import SimResult, cap_detections, in_view_mask, measure_and_encode
 from simradar.spec import PRESETS, RadarSpec
 from simradar.stages.clutter import make_clutter
 from simradar.stages.density import real_detection_targets, subsample_to_targets
 from simradar.stages.detect import detection_probability, merge_clusters, resolution_cells
-from simradar.stages.doppler import to_records
-from simradar.stages.elevation import collapse_elevation
 from simradar.stages.fov import beam_range_limit_m
-from simradar.stages.noise import add_position_noise
 from simradar.stages.seethrough import reported_xyz
 from simradar.sweep import (
     PROV_GHOST_DOUBLE,
@@ -124,12 +121,6 @@ def ray_fan(spec: RadarSpec, config: MeshRadarConfig, rng: np.random.Generator |
 
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
-
-
-def _in_view(view: CameraView | None, xyz_radar_m: np.ndarray) -> np.ndarray:
-    if view is None:
-        return np.ones(len(xyz_radar_m), dtype=bool)
-    return view.project(xyz_radar_m)[2]
 
 
 class _Returns:
@@ -351,28 +342,16 @@ def simulate_radar_mesh(fg: FrameGeometry, T_world_from_radar: np.ndarray, ego: 
     cands, detected, p_detect = cells_from_returns(returns, spec, cfg, rng)
     lap("detect")
     clutter = make_clutter(spec, cfg.artefacts.clutter_per_sweep, rng)
-    clutter_in = _in_view(view, clutter.xyz_m)
+    clutter_in = in_view_mask(view, clutter.xyz_m)
     target_in = cfg.density.target_in_view()
     # Ghosts and see-through returns are already among the candidates: no shares to reserve.
     r_in, r_out = real_detection_targets(target_in, cfg.density.out_of_view_ratio, 0.0, 0.0,
                                          float(clutter_in.sum()), float((~clutter_in).sum()))
-    dets = subsample_to_targets(cands, _in_view(view, reported_xyz(cands, collapse)), r_in, r_out, rng,
+    dets = subsample_to_targets(cands, in_view_mask(view, reported_xyz(cands, collapse)), r_in, r_out, rng,
                                 detected=detected, p_detect=p_detect,
                                 range_weight_exponent=cfg.density.range_weight_exponent)
-    pts = RadarPoints.concat([dets, clutter])
-    total_target = target_in * (1.0 + cfg.density.out_of_view_ratio)
-    cap = max(spec.max_detections, int(math.ceil(total_target)) if math.isfinite(total_target) else 0)
-    if len(pts) > cap:
-        pts = pts.take(np.sort(np.argsort(-pts.rcs_dbsm, kind="stable")[:cap]))
+    pts = cap_detections(RadarPoints.concat([dets, clutter]), spec, target_in, cfg.density.out_of_view_ratio)
     lap("density")
-    true_xyz = pts.xyz_m.copy()
-    pts = collapse_elevation(pts, keep=not collapse)
-    if meas.position_noise:
-        pts = add_position_noise(pts, spec, rng)
-    lap("noise")
-    records, prov = to_records(pts, true_xyz, ego, spec, meas, rng)
-    xyz_rep = np.column_stack([records["x"], records["y"], records["z"]]).astype(np.float64)
-    in_view = _in_view(view, xyz_rep)
-    prov["in_view"] = in_view
-    lap("doppler")
+    records, prov, in_view = measure_and_encode(pts, spec, cfg, ego, view, rng)
+    lap("measure+fields")
     return SimResult(records=records, provenance=prov, in_view=in_view, stage_ms=times)
