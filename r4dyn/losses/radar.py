@@ -1,0 +1,30 @@
+"""Weak radar supervision ``L_r`` (R4Dyn, "Training Objective for Dynamic Objects")."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+__all__ = ["radar_loss"]
+
+
+def radar_loss(depth_pred: Tensor, radar_depth_target: Tensor, mask: Tensor) -> Tensor:
+    """``L_r = 1/N sum_p |D_hat_p - D_p| W(p)``, N = number of pixels with ``W(p) = 1``.
+
+    The mean is pooled over all masked pixels of the batch. The target is treated as a constant (detached):
+    R4Dyn's gradient-preserving pseudo ground truth ``D = D_hat + Delta_j`` must be built by the caller from
+    a detached prediction, so gradients flow only through ``depth_pred``.
+
+    Args:
+        depth_pred: ``(B, 1, H, W)`` predicted depth ``D_hat``, metres.
+        radar_depth_target: ``(B, 1, H, W)`` expanded radar (pseudo ground truth) depth ``D``, metres; values
+            outside the mask are ignored (may be 0, inf or NaN).
+        mask: ``(B, 1, H, W)`` bool binary association map ``W``.
+
+    Returns:
+        Scalar L1 error in metres; exactly 0 with zero (not NaN) gradient when the mask is empty.
+    """
+    mask = mask.to(torch.bool)
+    target = torch.where(mask, radar_depth_target.detach().to(depth_pred.dtype), depth_pred.detach())
+    diff = torch.where(mask, (depth_pred - target).abs(), torch.zeros_like(depth_pred))
+    return diff.sum() / mask.sum().clamp(min=1).to(depth_pred.dtype)
