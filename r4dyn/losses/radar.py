@@ -11,6 +11,10 @@ __all__ = ["radar_loss"]
 def radar_loss(depth_pred: Tensor, radar_depth_target: Tensor, mask: Tensor) -> Tensor:
     """``L_r = 1/N sum_p |D_hat_p - D_p| W(p)``, N = number of pixels with ``W(p) = 1``.
 
+    The paper's sentence ("for each of the N image pixels p where W(p, r) is positive") is read as N
+    counting the supervised pixels; the literal sum over all image pixels would instead scale the loss
+    by the share of the image that W covers.
+
     The mean is pooled over all masked pixels of the batch. The target is treated as a constant (detached):
     R4Dyn's gradient-preserving pseudo ground truth ``D = D_hat + Delta_j`` must be built by the caller from
     a detached prediction, so gradients flow only through ``depth_pred``.
