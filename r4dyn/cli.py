@@ -1,20 +1,127 @@
-"""`r4dyn` entry point. The training and evaluation commands arrive with the training-stack issue;
-until then this only reports its version and says so, instead of pretending to train."""
+"""`r4dyn` entry point: ``r4dyn train`` (self-supervised depth training on nuScenes) and ``r4dyn --version``.
+
+User errors (missing dataroot or version folder, unknown preset, bad ``--data`` spec or ``--set`` override,
+empty training split, unreadable checkpoint) print one line ``r4dyn: error: ...`` and exit with status 2.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from r4dyn import __version__
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="r4dyn", description="R4Dyn training and evaluation (in progress).")
+class UserError(Exception):
+    """A mistake in the command line or the inputs (exit status 2)."""
+
+
+def _parse_data(spec: str) -> Path:
+    kind, sep, root = spec.partition(":")
+    if not sep or kind != "nuscenes" or not root:
+        raise UserError(f"bad --data spec {spec!r}: expected nuscenes:DATAROOT")
+    path = Path(root)
+    if not path.is_dir():
+        raise UserError(f"dataroot not found: {path}")
+    return path
+
+
+def _pick_version(root: Path, version: str | None) -> str:
+    if version is not None:
+        if not (root / version).is_dir():
+            raise UserError(f"version folder not found: {root / version}")
+        return version
+    found = sorted(p.name for p in root.glob("v1.0-*") if p.is_dir())
+    if len(found) == 1:
+        return found[0]
+    if "v1.0-trainval" in found:
+        return "v1.0-trainval"
+    raise UserError(f"cannot choose a version in {root} (found {found or 'none'}): pass --version")
+
+
+def _parse_overrides(items: list[str]) -> dict:
+    import yaml
+
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise UserError(f"bad --set {item!r}: expected KEY=VALUE")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def _train(args: argparse.Namespace) -> int:
+    from r4dyn.data import NuScenesDepth
+    from r4dyn.train import TrainConfig, load_checkpoint, load_preset, train
+
+    root = _parse_data(args.data)
+    version = _pick_version(root, args.version)
+    ckpt = None
+    if args.resume is not None:
+        try:
+            ckpt = load_checkpoint(args.resume)
+        except (FileNotFoundError, OSError, RuntimeError) as exc:
+            raise UserError(f"cannot read checkpoint {args.resume}: {exc}") from None
+    try:
+        if ckpt is not None:
+            cfg = TrainConfig.from_dict(ckpt["config"])
+            if args.preset is not None and args.preset != cfg.preset:
+                raise UserError(f"--preset {args.preset} does not match the checkpoint's preset {cfg.preset}")
+        else:
+            cfg = load_preset(args.preset or "baseline")
+        changes = _parse_overrides(args.set)
+        for name in ("epochs", "batch_size", "num_workers"):
+            if getattr(args, name) is not None:
+                changes[name] = getattr(args, name)
+        cfg = cfg.replace(**changes)
+    except (ValueError, TypeError) as exc:
+        raise UserError(str(exc)) from None
+    dataset = NuScenesDepth(
+        root, version, split="train", size_wh=cfg.size_wh, day_clear_only=cfg.day_clear_only,
+        augment=cfg.augment, seed=cfg.seed, use_sweeps=cfg.use_sweeps,
+    )
+    print(f"r4dyn: {dataset.summary()}", file=sys.stderr)
+    if len(dataset) == 0:
+        raise UserError(f"no training items in {root} ({version})")
+    result = train(cfg, dataset, args.out, max_steps=args.max_steps, resume=args.resume, progress=not args.quiet)
+    print(f"r4dyn: step {result['step']} loss {result['loss']} checkpoint {result['checkpoint']}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="r4dyn", description="R4Dyn training (evaluation not yet implemented).")
     parser.add_argument("--version", action="version", version=f"r4dyn {__version__}")
-    parser.parse_args(argv)
-    print("r4dyn: no sub-commands yet; the training stack is not implemented in this version.", file=sys.stderr)
-    return 2
+    sub = parser.add_subparsers(dest="command")
+    t = sub.add_parser("train", help="self-supervised depth training on nuScenes CAM_FRONT")
+    t.add_argument("--preset", default=None, help="monodepth2 | baseline | r4dyn-l | r4dyn-li (default baseline)")
+    t.add_argument("--data", required=True, help="nuscenes:DATAROOT")
+    t.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
+    t.add_argument("--epochs", type=int, default=None)
+    t.add_argument("--max-steps", type=int, default=None)
+    t.add_argument("--batch-size", type=int, default=None)
+    t.add_argument("--num-workers", type=int, default=None)
+    t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config field, value parsed as YAML (e.g. size_wh=[128,64])")
+    t.add_argument("--resume", default=None, help="checkpoint file or run directory")
+    t.add_argument("--out", required=True, help="run directory")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_usage(sys.stderr)
+        print("r4dyn: error: a command is required (train)", file=sys.stderr)
+        return 2
+    try:
+        return _train(args)
+    except UserError as exc:
+        print(f"r4dyn: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

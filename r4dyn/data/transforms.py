@@ -1,0 +1,167 @@
+"""Image transforms for training samples (no torchvision): resize, horizontal flip, colour jitter.
+
+All randomness comes from an explicit ``torch.Generator`` so a sample is a pure function of
+``(seed, epoch, index)`` (see :func:`item_generator`).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import torch
+from torch import Tensor
+
+from r4dyn.geometry import scale_intrinsics
+
+__all__ = [
+    "ColorJitterParams",
+    "adjust_brightness",
+    "adjust_contrast",
+    "adjust_hue",
+    "adjust_saturation",
+    "color_jitter",
+    "flip_intrinsics",
+    "hsv_to_rgb",
+    "item_generator",
+    "load_image",
+    "resize_intrinsics",
+    "rgb_to_hsv",
+    "sample_jitter",
+]
+
+
+def item_generator(seed: int, epoch: int, index: int) -> torch.Generator:
+    """CPU generator seeded from ``(seed, epoch, index)`` through numpy's SeedSequence (well mixed, stable)."""
+    state = np.random.SeedSequence([int(seed), int(epoch), int(index)]).generate_state(2, dtype=np.uint32)
+    g = torch.Generator()
+    g.manual_seed(int(state[0]) << 32 | int(state[1]))
+    return g
+
+
+def load_image(path: str, size_wh: tuple[int, int]) -> tuple[Tensor, tuple[int, int]]:
+    """Read an image file as RGB, resize to ``size_wh = (W, H)`` with ``cv2.INTER_AREA`` (no crop).
+
+    Returns ``((3, H, W) float32 in [0, 1], (W_orig, H_orig))``.
+    """
+    bgr = cv2.imread(path, cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise FileNotFoundError(f"cannot read image {path}")
+    h0, w0 = bgr.shape[:2]
+    w, h = size_wh
+    if (w0, h0) != (w, h):
+        bgr = cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA)
+    rgb = np.ascontiguousarray(bgr[:, :, ::-1])
+    return torch.from_numpy(rgb).permute(2, 0, 1).float().div_(255.0), (w0, h0)
+
+
+def resize_intrinsics(K: Tensor, orig_wh: tuple[int, int], size_wh: tuple[int, int], half_pixel: bool = True) -> Tensor:
+    """Intrinsics after resizing ``orig_wh`` to ``size_wh`` (no crop), ``s_x = W/W0``, ``s_y = H/H0``.
+
+    ``half_pixel=True`` (default, exact for area resizing with pixel centres at integer coordinates, the
+    ``r4dyn.geometry`` convention): ``f' = s f``, ``c' = s (c + 0.5) - 0.5``. ``half_pixel=False``: the plain
+    ``K' = diag(s_x, s_y, 1) K`` (pixel-corner convention, differs by ``0.5 (1 - s)`` px in the principal point).
+    """
+    sx = size_wh[0] / orig_wh[0]
+    sy = size_wh[1] / orig_wh[1]
+    return scale_intrinsics(K, (sx, sy), half_pixel=half_pixel)
+
+
+def flip_intrinsics(K: Tensor, width: int) -> Tensor:
+    """Intrinsics of the horizontally mirrored image: ``c_x -> W - 1 - c_x`` (pixel centres at integers)."""
+    out = K.clone()
+    out[..., 0, 2] = width - 1 - K[..., 0, 2]
+    out[..., 0, 1] = -K[..., 0, 1]
+    return out
+
+
+def _gray(img: Tensor) -> Tensor:
+    r, g, b = img.unbind(-3)
+    return (0.299 * r + 0.587 * g + 0.114 * b).unsqueeze(-3)
+
+
+def adjust_brightness(img: Tensor, factor: float) -> Tensor:
+    return (img * factor).clamp(0.0, 1.0)
+
+
+def adjust_contrast(img: Tensor, factor: float) -> Tensor:
+    mean = _gray(img).mean(dim=(-3, -2, -1), keepdim=True)
+    return (factor * img + (1.0 - factor) * mean).clamp(0.0, 1.0)
+
+
+def adjust_saturation(img: Tensor, factor: float) -> Tensor:
+    return (factor * img + (1.0 - factor) * _gray(img)).clamp(0.0, 1.0)
+
+
+def rgb_to_hsv(img: Tensor) -> Tensor:
+    """(3, H, W) RGB in [0, 1] -> HSV with hue in [0, 1)."""
+    r, g, b = img.unbind(-3)
+    maxc, _ = img.max(dim=-3)
+    minc, _ = img.min(dim=-3)
+    v = maxc
+    delta = maxc - minc
+    s = torch.where(maxc > 0, delta / maxc.clamp_min(1e-12), torch.zeros_like(maxc))
+    dz = delta.clamp_min(1e-12)
+    rc, gc, bc = (maxc - r) / dz, (maxc - g) / dz, (maxc - b) / dz
+    h = torch.where(maxc == r, bc - gc, torch.where(maxc == g, 2.0 + rc - bc, 4.0 + gc - rc))
+    h = torch.where(delta > 0, (h / 6.0) % 1.0, torch.zeros_like(h))
+    return torch.stack((h, s, v), dim=-3)
+
+
+def hsv_to_rgb(hsv: Tensor) -> Tensor:
+    """Inverse of :func:`rgb_to_hsv`."""
+    h, s, v = hsv.unbind(-3)
+    i = torch.floor(h * 6.0)
+    f = h * 6.0 - i
+    i = i.long() % 6
+    p = v * (1.0 - s)
+    q = v * (1.0 - s * f)
+    t = v * (1.0 - s * (1.0 - f))
+    choices = [(v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q)]
+    out = torch.zeros_like(hsv)
+    for k, (rr, gg, bb) in enumerate(choices):
+        m = (i == k).unsqueeze(-3)
+        out = torch.where(m, torch.stack((rr, gg, bb), dim=-3), out)
+    return out
+
+
+def adjust_hue(img: Tensor, shift: float) -> Tensor:
+    """Rotate the hue by ``shift`` turns (in [-0.5, 0.5])."""
+    hsv = rgb_to_hsv(img)
+    hsv[..., 0, :, :] = (hsv[..., 0, :, :] + shift) % 1.0
+    return hsv_to_rgb(hsv).clamp(0.0, 1.0)
+
+
+class ColorJitterParams(tuple):
+    """``(order, brightness, contrast, saturation, hue)`` drawn by :func:`sample_jitter`."""
+
+
+def sample_jitter(
+    g: torch.Generator,
+    brightness: float = 0.2,
+    contrast: float = 0.2,
+    saturation: float = 0.2,
+    hue: float = 0.05,
+) -> ColorJitterParams:
+    """Random order of the four operations and factors in ``[1-b, 1+b]`` etc., hue shift in ``[-h, h]``."""
+    order = torch.randperm(4, generator=g).tolist()
+    u = torch.rand(4, generator=g, dtype=torch.float64).tolist()
+    b = 1.0 - brightness + 2.0 * brightness * u[0]
+    c = 1.0 - contrast + 2.0 * contrast * u[1]
+    s = 1.0 - saturation + 2.0 * saturation * u[2]
+    h = -hue + 2.0 * hue * u[3]
+    return ColorJitterParams((order, b, c, s, h))
+
+
+def color_jitter(img: Tensor, params: ColorJitterParams) -> Tensor:
+    """Apply brightness, contrast, saturation and hue in ``params``' order (torchvision ColorJitter semantics)."""
+    order, b, c, s, h = params
+    ops = (
+        lambda x: adjust_brightness(x, b),
+        lambda x: adjust_contrast(x, c),
+        lambda x: adjust_saturation(x, s),
+        lambda x: adjust_hue(x, h),
+    )
+    out = img
+    for k in order:
+        out = ops[k](out)
+    return out

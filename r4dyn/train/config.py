@@ -1,0 +1,134 @@
+"""Training configuration: a frozen dataclass with a YAML round trip, and the four paper presets.
+
+Paper section 4.1: Adam (0.9, 0.999), batch 16, 40 epochs, lr 2e-4 halved every 10 epochs, 576x320 input,
+neighbours t-1 / t+1, loss weights lambda_1 = 1e-3, lambda_2 = 0.02, lambda_3 = 0.2; radar supervision from
+epoch 30 with lr 1e-5 halved after 8 epochs.
+
+Not yet wired (present so the presets are complete, ignored by :func:`r4dyn.train.loop.train`):
+
+* ``radar_supervision`` / ``radar_start_epoch`` / ``radar_lr`` / ``radar_lr_step_epochs`` /
+  ``radar_loss_weight``: the dataset does not yet produce radar targets, so ``L_r`` is never computed.
+* ``radar_input``: selects :class:`r4dyn.models.RadarDepthNet` (r4dyn-li), but the dataset does not yet produce
+  radar input images, so the radar branch is fed an ALL-ZERO radar image (``0`` = "no radar point").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+__all__ = ["CONFIG_DIR", "PRESETS", "TrainConfig", "load_preset", "preset_names"]
+
+#: Directory of the preset YAML files (repository ``configs/``).
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
+PRESETS = ("monodepth2", "baseline", "r4dyn-l", "r4dyn-li")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """All settings of one training run (stored as ``config.yaml`` and inside every checkpoint)."""
+
+    preset: str = "baseline"
+    # optimisation (paper 4.1)
+    lr: float = 2e-4
+    betas: tuple[float, float] = (0.9, 0.999)
+    batch_size: int = 16
+    epochs: int = 40
+    lr_step_epochs: int = 10
+    lr_gamma: float = 0.5
+    # losses
+    velocity_loss: bool = True
+    smoothness_weight: float = 1e-3
+    velocity_weight: float = 0.02
+    min_depth: float = 0.1
+    max_depth: float = 100.0
+    automask: bool = True
+    # radar (see module docstring: NOT YET WIRED except the network choice of radar_input)
+    radar_input: bool = False
+    radar_supervision: bool = False
+    radar_loss_weight: float = 0.2
+    radar_start_epoch: int = 30
+    radar_lr: float = 1e-5
+    radar_lr_step_epochs: int = 8
+    # data
+    size_wh: tuple[int, int] = (576, 320)
+    augment: bool = True
+    day_clear_only: bool = True
+    use_sweeps: bool = False
+    # run
+    seed: int = 0
+    num_workers: int = 0
+    checkpoint_every: int = 1000
+    pretrained_path: str | None = None
+    notes: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
+        object.__setattr__(self, "size_wh", tuple(int(s) for s in self.size_wh))
+        object.__setattr__(self, "notes", dict(self.notes))
+        if len(self.betas) != 2 or len(self.size_wh) != 2:
+            raise ValueError("betas and size_wh need two values")
+        if self.size_wh[0] % 32 or self.size_wh[1] % 32 or min(self.size_wh) <= 0:
+            raise ValueError(f"size_wh must be positive multiples of 32, got {self.size_wh}")
+        for name in ("batch_size", "epochs", "lr_step_epochs", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.num_workers < 0:
+            raise ValueError("num_workers must be >= 0")
+        if not 0.0 < self.min_depth < self.max_depth:
+            raise ValueError(f"need 0 < min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
+        if self.lr <= 0:
+            raise ValueError("lr must be positive")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["betas"] = list(self.betas)
+        d["size_wh"] = list(self.size_wh)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown config keys: {', '.join(unknown)}")
+        return cls(**data)
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+    @classmethod
+    def from_yaml(cls, text: str) -> TrainConfig:
+        data = yaml.safe_load(text) or {}
+        if not isinstance(data, dict):
+            raise ValueError("config YAML must be a mapping")
+        return cls.from_dict(data)
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(self.to_yaml())
+
+    @classmethod
+    def load(cls, path: str | Path) -> TrainConfig:
+        return cls.from_yaml(Path(path).read_text())
+
+    def replace(self, **changes: Any) -> TrainConfig:
+        unknown = sorted(set(changes) - {f.name for f in fields(self)})
+        if unknown:
+            raise ValueError(f"unknown config keys: {', '.join(unknown)}")
+        return dataclasses.replace(self, **changes)
+
+
+def preset_names() -> tuple[str, ...]:
+    return PRESETS
+
+
+def load_preset(name: str, config_dir: str | Path | None = None) -> TrainConfig:
+    """Read ``configs/<name>.yaml``; ValueError for an unknown preset name."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r} (choose from {', '.join(PRESETS)})")
+    path = Path(config_dir) if config_dir is not None else CONFIG_DIR
+    return TrainConfig.load(path / f"{name}.yaml")

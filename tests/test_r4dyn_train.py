@@ -1,0 +1,113 @@
+"""Training stack: config presets, `r4dyn train` on one tiny synthetic scene, checkpoints, exact resume."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from r4dyn.cli import main
+from r4dyn.train import PRESETS, TrainConfig, load_checkpoint, load_preset, train
+
+FAST = ["--batch-size", "2", "--set", "size_wh=[128,64]", "--set", "checkpoint_every=3", "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def synth_root(tmp_path_factory):
+    from simradar.synth.dataset import synthesize
+
+    out = tmp_path_factory.mktemp("r4dyn_train")
+    synthesize(out, "nuscenes", 1, 3.0, 0, "tiny", ("clear",))
+    return out / "nuscenes"
+
+
+def _log(run):
+    return [json.loads(line) for line in (run / "train_log.jsonl").read_text().splitlines()]
+
+
+def test_presets_and_yaml_round_trip():
+    for name in PRESETS:
+        cfg = load_preset(name)
+        assert cfg.preset == name
+        assert TrainConfig.from_yaml(cfg.to_yaml()) == cfg
+        assert (cfg.lr, cfg.betas, cfg.batch_size, cfg.epochs, cfg.lr_step_epochs, cfg.lr_gamma) == (
+            2e-4, (0.9, 0.999), 16, 40, 10, 0.5)
+        assert cfg.size_wh == (576, 320)
+    assert not load_preset("monodepth2").velocity_loss and load_preset("baseline").velocity_loss
+    assert load_preset("r4dyn-l").radar_supervision and not load_preset("r4dyn-l").radar_input
+    li = load_preset("r4dyn-li")
+    assert li.radar_input and "all-zero" in li.notes["radar_input"]
+    with pytest.raises(ValueError):
+        load_preset("nope")
+    with pytest.raises(ValueError):
+        TrainConfig.from_dict({"lr": 1e-3, "bogus": 1})
+    with pytest.raises(ValueError):
+        TrainConfig(size_wh=(100, 64))
+
+
+def test_cli_train_checkpoints_loss_falls_and_resume_is_exact(synth_root, tmp_path, capsys):
+    data = f"nuscenes:{synth_root}"
+    a = tmp_path / "a"
+    assert main(["train", "--preset", "baseline", "--data", data, "--max-steps", "6", "--out", str(a), *FAST]) == 0
+    assert (a / "config.yaml").is_file()
+    cfg = TrainConfig.load(a / "config.yaml")
+    assert cfg.batch_size == 2 and cfg.size_wh == (128, 64) and cfg.velocity_loss
+    for step in (3, 6):
+        assert (a / "checkpoints" / f"step_{step:07d}.ckpt").is_file()
+    ck = load_checkpoint(a / "checkpoints" / "last.ckpt")
+    assert ck["step"] == 6 and ck["config"] == cfg.to_dict()
+    assert {"depth_net", "pose_net", "optimizer", "scheduler", "rng", "epoch"} <= set(ck)
+    assert ck["epoch"] == 6 // ck["steps_per_epoch"]
+    assert ck["scheduler"]["last_epoch"] == ck["epoch"]
+    log = _log(a)
+    assert [r["step"] for r in log] == list(range(1, 7))
+    assert all(r["velocity"] > 0 and r["radar"] == 0.0 for r in log)
+    losses = [r["loss"] for r in log]
+    assert sum(losses[-2:]) < sum(losses[:2])
+
+    b = tmp_path / "b"
+    assert main(["train", "--preset", "baseline", "--data", data, "--max-steps", "3", "--out", str(b), *FAST]) == 0
+    assert main(["train", "--data", data, "--max-steps", "6", "--out", str(b), "--quiet",
+                 "--resume", str(b / "checkpoints" / "step_0000003.ckpt")]) == 0
+    assert [r["loss"] for r in _log(b)] == pytest.approx(losses, abs=1e-6)
+    kb = load_checkpoint(b / "checkpoints" / "last.ckpt")
+    for net in ("depth_net", "pose_net"):
+        for key, value in ck[net].items():
+            torch.testing.assert_close(kb[net][key], value, atol=1e-6, rtol=0)
+
+
+def test_radar_input_preset_runs_one_step(synth_root, tmp_path):
+    from r4dyn.data import NuScenesDepth
+
+    cfg = load_preset("r4dyn-li").replace(size_wh=(64, 64), batch_size=2)
+    ds = NuScenesDepth(synth_root, "v1.0-synth", size_wh=cfg.size_wh, augment=True)
+    out = train(cfg, ds, tmp_path / "li", max_steps=1, progress=False)
+    assert out["step"] == 1 and out["components"]["radar"] == 0.0
+    assert type(out["depth_net"]).__name__ == "RadarDepthNet"
+    assert (tmp_path / "li" / "checkpoints" / "step_0000001.ckpt").is_file()
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--data", "nuscenes:/nonexistent/root"], "dataroot not found"),
+        (["--data", "kitti:/tmp"], "bad --data spec"),
+        (["--data", "nuscenes"], "bad --data spec"),
+        (["--data", "nuscenes:{root}", "--preset", "nope"], "unknown preset"),
+        (["--data", "nuscenes:{root}", "--version", "v9"], "version folder not found"),
+        (["--data", "nuscenes:{root}", "--set", "bogus=1"], "unknown config keys"),
+    ],
+)
+def test_cli_user_errors_exit_2(synth_root, tmp_path, capsys, args, needle):
+    args = [a.replace("{root}", str(synth_root)) for a in args]
+    assert main(["train", *args, "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("r4dyn: error:") and needle in err[0]
+
+
+def test_cli_version(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.startswith("r4dyn ")
