@@ -79,12 +79,12 @@ def _train(args: argparse.Namespace) -> int:
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from None
     dataset = NuScenesDepth(
-        root, version, split="train", size_wh=cfg.size_wh, day_clear_only=cfg.day_clear_only,
+        root, version, split=args.split, size_wh=cfg.size_wh, day_clear_only=cfg.day_clear_only,
         augment=cfg.augment, seed=cfg.seed, use_sweeps=cfg.use_sweeps,
     )
     print(f"r4dyn: {dataset.summary()}", file=sys.stderr)
     if len(dataset) == 0:
-        raise UserError(f"no training items in {root} ({version})")
+        raise UserError(f"no training items in {root} ({version}, split {args.split})")
     result = train(cfg, dataset, args.out, max_steps=args.max_steps, resume=args.resume, progress=not args.quiet)
     print(f"r4dyn: step {result['step']} loss {result['loss']} checkpoint {result['checkpoint']}")
     return 0
@@ -100,6 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
     t.add_argument("--epochs", type=int, default=None)
     t.add_argument("--max-steps", type=int, default=None)
+    t.add_argument("--split", choices=("train", "val", "all"), default="train",
+                   help="scenes to train on (default train; 'all' e.g. for the single real scene in shared/)")
     t.add_argument("--batch-size", type=int, default=None)
     t.add_argument("--num-workers", type=int, default=None)
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
