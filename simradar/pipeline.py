@@ -70,6 +70,18 @@ class SimResult:
         }
 
 
+def stopwatch(times: dict[str, float]):
+    """A lap(name) function that adds the milliseconds since the previous lap to times[name]."""
+    last = [time.perf_counter()]
+
+    def lap(name: str) -> None:
+        now = time.perf_counter()
+        times[name] = times.get(name, 0.0) + (now - last[0]) * 1e3
+        last[0] = now
+
+    return lap
+
+
 def in_view_mask(view: CameraView | None, xyz_radar_m: np.ndarray) -> np.ndarray:
     """(N,) bool: the radar-frame points project into the reference view (all True without one)."""
     if view is None:
@@ -83,14 +95,7 @@ def simulate(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, ego: EgoMotion, 
     count as in view and see-through is off)."""
     spec = spec or PRESETS[cfg.spec]()
     times: dict[str, float] = {}
-    t = time.perf_counter()
-
-    def lap(name: str) -> None:
-        nonlocal t
-        now = time.perf_counter()
-        times[name] = (now - t) * 1e3
-        t = now
-
+    lap = stopwatch(times)
     det_cfg, art, meas = cfg.detection, cfg.artefacts, cfg.measurement
     collapse = meas.collapse_elevation
     xyz_all = apply_transform(T_radar_from_lidar, sweep.points_m)

@@ -136,8 +136,14 @@ def cell_candidates(points: RadarPoints, spec: RadarSpec, cfg: DetectionConfig,
     cand = vis.take(rep)
     # Normals for every representative: RCS of unknown points, and reflectors for multipath.
     cand = cand.with_(normal=estimate_normals(vis.xyz_m, rep, cfg.normal_neighbours))
-    cand = cand.with_(rcs_dbsm=estimate_rcs_dbsm(cand, cfg))
-    rcs = cand.rcs_dbsm
+    return decide_detections(cand, estimate_rcs_dbsm(cand, cfg), spec, cfg, rng)
+
+
+def decide_detections(cand: RadarPoints, mean_rcs_dbsm: np.ndarray, spec: RadarSpec, cfg: DetectionConfig,
+                      rng: np.random.Generator) -> tuple[RadarPoints, np.ndarray, np.ndarray]:
+    """Per cell candidate: Swerling-1-like RCS fluctuation (if on), the detection draw with its
+    probability, then cluster merging. Returns (candidates with the drawn RCS, detected, p)."""
+    rcs = mean_rcs_dbsm
     if cfg.rcs_fluctuation:
         rcs = rcs + 10.0 * np.log10(np.maximum(rng.exponential(1.0, len(cand)), 1e-6))
     p = detection_probability(spec, cfg, rcs, cand.range_m, cand.azimuth_rad)

@@ -42,17 +42,16 @@ by the actual gap geometry under the vehicle.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from simradar.config import SimConfig
-from simradar.pipeline import SimResult, cap_detections, in_view_mask, measure_and_encode
+from simradar.pipeline import SimResult, cap_detections, in_view_mask, measure_and_encode, stopwatch
 from simradar.spec import PRESETS, RadarSpec
 from simradar.stages.clutter import make_clutter
 from simradar.stages.density import real_detection_targets, subsample_to_targets
-from simradar.stages.detect import detection_probability, merge_clusters, resolution_cells
+from simradar.stages.detect import decide_detections, resolution_cells
 from simradar.stages.fov import beam_range_limit_m
 from simradar.stages.seethrough import reported_xyz
 from simradar.sweep import (
@@ -168,14 +167,7 @@ def trace_returns(fg: FrameGeometry, T_world_from_radar: np.ndarray, ego: EgoMot
                   ) -> RadarPoints:
     """All ray returns of one sweep (direct, ghosts, see-through) in the radar frame at their apparent
     positions; `rcs_dbsm` per ray, `velocity_mps` the (effective) over-ground velocity, radar frame."""
-    t_lap = time.perf_counter()
-
-    def lap(name: str) -> None:
-        nonlocal t_lap
-        now = time.perf_counter()
-        if times is not None:
-            times[name] = times.get(name, 0.0) + (now - t_lap) * 1e3
-        t_lap = now
+    lap = stopwatch(times if times is not None else {})
 
     tab = _tables(fg, config)
     R_wr = np.asarray(T_world_from_radar, float)[:3, :3]
@@ -308,14 +300,7 @@ def cells_from_returns(returns: RadarPoints, spec: RadarSpec, cfg: SimConfig, rn
     first[1:] = inv[order][1:] != inv[order][:-1]
     rep = order[first]
     rcs = 10.0 * np.log10(np.maximum(total[inv[rep]], 1e-30))
-    cand = pts.take(rep)
-    if det_cfg.rcs_fluctuation:
-        rcs = rcs + 10.0 * np.log10(np.maximum(rng.exponential(1.0, len(cand)), 1e-6))
-    p = detection_probability(spec, det_cfg, rcs, cand.range_m, cand.azimuth_rad)
-    detected = rng.random(len(cand)) < p
-    if det_cfg.cluster_grid_m > 0:
-        detected = merge_clusters(cand.xyz_m, rcs, detected, det_cfg.cluster_grid_m)
-    return cand.with_(rcs_dbsm=rcs), detected, p
+    return decide_detections(pts.take(rep), rcs, spec, det_cfg, rng)
 
 
 def simulate_radar_mesh(fg: FrameGeometry, T_world_from_radar: np.ndarray, ego: EgoMotion, view: CameraView | None,
@@ -329,13 +314,7 @@ def simulate_radar_mesh(fg: FrameGeometry, T_world_from_radar: np.ndarray, ego: 
     config = config or MeshRadarConfig()
     times: dict[str, float] = {}
     returns = trace_returns(fg, T_world_from_radar, ego, spec, config, rng, times)
-    t = time.perf_counter()
-
-    def lap(name: str) -> None:
-        nonlocal t
-        now = time.perf_counter()
-        times[name] = (now - t) * 1e3
-        t = now
+    lap = stopwatch(times)
 
     meas = cfg.measurement
     collapse = meas.collapse_elevation
