@@ -32,5 +32,5 @@ checkpoint_every: 1000
 pretrained_path: null
 notes:
   summary: baseline + weak radar supervision from epoch 30
-  radar_supervision: 'not yet wired: the dataset produces no radar targets; ignored
-    by train()'
+  radar_supervision: 'L_r (weight 0.2) from radar_start_epoch 30, 7 sweeps t-3..t+3; lr then radar_lr
+    1e-5 halved every 8 epochs (see r4dyn/train/loop.py)'

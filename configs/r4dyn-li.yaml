@@ -32,7 +32,7 @@ checkpoint_every: 1000
 pretrained_path: null
 notes:
   summary: R4Dyn-L + radar as input (RadarDepthNet late fusion)
-  radar_supervision: 'not yet wired: the dataset produces no radar targets; ignored
-    by train()'
-  radar_input: 'RadarDepthNet is used, but radar images are not yet wired: the radar
-    branch gets an all-zero image'
+  radar_supervision: 'L_r (weight 0.2) from radar_start_epoch 30, 7 sweeps t-3..t+3; lr then radar_lr
+    1e-5 halved every 8 epochs (see r4dyn/train/loop.py)'
+  radar_input: 'RadarDepthNet fed sample radar_image (4 sweeps t-3..t0, min-pooled, metres; all-zero
+    pixels = no radar point)'

@@ -14,6 +14,16 @@ for ``v1.0-mini`` and ``train``/``val`` otherwise, and a scene present in the ve
 Geometry: ``T_world_from_cam = T_world_from_ego (ego_pose) @ T_ego_from_cam (calibrated_sensor)`` per frame;
 ``translation_prev`` is the translation of ``inv(T_world_from_cam_t) @ T_world_from_cam_prev``, i.e. the
 position of the neighbour camera in the target camera frame (metres). Sample keys: :mod:`r4dyn.data.sample`.
+
+Radar (``radar_supervision`` / ``radar_input``, R4Dyn sections 3.2, 3.4, 4.1): the RADAR_FRONT record nearest in
+time to the target CAM_FRONT record (the sample's own record for key frames) is the reference; the sweeps
+t-3..t+3 (supervision) and t-3..t0 (input) are read with :func:`r4dyn.radar.nuscenes_radar_sweeps` (fewer at
+scene ends) and accumulated, Doppler-compensated, in that radar frame. The supervising boxes are the
+``vehicle.*`` / ``human.pedestrian.*`` boxes of ``nusc.get_boxes(cam_token)`` (interpolated for camera sweeps),
+projected with :func:`r4dyn.radar.project_boxes_2d` at the network resolution. ``K`` follows the
+``r4dyn.geometry`` convention (pixel centres at integers) while :mod:`r4dyn.radar` lets pixel ``i`` cover
+``[i, i+1)``, so the radar code gets ``K`` with ``c_x, c_y`` shifted by +0.5. Everything is computed on the
+un-flipped geometry and mirrored afterwards together with the images.
 """
 
 from __future__ import annotations
@@ -27,6 +37,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
+from r4dyn import radar as R
 from r4dyn.data import sample as S
 from r4dyn.data.transforms import (
     color_jitter,
@@ -40,6 +51,7 @@ from r4dyn.data.transforms import (
 __all__ = ["CHANNEL", "NuScenesDepth", "pose_matrix", "scene_splits"]
 
 CHANNEL = "CAM_FRONT"
+RADAR_CHANNEL = "RADAR_FRONT"
 SPLITS = ("train", "val", "all")
 
 
@@ -96,6 +108,13 @@ class NuScenesDepth(Dataset):
         use_sweeps: also use non-key-frame CAM_FRONT records as targets.
         half_pixel: intrinsics scaling convention, see :func:`r4dyn.data.transforms.resize_intrinsics`.
         nusc: an already loaded ``NuScenes`` object to reuse (skips loading the tables again).
+        radar_supervision: add the weak-supervision keys (``radar_source_pixel``, ``radar_depth``,
+            ``radar_mask``, ``boxes``, ``boxes_valid``); see :mod:`r4dyn.data.sample`.
+        radar_input: add ``radar_image`` (sparse radar depth of 4 sweeps, the RadarDepthNet input).
+        max_boxes: ``M_max``, rows of ``boxes`` (extra boxes are still used for the supervision maps).
+
+    ``radar_supervision`` / ``radar_input`` are plain attributes; :func:`r4dyn.train.train` switches them on
+    when the configuration needs them.
     """
 
     def __init__(
@@ -111,6 +130,9 @@ class NuScenesDepth(Dataset):
         half_pixel: bool = True,
         nusc=None,
         verbose: bool = False,
+        radar_supervision: bool = False,
+        radar_input: bool = False,
+        max_boxes: int = S.MAX_BOXES,
     ) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
@@ -124,6 +146,9 @@ class NuScenesDepth(Dataset):
         self.seed = int(seed)
         self.half_pixel = half_pixel
         self.epoch = 0
+        self.radar_supervision = bool(radar_supervision)
+        self.radar_input = bool(radar_input)
+        self.max_boxes = int(max_boxes)
         if nusc is None:
             from nuscenes.nuscenes import NuScenes
 
@@ -200,6 +225,96 @@ class NuScenesDepth(Dataset):
     def _image(self, sd: dict) -> tuple[Tensor, tuple[int, int]]:
         return load_image(os.path.join(self.dataroot, sd["filename"]), self.size_wh)
 
+    def radar_reference(self, cam_token: str) -> str | None:
+        """Token of the RADAR_FRONT sample_data nearest in time to a CAM_FRONT record (None without radar)."""
+        sd = self.nusc.get("sample_data", cam_token)
+        sample = self.nusc.get("sample", sd["sample_token"])
+        token = sample["data"].get(RADAR_CHANNEL)
+        if not token:
+            return None
+        if sd["is_key_frame"]:
+            return token
+        t = sd["timestamp"]
+        best = token
+        best_dt = abs(self.nusc.get("sample_data", token)["timestamp"] - t)
+        for key in ("prev", "next"):
+            cur = self.nusc.get("sample_data", token)[key]
+            while cur:
+                rec = self.nusc.get("sample_data", cur)
+                dt = abs(rec["timestamp"] - t)
+                if dt >= best_dt:
+                    break
+                best, best_dt = cur, dt
+                cur = rec[key]
+        return best
+
+    def supervision_boxes(self, cam_token: str, K_radar: np.ndarray) -> np.ndarray:
+        """(M,4) float64 2-D boxes (radar pixel convention) of the vehicles/pedestrians at the network size."""
+        boxes = [b for b in self.nusc.get_boxes(cam_token) if R.is_supervision_category(b.name)]
+        if not boxes:
+            return np.zeros((0, 4))
+        corners = np.stack([b.corners().T for b in boxes])  # (M,8,3) global frame
+        T_cam_from_global = np.linalg.inv(self.camera_pose(cam_token))
+        out, valid = R.project_boxes_2d(corners, T_cam_from_global, K_radar, self.size_wh)
+        return out[valid]
+
+    def _radar(self, cam_token: str, K: Tensor, image: Tensor) -> dict[str, np.ndarray]:
+        """Radar keys (un-flipped, numpy) of one item; see :mod:`r4dyn.data.sample`."""
+        w, h = self.size_wh
+        K_radar = K.double().numpy().copy()
+        K_radar[0, 2] += 0.5
+        K_radar[1, 2] += 0.5
+        ref = self.radar_reference(cam_token)
+        T_cam_from_ref = None
+        if ref is not None:
+            T_global_from_ref = R.nuscenes_T_global_from_sensor(self.nusc, ref)
+            T_cam_from_ref = np.linalg.inv(self.camera_pose(cam_token)) @ T_global_from_ref
+        out: dict[str, np.ndarray] = {}
+        if self.radar_supervision:
+            boxes = self.supervision_boxes(cam_token, K_radar)
+            src = np.full((h, w), -1, dtype=np.int64)
+            dep = np.zeros((h, w), dtype=np.float32)
+            mask = np.zeros((h, w), dtype=bool)
+            if ref is not None and len(boxes):
+                sweeps = R.nuscenes_radar_sweeps(self.nusc, ref, R.SUPERVISION_SWEEP_OFFSETS)
+                if sweeps:
+                    intensity = R.rgb_to_intensity(image.permute(1, 2, 0).numpy())
+                    maps = R.prepare_supervision(sweeps, T_cam_from_ref, K_radar, boxes, intensity)
+                    src, dep, mask = maps.source_pixel.astype(np.int64), maps.radar_depth, maps.mask
+            box_arr = np.zeros((self.max_boxes, 4), dtype=np.float32)
+            valid = np.zeros(self.max_boxes, dtype=bool)
+            n = min(len(boxes), self.max_boxes)
+            box_arr[:n] = boxes[:n]
+            valid[:n] = True
+            out.update({S.RADAR_SOURCE_PIXEL: src, S.RADAR_DEPTH: dep.astype(np.float32), S.RADAR_MASK: mask,
+                        S.BOXES: box_arr, S.BOXES_VALID: valid})
+        if self.radar_input:
+            img = np.zeros((h, w), dtype=np.float32)
+            if ref is not None:
+                sweeps = R.nuscenes_radar_sweeps(self.nusc, ref, R.INPUT_SWEEP_OFFSETS)
+                if sweeps:
+                    img = R.radar_input_depth(sweeps, T_cam_from_ref, K_radar, self.size_wh)
+            out[S.RADAR_IMAGE] = img[None].astype(np.float32)
+        return out
+
+    @staticmethod
+    def _flip_radar(radar: dict[str, np.ndarray], width: int) -> dict[str, np.ndarray]:
+        """Mirror the radar keys horizontally (``col -> W - 1 - col``, box ``u -> W - u``)."""
+        out = dict(radar)
+        for key in (S.RADAR_DEPTH, S.RADAR_MASK, S.RADAR_IMAGE):
+            if key in out:
+                out[key] = out[key][..., ::-1]
+        if S.RADAR_SOURCE_PIXEL in out:
+            src = out[S.RADAR_SOURCE_PIXEL][:, ::-1]
+            row, col = np.divmod(src, width)
+            out[S.RADAR_SOURCE_PIXEL] = np.where(src >= 0, row * width + (width - 1 - col), -1)
+        if S.BOXES in out:
+            b = out[S.BOXES].copy()
+            v = out[S.BOXES_VALID]
+            b[v, 0], b[v, 2] = width - out[S.BOXES][v, 2], width - out[S.BOXES][v, 0]
+            out[S.BOXES] = b
+        return out
+
     def __getitem__(self, index: int) -> dict[str, Tensor | str]:
         token, condition = self.items[index]
         sd = self.nusc.get("sample_data", token)
@@ -213,6 +328,7 @@ class NuScenesDepth(Dataset):
         K = resize_intrinsics(K0, orig_wh, self.size_wh, half_pixel=self.half_pixel).float()
         t_prev = self._relative_translation(token, sd_prev["token"])
         t_next = self._relative_translation(token, sd_next["token"])
+        radar = self._radar(token, K, image) if (self.radar_supervision or self.radar_input) else {}
         image_aug = image
         if self.augment:
             g = item_generator(self.seed, self.epoch, index)
@@ -223,8 +339,9 @@ class NuScenesDepth(Dataset):
                 K = flip_intrinsics(K, self.size_wh[0])
                 t_prev = t_prev * torch.tensor([-1.0, 1.0, 1.0])
                 t_next = t_next * torch.tensor([-1.0, 1.0, 1.0])
+                radar = self._flip_radar(radar, self.size_wh[0])
             image_aug = color_jitter(image, jitter)
-        return {
+        item: dict[str, Tensor | str] = {
             S.IMAGE: image,
             S.IMAGE_PREV: image_prev,
             S.IMAGE_NEXT: image_next,
@@ -235,3 +352,5 @@ class NuScenesDepth(Dataset):
             S.CONDITION: condition,
             S.SAMPLE_TOKEN: token,
         }
+        item.update({k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in radar.items()})
+        return item

@@ -20,6 +20,30 @@ key                    shape         dtype    meaning (frame, units)
 ``sample_token``       str                    token of the target CAM_FRONT ``sample_data`` record
 =====================  ============  =======  ====================================================================
 
+Radar keys, present only when the dataset is built with ``radar_supervision=True`` (the first five) or
+``radar_input=True`` (``radar_image``); every item then has them with these fixed shapes (an item without radar
+data has an all-False mask, no valid boxes and an all-zero radar image):
+
+=======================  ============  =======  ==================================================================
+key                      shape         dtype    meaning (frame, units)
+=======================  ============  =======  ==================================================================
+``radar_source_pixel``   (H, W)        int64    flat index ``row * W + col`` of the radar pixel ``r_j(p)``
+                                                associated with pixel ``p`` (``-1`` where ``radar_mask`` is False)
+``radar_depth``          (H, W)        float32  depth ``d_j(p)`` of that radar point, camera z, metres (0 = none)
+``radar_mask``           (H, W)        bool     binary association map ``W(p)`` of the weak supervision
+``boxes``                (M_max, 4)    float32  2-D boxes ``[u0, v0, u1, v1]`` of the supervising objects
+                                                (vehicle.*, human.pedestrian.*) at the network resolution, pixel
+                                                ``(i, j)`` covering ``[i, i+1) x [j, j+1)``; zero rows = padding
+``boxes_valid``          (M_max,)      bool     which rows of ``boxes`` hold a box (``M_max = 32`` by default)
+``radar_image``          (1, H, W)     float32  sparse radar depth input (4 sweeps t-3..t0, min-pooled), metres,
+                                                0 = no radar point
+=======================  ============  =======  ==================================================================
+
+The supervision maps use 7 RADAR_FRONT sweeps t-3..t+3 around the radar record nearest in time to the target
+camera record (fewer at scene ends), accumulated in that radar frame, projected with ``K`` and filtered with the
+boxes (:func:`r4dyn.radar.prepare_supervision` on the un-jittered target intensities). With a horizontal flip all
+radar maps and the boxes are mirrored with the images (``col -> W - 1 - col``, ``u -> W - u``).
+
 ``H, W`` are the network resolution (default 576x320, width x height). With a horizontal flip the images are
 mirrored, ``c_x -> W - 1 - c_x`` and the x component of both translations changes sign (mirrored world);
 only the translation norms enter the velocity loss.
@@ -36,6 +60,19 @@ TRANSLATION_PREV = "translation_prev"
 TRANSLATION_NEXT = "translation_next"
 CONDITION = "condition"
 SAMPLE_TOKEN = "sample_token"
+
+RADAR_SOURCE_PIXEL = "radar_source_pixel"
+RADAR_DEPTH = "radar_depth"
+RADAR_MASK = "radar_mask"
+BOXES = "boxes"
+BOXES_VALID = "boxes_valid"
+RADAR_IMAGE = "radar_image"
+#: Default number of box rows ``M_max`` of ``boxes`` / ``boxes_valid``.
+MAX_BOXES = 32
+#: Keys added with ``radar_supervision=True``.
+RADAR_SUPERVISION_KEYS = (RADAR_SOURCE_PIXEL, RADAR_DEPTH, RADAR_MASK, BOXES, BOXES_VALID)
+#: Keys added with ``radar_input=True``.
+RADAR_INPUT_KEYS = (RADAR_IMAGE,)
 
 #: Tensor keys (value shape given the network size ``(W, H)``), in documentation order.
 TENSOR_KEYS = (IMAGE, IMAGE_PREV, IMAGE_NEXT, IMAGE_AUG, K, TRANSLATION_PREV, TRANSLATION_NEXT)
@@ -59,6 +96,19 @@ def expected_shapes(size_wh: tuple[int, int]) -> dict[str, tuple[int, ...]]:
         K: (3, 3),
         TRANSLATION_PREV: (3,),
         TRANSLATION_NEXT: (3,),
+    }
+
+
+def radar_expected(size_wh: tuple[int, int], max_boxes: int = MAX_BOXES) -> dict[str, tuple[tuple[int, ...], str]]:
+    """``{key: (shape, torch dtype name)}`` of the radar keys for a network size ``(W, H)``."""
+    w, h = size_wh
+    return {
+        RADAR_SOURCE_PIXEL: ((h, w), "int64"),
+        RADAR_DEPTH: ((h, w), "float32"),
+        RADAR_MASK: ((h, w), "bool"),
+        BOXES: ((max_boxes, 4), "float32"),
+        BOXES_VALID: ((max_boxes,), "bool"),
+        RADAR_IMAGE: ((1, h, w), "float32"),
     }
 
 

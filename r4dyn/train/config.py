@@ -4,12 +4,14 @@ Paper section 4.1: Adam (0.9, 0.999), batch 16, 40 epochs, lr 2e-4 halved every 
 neighbours t-1 / t+1, loss weights lambda_1 = 1e-3, lambda_2 = 0.02, lambda_3 = 0.2; radar supervision from
 epoch 30 with lr 1e-5 halved after 8 epochs.
 
-Not yet wired (present so the presets are complete, ignored by :func:`r4dyn.train.loop.train`):
+Radar (wired in :func:`r4dyn.train.loop.train`, see :mod:`r4dyn.train.loop`):
 
-* ``radar_supervision`` / ``radar_start_epoch`` / ``radar_lr`` / ``radar_lr_step_epochs`` /
-  ``radar_loss_weight``: the dataset does not yet produce radar targets, so ``L_r`` is never computed.
-* ``radar_input``: selects :class:`r4dyn.models.RadarDepthNet` (r4dyn-li), but the dataset does not yet produce
-  radar input images, so the radar branch is fed an ALL-ZERO radar image (``0`` = "no radar point").
+* ``radar_supervision``: weak radar loss ``L_r`` (weight ``radar_loss_weight``, paper lambda_3 = 0.2) from epoch
+  ``radar_start_epoch`` (paper 30; 0 in tests) on; from then the lr is ``radar_lr`` (1e-5) multiplied by
+  ``lr_gamma`` every ``radar_lr_step_epochs`` (8) epochs. The dataset produces the association maps
+  (``NuScenesDepth(radar_supervision=True)``, switched on by ``train``).
+* ``radar_input``: :class:`r4dyn.models.RadarDepthNet` (r4dyn-li) fed the sample's ``radar_image`` (sparse radar
+  depth of 4 sweeps t-3..t0, metres, 0 = no radar point).
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ class TrainConfig:
     min_depth: float = 0.1
     max_depth: float = 100.0
     automask: bool = True
-    # radar (see module docstring: NOT YET WIRED except the network choice of radar_input)
+    # radar (see module docstring)
     radar_input: bool = False
     radar_supervision: bool = False
     radar_loss_weight: float = 0.2
@@ -83,6 +85,10 @@ class TrainConfig:
             raise ValueError(f"need 0 < min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
         if self.lr <= 0:
             raise ValueError("lr must be positive")
+        if self.radar_lr <= 0 or self.radar_lr_step_epochs < 1 or self.radar_start_epoch < 0:
+            raise ValueError("need radar_lr > 0, radar_lr_step_epochs >= 1 and radar_start_epoch >= 0")
+        if self.radar_loss_weight < 0:
+            raise ValueError("radar_loss_weight must be >= 0")
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
