@@ -1,0 +1,159 @@
+"""KITTI raw as an R4Dyn dataset (through simradar's KITTI source, which uses pykitti's conventions).
+
+Images: image_02, cropped to the nuScenes aspect (the centred window of SPEC.md section 4, e.g.
+675x375 of a 1242x375 frame) and resized to the network size with cv2.INTER_AREA; intrinsics follow
+(crop: c -= window origin; resize: the half-pixel convention of `r4dyn.data.transforms`).
+Neighbours are frames t-1 and t+1 of the same drive; translations are the neighbour camera-2
+positions in the target camera-2 frame from the OXTS poses. Radar is input only (the paper's
+transfer study): the pseudo-radar that `simradar kitti` wrote under DRIVE/radar_sim/, sweeps
+t-3..t0 accumulated with their Doppler and min-pool filtered like the nuScenes radar input.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch import Tensor
+
+from r4dyn.data import sample as S
+from r4dyn.data.transforms import color_jitter, flip_intrinsics, item_generator, resize_intrinsics, sample_jitter
+from simradar.geometry import aspect_crop_window, invert_transform
+
+RADAR_DIR = "radar_sim"
+INPUT_SWEEPS = 4  # t-3 .. t0
+
+
+def _read_calib_radar_to_velo(path: Path) -> np.ndarray:
+    from simradar.io.kitti import read_calib_file, rigid_from_calib
+
+    return rigid_from_calib(read_calib_file(path), path)
+
+
+class KittiDepth(torch.utils.data.Dataset):
+    """Items are (drive, frame) pairs that have frames t-1 and t+1 and an OXTS pose for each.
+
+    Keys as `r4dyn.data.sample` documents (condition is always 'day-clear'; sample_token is
+    'DRIVE/NNNNNNNNNN'), plus radar_image (1,H,W) metres when radar_input is set.
+    """
+
+    def __init__(self, root: str | Path, size_wh: tuple[int, int] = (576, 320), date: str | None = None,
+                 drive: str | int | None = None, radar_input: bool = False, augment: bool = False, seed: int = 0,
+                 half_pixel: bool = True):
+        from simradar.sources.kitti import drive_world_poses, find_raw_drives
+
+        self.size_wh = tuple(size_wh)
+        self.radar_input = radar_input
+        self.augment = augment
+        self.seed = seed
+        self.epoch = 0
+        self.half_pixel = half_pixel
+        self.drives = find_raw_drives(root, date=date, drive=drive)
+        self.items: list[tuple[int, int]] = []
+        self.T_world_from_velo: list[dict[int, np.ndarray]] = []
+        self.T_velo_from_radar: list[np.ndarray | None] = []
+        for d_i, d in enumerate(self.drives):
+            poses = drive_world_poses(d) or {}
+            self.T_world_from_velo.append(poses)
+            calib_path = d.path / RADAR_DIR / "calib_radar_to_velo.txt"
+            self.T_velo_from_radar.append(_read_calib_radar_to_velo(calib_path) if calib_path.is_file() else None)
+            frames = [int(n) for n in d.frame_names]
+            have = set(frames)
+            for f in frames:
+                if {f - 1, f, f + 1} <= have and {f - 1, f, f + 1} <= poses.keys():
+                    self.items.append((d_i, f))
+        if radar_input and any(t is None for t in self.T_velo_from_radar):
+            missing = [str(d.path) for d, t in zip(self.drives, self.T_velo_from_radar, strict=True) if t is None]
+            raise FileNotFoundError(f"no {RADAR_DIR}/ (run `simradar kitti` first) in {missing[0]}")
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def summary(self) -> str:
+        return f"KITTI raw: {len(self.items)} items from {len(self.drives)} drives"
+
+    def _image(self, d_i: int, frame: int) -> tuple[Tensor, tuple[int, int, int, int]]:
+        d = self.drives[d_i]
+        path = d.path / "image_02" / "data" / f"{frame:010d}.png"
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise FileNotFoundError(f"cannot read image {path}")
+        h0, w0 = bgr.shape[:2]
+        x0, y0, w, h = aspect_crop_window((w0, h0), self.size_wh[0] / self.size_wh[1])
+        crop = cv2.resize(bgr[y0:y0 + h, x0:x0 + w], self.size_wh, interpolation=cv2.INTER_AREA)
+        rgb = np.ascontiguousarray(crop[:, :, ::-1])
+        return torch.from_numpy(rgb).permute(2, 0, 1).float().div_(255.0), (x0, y0, w, h)
+
+    def _intrinsics(self, d_i: int, window: tuple[int, int, int, int]) -> Tensor:
+        x0, y0, w, h = window
+        K = torch.tensor(self.drives[d_i].calib.K_cam2, dtype=torch.float64).clone()
+        K[0, 2] -= x0
+        K[1, 2] -= y0
+        return resize_intrinsics(K, (w, h), self.size_wh, half_pixel=self.half_pixel).float()
+
+    def T_world_from_cam2(self, d_i: int, frame: int) -> np.ndarray:
+        return self.T_world_from_velo[d_i][frame] @ invert_transform(self.drives[d_i].calib.T_cam2_from_velo)
+
+    def _translation(self, d_i: int, frame: int, other: int) -> Tensor:
+        T = invert_transform(self.T_world_from_cam2(d_i, frame)) @ self.T_world_from_cam2(d_i, other)
+        return torch.tensor(T[:3, 3], dtype=torch.float32)
+
+    def _radar_image(self, d_i: int, frame: int, K: Tensor) -> np.ndarray:
+        from r4dyn.radar import radar_input_depth
+        from simradar.io.pcd import read_radar_pcd
+
+        d = self.drives[d_i]
+        T_vr = self.T_velo_from_radar[d_i]
+        poses = self.T_world_from_velo[d_i]
+        T_w_r0 = poses[frame] @ T_vr
+        names = {int(n): i for i, n in enumerate(d.frame_names)}
+        sweeps = []
+        for k in range(frame - INPUT_SWEEPS + 1, frame + 1):
+            pcd = d.path / RADAR_DIR / "data" / f"{k:010d}.pcd"
+            if k not in poses or k not in names or not pcd.is_file():
+                continue
+            T_ref_from_sweep = invert_transform(T_w_r0) @ poses[k] @ T_vr
+            dt = float(d.timestamps_s[names[frame]] - d.timestamps_s[names[k]])
+            sweeps.append((read_radar_pcd(pcd), T_ref_from_sweep, dt))
+        K_radar = K.double().numpy().copy()
+        K_radar[:2, 2] += 0.5  # the radar code counts pixel i as covering [i, i+1)
+        if not sweeps:
+            return np.zeros((1, self.size_wh[1], self.size_wh[0]), np.float32)
+        img = radar_input_depth(sweeps, d.calib.T_cam2_from_velo @ T_vr, K_radar, self.size_wh)
+        return img[None].astype(np.float32)
+
+    def __getitem__(self, index: int) -> dict[str, Tensor | str]:
+        d_i, frame = self.items[index]
+        image, window = self._image(d_i, frame)
+        image_prev, _ = self._image(d_i, frame - 1)
+        image_next, _ = self._image(d_i, frame + 1)
+        K = self._intrinsics(d_i, window)
+        t_prev = self._translation(d_i, frame, frame - 1)
+        t_next = self._translation(d_i, frame, frame + 1)
+        radar = self._radar_image(d_i, frame, K) if self.radar_input else None
+        image_aug = image
+        if self.augment:
+            g = item_generator(self.seed, self.epoch, index)
+            flip = bool(torch.rand((), generator=g) < 0.5)
+            jitter = sample_jitter(g)
+            if flip:
+                image, image_prev, image_next = (x.flip(-1) for x in (image, image_prev, image_next))
+                K = flip_intrinsics(K, self.size_wh[0])
+                t_prev = t_prev * torch.tensor([-1.0, 1.0, 1.0])
+                t_next = t_next * torch.tensor([-1.0, 1.0, 1.0])
+                if radar is not None:
+                    radar = radar[..., ::-1]
+            image_aug = color_jitter(image, jitter)
+        item: dict[str, Tensor | str] = {
+            S.IMAGE: image, S.IMAGE_PREV: image_prev, S.IMAGE_NEXT: image_next, S.IMAGE_AUG: image_aug, S.K: K,
+            S.TRANSLATION_PREV: t_prev, S.TRANSLATION_NEXT: t_next, S.CONDITION: "day-clear",
+            S.SAMPLE_TOKEN: f"{self.drives[d_i].name}/{frame:010d}",
+        }
+        if radar is not None:
+            item[S.RADAR_IMAGE] = torch.from_numpy(np.ascontiguousarray(radar))
+        return item
