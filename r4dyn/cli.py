@@ -1,7 +1,9 @@
-"""`r4dyn` entry point: ``r4dyn train`` (self-supervised depth training on nuScenes) and ``r4dyn --version``.
+"""`r4dyn` entry point: ``r4dyn train`` (self-supervised depth training on nuScenes), ``r4dyn predict`` (depth of one
+image, see :mod:`r4dyn.predict`) and ``r4dyn --version``.
 
 User errors (missing dataroot or version folder, unknown preset, bad ``--data`` spec or ``--set`` override,
-empty training split, unreadable checkpoint) print one line ``r4dyn: error: ...`` and exit with status 2.
+empty training split, unreadable checkpoint; for ``predict`` also a missing or unreadable image, radar file or
+calib) print one line ``r4dyn: error: ...`` and exit with status 2.
 """
 
 from __future__ import annotations
@@ -17,14 +19,15 @@ class UserError(Exception):
     """A mistake in the command line or the inputs (exit status 2)."""
 
 
-def _parse_data(spec: str) -> Path:
+def _parse_data(spec: str) -> tuple[str, Path]:
+    """'nuscenes:DATAROOT' or 'kitti:ROOT' -> (kind, path)."""
     kind, sep, root = spec.partition(":")
-    if not sep or kind != "nuscenes" or not root:
-        raise UserError(f"bad --data spec {spec!r}: expected nuscenes:DATAROOT")
+    if not sep or kind not in ("nuscenes", "kitti") or not root:
+        raise UserError(f"bad --data spec {spec!r}: expected nuscenes:DATAROOT or kitti:ROOT")
     path = Path(root)
     if not path.is_dir():
         raise UserError(f"dataroot not found: {path}")
-    return path
+    return kind, path
 
 
 def _pick_version(root: Path, version: str | None) -> str:
@@ -56,8 +59,8 @@ def _train(args: argparse.Namespace) -> int:
     from r4dyn.data import NuScenesDepth
     from r4dyn.train import TrainConfig, load_checkpoint, load_preset, train
 
-    root = _parse_data(args.data)
-    version = _pick_version(root, args.version)
+    kind, root = _parse_data(args.data)
+    version = _pick_version(root, args.version) if kind == "nuscenes" else None
     ckpt = None
     if args.resume is not None:
         try:
@@ -78,25 +81,37 @@ def _train(args: argparse.Namespace) -> int:
         cfg = cfg.replace(**changes)
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from None
-    dataset = NuScenesDepth(
-        root, version, split=args.split, size_wh=cfg.size_wh, day_clear_only=cfg.day_clear_only,
-        augment=cfg.augment, seed=cfg.seed, use_sweeps=cfg.use_sweeps,
-    )
+    if kind == "kitti":
+        from r4dyn.data import KittiDepth
+        from simradar.errors import UserError as SimUserError
+
+        if cfg.radar_supervision:
+            raise UserError("KITTI has no radar: radar supervision presets need nuscenes data")
+        try:
+            dataset = KittiDepth(root, size_wh=cfg.size_wh, radar_input=cfg.radar_input, augment=cfg.augment,
+                                 seed=cfg.seed)
+        except (SimUserError, FileNotFoundError) as exc:
+            raise UserError(str(exc)) from None
+    else:
+        dataset = NuScenesDepth(
+            root, version, split=args.split, size_wh=cfg.size_wh, day_clear_only=cfg.day_clear_only,
+            augment=cfg.augment, seed=cfg.seed, use_sweeps=cfg.use_sweeps,
+        )
     print(f"r4dyn: {dataset.summary()}", file=sys.stderr)
     if len(dataset) == 0:
-        raise UserError(f"no training items in {root} ({version}, split {args.split})")
+        raise UserError(f"no training items in {root} ({version or kind}, split {args.split})")
     result = train(cfg, dataset, args.out, max_steps=args.max_steps, resume=args.resume, progress=not args.quiet)
     print(f"r4dyn: step {result['step']} loss {result['loss']} checkpoint {result['checkpoint']}")
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="r4dyn", description="R4Dyn training (evaluation not yet implemented).")
+    parser = argparse.ArgumentParser(prog="r4dyn", description="R4Dyn training and single-image depth prediction.")
     parser.add_argument("--version", action="version", version=f"r4dyn {__version__}")
     sub = parser.add_subparsers(dest="command")
     t = sub.add_parser("train", help="self-supervised depth training on nuScenes CAM_FRONT")
     t.add_argument("--preset", default=None, help="monodepth2 | baseline | r4dyn-l | r4dyn-li (default baseline)")
-    t.add_argument("--data", required=True, help="nuscenes:DATAROOT")
+    t.add_argument("--data", required=True, help="nuscenes:DATAROOT or kitti:ROOT (KITTI raw)")
     t.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
     t.add_argument("--epochs", type=int, default=None)
     t.add_argument("--max-steps", type=int, default=None)
@@ -109,7 +124,28 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", default=None, help="checkpoint file or run directory")
     t.add_argument("--out", required=True, help="run directory")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
+    p = sub.add_parser("predict", help="depth of one image with a trained checkpoint")
+    p.add_argument("checkpoint", help="checkpoint file or run directory")
+    p.add_argument("image", help="camera image (any size; resized to the checkpoint's size_wh)")
+    p.add_argument("--radar", nargs="+", default=[], metavar="PCD",
+                   help="radar PCD files, the current sweep first (radar-input presets)")
+    p.add_argument("--calib", default=None, metavar="JSON",
+                   help='{"K": 3x3 at the original image size, "T_cam_from_radar": 4x4} (needed with --radar)')
+    p.add_argument("--out", required=True, help="output directory")
     return parser
+
+
+def _predict(args: argparse.Namespace) -> int:
+    from r4dyn.predict import PredictError, predict
+
+    try:
+        res = predict(args.checkpoint, args.image, args.out, radar=args.radar, calib=args.calib,
+                      warn=lambda msg: print(msg, file=sys.stderr))
+    except PredictError as exc:
+        raise UserError(str(exc)) from None
+    d = res.depth
+    print(f"r4dyn: depth {d.shape[1]}x{d.shape[0]} {d.min():.2f}..{d.max():.2f} m -> {res.paths['png']}")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -117,10 +153,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_usage(sys.stderr)
-        print("r4dyn: error: a command is required (train)", file=sys.stderr)
+        print("r4dyn: error: a command is required (train, predict)", file=sys.stderr)
         return 2
     try:
-        return _train(args)
+        return _predict(args) if args.command == "predict" else _train(args)
     except UserError as exc:
         print(f"r4dyn: error: {exc}", file=sys.stderr)
         return 2

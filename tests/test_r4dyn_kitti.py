@@ -58,3 +58,14 @@ def test_radar_input_needs_simradar_output(tmp_path):
     synthesize(tmp_path, "kitti", 1, SECONDS, 1, "tiny", ("clear",))
     with pytest.raises(FileNotFoundError, match="simradar kitti"):
         KittiDepth(tmp_path / "kitti", size_wh=(128, 64), radar_input=True)
+
+
+def test_r4dyn_train_on_kitti(kitti_root, tmp_path):
+    from r4dyn.cli import main as r4dyn_main
+
+    out = tmp_path / "run"
+    assert r4dyn_main(["train", "--preset", "baseline", "--data", f"kitti:{kitti_root}", "--max-steps", "2",
+                       "--batch-size", "2", "--set", "size_wh=[128,64]", "--out", str(out), "--quiet"]) == 0
+    assert (out / "checkpoints" / "last.ckpt").is_file()
+    assert r4dyn_main(["train", "--preset", "r4dyn-l", "--data", f"kitti:{kitti_root}", "--max-steps", "1",
+                       "--out", str(tmp_path / "r")]) == 2

@@ -109,6 +109,8 @@ class KittiDepth(torch.utils.data.Dataset):
 
         d = self.drives[d_i]
         T_vr = self.T_velo_from_radar[d_i]
+        if T_vr is None:
+            raise FileNotFoundError(f"no {RADAR_DIR}/ (run `simradar kitti` first) in {d.path}")
         poses = self.T_world_from_velo[d_i]
         T_w_r0 = poses[frame] @ T_vr
         names = {int(n): i for i, n in enumerate(d.frame_names)}

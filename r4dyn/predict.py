@@ -1,0 +1,196 @@
+"""Single-image depth inference: ``r4dyn predict CHECKPOINT IMAGE [--radar PCD ...] [--calib JSON] --out DIR``.
+
+The checkpoint's config gives the network (``DepthNet``, or ``RadarDepthNet`` for radar-input presets), the
+network size ``size_wh`` and the depth range. The image is read as RGB, resized to ``size_wh`` with
+``cv2.INTER_AREA`` (no crop) and scaled to [0, 1], exactly as :func:`r4dyn.data.transforms.load_image` does.
+
+Radar input (``radar_input`` presets only): ``--radar`` takes one or more nuScenes radar PCD files, the first the
+current sweep. All of them are taken to be in the current sweep's radar frame at the current time (no ego-motion
+or Doppler shift is applied: give already aligned sweeps, or only the current one). ``--calib`` is a JSON object
+``{"K": 3x3 intrinsics at the ORIGINAL image size, "T_cam_from_radar": 4x4}``; K is scaled to the network size as
+the training data does (``resize_intrinsics`` with the half-pixel convention, then the radar pixel convention
+``c + 0.5``), and the radar image is built with :func:`r4dyn.radar.image.radar_input_depth` (min-pooling filter,
+nearest point per pixel). Without ``--radar`` an all-zero radar image is fed and a one-line warning printed.
+``--radar`` for an image-only checkpoint is ignored with a warning.
+
+Outputs (written atomically): ``DIR/<stem>_depth.png`` uint16 depth in metres x 256 (KITTI convention, 0 never
+occurs since depth >= min_depth), ``DIR/<stem>_depth.npy`` float32 metres (H, W) at the network resolution,
+``DIR/<stem>_preview.png`` colour-mapped inverse depth (``cv2.COLORMAP_MAGMA``, near = bright).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["PredictError", "PredictResult", "load_calib", "load_depth_model", "predict", "radar_image_from_pcds"]
+
+
+class PredictError(Exception):
+    """A user mistake (missing or unreadable checkpoint, image, radar file or calibration)."""
+
+
+@dataclass(frozen=True)
+class PredictResult:
+    depth: np.ndarray  # (H, W) float32 metres at the network resolution
+    radar_points: int  # non-zero pixels of the radar input image (0 for image-only models)
+    paths: dict[str, Path]
+
+
+def load_depth_model(checkpoint: str | Path) -> tuple[Any, Any]:
+    """(depth network in eval mode, TrainConfig) from a checkpoint file or run directory."""
+    from r4dyn.models import DepthNet, RadarDepthNet
+    from r4dyn.train import TrainConfig, load_checkpoint
+
+    try:
+        ckpt = load_checkpoint(checkpoint)
+    except (FileNotFoundError, OSError, RuntimeError, EOFError, ValueError) as exc:
+        raise PredictError(f"cannot read checkpoint {checkpoint}: {exc}") from None
+    if not isinstance(ckpt, dict) or "config" not in ckpt or "depth_net" not in ckpt:
+        raise PredictError(f"not an r4dyn training checkpoint: {checkpoint}")
+    try:
+        cfg = TrainConfig.from_dict(ckpt["config"])
+    except (ValueError, TypeError) as exc:
+        raise PredictError(f"bad config in checkpoint {checkpoint}: {exc}") from None
+    net = RadarDepthNet() if cfg.radar_input else DepthNet()
+    try:
+        net.load_state_dict(ckpt["depth_net"])
+    except RuntimeError as exc:
+        raise PredictError(f"checkpoint {checkpoint} does not match its preset {cfg.preset}: {exc}") from None
+    net.eval()
+    return net, cfg
+
+
+def _matrix(value: Any, shape: tuple[int, int], name: str, path: Path) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise PredictError(f"bad calib {path}: {name} is not a numeric matrix") from None
+    if arr.shape != shape or not np.isfinite(arr).all():
+        raise PredictError(f"bad calib {path}: {name} must be a finite {shape[0]}x{shape[1]} matrix")
+    return arr
+
+
+def load_calib(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(K (3,3) at the original image size, T_cam_from_radar (4,4)) from a calibration JSON file."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise PredictError(f"calib file not found: {p}") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise PredictError(f"bad calib {p}: {exc}") from None
+    if not isinstance(data, dict) or "K" not in data or "T_cam_from_radar" not in data:
+        raise PredictError(f"bad calib {p}: expected a JSON object with K and T_cam_from_radar")
+    K = _matrix(data["K"], (3, 3), "K", p)
+    T = _matrix(data["T_cam_from_radar"], (4, 4), "T_cam_from_radar", p)
+    if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], (0, 0, 1)):
+        raise PredictError(f"bad calib {p}: K needs positive focal lengths and last row 0 0 1")
+    R = T[:3, :3]
+    if not np.allclose(T[3], (0, 0, 0, 1)) or not np.allclose(R @ R.T, np.eye(3), atol=1e-4) \
+            or np.linalg.det(R) <= 0:
+        raise PredictError(f"bad calib {p}: T_cam_from_radar must be a rigid transform (last row 0 0 0 1)")
+    return K, T
+
+
+def read_image(path: str | Path, size_wh: tuple[int, int]) -> tuple[Any, tuple[int, int]]:
+    """((3, H, W) float32 tensor in [0, 1], original (W, H)); PredictError when missing or unreadable."""
+    from r4dyn.data.transforms import load_image
+
+    p = Path(path)
+    if not p.is_file():
+        raise PredictError(f"image not found: {p}")
+    try:
+        return load_image(str(p), size_wh)
+    except FileNotFoundError:
+        raise PredictError(f"cannot read image {p}") from None
+
+
+def radar_image_from_pcds(pcds: list[str | Path], K_orig: np.ndarray, T_cam_from_radar: np.ndarray,
+                          orig_wh: tuple[int, int], size_wh: tuple[int, int]) -> np.ndarray:
+    """(H, W) float32 sparse radar depth (metres, 0 = empty) at the network size from radar PCD files."""
+    import torch
+
+    from r4dyn.data.transforms import resize_intrinsics
+    from r4dyn.radar.image import radar_input_depth
+    from simradar.errors import UserError
+    from simradar.io.pcd import read_radar_pcd
+
+    sweeps = []
+    for pcd in pcds:
+        try:
+            records = read_radar_pcd(pcd)
+        except UserError as exc:
+            raise PredictError(f"cannot read radar PCD: {exc}") from None
+        sweeps.append((records, np.eye(4), 0.0))
+    K = resize_intrinsics(torch.as_tensor(K_orig, dtype=torch.float64), orig_wh, size_wh).numpy().copy()
+    K[0, 2] += 0.5  # radar pixel convention: pixel (i, j) covers [i, i+1) x [j, j+1)
+    K[1, 2] += 0.5
+    return radar_input_depth(sweeps, T_cam_from_radar, K, size_wh)
+
+
+def _colorize(depth: np.ndarray) -> np.ndarray:
+    import cv2
+
+    inv = 1.0 / depth
+    lo, hi = float(np.percentile(inv, 1)), float(np.percentile(inv, 99))
+    norm = np.clip((inv - lo) / max(hi - lo, 1e-12), 0.0, 1.0)
+    return cv2.applyColorMap((norm * 255).round().astype(np.uint8), cv2.COLORMAP_MAGMA)
+
+
+def _png_bytes(img: np.ndarray) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise OSError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, radar: list[str | Path] | None = None,
+            calib: str | Path | None = None, warn=print) -> PredictResult:
+    """Run the checkpoint's depth network on one image and write the three outputs (see the module docstring)."""
+    import torch
+
+    from r4dyn.models.depth_decoder import disp_to_depth
+    from simradar.io.atomic import atomic_save_npy, atomic_write_bytes
+
+    radar = list(radar or [])
+    for pcd in radar:
+        if not Path(pcd).is_file():
+            raise PredictError(f"radar PCD not found: {pcd}")
+    K_T = load_calib(calib) if calib is not None else None
+    net, cfg = load_depth_model(checkpoint)
+    img, orig_wh = read_image(image, cfg.size_wh)
+    w, h = cfg.size_wh
+    n_radar = 0
+    if cfg.radar_input:
+        if radar:
+            if K_T is None:
+                raise PredictError("--radar needs --calib JSON with K and T_cam_from_radar")
+            rimg = radar_image_from_pcds(radar, K_T[0], K_T[1], orig_wh, cfg.size_wh)
+        else:
+            warn(f"r4dyn: warning: preset {cfg.preset} takes radar input but no --radar given; "
+                 "feeding an all-zero radar image")
+            rimg = np.zeros((h, w), dtype=np.float32)
+        n_radar = int(np.count_nonzero(rimg))
+    elif radar:
+        warn(f"r4dyn: warning: preset {cfg.preset} takes no radar input; --radar ignored")
+    with torch.no_grad():
+        x = img.unsqueeze(0)
+        out = net(x, torch.from_numpy(rimg)[None, None]) if cfg.radar_input else net(x)
+        _, depth_t = disp_to_depth(out[("disp", 0)], cfg.min_depth, cfg.max_depth)
+    depth = depth_t[0, 0].numpy().astype(np.float32)
+    out_dir = Path(out_dir)
+    stem = Path(image).stem
+    paths = {"png": out_dir / f"{stem}_depth.png", "npy": out_dir / f"{stem}_depth.npy",
+             "preview": out_dir / f"{stem}_preview.png"}
+    png16 = np.clip(np.round(depth.astype(np.float64) * 256.0), 1, 65535).astype(np.uint16)
+    atomic_write_bytes(paths["png"], _png_bytes(png16))
+    atomic_save_npy(paths["npy"], depth)
+    atomic_write_bytes(paths["preview"], _png_bytes(_colorize(depth)))
+    return PredictResult(depth=depth, radar_points=n_radar, paths=paths)

@@ -1,0 +1,152 @@
+"""`r4dyn predict`: checkpoints from one-step `r4dyn train` runs on a tiny synthetic scene; outputs, radar, errors."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from r4dyn.cli import main
+
+FAST = ["--max-steps", "1", "--batch-size", "2", "--set", "size_wh=[128,64]", "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    from simradar.synth.dataset import synthesize
+
+    out = tmp_path_factory.mktemp("r4dyn_predict")
+    synthesize(out, "nuscenes", 1, 3.0, 0, "tiny", ("clear",))
+    root = out / "nuscenes"
+    runs = {}
+    for preset in ("baseline", "r4dyn-li"):
+        runs[preset] = out / f"run_{preset}"
+        assert main(["train", "--preset", preset, "--data", f"nuscenes:{root}", "--out", str(runs[preset]),
+                     *FAST]) == 0
+    return root, runs, out
+
+
+def _first_sample(root):
+    """(image path, radar pcd path, calib dict) of the scene's first key frame, via the devkit tables."""
+    from nuscenes.nuscenes import NuScenes
+
+    from simradar.geometry import transform_from_quaternion
+
+    nusc = NuScenes(version="v1.0-synth", dataroot=str(root), verbose=False)
+    sample = nusc.sample[0]
+    cam = nusc.get("sample_data", sample["data"]["CAM_FRONT"])
+    rad = nusc.get("sample_data", sample["data"]["RADAR_FRONT"])
+
+    def global_from_sensor(sd):
+        cs = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
+        ego = nusc.get("ego_pose", sd["ego_pose_token"])
+        return (transform_from_quaternion(ego["rotation"], ego["translation"])
+                @ transform_from_quaternion(cs["rotation"], cs["translation"]))
+
+    T = np.linalg.inv(global_from_sensor(cam)) @ global_from_sensor(rad)
+    K = nusc.get("calibrated_sensor", cam["calibrated_sensor_token"])["camera_intrinsic"]
+    return root / cam["filename"], root / rad["filename"], {"K": K, "T_cam_from_radar": T.tolist()}
+
+
+def _outputs(out_dir, stem):
+    png = cv2.imread(str(out_dir / f"{stem}_depth.png"), cv2.IMREAD_UNCHANGED)
+    npy = np.load(out_dir / f"{stem}_depth.npy")
+    preview = cv2.imread(str(out_dir / f"{stem}_preview.png"), cv2.IMREAD_COLOR)
+    return png, npy, preview
+
+
+def test_predict_baseline_outputs(scene, tmp_path, capsys):
+    root, runs, _ = scene
+    image, _, _ = _first_sample(root)
+    out = tmp_path / "pred"
+    assert main(["predict", str(runs["baseline"]), str(image), "--out", str(out)]) == 0
+    png, npy, preview = _outputs(out, image.stem)
+    assert png.dtype == np.uint16 and png.shape == (64, 128)
+    assert png.min() >= 0.1 * 256 - 1 and png.max() <= 100 * 256
+    assert npy.dtype == np.float32 and npy.shape == (64, 128)
+    assert np.abs(npy - png / 256.0).max() <= 1 / 256
+    assert preview.shape == (64, 128, 3)
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        f"{image.stem}_{s}" for s in ("depth.png", "depth.npy", "preview.png"))  # no temp files left
+    assert "r4dyn: depth 128x64" in capsys.readouterr().out
+
+
+def test_predict_radar_input_uses_radar(scene, tmp_path, capsys):
+    root, runs, _ = scene
+    image, pcd, calib = _first_sample(root)
+    calib_path = tmp_path / "calib.json"
+    calib_path.write_text(json.dumps(calib))
+    ckpt = str(runs["r4dyn-li"] / "checkpoints" / "last.ckpt")
+
+    assert main(["predict", ckpt, str(image), "--out", str(tmp_path / "zero")]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("r4dyn: warning:") and "all-zero" in err[0]
+    assert main(["predict", ckpt, str(image), "--radar", str(pcd), "--calib", str(calib_path),
+                 "--out", str(tmp_path / "radar")]) == 0
+    assert capsys.readouterr().err == ""
+    _, zero, _ = _outputs(tmp_path / "zero", image.stem)
+    png, radar, _ = _outputs(tmp_path / "radar", image.stem)
+    assert radar.shape == (64, 128) and png.dtype == np.uint16
+    # after one training step the radar branch moves the depth only slightly (~1e-7 m), but the run is
+    # deterministic, so any difference comes from the radar input
+    assert not np.array_equal(zero, radar)
+    from r4dyn.predict import predict
+
+    again = predict(ckpt, image, tmp_path / "zero2", warn=lambda msg: None)
+    np.testing.assert_array_equal(again.depth, zero)
+    assert again.radar_points == 0
+    with_radar = predict(ckpt, image, tmp_path / "radar2", radar=[pcd], calib=calib_path)
+    assert with_radar.radar_points > 0
+    np.testing.assert_array_equal(with_radar.depth, radar)
+
+    from r4dyn.predict import load_calib, radar_image_from_pcds
+
+    K, T = load_calib(calib_path)
+    w0, h0 = cv2.imread(str(image)).shape[1::-1]
+    rimg = radar_image_from_pcds([pcd], K, T, (w0, h0), (128, 64))
+    assert rimg.shape == (64, 128) and np.count_nonzero(rimg) > 0 and rimg.min() >= 0
+
+
+@pytest.mark.parametrize(
+    "case, needle",
+    [
+        ("no_ckpt", "cannot read checkpoint"),
+        ("no_image", "image not found"),
+        ("bad_image", "cannot read image"),
+        ("no_calib", "calib file not found"),
+        ("bad_json", "bad calib"),
+        ("bad_K", "K must be a finite 3x3"),
+        ("bad_T", "rigid transform"),
+        ("radar_no_calib", "needs --calib"),
+        ("no_pcd", "radar PCD not found"),
+    ],
+)
+def test_predict_user_errors_exit_2(scene, tmp_path, capsys, case, needle):
+    root, runs, _ = scene
+    image, pcd, calib = _first_sample(root)
+    ckpt, img, extra = str(runs["r4dyn-li"]), str(image), []
+    calib_path = tmp_path / "calib.json"
+    if case == "no_ckpt":
+        ckpt = str(tmp_path / "nope.ckpt")
+    elif case == "no_image":
+        img = str(tmp_path / "nope.jpg")
+    elif case == "bad_image":
+        img = str(tmp_path / "junk.jpg")
+        (tmp_path / "junk.jpg").write_bytes(b"not a jpeg")
+    elif case == "no_calib":
+        extra = ["--radar", str(pcd), "--calib", str(tmp_path / "none.json")]
+    elif case in ("bad_json", "bad_K", "bad_T"):
+        text = {"bad_json": "{", "bad_K": json.dumps({**calib, "K": [[1, 0], [0, 1]]}),
+                "bad_T": json.dumps({**calib, "T_cam_from_radar": (2 * np.eye(4)).tolist()})}[case]
+        calib_path.write_text(text)
+        extra = ["--radar", str(pcd), "--calib", str(calib_path)]
+    elif case == "radar_no_calib":
+        extra = ["--radar", str(pcd)]
+    elif case == "no_pcd":
+        extra = ["--radar", str(tmp_path / "none.pcd")]
+    assert main(["predict", ckpt, img, *extra, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("r4dyn: error:") and needle in err[0], err
+    assert not (tmp_path / "o").exists()
