@@ -1,5 +1,6 @@
 """`r4dyn` entry point: ``r4dyn train`` (self-supervised depth training on nuScenes), ``r4dyn predict`` (depth of one
-image, see :mod:`r4dyn.predict`) and ``r4dyn --version``.
+image, see :mod:`r4dyn.predict`), ``r4dyn eval`` (class-wise metrics, see :mod:`r4dyn.eval.run`) and
+``r4dyn --version``.
 
 User errors (missing dataroot or version folder, unknown preset, bad ``--data`` spec or ``--set`` override,
 empty training split, unreadable checkpoint; for ``predict`` also a missing or unreadable image, radar file or
@@ -132,7 +133,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--calib", default=None, metavar="JSON",
                    help='{"K": 3x3 at the original image size, "T_cam_from_radar": 4x4} (needed with --radar)')
     p.add_argument("--out", required=True, help="output directory")
+    e = sub.add_parser("eval", help="class-wise and per-condition depth metrics of a checkpoint on nuScenes")
+    e.add_argument("checkpoint", help="checkpoint file or run directory")
+    e.add_argument("--data", required=True, help="nuscenes:DATAROOT")
+    e.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
+    e.add_argument("--split", choices=("train", "val", "all"), default="val", help="scenes to evaluate (default val)")
+    e.add_argument("--max-samples", type=int, default=None, help="evaluate at most N samples")
+    e.add_argument("--out", default=None, help="output directory (default: CHECKPOINT's folder / eval)")
     return parser
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from r4dyn.eval.run import EvalError, evaluate, render_markdown, write_outputs
+
+    kind, root = _parse_data(args.data)
+    if kind != "nuscenes":
+        raise UserError(f"eval needs nuscenes data, not {kind}")
+    version = _pick_version(root, args.version)
+    ckpt = Path(args.checkpoint)
+    if not ckpt.exists():
+        raise UserError(f"checkpoint not found: {ckpt}")
+    if args.max_samples is not None and args.max_samples < 1:
+        raise UserError("--max-samples must be >= 1")
+    info: dict = {}
+    try:
+        results = evaluate(ckpt, root, version, split=args.split, max_samples=args.max_samples, info=info)
+    except EvalError as exc:
+        raise UserError(str(exc)) from None
+    name = ckpt.stem if ckpt.is_file() else ckpt.name
+    out = Path(args.out) if args.out is not None else (ckpt.parent if ckpt.is_file() else ckpt) / "eval"
+    paths = write_outputs(out, name, results, info)
+    print(render_markdown(name, results), end="")
+    print(f"r4dyn: {info['images']} images evaluated -> {paths['json']}", file=sys.stderr)
+    return 0
 
 
 def _predict(args: argparse.Namespace) -> int:
@@ -153,10 +186,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_usage(sys.stderr)
-        print("r4dyn: error: a command is required (train, predict)", file=sys.stderr)
+        print("r4dyn: error: a command is required (train, predict, eval)", file=sys.stderr)
         return 2
+    handlers = {"predict": _predict, "eval": _eval, "train": _train}
     try:
-        return _predict(args) if args.command == "predict" else _train(args)
+        return handlers[args.command](args)
     except UserError as exc:
         print(f"r4dyn: error: {exc}", file=sys.stderr)
         return 2

@@ -92,7 +92,8 @@ def test_radar_input_preset_runs_one_step(synth_root, tmp_path):
     "args, needle",
     [
         (["--data", "nuscenes:/nonexistent/root"], "dataroot not found"),
-        (["--data", "kitti:/tmp"], "bad --data spec"),
+        (["--data", "carla:/tmp"], "bad --data spec"),
+        (["--data", "kitti:/nonexistent/root"], "dataroot not found"),
         (["--data", "nuscenes"], "bad --data spec"),
         (["--data", "nuscenes:{root}", "--preset", "nope"], "unknown preset"),
         (["--data", "nuscenes:{root}", "--version", "v9"], "version folder not found"),

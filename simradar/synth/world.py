@@ -207,6 +207,9 @@ def generate_scene(seed: int, duration_s: float = 20.0, condition: str = "clear"
         if annotated:
             instance[0] += 1
             iid = instance[0]
+            # Annotators draw boxes a little larger than the object: 5 cm on every side keeps the
+            # LiDAR returns (2 cm range noise) of an object's faces inside its box.
+            size = tuple(float(v) + 0.1 for v in size)
         bodies.append(Body(name_, category, mesh[0], mesh[1], mesh[2], traj, iid, tuple(size), attribute))
 
     # Road surface, markings, kerbs and sidewalks as strips along the centreline (world frame).
