@@ -5,7 +5,8 @@ Images: image_02, cropped to the nuScenes aspect (the centred window of SPEC.md 
 (crop: c -= window origin; resize: the half-pixel convention of `r4dyn.data.transforms`).
 Neighbours are frames t-1 and t+1 of the same drive; translations are the neighbour camera-2
 positions in the target camera-2 frame from the OXTS poses. Radar is input only (the paper's
-transfer study): the pseudo-radar that `simradar kitti` wrote under DRIVE/radar_sim/, sweeps
+transfer study): the pseudo-radar that `simradar kitti` wrote under DRIVE/radar_sim/ (or, with
+radar_root, under the mirror tree that `simradar kitti ROOT --out RADAR_ROOT` writes), sweeps
 t-3..t0 accumulated with their Doppler and min-pool filtered like the nuScenes radar input.
 """
 
@@ -32,16 +33,26 @@ def _read_calib_radar_to_velo(path: Path) -> np.ndarray:
     return rigid_from_calib(read_calib_file(path), path)
 
 
+def radar_dir_for(root: str | Path, drive_path: Path, radar_root: str | Path | None = None) -> Path:
+    """DRIVE/radar_sim, or its mirror RADAR_ROOT/<drive relative to root>/radar_sim (`simradar kitti --out`)."""
+    if radar_root is None:
+        return drive_path / RADAR_DIR
+    root = Path(root)
+    rel = drive_path.relative_to(root) if drive_path.is_relative_to(root) else Path(drive_path.name)
+    return Path(radar_root) / rel / RADAR_DIR
+
+
 class KittiDepth(torch.utils.data.Dataset):
     """Items are (drive, frame) pairs that have frames t-1 and t+1 and an OXTS pose for each.
 
     Keys as `r4dyn.data.sample` documents (condition is always 'day-clear'; sample_token is
-    'DRIVE/NNNNNNNNNN'), plus radar_image (1,H,W) metres when radar_input is set.
+    'DRIVE/NNNNNNNNNN'), plus radar_image (1,H,W) metres when radar_input is set. radar_root: read
+    the pseudo-radar from that mirror tree instead of DRIVE/radar_sim (see `radar_dir_for`).
     """
 
     def __init__(self, root: str | Path, size_wh: tuple[int, int] = (576, 320), date: str | None = None,
                  drive: str | int | None = None, radar_input: bool = False, augment: bool = False, seed: int = 0,
-                 half_pixel: bool = True):
+                 half_pixel: bool = True, radar_root: str | Path | None = None):
         from simradar.sources.kitti import drive_world_poses, find_raw_drives
 
         self.size_wh = tuple(size_wh)
@@ -54,10 +65,11 @@ class KittiDepth(torch.utils.data.Dataset):
         self.items: list[tuple[int, int]] = []
         self.T_world_from_velo: list[dict[int, np.ndarray]] = []
         self.T_velo_from_radar: list[np.ndarray | None] = []
+        self.radar_dirs = [radar_dir_for(root, d.path, radar_root) for d in self.drives]
         for d_i, d in enumerate(self.drives):
             poses = drive_world_poses(d) or {}
             self.T_world_from_velo.append(poses)
-            calib_path = d.path / RADAR_DIR / "calib_radar_to_velo.txt"
+            calib_path = self.radar_dirs[d_i] / "calib_radar_to_velo.txt"
             self.T_velo_from_radar.append(_read_calib_radar_to_velo(calib_path) if calib_path.is_file() else None)
             frames = [int(n) for n in d.frame_names]
             have = set(frames)
@@ -65,7 +77,7 @@ class KittiDepth(torch.utils.data.Dataset):
                 if {f - 1, f, f + 1} <= have and {f - 1, f, f + 1} <= poses.keys():
                     self.items.append((d_i, f))
         if radar_input and any(t is None for t in self.T_velo_from_radar):
-            missing = [str(d.path) for d, t in zip(self.drives, self.T_velo_from_radar, strict=True) if t is None]
+            missing = [str(r.parent) for r, t in zip(self.radar_dirs, self.T_velo_from_radar, strict=True) if t is None]
             raise FileNotFoundError(f"no {RADAR_DIR}/ (run `simradar kitti` first) in {missing[0]}")
 
     def __len__(self) -> int:
@@ -110,13 +122,13 @@ class KittiDepth(torch.utils.data.Dataset):
         d = self.drives[d_i]
         T_vr = self.T_velo_from_radar[d_i]
         if T_vr is None:
-            raise FileNotFoundError(f"no {RADAR_DIR}/ (run `simradar kitti` first) in {d.path}")
+            raise FileNotFoundError(f"no {RADAR_DIR}/ (run `simradar kitti` first) in {self.radar_dirs[d_i].parent}")
         poses = self.T_world_from_velo[d_i]
         T_w_r0 = poses[frame] @ T_vr
         names = {int(n): i for i, n in enumerate(d.frame_names)}
         sweeps = []
         for k in range(frame - INPUT_SWEEPS + 1, frame + 1):
-            pcd = d.path / RADAR_DIR / "data" / f"{k:010d}.pcd"
+            pcd = self.radar_dirs[d_i] / "data" / f"{k:010d}.pcd"
             if k not in poses or k not in names or not pcd.is_file():
                 continue
             T_ref_from_sweep = invert_transform(T_w_r0) @ poses[k] @ T_vr

@@ -1,0 +1,116 @@
+"""nuScenes -> KITTI transfer study (the paper's table 9): ``python transfer/eval_kitti.py --kitti-root ROOT ...``.
+
+Runs nuScenes-trained checkpoints on KITTI raw without fine-tuning: image_02 cropped to the nuScenes aspect
+(SPEC.md section 4, intrinsics adjusted), pseudo-radar from ``simradar kitti`` for radar-input checkpoints
+(generated on the fly into OUT/radar/<setting>/ unless --radar-dir is given), velodyne ground truth <= 80 m on the
+cropped area. Prints table 9 (markdown) and writes OUT/table.md, OUT/metrics.json, OUT/qualitative.png and, with
+--sweep, OUT/sweep.{json,md,png}. Details: transfer/study.py, transfer/run.py, transfer/groundtruth.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EPILOG = """examples:
+  python transfer/eval_kitti.py --kitti-root /data/kitti_raw --checkpoints md2.ckpt r4dyn_li.ckpt
+  python transfer/eval_kitti.py --kitti-root /data/kitti_raw --checkpoints md2.ckpt r4dyn_li.ckpt \\
+      --split eigen_zhou_val --split-dir monodepth2/splits --out runs/kitti_transfer
+  python transfer/eval_kitti.py --kitti-root /data/kitti_raw --checkpoints md2.ckpt r4dyn_li.ckpt --max-frames 200 \\
+      --sweep density=0.01%,0.03%,0.06%,0.12% ghosts=0,0.1,0.3 see-through=0,0.1,0.3
+
+The first checkpoint is the baseline of the 'rel. impr.' column. Median scaling applies to preset monodepth2 only.
+--radar-dir takes a tree written by `simradar kitti ROOT --out DIR` (or ROOT itself for in-tree radar_sim/).
+"""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2)."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(2, f"eval_kitti: error: {message}\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def _count(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from simradar.cli.common import fraction, parse_density
+    from transfer.frames import SPLITS
+
+    p = _Parser(prog="eval_kitti.py", description=__doc__, epilog=EPILOG,
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--kitti-root", required=True, type=Path, help="KITTI raw root (holding YYYY_MM_DD/)")
+    p.add_argument("--checkpoints", required=True, nargs="+", type=Path, metavar="CKPT",
+                   help="nuScenes-trained checkpoints or run directories; the first is the baseline")
+    sel = p.add_mutually_exclusive_group()
+    sel.add_argument("--files", type=Path, default=None, metavar="LIST",
+                     help="split file, lines 'DATE/DRIVE_sync FRAME l' (default: every usable frame)")
+    sel.add_argument("--split", choices=tuple(SPLITS), default=None, help="a named split read from --split-dir")
+    p.add_argument("--split-dir", type=Path, default=None, help="folder with the split files (Monodepth2 splits/)")
+    p.add_argument("--max-frames", type=_positive_int, default=None, metavar="N",
+                   help="evaluate at most N frames, evenly spaced over the selection")
+    r = p.add_argument_group("pseudo-radar")
+    r.add_argument("--density", type=parse_density, default=None, metavar="P%",
+                   help="radar density in %% of the 576x320 reference view (default 0.03%%)")
+    r.add_argument("--ghosts", type=fraction, default=None, metavar="F", help="ghost fraction (simradar default)")
+    r.add_argument("--see-through", type=fraction, default=None, metavar="F",
+                   help="see-through fraction (simradar default)")
+    r.add_argument("--seed", type=int, default=0, help="simulator seed (default 0)")
+    r.add_argument("--radar-dir", type=Path, default=None, metavar="DIR",
+                   help="existing pseudo-radar tree (`simradar kitti ROOT --out DIR`) instead of generating it")
+    r.add_argument("--workers", type=_positive_int, default=1, help="simradar worker processes (default 1)")
+    p.add_argument("--sweep", nargs="+", default=[], metavar="KNOB=V1,V2",
+                   help="robustness sweep over density, ghosts, see-through (one knob at a time)")
+    p.add_argument("--figure", type=_count, default=3, metavar="N", help="frames in qualitative.png (0: none)")
+    p.add_argument("--out", type=Path, default=Path("kitti_transfer"), help="output folder (default ./kitti_transfer)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)  # before the heavy imports: --help and usage errors stay fast
+
+    from simradar.errors import UserError
+    from transfer.frames import FrameError
+    from transfer.radar import RadarError
+    from transfer.run import TransferError
+    from transfer.study import StudyOptions, run_study
+    from transfer.sweep import SweepError, parse_sweep
+
+    try:
+        opts = StudyOptions(kitti_root=args.kitti_root, checkpoints=list(args.checkpoints), out=args.out,
+                            files=args.files, split=args.split, split_dir=args.split_dir, max_frames=args.max_frames,
+                            density=args.density, ghosts=args.ghosts, see_through=args.see_through, seed=args.seed,
+                            radar_dir=args.radar_dir, sweep=parse_sweep(args.sweep), figure=args.figure,
+                            workers=args.workers)
+        run_study(opts)
+    except (TransferError, FrameError, RadarError, SweepError, UserError) as exc:
+        lines = str(exc).strip().splitlines() or [type(exc).__name__]
+        print(f"eval_kitti: error: {lines[0]}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("eval_kitti: interrupted; pseudo-radar already written is kept, rerun to resume", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,62 @@
+"""The paper's KITTI qualitative figure: rows = frames, columns = image | each checkpoint's depth.
+
+Depth is shown as inverse depth (Monodepth2 style, magma colour map, near = bright) with one colour scale per
+row shared by every checkpoint: the 1st and 99th percentile of the inverse depths of all that row's predictions.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = ["figure_tokens", "qualitative_png"]
+
+
+def figure_tokens(tokens: Sequence[str], n: int) -> list[str]:
+    """At most ``n`` tokens evenly spaced over ``tokens`` (first and last included)."""
+    if n <= 0 or not tokens:
+        return []
+    idx = np.unique(np.round(np.linspace(0, len(tokens) - 1, min(n, len(tokens)))).astype(int))
+    return [tokens[i] for i in idx]
+
+
+def qualitative_png(tokens: Sequence[str], images: dict[str, np.ndarray], depths: dict[str, dict[str, np.ndarray]]
+                    ) -> bytes:
+    """PNG bytes of the figure.
+
+    ``images``: token -> (H, W, 3) RGB in [0, 1]; ``depths``: checkpoint name -> token -> (H, W) depth metres
+    (columns in dict order). Tokens missing from ``images`` are skipped.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    rows = [t for t in tokens if t in images]
+    names = list(depths)
+    cols = 1 + len(names)
+    h, w = next(iter(images.values())).shape[:2] if images else (1, 2)
+    panel_w = 3.2
+    fig = Figure(figsize=(panel_w * cols, panel_w * h / w * max(1, len(rows)) + 0.4 * max(1, len(rows))), dpi=100)
+    FigureCanvasAgg(fig)
+    for r, token in enumerate(rows):
+        ax = fig.add_subplot(max(1, len(rows)), cols, r * cols + 1)
+        ax.imshow(np.clip(images[token], 0.0, 1.0))
+        ax.set_title(token if r else f"image\n{token}", fontsize="x-small")
+        ax.axis("off")
+        inv = [1.0 / np.maximum(depths[n][token], 1e-6) for n in names if token in depths[n]]
+        if inv:
+            both = np.concatenate([x.ravel() for x in inv])
+            lo, hi = float(np.percentile(both, 1)), float(np.percentile(both, 99))
+        else:
+            lo, hi = 0.0, 1.0
+        for c, n in enumerate(names):
+            ax = fig.add_subplot(max(1, len(rows)), cols, r * cols + 2 + c)
+            if token in depths[n]:
+                ax.imshow(1.0 / np.maximum(depths[n][token], 1e-6), cmap="magma", vmin=lo, vmax=max(hi, lo + 1e-9))
+            ax.set_title(n, fontsize="small")
+            ax.axis("off")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
