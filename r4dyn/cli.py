@@ -1,6 +1,7 @@
 """`r4dyn` entry point: ``r4dyn train`` (self-supervised depth training on nuScenes), ``r4dyn predict`` (depth of one
-image, see :mod:`r4dyn.predict`), ``r4dyn eval`` (class-wise metrics, see :mod:`r4dyn.eval.run`) and
-``r4dyn --version``.
+image, see :mod:`r4dyn.predict`), ``r4dyn eval`` (class-wise metrics, see :mod:`r4dyn.eval.run`; with
+``--compare`` several checkpoints or metrics.json files in one table, see :mod:`r4dyn.eval.compare`),
+``r4dyn viz`` (per-frame panel PNGs, see :mod:`r4dyn.viz`) and ``r4dyn --version``.
 
 User errors (missing dataroot or version folder, unknown preset, bad ``--data`` spec or ``--set`` override,
 empty training split, unreadable checkpoint; for ``predict`` also a missing or unreadable image, radar file or
@@ -101,7 +102,19 @@ def _train(args: argparse.Namespace) -> int:
     print(f"r4dyn: {dataset.summary()}", file=sys.stderr)
     if len(dataset) == 0:
         raise UserError(f"no training items in {root} ({version or kind}, split {args.split})")
-    result = train(cfg, dataset, args.out, max_steps=args.max_steps, resume=args.resume, progress=not args.quiet)
+    from r4dyn.train.loop import configure_dataset
+
+    try:  # ablation switches, detector boxes file, device: fail here with one line, not inside the loop
+        configure_dataset(dataset, cfg)
+        if args.device is not None:
+            import torch
+
+            if torch.device(args.device).type == "cuda" and not torch.cuda.is_available():
+                raise ValueError(f"--device {args.device}: CUDA is not available")
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+        raise UserError(str(exc)) from None
+    result = train(cfg, dataset, args.out, max_steps=args.max_steps, resume=args.resume, progress=not args.quiet,
+                   device=args.device)
     print(f"r4dyn: step {result['step']} loss {result['loss']} checkpoint {result['checkpoint']}")
     return 0
 
@@ -111,7 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"r4dyn {__version__}")
     sub = parser.add_subparsers(dest="command")
     t = sub.add_parser("train", help="self-supervised depth training on nuScenes CAM_FRONT")
-    t.add_argument("--preset", default=None, help="monodepth2 | baseline | r4dyn-l | r4dyn-li (default baseline)")
+    t.add_argument("--preset", default=None, help="monodepth2 | baseline | r4dyn-l | r4dyn-li | lidar-supervised | "
+                   "l1..l7 | i1..i6 (paper ablations; default baseline)")
     t.add_argument("--data", required=True, help="nuscenes:DATAROOT or kitti:ROOT (KITTI raw)")
     t.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
     t.add_argument("--epochs", type=int, default=None)
@@ -125,6 +139,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", default=None, help="checkpoint file or run directory")
     t.add_argument("--out", required=True, help="run directory")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.add_argument("--device", default=None,
+                   help="cpu, cuda, cuda:1, ... (default: CUDA when available; cuda:LOCAL_RANK under torchrun)")
     p = sub.add_parser("predict", help="depth of one image with a trained checkpoint")
     p.add_argument("checkpoint", help="checkpoint file or run directory")
     p.add_argument("image", help="camera image (any size; resized to the checkpoint's size_wh)")
@@ -134,27 +150,86 @@ def build_parser() -> argparse.ArgumentParser:
                    help='{"K": 3x3 at the original image size, "T_cam_from_radar": 4x4} (needed with --radar)')
     p.add_argument("--out", required=True, help="output directory")
     e = sub.add_parser("eval", help="class-wise and per-condition depth metrics of a checkpoint on nuScenes")
-    e.add_argument("checkpoint", help="checkpoint file or run directory")
-    e.add_argument("--data", required=True, help="nuscenes:DATAROOT")
+    e.add_argument("checkpoint", help="checkpoint file or run directory (with --compare also a metrics.json)")
+    e.add_argument("--data", default=None,
+                   help="nuscenes:DATAROOT (needed unless every entry is a metrics.json)")
     e.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
     e.add_argument("--split", choices=("train", "val", "all"), default="val", help="scenes to evaluate (default val)")
     e.add_argument("--max-samples", type=int, default=None, help="evaluate at most N samples")
-    e.add_argument("--out", default=None, help="output directory (default: CHECKPOINT's folder / eval)")
+    e.add_argument("--compare", nargs="+", default=None, metavar="ENTRY",
+                   help="more checkpoints / run dirs / metrics.json files to compare with CHECKPOINT (the baseline)")
+    e.add_argument("--out", default=None,
+                   help="output directory (default: CHECKPOINT's folder / eval, or / compare with --compare)")
+    v = sub.add_parser("viz", help="per key frame PNG: image | depth | error | radar | radar mask | automask")
+    v.add_argument("checkpoint", help="checkpoint file or run directory")
+    v.add_argument("--data", default=None, help="nuscenes:DATAROOT")
+    v.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
+    v.add_argument("--split", choices=("train", "val", "all"), default="val", help="scenes to show (default val)")
+    v.add_argument("--max-samples", type=int, default=None, help="at most N key frames")
+    v.add_argument("--out", default=None, help="output directory (default: CHECKPOINT's folder / viz)")
     return parser
+
+
+def _eval_data(args: argparse.Namespace, command: str = "eval") -> tuple[Path, str]:
+    """(dataroot, version) of ``--data nuscenes:ROOT`` (UserError when missing or not nuScenes)."""
+    if args.data is None:
+        raise UserError(f"{command} needs --data nuscenes:DATAROOT")
+    kind, root = _parse_data(args.data)
+    if kind != "nuscenes":
+        raise UserError(f"{command} needs nuscenes data, not {kind}")
+    return root, _pick_version(root, args.version)
+
+
+def _eval_compare(args: argparse.Namespace) -> int:
+    from r4dyn.eval.compare import CompareError, is_metrics_json, run_compare
+    from r4dyn.eval.run import EvalError, evaluate
+
+    sources = [Path(args.checkpoint), *(Path(p) for p in args.compare)]
+    for p in sources:
+        if not p.exists():
+            raise UserError(f"checkpoint not found: {p}")
+    pending = [p for p in sources if not is_metrics_json(p)]
+    evaluate_fn = None
+    if pending:
+        if args.data is None:
+            raise UserError(f"--data nuscenes:DATAROOT is required to evaluate {pending[0]}")
+        root, version = _eval_data(args)
+        shared: dict = {}
+
+        def evaluate_fn(path: Path) -> tuple[dict, dict]:
+            info: dict = {}
+            if "nusc" not in shared:
+                from nuscenes.nuscenes import NuScenes
+
+                try:
+                    shared["nusc"] = NuScenes(version=version, dataroot=str(root), verbose=False)
+                except (AssertionError, FileNotFoundError, OSError, ValueError) as exc:
+                    raise UserError(f"cannot load nuScenes {version} from {root}: {exc}") from None
+            results = evaluate(path, root, version, split=args.split, max_samples=args.max_samples,
+                               nusc=shared["nusc"], info=info)
+            print(f"r4dyn: {path}: {info['images']} images evaluated", file=sys.stderr)
+            return results, info
+
+    try:
+        entries, paths = run_compare(sources, args.out, evaluate_fn)
+    except (CompareError, EvalError) as exc:
+        raise UserError(str(exc)) from None
+    print(paths["md"].read_text(), end="")
+    print(f"r4dyn: {len(entries)} entries compared (baseline {entries[0].name}) -> {paths['md']}", file=sys.stderr)
+    return 0
 
 
 def _eval(args: argparse.Namespace) -> int:
     from r4dyn.eval.run import EvalError, evaluate, render_markdown, write_outputs
 
-    kind, root = _parse_data(args.data)
-    if kind != "nuscenes":
-        raise UserError(f"eval needs nuscenes data, not {kind}")
-    version = _pick_version(root, args.version)
+    if args.max_samples is not None and args.max_samples < 1:
+        raise UserError("--max-samples must be >= 1")
+    if args.compare:
+        return _eval_compare(args)
+    root, version = _eval_data(args)
     ckpt = Path(args.checkpoint)
     if not ckpt.exists():
         raise UserError(f"checkpoint not found: {ckpt}")
-    if args.max_samples is not None and args.max_samples < 1:
-        raise UserError("--max-samples must be >= 1")
     info: dict = {}
     try:
         results = evaluate(ckpt, root, version, split=args.split, max_samples=args.max_samples, info=info)
@@ -165,6 +240,24 @@ def _eval(args: argparse.Namespace) -> int:
     paths = write_outputs(out, name, results, info)
     print(render_markdown(name, results), end="")
     print(f"r4dyn: {info['images']} images evaluated -> {paths['json']}", file=sys.stderr)
+    return 0
+
+
+def _viz(args: argparse.Namespace) -> int:
+    from r4dyn.viz import VizError, visualize
+
+    if args.max_samples is not None and args.max_samples < 1:
+        raise UserError("--max-samples must be >= 1")
+    root, version = _eval_data(args, "viz")
+    ckpt = Path(args.checkpoint)
+    if not ckpt.exists():
+        raise UserError(f"checkpoint not found: {ckpt}")
+    try:
+        paths = visualize(ckpt, root, version, split=args.split, max_samples=args.max_samples, out_dir=args.out,
+                          warn=lambda msg: print(msg, file=sys.stderr))
+    except VizError as exc:
+        raise UserError(str(exc)) from None
+    print(f"r4dyn: {len(paths)} frames -> {paths[0].parent}")
     return 0
 
 
@@ -186,9 +279,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_usage(sys.stderr)
-        print("r4dyn: error: a command is required (train, predict, eval)", file=sys.stderr)
+        print("r4dyn: error: a command is required (train, predict, eval, viz)", file=sys.stderr)
         return 2
-    handlers = {"predict": _predict, "eval": _eval, "train": _train}
+    handlers = {"predict": _predict, "eval": _eval, "train": _train, "viz": _viz}
     try:
         return handlers[args.command](args)
     except UserError as exc:

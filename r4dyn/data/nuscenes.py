@@ -24,6 +24,16 @@ projected with :func:`r4dyn.radar.project_boxes_2d` at the network resolution. `
 ``r4dyn.geometry`` convention (pixel centres at integers) while :mod:`r4dyn.radar` lets pixel ``i`` cover
 ``[i, i+1)``, so the radar code gets ``K`` with ``c_x, c_y`` shifted by +0.5. Everything is computed on the
 un-flipped geometry and mirrored afterwards together with the images.
+
+Ablations (R4Dyn tables 2-4, switched by :func:`r4dyn.train.loop.configure_dataset` from the TrainConfig; the
+defaults are the full method): ``supervision_mode`` (:data:`r4dyn.radar.SUPERVISION_MODES`; ``bilateral`` adds
+the key ``radar_weight`` (H, W) float32, the association value w on the mask, 0 elsewhere), ``input_sweeps`` /
+``input_doppler`` / ``input_minpool`` (radar input sweeps t-(n-1)..t0, Doppler compensation, min-pooling),
+``radar_percentage`` (share of detections kept, :func:`r4dyn.radar.detection_keep_mask` keyed by the sweep token
+and ``radar_seed``), detector boxes (:meth:`NuScenesDepth.load_boxes_file`, looked up by the CAM_FRONT
+sample_data token, else, for key frames, by the sample token; a frame absent from the file has no boxes) and
+``lidar_supervision`` (key ``lidar_depth`` (1, H, W) float32: the projected LIDAR_TOP sweep of the key frame,
+:func:`r4dyn.eval.groundtruth.lidar_ground_truth`, camera z in metres, 0 = no point; all zero for sweeps).
 """
 
 from __future__ import annotations
@@ -48,11 +58,14 @@ from r4dyn.data.transforms import (
     sample_jitter,
 )
 
-__all__ = ["CHANNEL", "NuScenesDepth", "pose_matrix", "scene_splits"]
+__all__ = ["CHANNEL", "LIDAR_DEPTH", "RADAR_WEIGHT", "NuScenesDepth", "pose_matrix", "scene_splits"]
 
 CHANNEL = "CAM_FRONT"
 RADAR_CHANNEL = "RADAR_FRONT"
 SPLITS = ("train", "val", "all")
+#: Extra sample keys of the ablation modes (module docstring).
+RADAR_WEIGHT = "radar_weight"
+LIDAR_DEPTH = "lidar_depth"
 
 
 def pose_matrix(translation, rotation_wxyz) -> np.ndarray:
@@ -112,6 +125,10 @@ class NuScenesDepth(Dataset):
             ``radar_mask``, ``boxes``, ``boxes_valid``); see :mod:`r4dyn.data.sample`.
         radar_input: add ``radar_image`` (sparse radar depth of 4 sweeps, the RadarDepthNet input).
         max_boxes: ``M_max``, rows of ``boxes`` (extra boxes are still used for the supervision maps).
+        supervision_mode, input_sweeps, input_doppler, input_minpool, radar_percentage, radar_seed,
+            lidar_supervision: ablation switches (module docstring); radar_seed defaults to ``seed``.
+        boxes_file: detector boxes JSON (see :meth:`load_boxes_file`) replacing the annotation boxes.
+        boxes_min_score: drop detector boxes scoring below this.
 
     ``radar_supervision`` / ``radar_input`` are plain attributes; :func:`r4dyn.train.train` switches them on
     when the configuration needs them.
@@ -133,6 +150,15 @@ class NuScenesDepth(Dataset):
         radar_supervision: bool = False,
         radar_input: bool = False,
         max_boxes: int = S.MAX_BOXES,
+        supervision_mode: str = "gradient",
+        input_sweeps: int = R.NUM_INPUT_SWEEPS,
+        input_doppler: bool = True,
+        input_minpool: bool = True,
+        radar_percentage: float = 100.0,
+        radar_seed: int | None = None,
+        boxes_file: str | os.PathLike | None = None,
+        boxes_min_score: float = 0.0,
+        lidar_supervision: bool = False,
     ) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
@@ -149,6 +175,18 @@ class NuScenesDepth(Dataset):
         self.radar_supervision = bool(radar_supervision)
         self.radar_input = bool(radar_input)
         self.max_boxes = int(max_boxes)
+        self.supervision_mode = supervision_mode
+        self.input_sweeps = int(input_sweeps)
+        self.input_doppler = bool(input_doppler)
+        self.input_minpool = bool(input_minpool)
+        self.radar_percentage = float(radar_percentage)
+        self.radar_seed = self.seed if radar_seed is None else int(radar_seed)
+        self.boxes_min_score = float(boxes_min_score)
+        self.lidar_supervision = bool(lidar_supervision)
+        self.detector_boxes: dict[str, np.ndarray] | None = None
+        self.boxes_file: str | None = None
+        if boxes_file is not None:
+            self.load_boxes_file(boxes_file)
         if nusc is None:
             from nuscenes.nuscenes import NuScenes
 
@@ -248,8 +286,39 @@ class NuScenesDepth(Dataset):
                 cur = rec[key]
         return best
 
-    def supervision_boxes(self, cam_token: str, K_radar: np.ndarray) -> np.ndarray:
-        """(M,4) float64 2-D boxes (radar pixel convention) of the vehicles/pedestrians at the network size."""
+    def load_boxes_file(self, path: str | os.PathLike) -> None:
+        """Use the detector boxes of a JSON file (layout: :func:`r4dyn.radar.parse_boxes_file`) from now on.
+
+        FileNotFoundError / ValueError (one line naming the file) for a missing or malformed file.
+        """
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"boxes file not found: {p}")
+        try:
+            data = json.loads(p.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise ValueError(f"boxes file {p} is not valid JSON: {exc}") from None
+        self.detector_boxes = R.parse_boxes_file(data, str(p))
+        self.boxes_file = str(p)
+
+    def supervision_boxes(self, cam_token: str, K_radar: np.ndarray, orig_wh: tuple[int, int] | None = None
+                          ) -> np.ndarray:
+        """(M,4) float64 2-D boxes (radar pixel convention) of the vehicles/pedestrians at the network size.
+
+        Projected annotation boxes, or with a detector file loaded the file's rows for ``cam_token`` (else the
+        sample token for key frames) scaled from ``orig_wh`` (the original image size, read from the image
+        when None) with :func:`r4dyn.radar.detector_boxes_2d`.
+        """
+        if self.detector_boxes is not None:
+            sd = self.nusc.get("sample_data", cam_token)
+            rows = self.detector_boxes.get(cam_token)
+            if rows is None and sd["is_key_frame"]:
+                rows = self.detector_boxes.get(sd["sample_token"])
+            if rows is None or len(rows) == 0:
+                return np.zeros((0, 4))
+            if orig_wh is None:
+                orig_wh = self._image(sd)[1]
+            return R.detector_boxes_2d(rows, orig_wh, self.size_wh, self.boxes_min_score)
         boxes = [b for b in self.nusc.get_boxes(cam_token) if R.is_supervision_category(b.name)]
         if not boxes:
             return np.zeros((0, 4))
@@ -258,7 +327,12 @@ class NuScenesDepth(Dataset):
         out, valid = R.project_boxes_2d(corners, T_cam_from_global, K_radar, self.size_wh)
         return out[valid]
 
-    def _radar(self, cam_token: str, K: Tensor, image: Tensor) -> dict[str, np.ndarray]:
+    def _sweeps(self, ref: str, offsets: tuple[int, ...]) -> list:
+        return R.nuscenes_radar_sweeps(self.nusc, ref, offsets, keep_fraction=self.radar_percentage / 100.0,
+                                       seed=self.radar_seed)
+
+    def _radar(self, cam_token: str, K: Tensor, image: Tensor, orig_wh: tuple[int, int] | None = None
+               ) -> dict[str, np.ndarray]:
         """Radar keys (un-flipped, numpy) of one item; see :mod:`r4dyn.data.sample`."""
         w, h = self.size_wh
         K_radar = K.double().numpy().copy()
@@ -271,16 +345,19 @@ class NuScenesDepth(Dataset):
             T_cam_from_ref = np.linalg.inv(self.camera_pose(cam_token)) @ T_global_from_ref
         out: dict[str, np.ndarray] = {}
         if self.radar_supervision:
-            boxes = self.supervision_boxes(cam_token, K_radar)
+            boxes = self.supervision_boxes(cam_token, K_radar, orig_wh)
             src = np.full((h, w), -1, dtype=np.int64)
             dep = np.zeros((h, w), dtype=np.float32)
             mask = np.zeros((h, w), dtype=bool)
-            if ref is not None and len(boxes):
-                sweeps = R.nuscenes_radar_sweeps(self.nusc, ref, R.SUPERVISION_SWEEP_OFFSETS)
+            weight = np.zeros((h, w), dtype=np.float32)
+            if ref is not None and (len(boxes) or self.supervision_mode == "raw"):
+                sweeps = self._sweeps(ref, R.SUPERVISION_SWEEP_OFFSETS)
                 if sweeps:
                     intensity = R.rgb_to_intensity(image.permute(1, 2, 0).numpy())
-                    maps = R.prepare_supervision(sweeps, T_cam_from_ref, K_radar, boxes, intensity)
+                    maps = R.prepare_supervision(sweeps, T_cam_from_ref, K_radar, boxes.reshape(-1, 4), intensity,
+                                                 mode=self.supervision_mode)
                     src, dep, mask = maps.source_pixel.astype(np.int64), maps.radar_depth, maps.mask
+                    weight = np.where(mask, maps.weight, 0.0).astype(np.float32)
             box_arr = np.zeros((self.max_boxes, 4), dtype=np.float32)
             valid = np.zeros(self.max_boxes, dtype=bool)
             n = min(len(boxes), self.max_boxes)
@@ -288,20 +365,35 @@ class NuScenesDepth(Dataset):
             valid[:n] = True
             out.update({S.RADAR_SOURCE_PIXEL: src, S.RADAR_DEPTH: dep.astype(np.float32), S.RADAR_MASK: mask,
                         S.BOXES: box_arr, S.BOXES_VALID: valid})
+            if self.supervision_mode == "bilateral":
+                out[RADAR_WEIGHT] = weight
         if self.radar_input:
             img = np.zeros((h, w), dtype=np.float32)
             if ref is not None:
-                sweeps = R.nuscenes_radar_sweeps(self.nusc, ref, R.INPUT_SWEEP_OFFSETS)
+                sweeps = self._sweeps(ref, tuple(range(1 - self.input_sweeps, 1)))
                 if sweeps:
-                    img = R.radar_input_depth(sweeps, T_cam_from_ref, K_radar, self.size_wh)
+                    img = R.radar_input_depth(sweeps, T_cam_from_ref, K_radar, self.size_wh,
+                                              minpool=self.input_minpool, doppler=self.input_doppler)
             out[S.RADAR_IMAGE] = img[None].astype(np.float32)
         return out
+
+    def lidar_depth(self, cam_token: str) -> np.ndarray:
+        """(1, H, W) float32 projected LiDAR depth of a key frame (metres, 0 = no point; zeros for sweeps)."""
+        from r4dyn.eval.groundtruth import lidar_ground_truth
+
+        w, h = self.size_wh
+        img = np.zeros((1, h, w), dtype=np.float32)
+        if not self.nusc.get("sample_data", cam_token)["is_key_frame"]:
+            return img
+        gt = lidar_ground_truth(self.nusc, cam_token, self.size_wh, half_pixel=self.half_pixel)
+        img[0, gt.uv[:, 1], gt.uv[:, 0]] = gt.depth
+        return img
 
     @staticmethod
     def _flip_radar(radar: dict[str, np.ndarray], width: int) -> dict[str, np.ndarray]:
         """Mirror the radar keys horizontally (``col -> W - 1 - col``, box ``u -> W - u``)."""
         out = dict(radar)
-        for key in (S.RADAR_DEPTH, S.RADAR_MASK, S.RADAR_IMAGE):
+        for key in (S.RADAR_DEPTH, S.RADAR_MASK, S.RADAR_IMAGE, RADAR_WEIGHT, LIDAR_DEPTH):
             if key in out:
                 out[key] = out[key][..., ::-1]
         if S.RADAR_SOURCE_PIXEL in out:
@@ -328,7 +420,9 @@ class NuScenesDepth(Dataset):
         K = resize_intrinsics(K0, orig_wh, self.size_wh, half_pixel=self.half_pixel).float()
         t_prev = self._relative_translation(token, sd_prev["token"])
         t_next = self._relative_translation(token, sd_next["token"])
-        radar = self._radar(token, K, image) if (self.radar_supervision or self.radar_input) else {}
+        radar = self._radar(token, K, image, orig_wh) if (self.radar_supervision or self.radar_input) else {}
+        if self.lidar_supervision:
+            radar[LIDAR_DEPTH] = self.lidar_depth(token)
         image_aug = image
         if self.augment:
             g = item_generator(self.seed, self.epoch, index)

@@ -8,8 +8,11 @@ from torch import Tensor
 __all__ = ["radar_loss"]
 
 
-def radar_loss(depth_pred: Tensor, radar_depth_target: Tensor, mask: Tensor) -> Tensor:
+def radar_loss(depth_pred: Tensor, radar_depth_target: Tensor, mask: Tensor, weight: Tensor | None = None) -> Tensor:
     """``L_r = 1/N sum_p |D_hat_p - D_p| W(p)``, N = number of pixels with ``W(p) = 1``.
+
+    With ``weight`` (ablation L4, no binary map) the binary ``W`` is replaced by the association value
+    ``w(p)``: ``L_r = 1/N sum_p w(p) |D_hat_p - D_p|`` over the N pixels of ``mask`` (those with ``w > 0``).
 
     The paper's sentence ("for each of the N image pixels p where W(p, r) is positive") is read as N
     counting the supervised pixels; the literal sum over all image pixels would instead scale the loss
@@ -24,6 +27,7 @@ def radar_loss(depth_pred: Tensor, radar_depth_target: Tensor, mask: Tensor) -> 
         radar_depth_target: ``(B, 1, H, W)`` expanded radar (pseudo ground truth) depth ``D``, metres; values
             outside the mask are ignored (may be 0, inf or NaN).
         mask: ``(B, 1, H, W)`` bool binary association map ``W``.
+        weight: optional ``(B, 1, H, W)`` float per-pixel weight ``w(p)`` in [0, 1] (used only on ``mask``).
 
     Returns:
         Scalar L1 error in metres; exactly 0 with zero (not NaN) gradient when the mask is empty.
@@ -31,4 +35,6 @@ def radar_loss(depth_pred: Tensor, radar_depth_target: Tensor, mask: Tensor) -> 
     mask = mask.to(torch.bool)
     target = torch.where(mask, radar_depth_target.detach().to(depth_pred.dtype), depth_pred.detach())
     diff = torch.where(mask, (depth_pred - target).abs(), torch.zeros_like(depth_pred))
+    if weight is not None:
+        diff = diff * torch.where(mask, weight.detach().to(depth_pred.dtype), torch.zeros_like(depth_pred))
     return diff.sum() / mask.sum().clamp(min=1).to(depth_pred.dtype)

@@ -73,12 +73,14 @@ def total_loss(
     t_gt: Sequence[Tensor] | None = None,
     radar_depth: Tensor | None = None,
     radar_mask: Tensor | None = None,
+    radar_weight: Tensor | None = None,
     weights: LossWeights | None = None,
     min_depth: float = 0.1,
     max_depth: float = 100.0,
     automask: bool = True,
     alpha: float = 0.85,
     generator: torch.Generator | None = None,
+    maps: dict[str, Tensor] | None = None,
 ) -> tuple[Tensor, dict[str, float]]:
     """Full R4Dyn loss for one batch.
 
@@ -95,11 +97,15 @@ def total_loss(
             the direction convention of the transform does not matter). None: ``L_v = 0``.
         radar_depth: optional ``(B, 1, H, W)`` expanded radar depth target ``D``, metres (treated as constant).
         radar_mask: ``(B, 1, H, W)`` bool association map ``W``; required with ``radar_depth``.
+        radar_weight: optional ``(B, 1, H, W)`` association value ``w`` weighting ``L_r`` on ``radar_mask``
+            (ablation without the binary map, see :func:`r4dyn.losses.radar_loss`).
         weights: :class:`LossWeights` (paper defaults).
         min_depth, max_depth: depth range of the disparity decoding, metres.
         automask: Monodepth2 automasking with identity reprojection errors.
         alpha: SSIM weight of the photometric error.
         generator: ``torch.Generator`` for the automask tie-breaking noise.
+        maps: optional dict that receives detached maps of decoder scale 0 for logging: ``depth``
+            ``(B, 1, H, W)`` metres and ``automask`` ``(B, 1, H, W)`` float (1 = pixel kept by the automask).
 
     Returns:
         ``(loss, components)``: ``loss`` is a 0-d tensor with gradients; ``components`` holds detached floats
@@ -135,6 +141,9 @@ def total_loss(
         loss_map, mask = min_reprojection(errors, identity_errors, automask=automask, generator=generator)
         l_p = l_p + loss_map.mean()
         mask_frac = mask_frac + mask.to(target.dtype).mean()
+        if maps is not None and scale == 0:
+            maps["depth"] = depth_full.detach()
+            maps["automask"] = mask.detach().to(target.dtype).reshape(depth_full.shape)
 
         scaled_disp, _ = disp_to_depth(disp, min_depth, max_depth)
         if disp.shape[-2:] == target.shape[-2:]:
@@ -144,7 +153,7 @@ def total_loss(
         l_s = l_s + smoothness(scaled_disp, img_s) / (2**scale)
 
         if radar_depth is not None and radar_mask is not None:
-            l_r = l_r + radar_loss(depth_full, radar_depth, radar_mask)
+            l_r = l_r + radar_loss(depth_full, radar_depth, radar_mask, radar_weight)
     n = len(disps)
     l_p, l_s, l_r, mask_frac = l_p / n, l_s / n, l_r / n, mask_frac / n
 

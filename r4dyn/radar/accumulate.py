@@ -20,6 +20,7 @@ normally the radar sensor frame of the reference (key-frame) sweep. `T_ref_from_
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -82,7 +83,8 @@ def compensate_sweep(records: np.ndarray, dt_s: float) -> np.ndarray:
     return pts
 
 
-def accumulate_sweeps(sweeps: Sequence[Sweep], use_default_filter: bool = True) -> AccumulatedRadar:
+def accumulate_sweeps(sweeps: Sequence[Sweep], use_default_filter: bool = True, doppler: bool = True
+                      ) -> AccumulatedRadar:
     """Accumulate radar sweeps into the reference frame at the reference time.
 
     sweeps: list of (records, T_ref_from_sweep, dt_s): records a RADAR_DTYPE array of one sweep
@@ -92,6 +94,10 @@ def accumulate_sweeps(sweeps: Sequence[Sweep], use_default_filter: bool = True) 
     use_default_filter: drop records that fail the nuScenes devkit's default radar filters
         (invalid_state 0, dyn_prop 0..6, ambig_state 3), as `RadarPointCloud.from_file` does.
         Points with a non-finite position or velocity are always dropped.
+
+    doppler: target-motion compensation with the Doppler velocity (default, paper I5/I6 and the
+        supervision). False (paper ablation I4, "radar accum." without Doppler): only the ego pose
+        change is applied, so a moving target stays where the older sweep measured it.
 
     Each sweep is first motion-compensated in its own frame (compensate_sweep), then mapped with its
     pose, which is the paper's x_t = x_{t-tau} + Delta d + v * tau with v in the sweep's frame.
@@ -108,7 +114,7 @@ def accumulate_sweeps(sweeps: Sequence[Sweep], use_default_filter: bool = True) 
             keep &= np.isfinite(rec[name])
         rec = rec[keep]
         T = np.asarray(T_ref_from_sweep, dtype=np.float64).reshape(4, 4)
-        pts_all.append(apply_transform(T, compensate_sweep(rec, float(dt_s))))
+        pts_all.append(apply_transform(T, compensate_sweep(rec, float(dt_s) if doppler else 0.0)))
         vel = np.zeros((len(rec), 3))
         vel[:, 0], vel[:, 1] = rec["vx_comp"], rec["vy_comp"]
         vel_all.append(rotate_vectors(T, vel))
@@ -154,6 +160,24 @@ def project_radar(points_ref: np.ndarray, T_cam_from_ref: np.ndarray, K: np.ndar
     return ProjectedRadar(uv=uv[idx], depth=z[idx], index=idx.astype(np.int64))
 
 
+def detection_keep_mask(n_points: int, keep_fraction: float, seed: int, sweep_key: str) -> np.ndarray:
+    """(n_points,) bool: which detections of one sweep survive the radar-percentage subsampling.
+
+    Paper table 4 ("Radar %"): a share of the radar detections is excluded from the dataset, both for the
+    input and for the weak supervision. Each detection gets a uniform draw u in [0, 1) from a generator
+    seeded by ``(seed, crc32(sweep_key))`` (``sweep_key``: the sweep's sample_data token) and is kept when
+    u < keep_fraction. The decision of a detection therefore depends only on its sweep, its position in the
+    sweep file and the seed: the same detection is dropped for the input, for the supervision and in every
+    epoch. keep_fraction 1 keeps all, 0 none.
+    """
+    if not 0.0 <= keep_fraction <= 1.0:
+        raise ValueError(f"keep_fraction must be in [0, 1], got {keep_fraction}")
+    if keep_fraction >= 1.0:
+        return np.ones(int(n_points), dtype=bool)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, zlib.crc32(sweep_key.encode())]))
+    return rng.random(int(n_points)) < keep_fraction
+
+
 # --------------------------------------------------------------------------------------------
 # nuScenes helpers (duck-typed on a nuscenes.nuscenes.NuScenes object; the devkit is not imported).
 
@@ -171,14 +195,16 @@ def nuscenes_T_global_from_sensor(nusc: Any, sample_data_token: str) -> np.ndarr
 
 
 def nuscenes_radar_sweeps(nusc: Any, ref_sample_data_token: str,
-                          offsets: Sequence[int] = SUPERVISION_SWEEP_OFFSETS) -> list[Sweep]:
+                          offsets: Sequence[int] = SUPERVISION_SWEEP_OFFSETS, keep_fraction: float = 1.0,
+                          seed: int = 0) -> list[Sweep]:
     """Sweeps around a reference radar sample_data, ready for accumulate_sweeps.
 
     Walks the sample_data prev/next links |offset| steps for each offset (the reference radar
     sensor frame at the reference time is the reference frame). Offsets past the start or end of
     the scene are skipped, so fewer sweeps may come back. Reads the PCD files with
     simradar.io.pcd.read_radar_pcd (unfiltered records). dt_s = (t_ref - t_sweep) from the
-    microsecond timestamps.
+    microsecond timestamps. keep_fraction < 1 drops detections with :func:`detection_keep_mask`
+    (keyed by each sweep's token and ``seed``).
     """
     from pathlib import Path
 
@@ -196,6 +222,8 @@ def nuscenes_radar_sweeps(nusc: Any, ref_sample_data_token: str,
             continue
         sd = nusc.get("sample_data", token)
         records = read_radar_pcd(Path(nusc.dataroot) / sd["filename"])
+        if keep_fraction < 1.0:
+            records = records[detection_keep_mask(len(records), keep_fraction, seed, str(token))]
         T = T_ref_from_global @ nuscenes_T_global_from_sensor(nusc, token)
         out.append((records, T, (ref["timestamp"] - sd["timestamp"]) * 1e-6))
     return out

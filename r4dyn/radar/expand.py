@@ -47,6 +47,14 @@ INTENSITY_SCALE: float = 1e-4  # our choice: sigma_r / intensity_scale = 0.1 gre
 GAMMA: float = 0.5  # our choice of the binary-map threshold
 _MIN_SIGMA_PX: float = 1e-3  # floor for sigma_d (a point on the box top/side edge: s = 0)
 
+#: Weak-supervision variants of the paper's ablation (table 2), each one step more than the previous:
+#: ``raw`` (L2: every projected radar point supervises its own pixel), ``box`` (L3: only the points kept by the
+#: box filters, at their own pixel), ``bilateral`` (L4: + duplication and bilateral expansion, the loss weighted
+#: by the association value w, no threshold), ``binary`` (L5: + binary map W = [w > gamma]), ``gradient`` (L6 =
+#: R4Dyn-L: + depth-gradient-preserving target, applied in the trainer). The maps of ``binary`` and
+#: ``gradient`` are the same; the modes differ in r4dyn.train.loop.
+SUPERVISION_MODES: tuple[str, ...] = ("raw", "box", "bilateral", "binary", "gradient")
+
 
 def rgb_to_intensity(image: np.ndarray) -> np.ndarray:
     """(H,W) float32 intensity in [0, 1] from an (H,W,3) RGB image (uint8 0..255, or float in [0, 1]).
@@ -206,12 +214,43 @@ def bilateral_association(uv: np.ndarray, depth: np.ndarray, box_index: np.ndarr
                            radar_pixel=pix, depth=d, box_index=bi, sigma=sig)
 
 
+def point_maps(uv: np.ndarray, depth: np.ndarray, size_wh: tuple[int, int]) -> AssociationMaps:
+    """Association maps in which every radar point supervises only its own pixel (ablation rows L2, L3).
+
+    uv (J,2) pixels (pixel floor(uv); points outside [0,W) x [0,H) are ignored), depth (J,) metres,
+    size_wh = (W, H). On a pixel hit by several points the nearest wins (ties: the lower index). weight is
+    1.0 on the hit pixels, mask = weight > 0, source_pixel the pixel itself, radar_depth the point's depth;
+    box_index is -1 and sigma 0 (no boxes involved).
+    """
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    d = np.asarray(depth, dtype=np.float64).reshape(-1)
+    w_img, h_img = size_wh
+    pix = np.floor(uv).astype(np.int64) if len(uv) else np.zeros((0, 2), np.int64)
+    ok = (pix[:, 0] >= 0) & (pix[:, 0] < w_img) & (pix[:, 1] >= 0) & (pix[:, 1] < h_img) & np.isfinite(d) & (d > 0)
+    j = np.flatnonzero(ok)
+    flat = pix[j, 1] * w_img + pix[j, 0]
+    order = np.lexsort((j, d[j], flat))  # by pixel, then nearest, then index
+    first = np.unique(flat[order], return_index=True)[1]
+    j_sel, flat_sel = j[order][first], flat[order][first]
+    weight = np.zeros((h_img, w_img), dtype=np.float32)
+    assoc = np.full((h_img, w_img), -1, dtype=np.int32)
+    source_pixel = np.full((h_img, w_img), -1, dtype=np.int32)
+    radar_depth = np.zeros((h_img, w_img), dtype=np.float32)
+    weight.reshape(-1)[flat_sel] = 1.0
+    assoc.reshape(-1)[flat_sel] = j_sel
+    source_pixel.reshape(-1)[flat_sel] = flat_sel
+    radar_depth.reshape(-1)[flat_sel] = d[j_sel]
+    return AssociationMaps(weight=weight, mask=weight > 0, assoc=assoc, source_pixel=source_pixel,
+                           radar_depth=radar_depth, radar_pixel=np.clip(pix, 0, [w_img - 1, h_img - 1]), depth=d,
+                           box_index=np.full(len(d), -1, dtype=np.int64), sigma=np.zeros((len(d), 2)))
+
+
 def prepare_supervision(radar: Sequence[Sweep] | AccumulatedRadar, T_cam_from_ref: np.ndarray, K: np.ndarray,
                         boxes: np.ndarray, intensity: np.ndarray, beta_m: float = CLUTTER_BETA_M,
                         top_fraction: float = TOP_FRACTION, side_fraction: float = SIDE_FRACTION,
                         row_fractions: Sequence[float] = DUPLICATE_ROW_FRACTIONS, sigma_r: float = SIGMA_R,
                         intensity_scale: float = INTENSITY_SCALE, gamma: float = GAMMA, c: float = SIGMA_D_SCALE_C,
-                        min_depth_m: float = 0.1) -> AssociationMaps:
+                        min_depth_m: float = 0.1, mode: str = "gradient") -> AssociationMaps:
     """Radar supervision of one sample: accumulate, project, filter, duplicate, associate.
 
     radar: the sweeps (accumulate_sweeps input; the paper uses 7, t-3 .. t+3) or an already
@@ -221,10 +260,22 @@ def prepare_supervision(radar: Sequence[Sweep] | AccumulatedRadar, T_cam_from_re
     (clutter removal, then object focus) are duplicated, then expanded with the bilateral map. (The
     text's "via duplication and accumulation we obtain R_d", filtered to R_df, would duplicate first;
     then copies of upper-half points would survive the object focus, so we follow the figure.)
+
+    mode (one of SUPERVISION_MODES, the ablation rows of paper table 2): ``raw`` stops after the
+    projection (:func:`point_maps` of all projected points, boxes unused), ``box`` after the filters
+    (:func:`point_maps` of R_df), ``bilateral`` runs the association with gamma = 0 (mask = w > 0, the
+    caller weights the loss by ``weight``), ``binary`` and ``gradient`` are the full pipeline.
     """
+    if mode not in SUPERVISION_MODES:
+        raise ValueError(f"unknown supervision mode {mode!r} (choose from {', '.join(SUPERVISION_MODES)})")
     acc = radar if isinstance(radar, AccumulatedRadar) else accumulate_sweeps(radar)
     h, w = np.asarray(intensity).shape[:2]
     proj = project_radar(acc.points, T_cam_from_ref, K, (w, h), min_depth_m=min_depth_m)
+    if mode == "raw":
+        return point_maps(proj.uv, proj.depth, (w, h))
     idx, box_index = filter_radar(proj.uv, proj.depth, boxes, beta_m, top_fraction, side_fraction)
+    if mode == "box":
+        return point_maps(proj.uv[idx], proj.depth[idx], (w, h))
     uv_d, d_d, bi_d, _ = duplicate_points(proj.uv[idx], proj.depth[idx], box_index, boxes, row_fractions)
-    return bilateral_association(uv_d, d_d, bi_d, boxes, intensity, sigma_r, intensity_scale, gamma, c)
+    return bilateral_association(uv_d, d_d, bi_d, boxes, intensity, sigma_r, intensity_scale,
+                                 0.0 if mode == "bilateral" else gamma, c)

@@ -146,3 +146,62 @@ def project_boxes_2d(corners: np.ndarray, T_cam_from_frame: np.ndarray, K: np.nd
     out[:, [1, 3]] = np.clip(out[:, [1, 3]], 0.0, float(h_img))
     valid = any_ok & (out[:, 2] - out[:, 0] >= min_size_px) & (out[:, 3] - out[:, 1] >= min_size_px)
     return out, valid
+
+
+# Detector boxes (paper table 2, row L7: 2-D boxes of an off-the-shelf detector instead of projected annotations).
+#: Class names of a detector file that supervise: the COCO names of vehicles and persons (the paper's detector,
+#: Scaled-YOLOv4, is trained on MS COCO) and any nuScenes ``vehicle.*`` / ``human.pedestrian.*`` category.
+DETECTOR_SUPERVISION_CLASSES: frozenset[str] = frozenset(
+    {"car", "truck", "bus", "motorcycle", "bicycle", "train", "person", "pedestrian"})
+
+
+def is_detector_supervision_class(name: str) -> bool:
+    """True for detector class names whose boxes supervise (see DETECTOR_SUPERVISION_CLASSES, case-insensitive)."""
+    n = str(name).strip().lower()
+    return n in DETECTOR_SUPERVISION_CLASSES or is_supervision_category(n)
+
+
+def parse_boxes_file(data: object, source: str = "boxes file") -> dict[str, np.ndarray]:
+    """Validate the decoded JSON of a detector boxes file and return {token: (M,6) object array rows}.
+
+    Layout: ``{"<sample_data token or sample token>": [[x0, y0, x1, y1, "class", score], ...], ...}`` with
+    x0 < x1, y0 < y1 in pixels of the ORIGINAL camera image (pixel (i, j) covering [i, i+1) x [j, j+1)),
+    class a string (e.g. COCO "car", "person") and score a float in [0, 1]. ValueError naming ``source``
+    and the token on a malformed entry.
+    """
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: expected a JSON object mapping tokens to box lists")
+    out: dict[str, np.ndarray] = {}
+    for token, rows in data.items():
+        if not isinstance(rows, list):
+            raise ValueError(f"{source}: entry {token!r} must be a list of [x0, y0, x1, y1, class, score]")
+        for row in rows:
+            ok = isinstance(row, list) and len(row) == 6 and isinstance(row[4], str)
+            ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) for v in row[:4] + [row[5]])
+            if not ok:
+                raise ValueError(f"{source}: entry {token!r} has a malformed box {row!r} "
+                                 "(need [x0, y0, x1, y1, class, score])")
+        out[str(token)] = np.array(rows, dtype=object).reshape(-1, 6)
+    return out
+
+
+def detector_boxes_2d(rows: np.ndarray, orig_wh: tuple[int, int], size_wh: tuple[int, int],
+                      min_score: float = 0.0) -> np.ndarray:
+    """(M,4) float64 supervising boxes [u0, v0, u1, v1] at the network size from detector rows.
+
+    rows: (N,6) [x0, y0, x1, y1, class, score] at the original image size orig_wh = (W0, H0), pixels.
+    Keeps supervising classes (is_detector_supervision_class) with score >= min_score, scales by
+    (W / W0, H / H0) (pixel edges map to pixel edges), clips to [0, W] x [0, H] and drops boxes
+    narrower or lower than 1 px after clipping.
+    """
+    r = np.asarray(rows, dtype=object).reshape(-1, 6)
+    if len(r) == 0:
+        return np.zeros((0, 4))
+    keep = np.array([is_detector_supervision_class(c) and float(s) >= min_score for c, s in zip(r[:, 4], r[:, 5],
+                                                                                                strict=True)])
+    b = r[keep, :4].astype(np.float64).reshape(-1, 4)
+    sx, sy = size_wh[0] / orig_wh[0], size_wh[1] / orig_wh[1]
+    b = b * np.array([sx, sy, sx, sy])
+    b[:, [0, 2]] = np.clip(b[:, [0, 2]], 0.0, float(size_wh[0]))
+    b[:, [1, 3]] = np.clip(b[:, [1, 3]], 0.0, float(size_wh[1]))
+    return b[(b[:, 2] - b[:, 0] >= 1.0) & (b[:, 3] - b[:, 1] >= 1.0)]

@@ -87,14 +87,19 @@ def sparse_depth_image(uv: np.ndarray, depth: np.ndarray, size_wh: tuple[int, in
 
 def radar_input_depth(radar: Sequence[Sweep] | AccumulatedRadar, T_cam_from_ref: np.ndarray, K: np.ndarray,
                       size_wh: tuple[int, int], window_hw: tuple[int, int] = WINDOW_HW, stride: int = WINDOW_STRIDE,
-                      beta_m: float = MINPOOL_BETA_M, min_depth_m: float = 0.1) -> np.ndarray:
+                      beta_m: float = MINPOOL_BETA_M, min_depth_m: float = 0.1, minpool: bool = True,
+                      doppler: bool = True) -> np.ndarray:
     """Sparse radar depth input (H,W) float32 metres (0 = empty) of one sample.
 
     radar: the sweeps (paper: 4, t-3 .. t0, see accumulate.INPUT_SWEEP_OFFSETS) or an
     AccumulatedRadar in the reference frame; T_cam_from_ref (4,4), K (3,3), size_wh = (W, H).
-    Accumulate, project, min-pool filter, rasterise.
+    Accumulate, project, min-pool filter, rasterise. Ablation switches (paper table 3): ``doppler=False``
+    accumulates with the ego pose change only (I4; ignored for an AccumulatedRadar), ``minpool=False``
+    skips the min-pooling filter (I2-I5).
     """
-    acc = radar if isinstance(radar, AccumulatedRadar) else accumulate_sweeps(radar)
+    acc = radar if isinstance(radar, AccumulatedRadar) else accumulate_sweeps(radar, doppler=doppler)
     proj = project_radar(acc.points, T_cam_from_ref, K, size_wh, min_depth_m=min_depth_m)
+    if not minpool:
+        return sparse_depth_image(proj.uv, proj.depth, size_wh)
     keep = minpool_filter(proj.uv, proj.depth, size_wh, window_hw, stride, beta_m)
     return sparse_depth_image(proj.uv[keep], proj.depth[keep], size_wh)

@@ -1,4 +1,4 @@
-"""Training configuration: a frozen dataclass with a YAML round trip, and the four paper presets.
+"""Training configuration: a frozen dataclass with a YAML round trip, the paper presets and its ablation rows.
 
 Paper section 4.1: Adam (0.9, 0.999), batch 16, 40 epochs, lr 2e-4 halved every 10 epochs, 576x320 input,
 neighbours t-1 / t+1, loss weights lambda_1 = 1e-3, lambda_2 = 0.02, lambda_3 = 0.2; radar supervision from
@@ -12,6 +12,29 @@ Radar (wired in :func:`r4dyn.train.loop.train`, see :mod:`r4dyn.train.loop`):
   (``NuScenesDepth(radar_supervision=True)``, switched on by ``train``).
 * ``radar_input``: :class:`r4dyn.models.RadarDepthNet` (r4dyn-li) fed the sample's ``radar_image`` (sparse radar
   depth of 4 sweeps t-3..t0, metres, 0 = no radar point).
+
+Ablations (paper tables 2-4; defaults are the full method, so the four main presets are unaffected):
+
+* ``radar_supervision_mode`` (table 2, L2-L6), one of :data:`r4dyn.radar.SUPERVISION_MODES`: ``raw`` (L2,
+  every projected point of the 7 accumulated sweeps supervises its own pixel), ``box`` (L3, only the
+  box-filtered points), ``bilateral`` (L4, + duplication and bilateral expansion, ``L_r`` weighted by the
+  association value), ``binary`` (L5, + binary map W), ``gradient`` (L6 = R4Dyn-L, + depth-gradient
+  preservation). The target is the radar depth itself in every mode but ``gradient``.
+* ``box_source: detector`` + ``boxes_file`` (L7): detector boxes JSON read instead of the projected annotation
+  boxes (layout in :func:`r4dyn.radar.parse_boxes_file`; boxes below ``boxes_min_score`` are dropped). The
+  ``l7`` preset names no file: pass one with ``--set boxes_file=PATH``.
+* ``radar_input_sweeps`` / ``radar_input_doppler`` / ``radar_input_minpool`` (table 3, I2-I6): sweeps
+  t-(n-1)..t0 of the input (I2, I3: 1), Doppler compensation of the accumulation (I4: off), sliding-window
+  min-pooling (I2-I5: off).
+* ``radar_percentage`` (table 4): percentage of the radar detections kept in the dataset, both for the input
+  and the supervision (:func:`r4dyn.radar.detection_keep_mask`, seeded by ``seed``; 0 = no radar at all).
+* ``lidar_supervision`` (the paper's Lin et al. row, preset ``lidar-supervised``): the network is trained
+  with the L1 loss :func:`r4dyn.losses.lidar_l1_loss` on the projected LiDAR sweep of the key frame only
+  (no photometric, smoothness, velocity or radar term; needs ``use_sweeps: false``).
+
+Trainer (see :mod:`r4dyn.train.loop`): ``amp`` (autocast on CUDA with ``amp_dtype`` ``bf16`` or ``fp16``, the
+latter with a GradScaler; a no-op with a warning on the CPU), ``tensorboard`` / ``log_every`` / ``image_every``
+(TensorBoard scalars and images under ``<run>/tensorboard``).
 """
 
 from __future__ import annotations
@@ -27,7 +50,12 @@ __all__ = ["CONFIG_DIR", "PRESETS", "TrainConfig", "load_preset", "preset_names"
 
 #: Directory of the preset YAML files (repository ``configs/``).
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
-PRESETS = ("monodepth2", "baseline", "r4dyn-l", "r4dyn-li")
+PRESETS = ("monodepth2", "baseline", "r4dyn-l", "r4dyn-li", "lidar-supervised",
+           "l1", "l2", "l3", "l4", "l5", "l6", "l7", "i1", "i2", "i3", "i4", "i5", "i6")
+#: Mirrors r4dyn.radar.SUPERVISION_MODES (kept here so the config does not import the radar stack).
+SUPERVISION_MODES = ("raw", "box", "bilateral", "binary", "gradient")
+AMP_DTYPES = ("bf16", "fp16")
+BOX_SOURCES = ("annotations", "detector")
 
 
 @dataclass(frozen=True)
@@ -56,6 +84,16 @@ class TrainConfig:
     radar_start_epoch: int = 30
     radar_lr: float = 1e-5
     radar_lr_step_epochs: int = 8
+    # ablations (module docstring; defaults = the full method)
+    radar_supervision_mode: str = "gradient"
+    box_source: str = "annotations"
+    boxes_file: str | None = None
+    boxes_min_score: float = 0.0
+    radar_input_sweeps: int = 4
+    radar_input_doppler: bool = True
+    radar_input_minpool: bool = True
+    radar_percentage: float = 100.0
+    lidar_supervision: bool = False
     # data
     size_wh: tuple[int, int] = (576, 320)
     augment: bool = True
@@ -66,6 +104,11 @@ class TrainConfig:
     num_workers: int = 0
     checkpoint_every: int = 1000
     pretrained_path: str | None = None
+    amp: bool = False
+    amp_dtype: str = "bf16"
+    tensorboard: bool = True
+    log_every: int = 10
+    image_every: int = 200
     notes: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -76,7 +119,8 @@ class TrainConfig:
             raise ValueError("betas and size_wh need two values")
         if self.size_wh[0] % 32 or self.size_wh[1] % 32 or min(self.size_wh) <= 0:
             raise ValueError(f"size_wh must be positive multiples of 32, got {self.size_wh}")
-        for name in ("batch_size", "epochs", "lr_step_epochs", "checkpoint_every"):
+        for name in ("batch_size", "epochs", "lr_step_epochs", "checkpoint_every", "radar_input_sweeps", "log_every",
+                     "image_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.num_workers < 0:
@@ -89,6 +133,23 @@ class TrainConfig:
             raise ValueError("need radar_lr > 0, radar_lr_step_epochs >= 1 and radar_start_epoch >= 0")
         if self.radar_loss_weight < 0:
             raise ValueError("radar_loss_weight must be >= 0")
+        if self.radar_supervision_mode not in SUPERVISION_MODES:
+            raise ValueError(f"radar_supervision_mode must be one of {', '.join(SUPERVISION_MODES)}, "
+                             f"got {self.radar_supervision_mode!r}")
+        if not 0.0 <= self.radar_percentage <= 100.0:
+            raise ValueError(f"radar_percentage must be in [0, 100], got {self.radar_percentage}")
+        if self.box_source not in BOX_SOURCES:
+            raise ValueError(f"box_source must be one of {', '.join(BOX_SOURCES)}, got {self.box_source!r}")
+        if self.amp_dtype not in AMP_DTYPES:
+            raise ValueError(f"amp_dtype must be one of {', '.join(AMP_DTYPES)}, got {self.amp_dtype!r}")
+        if self.lidar_supervision and (self.radar_supervision or self.use_sweeps):
+            raise ValueError("lidar_supervision excludes radar_supervision and use_sweeps (LiDAR only on key frames)")
+
+    def check_runnable(self) -> None:
+        """ValueError for settings that load but cannot train (e.g. ``box_source: detector`` without a file)."""
+        if self.box_source == "detector" and not self.boxes_file:
+            raise ValueError(f"preset {self.preset}: box_source 'detector' needs a detector boxes file "
+                             "(--set boxes_file=PATH)")
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)

@@ -24,35 +24,60 @@ Reproducibility: the sample order of epoch ``e`` is a permutation drawn from ``(
 scheduler steps once per epoch (``steps_per_epoch = len(dataset) // batch_size``, last partial batch dropped).
 A resumed run therefore continues bit-identically on the same machine (CPU, same thread count).
 
-Outputs under ``out_dir``: ``config.yaml``, ``train_log.jsonl`` (one JSON object per step),
-``checkpoints/step_XXXXXXX.ckpt`` and ``checkpoints/last.ckpt``. TensorBoard is not written:
-``torch.utils.tensorboard`` needs the ``tensorboard`` package, which is not installed.
+Ablations (:mod:`r4dyn.train.config`): :func:`configure_dataset` hands the radar-preparation switches to the
+dataset; in :func:`train_step` the radar target is the pseudo ground truth of ``depth_gradient_target`` only for
+``radar_supervision_mode == "gradient"`` (else the associated radar depth itself), and ``bilateral`` weights
+``L_r`` by the batch's ``radar_weight``. ``lidar_supervision`` replaces the whole objective by
+:func:`r4dyn.losses.lidar_l1_loss` on the batch's ``lidar_depth``, averaged over the decoder scales (each
+upsampled to full resolution); the pose network is then not run.
+
+Devices: ``train(device=None)`` picks CUDA when available, else the CPU. ``cfg.amp`` runs the forward pass and
+the loss under ``torch.autocast`` (``cfg.amp_dtype`` bf16, or fp16 with a ``GradScaler`` whose state is
+checkpointed); on the CPU it is a no-op with a warning. Multi-GPU / multi-node: start with ``torchrun``; when
+``WORLD_SIZE > 1`` the process group is initialised (NCCL on CUDA, else gloo), each process uses
+``cuda:LOCAL_RANK``, the networks are wrapped in ``DistributedDataParallel`` and every rank draws its batches
+of ``cfg.batch_size`` (so the global batch is ``WORLD_SIZE * batch_size``) from a ``DistributedSampler``
+seeded by ``cfg.seed``, epoch by epoch. Only rank 0 writes logs, TensorBoard and checkpoints; the logged losses
+are rank 0's. Exact resume is guaranteed for the single-process CPU path only.
+
+Outputs under ``out_dir``: ``config.yaml``, ``train_log.jsonl`` (one JSON object per step: ``step``, ``epoch``,
+``lr``, the loss components, ``radar_weight``, ``samples_per_s``), ``checkpoints/step_XXXXXXX.ckpt`` and
+``checkpoints/last.ckpt``, and with ``cfg.tensorboard`` a ``tensorboard/`` event directory: scalars
+``loss/<component>``, ``lr`` and ``samples_per_s`` every ``cfg.log_every`` steps, images ``depth``
+(normalised inverse depth of scale 0), ``automask`` and, when present, ``radar_mask`` / ``lidar_depth`` of the
+batch's first sample every ``cfg.image_every`` steps (and at step 1). A resumed run purges the events after
+the checkpoint's step.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import random
+import sys
 import time
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
-from torch.utils.data import DataLoader, Dataset, default_collate
+from torch.utils.data import DataLoader, Dataset, DistributedSampler, default_collate
 
 from r4dyn.data import sample as S
-from r4dyn.losses import LossWeights, disp_to_depth, total_loss
+from r4dyn.data.nuscenes import LIDAR_DEPTH, RADAR_WEIGHT
+from r4dyn.losses import LossWeights, disp_to_depth, lidar_l1_loss, total_loss
 from r4dyn.models import DepthNet, PoseNet, RadarDepthNet, transformation_from_parameters
 from r4dyn.radar.targets import depth_gradient_target
 from r4dyn.train.checkpoint import capture_rng_state, load_checkpoint, restore_rng_state, save_checkpoint
 from r4dyn.train.config import TrainConfig
 
-__all__ = ["LOG_NAME", "build_models", "epoch_batches", "lr_factor", "radar_active", "steps_per_epoch", "train",
-           "train_step"]
+__all__ = ["LOG_NAME", "TENSORBOARD_DIR", "build_models", "configure_dataset", "epoch_batches", "lr_factor",
+           "radar_active", "rank_batches", "steps_per_epoch", "train", "train_step"]
 
 LOG_NAME = "train_log.jsonl"
+TENSORBOARD_DIR = "tensorboard"
 _ORDER_SALT = 0x5EED0DE5
 _MASK_SALT = 0xA070A5C
 
@@ -75,6 +100,25 @@ def epoch_batches(n_items: int, batch_size: int, seed: int, epoch: int) -> list[
     return [order[i * batch_size : (i + 1) * batch_size] for i in range(steps_per_epoch(n_items, batch_size))]
 
 
+def rank_batches(n_items: int, batch_size: int, seed: int, epoch: int, world_size: int = 1, rank: int = 0
+                 ) -> list[list[int]]:
+    """The batches of this process in epoch ``epoch``.
+
+    One process: :func:`epoch_batches`. ``world_size > 1``: the indices a ``DistributedSampler`` (shuffled from
+    ``seed`` and ``epoch``, ``drop_last``) gives ``rank``, cut into full batches of ``batch_size``; every rank
+    gets the same number of batches.
+    """
+    if world_size <= 1:
+        return epoch_batches(n_items, batch_size, seed, epoch)
+    if n_items < world_size:
+        raise ValueError(f"{n_items} training items cannot be shared by {world_size} processes")
+    sampler = DistributedSampler(range(n_items), num_replicas=world_size, rank=rank, shuffle=True, seed=seed,
+                                 drop_last=True)
+    sampler.set_epoch(epoch)
+    idx = list(sampler)
+    return [idx[i * batch_size : (i + 1) * batch_size] for i in range(steps_per_epoch(len(idx), batch_size))]
+
+
 def radar_active(cfg: TrainConfig, epoch: int) -> bool:
     """Whether the weak radar supervision is on in ``epoch`` (``cfg.radar_supervision`` and the start epoch)."""
     return bool(cfg.radar_supervision) and int(epoch) >= cfg.radar_start_epoch
@@ -95,6 +139,35 @@ def _set_dataset_radar(dataset: Dataset, cfg: TrainConfig, epoch: int) -> None:
         dataset.radar_supervision = True
 
 
+def configure_dataset(dataset: Dataset, cfg: TrainConfig, epoch: int = 0) -> None:
+    """Hand the configuration's radar / LiDAR switches to a dataset that has them (NuScenesDepth).
+
+    Sets ``radar_input`` / ``radar_supervision`` (from the start epoch), the ablation attributes
+    (``supervision_mode``, ``input_sweeps``, ``input_doppler``, ``input_minpool``, ``radar_percentage``,
+    ``radar_seed = cfg.seed``, ``boxes_min_score``, ``lidar_supervision``) and loads ``cfg.boxes_file`` for
+    ``box_source: detector``. ValueError / FileNotFoundError (one line) for an unusable configuration, e.g.
+    a detector preset without a file or LiDAR supervision on a dataset that cannot provide it.
+    """
+    cfg.check_runnable()
+    _set_dataset_radar(dataset, cfg, epoch)
+    switches = {
+        "supervision_mode": cfg.radar_supervision_mode, "input_sweeps": cfg.radar_input_sweeps,
+        "input_doppler": cfg.radar_input_doppler, "input_minpool": cfg.radar_input_minpool,
+        "radar_percentage": cfg.radar_percentage, "radar_seed": cfg.seed, "boxes_min_score": cfg.boxes_min_score,
+        "lidar_supervision": cfg.lidar_supervision,
+    }
+    for attr, value in switches.items():
+        if hasattr(dataset, attr):
+            setattr(dataset, attr, value)
+    if cfg.lidar_supervision and not hasattr(dataset, "lidar_supervision"):
+        raise ValueError(f"preset {cfg.preset}: LiDAR supervision needs nuScenes data (NuScenesDepth)")
+    if cfg.box_source == "detector":
+        if not hasattr(dataset, "load_boxes_file"):
+            raise ValueError(f"preset {cfg.preset}: detector boxes need nuScenes data (NuScenesDepth)")
+        if getattr(dataset, "boxes_file", None) != str(cfg.boxes_file):
+            dataset.load_boxes_file(cfg.boxes_file)
+
+
 def build_models(cfg: TrainConfig) -> tuple[torch.nn.Module, PoseNet]:
     depth = RadarDepthNet(cfg.pretrained_path) if cfg.radar_input else DepthNet(cfg.pretrained_path)
     return depth, PoseNet(cfg.pretrained_path)
@@ -107,11 +180,14 @@ def train_step(
     batch: dict[str, Any],
     generator: torch.Generator | None = None,
     use_radar: bool = False,
+    maps: dict[str, torch.Tensor] | None = None,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """Forward pass and loss of one batch (no optimizer step).
 
     ``use_radar``: add the weak radar loss (needs the radar supervision keys in the batch); see the module
-    docstring. ``cfg.radar_input`` needs ``radar_image`` in the batch.
+    docstring. ``cfg.radar_input`` needs ``radar_image`` in the batch; ``cfg.lidar_supervision`` needs
+    ``lidar_depth``. ``maps``: optional dict filled with detached (B,1,H,W) logging maps ``depth`` (metres,
+    scale 0), ``automask`` and, when used, ``radar_mask`` / ``lidar_depth``.
     """
     target, prev, nxt = batch[S.IMAGE], batch[S.IMAGE_PREV], batch[S.IMAGE_NEXT]
     inp = batch[S.IMAGE_AUG]
@@ -122,6 +198,8 @@ def train_step(
     else:
         out = depth_net(inp)
     disps = [out[k] for k in sorted((k for k in out if k[0] == "disp"), key=lambda k: k[1])]
+    if cfg.lidar_supervision:
+        return _lidar_step(cfg, disps, batch, maps)
     aa_p, t_p = pose_net(prev, target)
     aa_n, t_n = pose_net(target, nxt)
     poses = [
@@ -138,16 +216,48 @@ def train_step(
         if disp0.shape[-2:] != target.shape[-2:]:
             disp0 = F.interpolate(disp0, size=target.shape[-2:], mode="bilinear", align_corners=False)
         _, depth0 = disp_to_depth(disp0, cfg.min_depth, cfg.max_depth)
-        radar_target, radar_mask = depth_gradient_target(
-            depth0, batch[S.RADAR_SOURCE_PIXEL], batch[S.RADAR_DEPTH], batch[S.RADAR_MASK])
+        if cfg.radar_supervision_mode == "gradient":
+            radar_target, radar_mask = depth_gradient_target(
+                depth0, batch[S.RADAR_SOURCE_PIXEL], batch[S.RADAR_DEPTH], batch[S.RADAR_MASK])
+        else:  # ablations L2-L5: the associated radar depth is the target
+            radar_mask = batch[S.RADAR_MASK].to(device=depth0.device, dtype=torch.bool).reshape(depth0.shape)
+            radar_target = batch[S.RADAR_DEPTH].to(device=depth0.device, dtype=depth0.dtype).reshape(depth0.shape)
         radar_kw = {"radar_depth": radar_target, "radar_mask": radar_mask}
+        if cfg.radar_supervision_mode == "bilateral":
+            if RADAR_WEIGHT not in batch:
+                raise KeyError(f"radar_supervision_mode 'bilateral' needs {RADAR_WEIGHT!r} in the batch")
+            radar_kw["radar_weight"] = batch[RADAR_WEIGHT].to(depth0.device, depth0.dtype).reshape(depth0.shape)
+        if maps is not None:
+            maps["radar_mask"] = radar_mask.detach().to(depth0.dtype)
     weights = LossWeights(smoothness=cfg.smoothness_weight, velocity=cfg.velocity_weight,
                           radar=cfg.radar_loss_weight if use_radar else 0.0)
     loss, components = total_loss(
         target, [prev, nxt], poses, disps, batch[S.K], t_gt=t_gt, weights=weights, **radar_kw,
-        min_depth=cfg.min_depth, max_depth=cfg.max_depth, automask=cfg.automask, generator=generator,
+        min_depth=cfg.min_depth, max_depth=cfg.max_depth, automask=cfg.automask, generator=generator, maps=maps,
     )
     components["radar_weight"] = weights.radar
+    return loss, components
+
+
+def _lidar_step(cfg: TrainConfig, disps: list[torch.Tensor], batch: dict[str, Any],
+                maps: dict[str, torch.Tensor] | None) -> tuple[torch.Tensor, dict[str, float]]:
+    """LiDAR-supervised objective: mean over scales of the L1 to ``lidar_depth`` of the upsampled depth."""
+    if LIDAR_DEPTH not in batch:
+        raise KeyError(f"cfg.lidar_supervision needs {LIDAR_DEPTH!r} in the batch (NuScenesDepth(lidar_supervision))")
+    target = batch[S.IMAGE]
+    gt = batch[LIDAR_DEPTH]
+    loss = target.new_zeros(())
+    for scale, disp in enumerate(disps):
+        disp_full = F.interpolate(disp, size=target.shape[-2:], mode="bilinear", align_corners=False)
+        _, depth = disp_to_depth(disp_full, cfg.min_depth, cfg.max_depth)
+        loss = loss + lidar_l1_loss(depth, gt.reshape(depth.shape))
+        if maps is not None and scale == 0:
+            maps["depth"] = depth.detach()
+            maps["lidar_depth"] = gt.detach().reshape(depth.shape).to(depth.dtype)
+    loss = loss / len(disps)
+    value = float(loss.detach())
+    components = {"loss": value, "photometric": 0.0, "smoothness": 0.0, "velocity": 0.0, "radar": 0.0,
+                  "automask_fraction": 0.0, "lidar": value, "radar_weight": 0.0}
     return loss, components
 
 
@@ -161,6 +271,55 @@ def _read_log(path: Path, upto_step: int) -> list[str]:
     return keep
 
 
+def _world() -> tuple[int, int, int]:
+    """(world_size, rank, local_rank) from the torchrun environment (1, 0, 0 without it)."""
+    env = os.environ
+    return int(env.get("WORLD_SIZE", "1")), int(env.get("RANK", "0")), int(env.get("LOCAL_RANK", "0"))
+
+
+def _pick_device(device: str | torch.device | None, world_size: int, local_rank: int) -> torch.device:
+    if device is not None:
+        dev = torch.device(device)
+    else:
+        dev = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if dev.type == "cuda" and world_size > 1:
+        dev = torch.device("cuda", local_rank)
+    if dev.type == "cuda":
+        torch.cuda.set_device(dev)
+    return dev
+
+
+def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
+    if device.type == "cpu":
+        return batch
+    return {k: v.to(device, non_blocking=True) if torch.is_tensor(v) else v for k, v in batch.items()}
+
+
+def _autocast(cfg: TrainConfig, device: torch.device):
+    if cfg.amp and device.type == "cuda":
+        return torch.autocast("cuda", dtype=torch.bfloat16 if cfg.amp_dtype == "bf16" else torch.float16)
+    return nullcontext()
+
+
+def _image_for_log(x: torch.Tensor, normalise: bool) -> torch.Tensor:
+    """(1, H, W) float32 in [0, 1] of the first sample of a (B, 1, H, W) map (min-max scaled when asked)."""
+    img = x[0].detach().float().cpu().reshape(1, *x.shape[-2:])
+    if normalise:
+        lo, hi = float(img.min()), float(img.max())
+        img = (img - lo) / (hi - lo) if hi > lo else torch.zeros_like(img)
+    return img.clamp(0.0, 1.0)
+
+
+def _log_images(writer: Any, maps: dict[str, torch.Tensor], step: int) -> None:
+    if "depth" in maps:
+        writer.add_image("depth", _image_for_log(1.0 / maps["depth"].clamp(min=1e-3), True), step, dataformats="CHW")
+    for key in ("automask", "radar_mask"):
+        if key in maps:
+            writer.add_image(key, _image_for_log(maps[key], False), step, dataformats="CHW")
+    if "lidar_depth" in maps:
+        writer.add_image("lidar_depth", _image_for_log(maps["lidar_depth"], True), step, dataformats="CHW")
+
+
 def train(
     cfg: TrainConfig | None,
     dataset: Dataset,
@@ -168,6 +327,7 @@ def train(
     max_steps: int | None = None,
     resume: str | Path | None = None,
     progress: bool = True,
+    device: str | torch.device | None = None,
 ) -> dict[str, Any]:
     """Train (or resume) and return a summary.
 
@@ -177,47 +337,80 @@ def train(
         out_dir: run directory (created).
         max_steps: stop after this global step (default: ``cfg.epochs`` full epochs).
         resume: a checkpoint file (or run directory) to continue from.
-        progress: show a tqdm bar.
+        progress: show a tqdm bar (rank 0; losses and samples per second).
+        device: ``"cpu"``, ``"cuda"``, ...; None = CUDA when available (``cuda:LOCAL_RANK`` under torchrun).
 
     Returns:
         dict with ``step``, ``epoch``, ``loss`` (last step), ``components`` (last step), ``losses`` (per step of
-        this call), ``checkpoint`` (last written path), ``steps_per_epoch``, ``total_steps``,
-        ``seconds_per_step`` (mean wall time per step of this call, excluding the first).
+        this call), ``checkpoint`` (last written path; None on ranks > 0), ``steps_per_epoch``, ``total_steps``,
+        ``seconds_per_step`` (mean wall time per step of this call, excluding the first), ``device``,
+        ``world_size``, ``depth_net`` and ``pose_net`` (unwrapped modules).
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     ckpt = load_checkpoint(resume) if resume is not None else None
     if cfg is None:
         if ckpt is None:
             raise ValueError("train() needs a config or a checkpoint to resume from")
         cfg = TrainConfig.from_dict(ckpt["config"])
+    configure_dataset(dataset, cfg, 0)
+
+    world, rank, local_rank = _world()
+    if world > 1 and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group("nccl" if torch.cuda.is_available() and device != "cpu" else "gloo")
+    dev = _pick_device(device, world, local_rank)
+    main_rank = rank == 0
+    if cfg.amp and dev.type != "cuda" and main_rank:
+        print(f"r4dyn: warning: amp needs CUDA, training in float32 on {dev}", file=sys.stderr)
+    use_scaler = cfg.amp and dev.type == "cuda" and cfg.amp_dtype == "fp16"
+    if main_rank:
+        out.mkdir(parents=True, exist_ok=True)
 
     n = len(dataset)
-    spe = steps_per_epoch(n, cfg.batch_size)
+    spe = len(rank_batches(n, cfg.batch_size, cfg.seed, 0, world, rank))
     total = cfg.epochs * spe if max_steps is None else min(int(max_steps), cfg.epochs * spe)
 
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % 2**32)  # noqa: NPY002 (seed the legacy global RNG too)
     random.seed(cfg.seed)
     depth_net, pose_net = build_models(cfg)
+    depth_net.to(dev)
+    pose_net.to(dev)
     params = list(depth_net.parameters()) + list(pose_net.parameters())
     opt = torch.optim.Adam(params, lr=cfg.lr, betas=cfg.betas)
     if cfg.radar_supervision:
         sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda e: lr_factor(cfg, e))
     else:
         sched = torch.optim.lr_scheduler.StepLR(opt, step_size=cfg.lr_step_epochs, gamma=cfg.lr_gamma)
+    scaler = torch.amp.GradScaler("cuda", enabled=use_scaler)
     step = 0
     if ckpt is not None:
         depth_net.load_state_dict(ckpt["depth_net"])
         pose_net.load_state_dict(ckpt["pose_net"])
         opt.load_state_dict(ckpt["optimizer"])
         sched.load_state_dict(ckpt["scheduler"])
+        if "scaler" in ckpt and use_scaler:
+            scaler.load_state_dict(ckpt["scaler"])
         step = int(ckpt["step"])
         restore_rng_state(ckpt["rng"])
-    cfg.save(out / "config.yaml")
+    depth_model: torch.nn.Module = depth_net
+    pose_model: torch.nn.Module = pose_net
+    if world > 1:
+        from torch.nn.parallel import DistributedDataParallel as DDP
+
+        ids = [dev.index] if dev.type == "cuda" else None
+        depth_model = DDP(depth_net, device_ids=ids)
+        if not cfg.lidar_supervision:  # the pose network gets no gradient under LiDAR supervision
+            pose_model = DDP(pose_net, device_ids=ids)
     log_path = out / LOG_NAME
-    old = _read_log(log_path, step) if ckpt is not None else []
-    log_path.write_text("".join(line + "\n" for line in old))
+    writer = None
+    if main_rank:
+        cfg.save(out / "config.yaml")
+        old = _read_log(log_path, step) if ckpt is not None else []
+        log_path.write_text("".join(line + "\n" for line in old))
+        if cfg.tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            writer = SummaryWriter(str(out / TENSORBOARD_DIR), purge_step=step + 1 if ckpt is not None else None)
 
     depth_net.train()
     pose_net.train()
@@ -227,54 +420,87 @@ def train(
     last_path: Path | None = None
 
     def state() -> dict[str, Any]:
-        return {
+        st = {
             "step": step, "epoch": step // spe, "steps_per_epoch": spe,
             "depth_net": depth_net.state_dict(), "pose_net": pose_net.state_dict(),
             "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
             "rng": capture_rng_state(), "config": cfg.to_dict(),
         }
+        if use_scaler:
+            st["scaler"] = scaler.state_dict()
+        return st
 
     bar = None
-    if progress:
+    if progress and main_rank:
         from tqdm import tqdm
 
         bar = tqdm(total=total, initial=step, desc=f"train {cfg.preset}", unit="step", dynamic_ncols=True)
-    with log_path.open("a") as log:
+    log = log_path.open("a") if main_rank else None
+    try:
         while step < total:
             epoch, first = divmod(step, spe)
             if hasattr(dataset, "set_epoch"):
                 dataset.set_epoch(epoch)
             _set_dataset_radar(dataset, cfg, epoch)
             use_radar = radar_active(cfg, epoch)
-            batches = epoch_batches(n, cfg.batch_size, cfg.seed, epoch)[first : first + (total - step)]
-            loader = DataLoader(dataset, batch_sampler=batches, num_workers=cfg.num_workers, collate_fn=default_collate)
+            batches = rank_batches(n, cfg.batch_size, cfg.seed, epoch, world, rank)[first : first + (total - step)]
+            loader = DataLoader(dataset, batch_sampler=batches, num_workers=cfg.num_workers, collate_fn=default_collate,
+                                pin_memory=dev.type == "cuda")
             t0 = time.perf_counter()
             for batch in loader:
+                batch = _to_device(batch, dev)
                 gen = _generator(_MASK_SALT, cfg.seed, step)
                 lr = opt.param_groups[0]["lr"]
-                loss, components = train_step(cfg, depth_net, pose_net, batch, gen, use_radar=use_radar)
+                want_images = writer is not None and ((step + 1) % cfg.image_every == 0 or step == 0)
+                maps: dict[str, torch.Tensor] | None = {} if want_images else None
+                with _autocast(cfg, dev):
+                    loss, components = train_step(cfg, depth_model, pose_model, batch, gen, use_radar=use_radar,
+                                                  maps=maps)
                 opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
+                scaler.scale(loss).backward()
+                scaler.step(opt)
+                scaler.update()
                 step += 1
                 if step % spe == 0:
                     sched.step()
+                if dev.type == "cuda":
+                    torch.cuda.synchronize(dev)
                 dt = time.perf_counter() - t0
                 t0 = time.perf_counter()
                 times.append(dt)
                 losses.append(components["loss"])
-                bs = batch[S.IMAGE].shape[0]
+                bs = batch[S.IMAGE].shape[0] * world
                 rec = {"step": step, "epoch": epoch, "lr": lr, **components, "samples_per_s": bs / dt}
-                log.write(json.dumps(rec) + "\n")
-                log.flush()
+                if log is not None:
+                    log.write(json.dumps(rec) + "\n")
+                    log.flush()
+                if writer is not None:
+                    if step % cfg.log_every == 0 or step == 1:
+                        for key, value in components.items():
+                            writer.add_scalar(f"loss/{key}", value, step)
+                        writer.add_scalar("lr", lr, step)
+                        writer.add_scalar("samples_per_s", bs / dt, step)
+                    if maps:
+                        _log_images(writer, maps, step)
                 if bar is not None:
                     bar.update(1)
-                    bar.set_postfix(loss=f"{components['loss']:.4f}", sps=f"{bs / dt:.2f}")
-                if step % cfg.checkpoint_every == 0 or step == total:
+                    post = {"loss": f"{components['loss']:.4f}", "photo": f"{components['photometric']:.4f}"}
+                    if use_radar:
+                        post["radar"] = f"{components['radar']:.3f}"
+                    if cfg.lidar_supervision:
+                        post["lidar"] = f"{components['lidar']:.3f}"
+                    post["samples/s"] = f"{bs / dt:.2f}"
+                    bar.set_postfix(post)
+                if main_rank and (step % cfg.checkpoint_every == 0 or step == total):
                     last_path = save_checkpoint(out, state())
-    if bar is not None:
-        bar.close()
-    if last_path is None and ckpt is None:
+    finally:
+        if log is not None:
+            log.close()
+        if writer is not None:
+            writer.close()
+        if bar is not None:
+            bar.close()
+    if main_rank and last_path is None and ckpt is None:
         last_path = save_checkpoint(out, state())
     timed = times[1:] if len(times) > 1 else times
     return {
@@ -287,6 +513,8 @@ def train(
         "steps_per_epoch": spe,
         "total_steps": total,
         "seconds_per_step": float(np.mean(timed)) if timed else None,
+        "device": str(dev),
+        "world_size": world,
         "depth_net": depth_net,
         "pose_net": pose_net,
     }

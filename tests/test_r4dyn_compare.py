@@ -1,0 +1,172 @@
+"""`r4dyn eval A --compare B ...`: hand-written metrics files with known improvements, the metrics.json round
+trip, a mixed checkpoint + metrics.json comparison, entry names and the CLI error cases."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from r4dyn.cli import main
+from r4dyn.eval.compare import entry_names, load_metrics_json
+from r4dyn.eval.run import evaluate, write_outputs
+
+SIZE = (128, 64)
+VERSION = "v1.0-synth"
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    """Tiny synthetic nuScenes (1 scene, 1.5 s: 2 evaluable key frames) and an untrained baseline checkpoint."""
+    import torch
+    from nuscenes.nuscenes import NuScenes
+
+    from r4dyn.train import load_preset
+    from r4dyn.train.checkpoint import save_checkpoint
+    from r4dyn.train.loop import build_models
+    from simradar.synth.dataset import synthesize
+
+    out = tmp_path_factory.mktemp("r4dyn_compare")
+    synthesize(out, "nuscenes", 1, 1.5, 0, "tiny", ("clear",))
+    root = out / "nuscenes"
+    cfg = load_preset("baseline").replace(size_wh=SIZE)
+    torch.manual_seed(0)
+    depth_net, pose_net = build_models(cfg)
+    run = out / "run"
+    save_checkpoint(run, {"step": 0, "depth_net": depth_net.state_dict(), "pose_net": pose_net.state_dict(),
+                          "config": cfg.to_dict()})
+    nusc = NuScenes(version=VERSION, dataroot=str(root), verbose=False)
+    return root, run, nusc
+
+
+def _metrics(abs_rel, rmse=5.0, d1=0.8):
+    return {"abs_rel": abs_rel, "sq_rel": 1.0, "rmse": rmse, "rmse_log": 0.3, "d1": d1, "d2": 0.9, "d3": 0.95}
+
+
+def _write_doc(path, name, results):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"checkpoint": name, "preset": "baseline", "images": 3, "results": results}))
+    return path
+
+
+def test_compare_hand_written_metrics(tmp_path, capsys):
+    base = _write_doc(tmp_path / "a" / "metrics.json", "base", {
+        "all": {"All": _metrics(0.25), "Cars": _metrics(0.5, rmse=10.0, d1=0.5)},
+        "day-clear": {"All": _metrics(0.25)}, "night": {"All": _metrics(0.4)}})
+    new = _write_doc(tmp_path / "b" / "metrics.json", "new", {
+        "all": {"All": _metrics(0.2, rmse=6.0, d1=0.9), "Cars": _metrics(0.25, rmse=12.0, d1=0.6)},
+        "day-clear": {"All": _metrics(0.3)}, "rain": {"All": _metrics(0.1)}, "night": {"All": _metrics(0.2)}})
+    # no --data: nothing has to be evaluated; default out = first entry's folder / compare
+    assert main(["eval", str(base), "--compare", str(new)]) == 0
+    printed = capsys.readouterr().out
+    out = tmp_path / "a" / "compare"
+    assert sorted(p.name for p in out.iterdir()) == ["classes.png", "compare.json", "compare.md"]
+    md = (out / "compare.md").read_text()
+    assert printed == md
+    assert "# Comparison (baseline: base)" in md
+    headers = [line for line in md.splitlines() if line.startswith("| Method |")]
+    # class table: Cars abs_rel 0.25 vs 0.5 -> +50.0 %, rmse 12 vs 10 -> -20.0 %, d1 0.6 vs 0.5 -> +20.0 %
+    class_new, cond_new = [line for line in md.splitlines() if line.startswith("| new |")]
+    assert class_new.startswith("| new | 0.250 (+50.0%) | 1.000 (+0.0%) | 12.000 (-20.0%) | 0.300 (+0.0%) | "
+                                "0.600 (+20.0%) | - |")  # NP-Cars missing in both
+    assert len(headers) == 2 and headers[0].startswith("| Method | Cars abs_rel | Cars sq_rel |")
+    assert headers[1] == "| Method | all abs_rel | day-clear abs_rel | rain abs_rel | night abs_rel |"
+    # conditions: all 0.2 vs 0.25 -> +20.0 %, day-clear 0.3 vs 0.25 -> -20.0 %, rain no baseline, night +50 %
+    assert cond_new == "| new | 0.200 (+20.0%) | 0.300 (-20.0%) | 0.100 | 0.200 (+50.0%) |"
+    assert "| base | 0.250 | 0.250 | - | 0.400 |" in md
+    doc = json.loads((out / "compare.json").read_text())
+    assert doc["names"] == ["base", "new"] and doc["baseline"] == "base"
+    assert set(doc["entries"]) == {"base", "new"} and doc["entries"]["new"]["evaluated"] is False
+    assert doc["entries"]["new"]["source"] == str(new) and doc["entries"]["base"]["preset"] == "baseline"
+    assert doc["entries"]["new"]["results"]["rain"]["All"]["abs_rel"] == 0.1
+    assert set(doc["improvements"]) == {"new"}
+    imp = doc["improvements"]["new"]
+    assert imp["all"]["All"]["abs_rel"] == pytest.approx(20.0)
+    assert imp["all"]["All"]["rmse"] == pytest.approx(-20.0)
+    assert imp["all"]["All"]["d1"] == pytest.approx(12.5)
+    assert imp["all"]["Cars"]["abs_rel"] == pytest.approx(50.0)
+    assert imp["day-clear"]["All"]["abs_rel"] == pytest.approx(-20.0)
+    assert imp["rain"]["All"]["abs_rel"] is None  # the baseline has no rain images
+    assert (out / "classes.png").read_bytes()[:8] == PNG
+
+
+def test_metrics_json_round_trip(scene, tmp_path):
+    root, run, nusc = scene
+    info: dict = {}
+    results = evaluate(run, root, VERSION, split="all", nusc=nusc, info=info)
+    assert ("all", "All") in results and info["images"] == 2
+    paths = write_outputs(tmp_path / "ev", "run", results, info)
+    back, back_info = load_metrics_json(paths["json"])
+    assert back == results
+    assert list(back) == list(results)
+    assert back_info["checkpoint"] == "run" and back_info["images"] == 2 and "counts" not in back_info
+
+
+def test_cli_compare_checkpoint_and_metrics_json(scene, tmp_path, capsys):
+    root, run, nusc = scene
+    # the same checkpoint evaluated before, stored under another name: every improvement must be 0
+    ref = write_outputs(tmp_path / "ref", "earlier", evaluate(run, root, VERSION, split="all", nusc=nusc))["json"]
+    out = tmp_path / "cmp"
+    assert main(["eval", str(run), "--data", f"nuscenes:{root}", "--split", "all", "--compare", str(ref),
+                 "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert sorted(p.name for p in out.iterdir()) == ["classes.png", "compare.json", "compare.md", "run"]
+    assert sorted(p.name for p in (out / "run").iterdir()) == ["classes.png", "metrics.json", "metrics.md"]
+    doc = json.loads((out / "compare.json").read_text())
+    assert doc["names"] == ["run", "earlier"] and doc["baseline"] == "run"
+    assert doc["entries"]["run"]["evaluated"] is True and doc["entries"]["earlier"]["evaluated"] is False
+    assert doc["entries"]["run"]["results"] == doc["entries"]["earlier"]["results"]
+    values = [v for per_group in doc["improvements"]["earlier"].values() for m in per_group.values()
+              for v in m.values() if v is not None]
+    assert values and all(v == 0.0 for v in values)
+    assert load_metrics_json(out / "run" / "metrics.json")[0] == load_metrics_json(ref)[0]
+    assert "| earlier | " in (out / "compare.md").read_text()
+
+
+def test_entry_names(tmp_path):
+    paths = []
+    for run in ("runA", "runB"):
+        (tmp_path / run / "checkpoints").mkdir(parents=True)
+        paths.append(tmp_path / run / "checkpoints" / "last.ckpt")
+        paths[-1].write_bytes(b"")
+    single = tmp_path / "step_0000005.ckpt"
+    single.write_bytes(b"")
+    assert entry_names([paths[0], paths[1], single]) == ["runA", "runB", "step_0000005"]
+    assert entry_names([paths[0], paths[0]]) == ["runA", "runA-2"]
+    assert entry_names([tmp_path / "runA", tmp_path / "runB"]) == ["runA", "runB"]  # run directories
+    # metrics.json entries are named by their stored checkpoint name; equal names -> folder above eval/
+    jsons = [tmp_path / r / "eval" / "metrics.json" for r in ("runA", "runB")]
+    assert entry_names(jsons, [{"checkpoint": "last"}, {"checkpoint": "last"}]) == ["runA", "runB"]
+    assert entry_names(jsons, [{"checkpoint": "x"}, {"checkpoint": "y"}]) == ["x", "y"]
+
+
+@pytest.mark.parametrize("case", ["no-data", "missing", "not-metrics", "bad-json", "bad-value", "kitti"])
+def test_cli_compare_errors(scene, tmp_path, capsys, case):
+    root, run, _ = scene
+    good = _write_doc(tmp_path / "good" / "metrics.json", "good", {"all": {"All": _metrics(0.2)}})
+    other = tmp_path / "other.json"
+    other.write_text({"not-metrics": '{"results": [1, 2]}', "bad-json": "{nope", "bad-value":
+                      '{"results": {"all": {"All": {"abs_rel": "x"}}}}'}.get(case, "{}"))
+    args = {
+        "no-data": [str(good), "--compare", str(run)],
+        "missing": [str(good), "--compare", str(tmp_path / "nope.ckpt")],
+        "not-metrics": [str(good), "--compare", str(other)],
+        "bad-json": [str(other), "--compare", str(good)],
+        "bad-value": [str(good), "--compare", str(other)],
+        "kitti": [str(run), "--data", f"kitti:{root}", "--compare", str(good)],
+    }[case]
+    assert main(["eval", *args, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("r4dyn: error: "), err
+    expected = {"no-data": "--data", "missing": "nope.ckpt", "not-metrics": "other.json", "bad-json": "other.json",
+                "bad-value": "other.json", "kitti": "nuscenes"}[case]
+    assert expected in err[0]
+    assert not (tmp_path / "o").exists()  # nothing written on a user error
+
+
+def test_round_trip_keeps_nan(tmp_path):
+    path = _write_doc(tmp_path / "m.json", "m", {"all": {"All": {**_metrics(0.2), "rmse": None}}})
+    back, _ = load_metrics_json(path)
+    assert math.isnan(back[("all", "All")]["rmse"]) and back[("all", "All")]["abs_rel"] == 0.2
