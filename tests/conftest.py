@@ -4,6 +4,18 @@ from pathlib import Path
 import pytest
 
 
+def pytest_configure(config):
+    """Under pytest-xdist each worker gets one intra-op thread: n workers x n threads on n cores
+    oversubscribes the CPU and made network steps several times slower."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        os.environ.setdefault("OMP_NUM_THREADS", "1")
+        try:
+            import torch
+        except ImportError:
+            return
+        torch.set_num_threads(1)
+
+
 @pytest.fixture(scope="session")
 def real_data() -> Path:
     """The shared real-data excerpts (R4DYN_REAL_DATA); tests using it skip when unset."""
