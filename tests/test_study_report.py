@@ -60,5 +60,8 @@ def test_tables_show_values_changes_and_present_conditions(study):
 def test_train_overrides_scale_the_paper_schedule(study):
     plan = study.FULL.__class__(**{**study.FULL.__dict__, "epochs": 40})
     items = dict(s.split("=", 1) for s in study.train_overrides(plan))
-    assert items["lr_step_epochs"] == "10" and items["radar_start_epoch"] == "30"
-    assert items["radar_lr_step_epochs"] == "8" and items["use_sweeps"] == "true"
+    assert items["lr_step_epochs"] == "10" and items["radar_start_epoch"] == "20"
+    assert float(items["radar_lr"]) == pytest.approx(5e-5)  # 2e-4 halved twice by epoch 20
+    assert items["radar_lr_step_epochs"] == "10" and items["use_sweeps"] == "true"
+    quick = dict(s.split("=", 1) for s in study.train_overrides(study.QUICK))
+    assert quick["radar_start_epoch"] == "1" and float(quick["radar_lr"]) == pytest.approx(1e-4)

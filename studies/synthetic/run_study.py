@@ -8,9 +8,8 @@ Stages (each skipped when its outputs exist, so a rerun resumes; ``--redo`` forc
    clear/rain/night cycling, every fifth scene in val, so val holds one scene per condition) and, with
    another seed, a KITTI-format world of day-clear drives for the transfer study.
 2. ``r4dyn train`` of monodepth2, baseline, r4dyn-l and r4dyn-li on the day-clear training scenes, with the
-   paper's schedule scaled to the epoch budget (radar supervision from 3/4 of the epochs on with lr 1e-5,
-   main lr halved every quarter), camera sweeps as extra targets (``use_sweeps``) because the synthetic world
-   has them and the CPU budget needs the data.
+   paper's schedule scaled to the epoch budget (see :func:`train_overrides`), camera sweeps as extra targets
+   (``use_sweeps``) because the synthetic world has them and the CPU budget needs the data.
 3. ``r4dyn eval`` of each run on the val scenes (all conditions), class-wise and per condition.
 4. ``python transfer/eval_kitti.py`` of the four checkpoints on the KITTI-format world with ``simradar kitti``
    pseudo-radar at 0.03 % (generated on the fly), no fine-tuning.
@@ -61,7 +60,7 @@ class StudyPlan:
     synth_preset: str = "study"
 
 
-FULL = StudyPlan("full", scenes=15, seconds=20.0, conditions="clear,rain,night", kitti_drives=2, kitti_seconds=12.0,
+FULL = StudyPlan("full", scenes=15, seconds=15.0, conditions="clear,rain,night", kitti_drives=2, kitti_seconds=12.0,
                  size_wh=(192, 96), batch_size=4, epochs=4, eval_max_samples=None, transfer_max_frames=60)
 QUICK = StudyPlan("quick", scenes=5, seconds=6.0, conditions="clear", kitti_drives=1, kitti_seconds=4.0,
                   size_wh=(128, 64), batch_size=4, epochs=2, eval_max_samples=None, transfer_max_frames=16,
@@ -69,12 +68,20 @@ QUICK = StudyPlan("quick", scenes=5, seconds=6.0, conditions="clear", kitti_driv
 
 
 def train_overrides(plan: StudyPlan) -> list[str]:
-    """``--set`` items: the paper's schedule (40 epochs, lr halved every 10, radar from 30 at 1e-5 halved every 8)
-    scaled to ``plan.epochs``."""
+    """``--set`` items: the paper's schedule shape scaled to ``plan.epochs``.
+
+    Paper: 40 epochs, lr 2e-4 halved every 10; radar supervision from epoch 30 with lr 1e-5 halved every 8.
+    Here: lr halved every ``epochs // 4`` epochs; radar supervision from ``epochs // 2`` on. Deviation: the radar
+    runs keep the learning rate the schedule has at that epoch (``radar_lr`` = 2e-4 * 0.5^k, halved at the same
+    steps) instead of dropping to 1e-5, because a few CPU epochs at 1e-5 would leave the networks almost
+    unchanged; so r4dyn-l and baseline differ only by the radar loss.
+    """
     e = plan.epochs
-    return [f"size_wh=[{plan.size_wh[0]},{plan.size_wh[1]}]", "use_sweeps=true",
-            f"lr_step_epochs={max(1, e // 4)}", f"radar_start_epoch={max(1, (3 * e) // 4)}",
-            f"radar_lr_step_epochs={max(1, e // 5)}"]
+    step = max(1, e // 4)
+    start = max(1, e // 2)
+    radar_lr = 2e-4 * 0.5 ** (start // step)
+    return [f"size_wh=[{plan.size_wh[0]},{plan.size_wh[1]}]", "use_sweeps=true", f"lr_step_epochs={step}",
+            f"radar_start_epoch={start}", f"radar_lr={radar_lr:g}", f"radar_lr_step_epochs={step}"]
 
 
 # ------------------------------------------------------------------------------------------------ running
