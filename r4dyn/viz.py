@@ -357,12 +357,9 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
     if pose_net is None and warn is not None:
         warn(f"r4dyn: warning: checkpoint {ckpt_path} holds no usable pose network; automask panel n/a")
     if nusc is None:
-        from nuscenes.nuscenes import NuScenes
+        from r4dyn.eval.run import open_nuscenes
 
-        try:
-            nusc = NuScenes(version=version, dataroot=str(dataroot), verbose=False)
-        except (AssertionError, FileNotFoundError, OSError, ValueError) as exc:
-            raise VizError(f"cannot load nuScenes {version} from {dataroot}: {exc}") from None
+        nusc = open_nuscenes(dataroot, version, VizError)
     ds = NuScenesDepth(dataroot, version, split=split, size_wh=cfg.size_wh, day_clear_only=False, augment=False,
                        radar_supervision=True, radar_input=True, nusc=nusc)
     n = len(ds) if max_samples is None else min(len(ds), max(0, int(max_samples)))

@@ -112,3 +112,37 @@ def test_cli_version(capsys):
         main(["--version"])
     assert exc.value.code == 0
     assert capsys.readouterr().out.startswith("r4dyn ")
+
+
+def test_cli_r4dyn_li_end_to_end_radar_loss_falls_and_resumes(synth_root, tmp_path):
+    """The full method through the CLI: radar supervision on from step 1, radar input, resume from a checkpoint."""
+    data = f"nuscenes:{synth_root}"
+    args = ["train", "--preset", "r4dyn-li", "--data", data, *FAST, "--set", "radar_start_epoch=0",
+            "--set", "tensorboard=false"]
+    a = tmp_path / "a"
+    assert main([*args, "--max-steps", "6", "--out", str(a)]) == 0
+    log = _log(a)
+    assert [r["step"] for r in log] == list(range(1, 7))
+    assert all(r["radar"] > 0 for r in log)  # the weak radar loss is active on every step
+    losses = [r["loss"] for r in log]
+    assert sum(losses[-2:]) < sum(losses[:2])
+    ck = load_checkpoint(a / "checkpoints" / "last.ckpt")
+    assert ck["step"] == 6 and ck["config"]["radar_input"] and ck["config"]["preset"] == "r4dyn-li"
+    b = tmp_path / "b"
+    assert main([*args, "--max-steps", "3", "--out", str(b)]) == 0
+    assert main(["train", "--data", data, "--max-steps", "6", "--out", str(b), "--quiet",
+                 "--resume", str(b / "checkpoints" / "step_0000003.ckpt")]) == 0
+    assert [r["loss"] for r in _log(b)] == pytest.approx(losses, abs=1e-6)
+
+
+def test_cli_r4dyn_li_on_the_real_scene(real_data, tmp_path):
+    """r4dyn-li on the real nuScenes scene of shared/ (key frames only, real RADAR_FRONT): two steps."""
+    root = real_data / "nuscenes-scene-0523"
+    out = tmp_path / "real"
+    assert main(["train", "--preset", "r4dyn-li", "--data", f"nuscenes:{root}", "--version", "v1.0-mini",
+                 "--split", "all", "--max-steps", "2", "--out", str(out), *FAST, "--set", "radar_start_epoch=0",
+                 "--set", "tensorboard=false"]) == 0
+    log = _log(out)
+    assert [r["step"] for r in log] == [1, 2]
+    assert all(r["radar"] > 0 and r["velocity"] > 0 for r in log)
+    assert load_checkpoint(out / "checkpoints" / "last.ckpt")["step"] == 2

@@ -40,11 +40,20 @@ def test_claims_on_crafted_metrics(study):
     evals = {"baseline": _doc(0.20, 0.40), "r4dyn-l": _doc(0.19, 0.30), "r4dyn-li": _doc(0.22, 0.39)}
     rows = {r[0]: r for r in study.claims(evals, {"monodepth2": {"All": {"abs_rel": 0.2}},
                                                   "r4dyn-li": {"All": {"abs_rel": 0.18}}})}
-    assert rows["r4dyn-l lowers Cars AbsRel vs baseline"][2:] == ("-25.0 %", "agrees")
-    assert rows["r4dyn-li lowers Cars AbsRel vs baseline"][2:] == ("-2.5 %", "disagrees")  # above -5 %
-    assert rows["r4dyn-l overall AbsRel not worse than baseline"][2:] == ("-5.0 %", "agrees")
-    assert rows["r4dyn-li overall AbsRel not worse than baseline"][2:] == ("+10.0 %", "disagrees")
+    assert rows["r4dyn-l lowers Cars AbsRel vs baseline (day-clear)"][2:] == ("-25.0 %", "agrees")
+    assert rows["r4dyn-li lowers Cars AbsRel vs baseline (day-clear)"][2:] == ("-2.5 %", "disagrees")  # above -5 %
+    assert rows["r4dyn-l overall AbsRel not worse than baseline (day-clear)"][2:] == ("-5.0 %", "agrees")
+    assert rows["r4dyn-li overall AbsRel not worse than baseline (day-clear)"][2:] == ("+10.0 %", "disagrees")
+    # Cars -25 % against All -5 %: the gain is on cars (gap -20 points); r4dyn-li: -2.5 - 10 = -12.5
+    gap = "r4dyn-l: Cars gain exceeds the overall gain (Cars change minus All change, day-clear)"
+    assert rows[gap][1:] == ("-26.6 %", "-20.0 %", "agrees")  # paper: -27.9 % - (-1.4 %)
     assert rows["r4dyn-li beats monodepth2 on KITTI-format transfer (AbsRel)"][2:] == ("-10.0 %", "agrees")
+
+
+def test_sanity_flags_models_without_depth_scale(study):
+    ok = {"results": {"all": {"All": {"abs_rel": 0.2, "d1": 0.7, "rmse_log": 0.3}}}}
+    collapsed = {"results": {"all": {"All": {"abs_rel": 0.98, "d1": 0.0, "rmse_log": 4.0}}}}
+    assert study.sanity({"a": ok, "b": collapsed}) == ["b: d1 0.000, RMSElog 4.000"]
 
 
 def test_tables_show_values_changes_and_present_conditions(study):

@@ -34,7 +34,8 @@ from r4dyn.eval.groundtruth import GroundTruth, lidar_ground_truth
 from r4dyn.eval.metrics import ALL, MetricAccumulator
 from r4dyn.eval.report import class_bar_chart, markdown_table
 
-__all__ = ["GT_KEY", "MEDIAN_SCALING_PRESETS", "EvalError", "evaluate", "render_markdown", "write_outputs"]
+__all__ = ["GT_KEY", "MEDIAN_SCALING_PRESETS", "EvalError", "evaluate", "open_nuscenes", "render_markdown",
+           "write_outputs"]
 
 MEDIAN_SCALING_PRESETS = ("monodepth2",)
 TABLE_GROUPS: tuple[str, ...] = GROUPS  # the 10 class groups (All is in the conditions table)
@@ -65,6 +66,16 @@ def _net_predictor(net, cfg) -> Callable[[dict], np.ndarray]:
     return predict
 
 
+def open_nuscenes(dataroot: str | Path, version: str, error: type[Exception] = EvalError):
+    """The devkit's ``NuScenes`` of ``dataroot``; a table it cannot load raises ``error`` with one line."""
+    from nuscenes.nuscenes import NuScenes
+
+    try:
+        return NuScenes(version=version, dataroot=str(dataroot), verbose=False)
+    except (AssertionError, FileNotFoundError, OSError, ValueError) as exc:
+        raise error(f"cannot load nuScenes {version} from {dataroot}: {exc}") from None
+
+
 def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: str = "val",
              max_samples: int | None = None, predict_fn: Callable[[dict], np.ndarray] | None = None,
              median_scaling: bool | None = None, nusc=None, info: dict | None = None) -> Results:
@@ -87,12 +98,7 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
     if predict_fn is None:
         predict_fn = _net_predictor(net, cfg)
     if nusc is None:
-        from nuscenes.nuscenes import NuScenes
-
-        try:
-            nusc = NuScenes(version=version, dataroot=str(dataroot), verbose=False)
-        except (AssertionError, FileNotFoundError, OSError, ValueError) as exc:
-            raise EvalError(f"cannot load nuScenes {version} from {dataroot}: {exc}") from None
+        nusc = open_nuscenes(dataroot, version)
     ds = NuScenesDepth(dataroot, version, split=split, size_wh=cfg.size_wh, day_clear_only=False, augment=False,
                        radar_input=cfg.radar_input, nusc=nusc)
     n = len(ds) if max_samples is None else min(len(ds), max(0, int(max_samples)))

@@ -236,28 +236,46 @@ def transfer_rows(doc: dict) -> dict[str, dict]:
 
 
 def claims(evals: dict[str, dict], transfer: dict[str, dict] | None) -> list[tuple[str, str, str, str]]:
-    """(claim, paper, measured, verdict) rows."""
+    """(claim, paper, measured, verdict) rows; nuScenes claims on the day-clear val images like the paper's
+    table 1 (all val images when no day-clear result exists)."""
     out = []
+    sub = "day-clear" if all(math.isfinite(value(d, "day-clear", "All")) for d in evals.values()) and evals else "all"
 
     def check(label: str, paper: str, measured: float, ok: bool | None) -> None:
         verdict = "n/a" if ok is None else ("agrees" if ok else "disagrees")
         out.append((label, paper, fmt_pct(measured), verdict))
 
     base = evals.get("baseline")
-    for model, paper in (("r4dyn-l", "-28 %"), ("r4dyn-li", "-33 %")):
+    for model, paper, paper_all in (("r4dyn-l", "-28 %", "-1.4 %"), ("r4dyn-li", "-33 %", "-4.3 %")):
         if base is None or model not in evals:
             continue
-        d = rel_change(value(evals[model], "all", "Cars"), value(base, "all", "Cars"))
-        check(f"{model} lowers Cars AbsRel vs baseline", paper, d, None if not math.isfinite(d) else d < -5.0)
-        d_all = rel_change(value(evals[model], "all", "All"), value(base, "all", "All"))
-        check(f"{model} overall AbsRel not worse than baseline", "-1.4 % / -4.3 %", d_all,
+        d = rel_change(value(evals[model], sub, "Cars"), value(base, sub, "Cars"))
+        check(f"{model} lowers Cars AbsRel vs baseline ({sub})", paper, d, None if not math.isfinite(d) else d < -5.0)
+        d_all = rel_change(value(evals[model], sub, "All"), value(base, sub, "All"))
+        check(f"{model} overall AbsRel not worse than baseline ({sub})", paper_all, d_all,
               None if not math.isfinite(d_all) else d_all <= 1.0)
+        # The paper's point: the gain is concentrated on cars (dynamic objects), not a global rescaling.
+        gap = d - d_all if math.isfinite(d) and math.isfinite(d_all) else float("nan")
+        check(f"{model}: Cars gain exceeds the overall gain (Cars change minus All change, {sub})",
+              f"{float(paper.split()[0]) - float(paper_all.split()[0]):+.1f} %".replace("+-", "-"), gap,
+              None if not math.isfinite(gap) else gap < -5.0)
     if transfer and "monodepth2" in transfer and "r4dyn-li" in transfer:
         t0 = transfer["monodepth2"].get("All", {}).get("abs_rel")
         t1 = transfer["r4dyn-li"].get("All", {}).get("abs_rel")
         d = rel_change(float(t1 if t1 is not None else "nan"), float(t0 if t0 is not None else "nan"))
         check("r4dyn-li beats monodepth2 on KITTI-format transfer (AbsRel)", "-11.5 %", d,
               None if not math.isfinite(d) else d < 0.0)
+    return out
+
+
+def sanity(evals: dict[str, dict], d1_floor: float = 0.2) -> list[str]:
+    """Models whose d1 (all points) is below ``d1_floor``: they have not learned the depth scale, so comparisons
+    against them measure scale learning, not the dynamic-object effect the paper is about."""
+    out = []
+    for name, doc in evals.items():
+        d1 = value(doc, "all", "All", "d1")
+        if math.isfinite(d1) and d1 < d1_floor:
+            out.append(f"{name}: d1 {d1:.3f}, RMSElog {fmt(value(doc, 'all', 'All', 'rmse_log'))}")
     return out
 
 
@@ -298,6 +316,11 @@ def dataset_counts(log: Path) -> str:
     return "-"
 
 
+def _demote(markdown: str) -> str:
+    """Headings of an embedded Markdown file one level down, below the report's own '##' sections."""
+    return "\n".join("#" + line if line.startswith("#") else line for line in markdown.splitlines()) + "\n"
+
+
 def write_report(path: Path, plan: StudyPlan, seed: int, work: Path, steps: list[Step], started: str) -> str:
     evals = {m: load_eval(work / "eval" / m / "metrics.json") for m in MODELS
              if (work / "eval" / m / "metrics.json").is_file()}
@@ -332,8 +355,14 @@ def write_report(path: Path, plan: StudyPlan, seed: int, work: Path, steps: list
     for row in claims(evals, transfer):
         out.append("| " + " | ".join(row) + " |")
     out += ["", "Verdict thresholds: 'lowers Cars AbsRel' needs a change below -5 %; 'not worse' allows +1 %; "
-            "the transfer needs any improvement. A single seed: differences of a few percent are within the "
+            "'Cars gain exceeds the overall gain' needs the Cars change 5 points below the All change; the "
+            "transfer needs any improvement. A single seed: differences of a few percent are within the "
             "run-to-run spread of such short trainings.", ""]
+    bad = sanity(evals)
+    if bad:
+        out += ["**Scale check failed** (d1 below 0.2: the model has not learned the metric depth scale, "
+                "so the claims above compare scale learning rather than dynamic-object depth): " + "; ".join(bad)
+                + ".", ""]
     if evals:
         out += ["## Class-wise AbsRel on the val scenes (all conditions; change vs baseline)", "", class_table(evals),
                 "## All metrics, all points, val scenes", "", full_metrics_table(evals),
@@ -344,7 +373,8 @@ def write_report(path: Path, plan: StudyPlan, seed: int, work: Path, steps: list
                     ", ".join(f"{g} {c['images']}/{c['points']}" for g, c in counts.items() if g in GROUPS), ""]
     if tdoc:
         out += ["## Transfer to the KITTI-format world (no fine-tuning, simradar kitti pseudo-radar)", "",
-                (work / "transfer" / "table.md").read_text() if (work / "transfer" / "table.md").is_file() else "",
+                _demote((work / "transfer" / "table.md").read_text()) if (work / "transfer" / "table.md").is_file()
+                else "",
                 f"Settings: `{json.dumps(tdoc.get('settings', {}), sort_keys=True)}`", ""]
     out += ["## Training data", ""]
     for m in MODELS:
