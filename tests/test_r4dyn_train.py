@@ -146,3 +146,16 @@ def test_cli_r4dyn_li_on_the_real_scene(real_data, tmp_path):
     assert [r["step"] for r in log] == [1, 2]
     assert all(r["radar"] > 0 and r["velocity"] > 0 for r in log)
     assert load_checkpoint(out / "checkpoints" / "last.ckpt")["step"] == 2
+
+
+def test_numbers_from_yaml_strings_are_coerced():
+    """YAML 1.1 reads '5e-05' (no dot) as a string; --set radar_lr=5e-05 must still be the float 5e-5."""
+    import yaml
+
+    cfg = TrainConfig.from_dict({"radar_lr": yaml.safe_load("5e-05"), "epochs": "3", "lr": 1})
+    assert cfg.radar_lr == 5e-5 and isinstance(cfg.radar_lr, float)
+    assert cfg.epochs == 3 and cfg.lr == 1.0 and isinstance(cfg.lr, float)
+    for bad, needle in (({"radar_lr": "abc"}, "radar_lr must be a number"), ({"epochs": 2.5}, "must be an integer"),
+                        ({"lr": True}, "lr must be a number")):
+        with pytest.raises(ValueError, match=needle):
+            TrainConfig.from_dict(bad)

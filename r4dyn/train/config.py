@@ -111,7 +111,28 @@ class TrainConfig:
     image_every: int = 200
     notes: dict[str, str] = field(default_factory=dict)
 
+    def _coerce_scalars(self) -> None:
+        """Numbers given as strings become numbers of the field's type: YAML 1.1 reads ``5e-05`` (no dot) as a
+        string, and ``--set radar_lr=5e-05`` must still mean 5e-5. Anything else raises a one-line ValueError."""
+        for f in fields(self):
+            kind = {"float": float, "int": int}.get(str(f.type))
+            v = getattr(self, f.name)
+            if kind is None or isinstance(v, bool):
+                if kind is not None:
+                    raise ValueError(f"{f.name} must be a number, got {v!r}")
+                continue
+            if isinstance(v, str) or (kind is float and isinstance(v, int)):
+                try:
+                    object.__setattr__(self, f.name, kind(float(v)) if kind is float else int(v))
+                except ValueError:
+                    raise ValueError(f"{f.name} must be a number, got {v!r}") from None
+            elif kind is int and isinstance(v, float):
+                if not v.is_integer():
+                    raise ValueError(f"{f.name} must be an integer, got {v!r}")
+                object.__setattr__(self, f.name, int(v))
+
     def __post_init__(self) -> None:
+        self._coerce_scalars()
         object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
         object.__setattr__(self, "size_wh", tuple(int(s) for s in self.size_wh))
         object.__setattr__(self, "notes", dict(self.notes))
