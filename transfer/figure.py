@@ -1,7 +1,9 @@
 """The paper's KITTI qualitative figure: rows = frames, columns = image | each checkpoint's depth.
 
-Depth is shown as inverse depth (Monodepth2 style, magma colour map, near = bright) with one colour scale per
-row shared by every checkpoint: the 1st and 99th percentile of the inverse depths of all that row's predictions.
+Depth is shown as inverse depth (Monodepth2 style, magma colour map, near = bright), each panel on its own
+colour scale (the 1st and 99th percentile of its inverse depths), as Monodepth2 figures normalise each
+disparity map: models whose scales differ (median-scaled monodepth2 against metric radar models, or a model
+that has not learned the scale) still show their structure. Each title gives the panel's median depth in metres.
 """
 
 from __future__ import annotations
@@ -44,17 +46,16 @@ def qualitative_png(tokens: Sequence[str], images: dict[str, np.ndarray], depths
         ax.imshow(np.clip(images[token], 0.0, 1.0))
         ax.set_title(token if r else f"image\n{token}", fontsize="x-small")
         ax.axis("off")
-        inv = [1.0 / np.maximum(depths[n][token], 1e-6) for n in names if token in depths[n]]
-        if inv:
-            both = np.concatenate([x.ravel() for x in inv])
-            lo, hi = float(np.percentile(both, 1)), float(np.percentile(both, 99))
-        else:
-            lo, hi = 0.0, 1.0
         for c, n in enumerate(names):
             ax = fig.add_subplot(max(1, len(rows)), cols, r * cols + 2 + c)
+            title = n
             if token in depths[n]:
-                ax.imshow(1.0 / np.maximum(depths[n][token], 1e-6), cmap="magma", vmin=lo, vmax=max(hi, lo + 1e-9))
-            ax.set_title(n, fontsize="small")
+                depth = np.asarray(depths[n][token], dtype=np.float64)
+                inv = 1.0 / np.maximum(depth, 1e-6)
+                lo, hi = float(np.percentile(inv, 1)), float(np.percentile(inv, 99))
+                ax.imshow(inv, cmap="magma", vmin=lo, vmax=max(hi, lo + 1e-9))
+                title = f"{n} (median {float(np.median(depth)):.1f} m)"
+            ax.set_title(title, fontsize="small")
             ax.axis("off")
     fig.tight_layout()
     buf = io.BytesIO()
