@@ -13,7 +13,8 @@ Stages (each skipped when its outputs exist, so a rerun resumes; ``--redo`` forc
 3. ``r4dyn eval`` of each run on the val scenes (all conditions), class-wise and per condition.
 4. ``r4dyn viz`` of r4dyn-li on two val frames (the automask figure), then ``python transfer/eval_kitti.py``
    of the four checkpoints on the KITTI-format world with ``simradar kitti`` pseudo-radar at 0.03 %
-   (generated on the fly), no fine-tuning.
+   (generated on the fly), no fine-tuning, and the same for r4dyn-li with one simulator knob varied at a time
+   (density 0.01-0.12 %, ghosts 0-0.3, see-through 0-0.3).
 5. ``REPORT.md`` (in ``--report``, default ``studies/synthetic/REPORT.md`` for the full run and
    ``studies/synthetic/REPORT-quick.md`` for ``--quick``): tables, figures (copied next to the report), the
    exact commands, seeds, durations and the device, and the paper's claims checked against the numbers.
@@ -41,6 +42,7 @@ HERE = Path(__file__).resolve().parent
 MODELS = ("monodepth2", "baseline", "r4dyn-l", "r4dyn-li")
 GROUPS = ("All", "Cars", "NP-Cars", "Vehicles", "NP-Vehicles", "Pedestrians", "Objects", "Other")
 CONDITIONS = ("all", "day-clear", "rain", "night")
+SWEEP = ("density=0.01%,0.03%,0.06%,0.12%", "ghosts=0,0.1,0.3", "see-through=0,0.1,0.3")
 
 
 @dataclass(frozen=True)
@@ -172,6 +174,13 @@ def plan_steps(plan: StudyPlan, work: Path, seed: int, workers: int) -> list[tup
     if plan.transfer_max_frames:
         argv += ["--max-frames", str(plan.transfer_max_frames)]
     steps.append((Step("transfer", argv), work / "transfer" / "metrics.json"))
+    # How much does the r4dyn-li transfer depend on the simulator's choices? One knob at a time.
+    argv = [sys.executable, "transfer/eval_kitti.py", "--kitti-root", str(kitti_data / "kitti"), "--checkpoints",
+            str(runs / "r4dyn-li"), "--density", "0.03%", "--out", str(work / "transfer_sweep"), "--figure", "0",
+            "--sweep", *SWEEP]
+    if plan.transfer_max_frames:
+        argv += ["--max-frames", str(plan.transfer_max_frames)]
+    steps.append((Step("transfer-sweep", argv), work / "transfer_sweep" / "sweep.json"))
     return steps
 
 
@@ -347,7 +356,8 @@ def write_report(path: Path, plan: StudyPlan, seed: int, work: Path, steps: list
         figures.append(("r4dyn viz of r4dyn-li on a val frame: image | inverse depth | AbsRel error / radar overlay | "
                         "radar mask W | automask", f"{fig_dir.name}/viz-r4dyn-li.png"))
     for src_name, title in (("compare/classes.png", "Per-class AbsRel, all models"),
-                            ("transfer/qualitative.png", "KITTI-format transfer: image and predictions")):
+                            ("transfer/qualitative.png", "KITTI-format transfer: image and predictions"),
+                            ("transfer_sweep/sweep.png", "Transfer AbsRel of r4dyn-li against each simulator knob")):
         src = work / src_name
         if src.is_file():
             dst = fig_dir / src_name.replace("/", "-")
@@ -392,6 +402,11 @@ def write_report(path: Path, plan: StudyPlan, seed: int, work: Path, steps: list
     notes = path.parent / f"interpretation-{plan.name}.md"
     if notes.is_file():  # written by a person after reading the numbers; kept apart from the generated tables
         out += ["## Interpretation", "", notes.read_text().strip(), ""]
+    if (work / "transfer_sweep" / "sweep.md").is_file():
+        out += ["## Transfer robustness: r4dyn-li under other pseudo-radar settings", "",
+                "One simulator knob varied at a time around density 0.03 % and the simradar defaults; AbsRel "
+                "on the KITTI-format frames, all points and Cars.", "",
+                _demote((work / "transfer_sweep" / "sweep.md").read_text()), ""]
     out += ["## Training data", ""]
     for m in MODELS:
         out.append(f"- {m}: {dataset_counts(work / 'logs' / f'train-{m}.log')}")
