@@ -65,6 +65,22 @@ def load_depth_model(checkpoint: str | Path) -> tuple[Any, Any]:
     return net, cfg
 
 
+def run_depth_net(net, cfg, image, radar_image=None):
+    """Depth ``(B, 1, H, W)`` metres (torch, no grad) of ``image`` ``(B, 3, H, W)`` in [0, 1].
+
+    Radar-input presets (``cfg.radar_input``) also take ``radar_image`` ``(B, 1, H, W)`` metres (0 = no point);
+    disparity becomes depth with the config's ``min_depth`` / ``max_depth`` (``disp_to_depth``), scale 0.
+    """
+    import torch
+
+    from r4dyn.models.depth_decoder import disp_to_depth
+
+    with torch.no_grad():
+        out = net(image, radar_image) if cfg.radar_input else net(image)
+        _, depth = disp_to_depth(out[("disp", 0)], cfg.min_depth, cfg.max_depth)
+    return depth
+
+
 def _matrix(value: Any, shape: tuple[int, int], name: str, path: Path) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=np.float64)
@@ -156,7 +172,6 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
     """Run the checkpoint's depth network on one image and write the three outputs (see the module docstring)."""
     import torch
 
-    from r4dyn.models.depth_decoder import disp_to_depth
     from simradar.io.atomic import atomic_save_npy, atomic_write_bytes
 
     radar = list(radar or [])
@@ -180,11 +195,8 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
         n_radar = int(np.count_nonzero(rimg))
     elif radar:
         warn(f"r4dyn: warning: preset {cfg.preset} takes no radar input; --radar ignored")
-    with torch.no_grad():
-        x = img.unsqueeze(0)
-        out = net(x, torch.from_numpy(rimg)[None, None]) if cfg.radar_input else net(x)
-        _, depth_t = disp_to_depth(out[("disp", 0)], cfg.min_depth, cfg.max_depth)
-    depth = depth_t[0, 0].numpy().astype(np.float32)
+    radar_t = torch.from_numpy(rimg)[None, None] if cfg.radar_input else None
+    depth = run_depth_net(net, cfg, img.unsqueeze(0), radar_t)[0, 0].numpy().astype(np.float32)
     out_dir = Path(out_dir)
     stem = Path(image).stem
     paths = {"png": out_dir / f"{stem}_depth.png", "npy": out_dir / f"{stem}_depth.npy",

@@ -337,14 +337,12 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
     ``out_dir`` default: the checkpoint's folder (a run directory itself) / ``viz``. ``warn``: called once with a
     one-line message when the automask panel is ``n/a``.
     """
-    import torch
 
     from r4dyn.data import NuScenesDepth
     from r4dyn.data import sample as S
     from r4dyn.eval.groundtruth import lidar_ground_truth
     from r4dyn.eval.run import MEDIAN_SCALING_PRESETS
-    from r4dyn.models.depth_decoder import disp_to_depth
-    from r4dyn.predict import PredictError, load_depth_model
+    from r4dyn.predict import PredictError, load_depth_model, run_depth_net
     from r4dyn.train import load_checkpoint
     from simradar.io.atomic import atomic_write_bytes
 
@@ -371,9 +369,7 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
     for i in range(n):
         item = ds[i]
         target = item[S.IMAGE].unsqueeze(0)
-        with torch.no_grad():
-            res = net(target, item[S.RADAR_IMAGE].unsqueeze(0)) if cfg.radar_input else net(target)
-            _, depth_t = disp_to_depth(res[("disp", 0)], cfg.min_depth, cfg.max_depth)
+        depth_t = run_depth_net(net, cfg, target, item[S.RADAR_IMAGE].unsqueeze(0) if cfg.radar_input else None)
         depth = depth_t[0, 0].numpy().astype(np.float64)
         gt = lidar_ground_truth(nusc, item[S.SAMPLE_TOKEN], cfg.size_wh)
         img = image_panel(item[S.IMAGE].numpy())

@@ -25,10 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from r4dyn.eval.classes import group_masks
 from r4dyn.eval.groundtruth import GroundTruth
 from r4dyn.eval.metrics import ALL, METRICS, MetricAccumulator
 from r4dyn.eval.report import relative_improvement
+from r4dyn.eval.run import add_prediction
 from transfer.frames import Frame
 from transfer.groundtruth import kitti_ground_truth
 
@@ -116,9 +116,9 @@ def load_models(checkpoints: Sequence[str | Path]) -> list[Model]:
 
 def net_predictor(model: Model) -> PredictFn:
     """item -> (H, W) depth in metres from the model's depth net (radar presets take item radar_image)."""
-    from r4dyn.eval.run import _net_predictor
+    from r4dyn.eval.run import net_predictor as eval_net_predictor
 
-    return _net_predictor(model.net, model.cfg)
+    return eval_net_predictor(model.net, model.cfg)
 
 
 @dataclass
@@ -164,7 +164,6 @@ def evaluate_model(model: Model, frames: Sequence[Frame], kitti_root: str | Path
     from r4dyn.data import sample as S
 
     size_wh = tuple(int(v) for v in model.cfg.size_wh)
-    w, h = size_wh
     if median_scaling is None:
         median_scaling = model.median_scaling
     if predict_fn is None:
@@ -187,9 +186,7 @@ def evaluate_model(model: Model, frames: Sequence[Frame], kitti_root: str | Path
         item = dict(ds[index[f.frame]])
         item[GT_KEY] = gt
         depth = np.asarray(predict_fn(item), dtype=np.float64)
-        if depth.shape != (h, w):
-            raise ValueError(f"prediction shape {depth.shape} != network size {(h, w)}")
-        acc.add(gt.depth, depth[gt.uv[:, 1], gt.uv[:, 0]], group_masks(gt.categories, gt.attributes))
+        add_prediction(acc, gt, depth)
         if f.token in keep:
             result.kept[f.token] = depth.astype(np.float32)
             result.kept_images[f.token] = item[S.IMAGE].permute(1, 2, 0).numpy().copy()

@@ -34,8 +34,8 @@ from r4dyn.eval.groundtruth import GroundTruth, lidar_ground_truth
 from r4dyn.eval.metrics import ALL, MetricAccumulator
 from r4dyn.eval.report import class_bar_chart, markdown_table
 
-__all__ = ["GT_KEY", "MEDIAN_SCALING_PRESETS", "EvalError", "evaluate", "open_nuscenes", "render_markdown",
-           "write_outputs"]
+__all__ = ["GT_KEY", "MEDIAN_SCALING_PRESETS", "EvalError", "add_prediction", "evaluate", "net_predictor",
+           "open_nuscenes", "render_markdown", "write_outputs"]
 
 MEDIAN_SCALING_PRESETS = ("monodepth2",)
 TABLE_GROUPS: tuple[str, ...] = GROUPS  # the 10 class groups (All is in the conditions table)
@@ -50,20 +50,26 @@ class EvalError(Exception):
     """A user mistake (unreadable checkpoint, missing data, no samples)."""
 
 
-def _net_predictor(net, cfg) -> Callable[[dict], np.ndarray]:
-    import torch
-
+def net_predictor(net, cfg) -> Callable[[dict], np.ndarray]:
+    """``item -> (H, W)`` depth in metres of a dataset item from the depth net (radar presets read ``radar_image``)."""
     from r4dyn.data import sample as S
-    from r4dyn.models.depth_decoder import disp_to_depth
+    from r4dyn.predict import run_depth_net
 
     def predict(item: dict) -> np.ndarray:
-        with torch.no_grad():
-            x = item[S.IMAGE].unsqueeze(0)
-            out = net(x, item[S.RADAR_IMAGE].unsqueeze(0)) if cfg.radar_input else net(x)
-            _, depth = disp_to_depth(out[("disp", 0)], cfg.min_depth, cfg.max_depth)
-        return depth[0, 0].numpy()
+        radar = item[S.RADAR_IMAGE].unsqueeze(0) if cfg.radar_input else None
+        return run_depth_net(net, cfg, item[S.IMAGE].unsqueeze(0), radar)[0, 0].numpy()
 
     return predict
+
+
+def add_prediction(acc: MetricAccumulator, gt: GroundTruth, depth: np.ndarray, subsets=("all",)) -> None:
+    """Score one predicted depth map ``(H, W)`` metres (network size ``gt.size_wh``) at its GT pixels, with the
+    class-group masks of the GT points, into ``acc`` under ``subsets``."""
+    depth = np.asarray(depth, dtype=np.float64)
+    w, h = gt.size_wh
+    if depth.shape != (h, w):
+        raise ValueError(f"prediction shape {depth.shape} != network size {(h, w)}")
+    acc.add(gt.depth, depth[gt.uv[:, 1], gt.uv[:, 0]], group_masks(gt.categories, gt.attributes), subsets=subsets)
 
 
 def open_nuscenes(dataroot: str | Path, version: str, error: type[Exception] = EvalError):
@@ -96,7 +102,7 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
     if median_scaling is None:
         median_scaling = cfg.preset in MEDIAN_SCALING_PRESETS
     if predict_fn is None:
-        predict_fn = _net_predictor(net, cfg)
+        predict_fn = net_predictor(net, cfg)
     if nusc is None:
         nusc = open_nuscenes(dataroot, version)
     ds = NuScenesDepth(dataroot, version, split=split, size_wh=cfg.size_wh, day_clear_only=False, augment=False,
@@ -104,7 +110,6 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
     n = len(ds) if max_samples is None else min(len(ds), max(0, int(max_samples)))
     if n == 0:
         raise EvalError(f"no samples to evaluate in {dataroot} ({version}, split {split})")
-    w, h = cfg.size_wh
     acc = MetricAccumulator(median_scaling=median_scaling)
     for i in range(n):
         item = dict(ds[i])
@@ -112,12 +117,7 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
         if len(gt) == 0:
             continue
         item[GT_KEY] = gt
-        depth = np.asarray(predict_fn(item), dtype=np.float64)
-        if depth.shape != (h, w):
-            raise ValueError(f"prediction shape {depth.shape} != network size {(h, w)}")
-        pred = depth[gt.uv[:, 1], gt.uv[:, 0]]
-        masks = group_masks(gt.categories, gt.attributes)
-        acc.add(gt.depth, pred, masks, subsets=("all", item[S.CONDITION]))
+        add_prediction(acc, gt, predict_fn(item), subsets=("all", item[S.CONDITION]))
     results = {(str(s), g): m for (s, g), m in acc.results().items()}
     if info is not None:
         info.update({"preset": cfg.preset, "median_scaling": bool(median_scaling), "samples": n,
