@@ -52,6 +52,11 @@ def test_gt_point_matches_devkit_transforms(scene):
     assert (gt.uv[:, 1] >= 0).all() and (gt.uv[:, 1] < SIZE[1]).all()
     assert ((gt.depth > 1e-3) & (gt.depth < 80)).all()
     assert len(np.unique(gt.uv[:, 1] * SIZE[0] + gt.uv[:, 0])) == len(gt)  # one point per pixel
+    fast = lidar_ground_truth(nusc, cam_token, SIZE, classes=False)  # depth only: same points, no labels
+    np.testing.assert_array_equal(fast.uv, gt.uv)
+    np.testing.assert_array_equal(fast.depth, gt.depth)
+    np.testing.assert_array_equal(fast.index, gt.index)
+    assert set(fast.categories) == {UNLABELLED} and set(fast.attributes) == {""}
 
     # map_pointcloud_to_image, step by step, on one point
     cam = nusc.get("sample_data", cam_token)

@@ -385,7 +385,7 @@ class NuScenesDepth(Dataset):
         img = np.zeros((1, h, w), dtype=np.float32)
         if not self.nusc.get("sample_data", cam_token)["is_key_frame"]:
             return img
-        gt = lidar_ground_truth(self.nusc, cam_token, self.size_wh, half_pixel=self.half_pixel)
+        gt = lidar_ground_truth(self.nusc, cam_token, self.size_wh, half_pixel=self.half_pixel, classes=False)
         img[0, gt.uv[:, 1], gt.uv[:, 0]] = gt.depth
         return img
 

@@ -112,8 +112,12 @@ def _box_labels(nusc, lidar_token: str, points_lidar: np.ndarray, T_lidar_from_g
 
 
 def lidar_ground_truth(nusc, cam_token: str, size_wh: tuple[int, int], min_depth: float = MIN_DEPTH,
-                       max_depth: float = MAX_DEPTH, half_pixel: bool = True) -> GroundTruth:
-    """Projected LiDAR ground truth of one CAM_FRONT key-frame ``sample_data`` (see the module docstring)."""
+                       max_depth: float = MAX_DEPTH, half_pixel: bool = True, classes: bool = True) -> GroundTruth:
+    """Projected LiDAR ground truth of one CAM_FRONT key-frame ``sample_data`` (see the module docstring).
+
+    ``classes=False`` skips the per-point classes (lidarseg read and box tests; categories are then all
+    'static.other', attributes ''), for users that need only the depths, such as LiDAR-supervised training.
+    """
     import torch
     from nuscenes.utils.data_classes import LidarPointCloud
 
@@ -151,6 +155,10 @@ def lidar_ground_truth(nusc, cam_token: str, size_wh: tuple[int, int], min_depth
     _, first = np.unique(v * w + u, return_index=True)
     idx, u, v = idx[first], u[first], v[first]  # one point per pixel, in row-major pixel order
 
+    if not classes:
+        return GroundTruth(uv=np.stack([u, v], axis=1), depth=z[idx].astype(np.float64),
+                           categories=np.full(len(idx), UNLABELLED), attributes=np.full(len(idx), ""),
+                           index=idx.astype(np.int64), size_wh=(w, h))
     seg = _lidarseg_names(nusc, lidar_token, n)
     box_cats, box_attrs = _box_labels(nusc, lidar_token, pts[:, idx], np.linalg.inv(T_global_from_lidar))
     if seg is not None:
