@@ -17,6 +17,17 @@ def pytest_configure(config):
 
 
 @pytest.fixture(scope="session")
+def synth_root(tmp_path_factory) -> Path:
+    """One tiny synthetic nuScenes dataroot (1 clear scene of 3 s, seed 0, version v1.0-synth), generated once per
+    test process and shared by the r4dyn tests; tests must treat it as read-only."""
+    from simradar.synth.dataset import synthesize
+
+    out = tmp_path_factory.mktemp("tiny_nuscenes")
+    synthesize(out, "nuscenes", 1, 3.0, 0, "tiny", ("clear",))
+    return out / "nuscenes"
+
+
+@pytest.fixture(scope="session")
 def real_data() -> Path:
     """The shared real-data excerpts (R4DYN_REAL_DATA); tests using it skip when unset."""
     root = os.environ.get("R4DYN_REAL_DATA")

@@ -22,15 +22,6 @@ SIZE = (128, 64)
 
 
 @pytest.fixture(scope="module")
-def synth_root(tmp_path_factory):
-    from simradar.synth.dataset import synthesize
-
-    out = tmp_path_factory.mktemp("r4dyn_ablation")
-    synthesize(out, "nuscenes", 1, 3.0, 0, "tiny", ("clear",))
-    return out / "nuscenes"
-
-
-@pytest.fixture(scope="module")
 def ds(synth_root):
     return NuScenesDepth(synth_root, "v1.0-synth", size_wh=SIZE, radar_supervision=True, radar_input=True)
 

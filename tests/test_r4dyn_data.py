@@ -13,15 +13,6 @@ SIZE = (128, 64)
 
 
 @pytest.fixture(scope="module")
-def synth_root(tmp_path_factory):
-    from simradar.synth.dataset import synthesize
-
-    out = tmp_path_factory.mktemp("r4dyn_data")
-    synthesize(out, "nuscenes", 1, 3.0, 0, "tiny", ("clear",))
-    return out / "nuscenes"
-
-
-@pytest.fixture(scope="module")
 def plain(synth_root):
     return NuScenesDepth(synth_root, "v1.0-synth", split="train", size_wh=SIZE)
 

@@ -18,15 +18,11 @@ VERSION = "v1.0-synth"
 
 
 @pytest.fixture(scope="module")
-def scene(tmp_path_factory):
+def scene(synth_root, tmp_path_factory):
     from nuscenes.nuscenes import NuScenes
 
-    from simradar.synth.dataset import synthesize
-
-    out = tmp_path_factory.mktemp("r4dyn_eval")
-    synthesize(out, "nuscenes", 1, 3.0, 0, "tiny", ("clear",))
-    root = out / "nuscenes"
-    run = out / "run"
+    root = synth_root
+    run = tmp_path_factory.mktemp("r4dyn_eval") / "run"
     assert main(["train", "--preset", "baseline", "--data", f"nuscenes:{root}", "--out", str(run), "--max-steps",
                  "1", "--batch-size", "2", "--set", f"size_wh=[{SIZE[0]},{SIZE[1]}]", "--quiet", "--split",
                  "all"]) == 0

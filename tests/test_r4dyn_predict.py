@@ -14,12 +14,9 @@ FAST = ["--max-steps", "1", "--batch-size", "2", "--set", "size_wh=[128,64]", "-
 
 
 @pytest.fixture(scope="module")
-def scene(tmp_path_factory):
-    from simradar.synth.dataset import synthesize
-
+def scene(synth_root, tmp_path_factory):
     out = tmp_path_factory.mktemp("r4dyn_predict")
-    synthesize(out, "nuscenes", 1, 3.0, 0, "tiny", ("clear",))
-    root = out / "nuscenes"
+    root = synth_root
     runs = {}
     for preset in ("baseline", "r4dyn-li"):
         runs[preset] = out / f"run_{preset}"

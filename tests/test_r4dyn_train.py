@@ -13,15 +13,6 @@ from r4dyn.train import PRESETS, TrainConfig, load_checkpoint, load_preset, trai
 FAST = ["--batch-size", "2", "--set", "size_wh=[128,64]", "--set", "checkpoint_every=3", "--quiet"]
 
 
-@pytest.fixture(scope="module")
-def synth_root(tmp_path_factory):
-    from simradar.synth.dataset import synthesize
-
-    out = tmp_path_factory.mktemp("r4dyn_train")
-    synthesize(out, "nuscenes", 1, 3.0, 0, "tiny", ("clear",))
-    return out / "nuscenes"
-
-
 def _log(run):
     return [json.loads(line) for line in (run / "train_log.jsonl").read_text().splitlines()]
 
