@@ -30,7 +30,6 @@ Outputs in ``OUT`` (atomic writes):
 from __future__ import annotations
 
 import json
-import math
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -40,6 +39,7 @@ from typing import Any
 from r4dyn.eval.classes import GROUPS
 from r4dyn.eval.metrics import ALL
 from r4dyn.eval.report import class_bar_chart, markdown_table, relative_improvement
+from r4dyn.eval.run import nested_results
 
 __all__ = [
     "GENERIC_DIRS",
@@ -214,17 +214,6 @@ def render_compare(entries: Mapping[str, Results], baseline: str) -> str:
             f"## Conditions (All points)\n\n{conditions}")
 
 
-def _finite(v: float) -> float | None:
-    return v if math.isfinite(v) else None
-
-
-def _nested(results: Results) -> dict[str, dict[str, dict[str, float | None]]]:
-    out: dict[str, dict[str, dict[str, float | None]]] = {}
-    for (subset, group), m in sorted(results.items()):
-        out.setdefault(subset, {})[group] = {k: _finite(v) for k, v in sorted(m.items())}
-    return out
-
-
 def compare_document(entries: Sequence[Entry]) -> dict[str, Any]:
     """The compare.json object (see the module docstring); the first entry is the baseline."""
     if not entries:
@@ -235,9 +224,9 @@ def compare_document(entries: Sequence[Entry]) -> dict[str, Any]:
     for e in entries:
         info = {k: v for k, v in e.info.items() if k not in ("checkpoint", "results", "counts")}
         doc_entries[e.name] = {**info, "source": str(e.source), "evaluated": e.evaluated,
-                               "results": _nested(e.results)}
+                               "results": nested_results(e.results)}
     return {"names": [e.name for e in entries], "baseline": baseline, "entries": doc_entries,
-            "improvements": {n: _nested(r) for n, r in improvements(by_name, baseline).items()}}
+            "improvements": {n: nested_results(r) for n, r in improvements(by_name, baseline).items()}}
 
 
 def write_compare(out_dir: str | Path, entries: Sequence[Entry]) -> dict[str, Path]:

@@ -34,8 +34,8 @@ from r4dyn.eval.groundtruth import GroundTruth, lidar_ground_truth
 from r4dyn.eval.metrics import ALL, MetricAccumulator
 from r4dyn.eval.report import class_bar_chart, markdown_table
 
-__all__ = ["GT_KEY", "MEDIAN_SCALING_PRESETS", "EvalError", "add_prediction", "evaluate", "net_predictor",
-           "open_nuscenes", "render_markdown", "write_outputs"]
+__all__ = ["GT_KEY", "MEDIAN_SCALING_PRESETS", "EvalError", "add_prediction", "evaluate", "nested_results",
+           "net_predictor", "open_nuscenes", "render_markdown", "write_outputs"]
 
 MEDIAN_SCALING_PRESETS = ("monodepth2",)
 TABLE_GROUPS: tuple[str, ...] = GROUPS  # the 10 class groups (All is in the conditions table)
@@ -126,8 +126,9 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
     return dict(sorted(results.items()))
 
 
-def _nested(results: Results) -> dict[str, dict[str, dict[str, float]]]:
-    out: dict[str, dict[str, dict[str, float]]] = {}
+def nested_results(results: Results) -> dict[str, dict[str, dict[str, float | None]]]:
+    """``{subset: {group: {metric: value}}}`` with sorted keys and NaN as None (the metrics.json layout)."""
+    out: dict[str, dict[str, dict[str, float | None]]] = {}
     for (subset, group), m in sorted(results.items()):
         out.setdefault(subset, {})[group] = {k: (v if math.isfinite(v) else None) for k, v in sorted(m.items())}
     return out
@@ -150,7 +151,7 @@ def write_outputs(out_dir: str | Path, name: str, results: Results, info: dict |
     paths = {"json": out / "metrics.json", "md": out / "metrics.md", "png": out / "classes.png"}
     info = dict(info or {})
     counts = info.pop("counts", {})
-    doc: dict[str, Any] = {"checkpoint": name, **info, "results": _nested(results)}
+    doc: dict[str, Any] = {"checkpoint": name, **info, "results": nested_results(results)}
     if counts:
         doc["counts"] = {s: {g: {"images": c[0], "points": c[1]} for (s2, g), c in sorted(counts.items()) if s2 == s}
                          for s in sorted({s for s, _ in counts})}
