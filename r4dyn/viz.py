@@ -265,20 +265,14 @@ def grid(panels: Sequence[np.ndarray], labels: Sequence[str] | None = None, cols
 
 
 def predict_poses(pose_net, prev, target, nxt) -> list:
-    """``[T_prev_from_t, T_next_from_t]``, each (B, 4, 4) ``T_source_from_target`` (metres up to the net's scale).
-
-    As in training (:func:`r4dyn.train.loop.train_step`): the pair (t-1, t) and (t, t+1) in temporal order, the
-    first transform inverted. Images (B, 3, H, W) in [0, 1].
-    """
+    """:func:`r4dyn.models.pose.neighbour_poses` without gradients: ``[T_prev_from_t, T_next_from_t]``, exactly the
+    poses training uses (:func:`r4dyn.train.loop.train_step`)."""
     import torch
 
-    from r4dyn.models import transformation_from_parameters
+    from r4dyn.models.pose import neighbour_poses
 
     with torch.no_grad():
-        aa_p, t_p = pose_net(prev, target)
-        aa_n, t_n = pose_net(target, nxt)
-    return [transformation_from_parameters(aa_p[:, 0], t_p[:, 0], invert=True),
-            transformation_from_parameters(aa_n[:, 0], t_n[:, 0])]
+        return neighbour_poses(pose_net, prev, target, nxt)
 
 
 def automask_map(target, sources: Sequence, poses: Sequence, depth_m, K, alpha: float = 0.85) -> np.ndarray:

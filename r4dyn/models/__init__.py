@@ -2,7 +2,7 @@
 
 from r4dyn.models.depth_decoder import DECODER_CHANNELS, DepthDecoder, disp_to_depth
 from r4dyn.models.fusion import DepthNet, RadarDepthNet
-from r4dyn.models.pose import PoseDecoder, PoseNet, rot_from_axisangle, transformation_from_parameters
+from r4dyn.models.pose import PoseDecoder, PoseNet, neighbour_poses, rot_from_axisangle, transformation_from_parameters
 from r4dyn.models.resnet import ResNet, ResnetEncoder, count_parameters, load_imagenet_weights, resnet18
 
 __all__ = [
@@ -17,6 +17,7 @@ __all__ = [
     "count_parameters",
     "disp_to_depth",
     "load_imagenet_weights",
+    "neighbour_poses",
     "resnet18",
     "rot_from_axisangle",
     "transformation_from_parameters",

@@ -15,7 +15,7 @@ from torch import Tensor, nn
 
 from r4dyn.models.resnet import ResnetEncoder
 
-__all__ = ["PoseDecoder", "PoseNet", "rot_from_axisangle", "transformation_from_parameters"]
+__all__ = ["PoseDecoder", "PoseNet", "neighbour_poses", "rot_from_axisangle", "transformation_from_parameters"]
 
 #: Output scaling of the pose head (keeps initial motions small).
 POSE_OUTPUT_SCALE = 0.01
@@ -125,3 +125,16 @@ def transformation_from_parameters(axisangle: Tensor, translation: Tensor, inver
     out[:, :3, 3] = t
     out[:, 3, 3] = 1.0
     return out
+
+
+def neighbour_poses(pose_net, prev: Tensor, target: Tensor, nxt: Tensor) -> list[Tensor]:
+    """``[T_prev_from_t, T_next_from_t]``, each (B, 4, 4) ``T_source_from_target`` (metres up to the net's scale).
+
+    The pose net sees the pairs (t-1, t) and (t, t+1) in temporal order; the first transform is inverted so
+    both map target-frame points into the source frame. Images (B, 3, H, W) in [0, 1]; ``pose_net`` may be
+    wrapped (e.g. DistributedDataParallel). Gradients flow unless the caller disables them.
+    """
+    aa_p, t_p = pose_net(prev, target)
+    aa_n, t_n = pose_net(target, nxt)
+    return [transformation_from_parameters(aa_p[:, 0], t_p[:, 0], invert=True),
+            transformation_from_parameters(aa_n[:, 0], t_n[:, 0])]

@@ -68,7 +68,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler, default_co
 from r4dyn.data import sample as S
 from r4dyn.data.nuscenes import LIDAR_DEPTH, RADAR_WEIGHT
 from r4dyn.losses import LossWeights, disp_to_depth, lidar_l1_loss, total_loss
-from r4dyn.models import DepthNet, PoseNet, RadarDepthNet, transformation_from_parameters
+from r4dyn.models import DepthNet, PoseNet, RadarDepthNet, neighbour_poses
 from r4dyn.radar.targets import depth_gradient_target
 from r4dyn.train.checkpoint import capture_rng_state, load_checkpoint, restore_rng_state, save_checkpoint
 from r4dyn.train.config import TrainConfig
@@ -200,12 +200,7 @@ def train_step(
     disps = [out[k] for k in sorted((k for k in out if k[0] == "disp"), key=lambda k: k[1])]
     if cfg.lidar_supervision:
         return _lidar_step(cfg, disps, batch, maps)
-    aa_p, t_p = pose_net(prev, target)
-    aa_n, t_n = pose_net(target, nxt)
-    poses = [
-        transformation_from_parameters(aa_p[:, 0], t_p[:, 0], invert=True),
-        transformation_from_parameters(aa_n[:, 0], t_n[:, 0]),
-    ]
+    poses = neighbour_poses(pose_net, prev, target, nxt)
     t_gt = [batch[S.TRANSLATION_PREV], batch[S.TRANSLATION_NEXT]] if cfg.velocity_loss else None
     radar_kw: dict[str, torch.Tensor] = {}
     if use_radar:
