@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from r4dyn.eval.groundtruth import UNLABELLED, GroundTruth
+from r4dyn.eval.groundtruth import UNLABELLED, GroundTruth, project_to_grid
 from r4dyn.eval.metrics import MAX_DEPTH, MIN_DEPTH
 
 __all__ = ["KITTI_TO_NUSCENES", "kitti_categories", "kitti_ground_truth", "network_intrinsics", "project_to_grid"]
@@ -52,29 +52,6 @@ def network_intrinsics(K_cam2: np.ndarray, image_wh: tuple[int, int], size_wh: t
     K[0, 2] -= x0
     K[1, 2] -= y0
     return resize_intrinsics(K, (w, h), tuple(size_wh), half_pixel=half_pixel).numpy().astype(np.float64)
-
-
-def project_to_grid(points_cam: np.ndarray, K: np.ndarray, size_wh: tuple[int, int],
-                    min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH) -> tuple[np.ndarray, np.ndarray]:
-    """(index (M,) int64 into ``points_cam``, uv (M,2) int64 pixel column, row): the nearest point per pixel.
-
-    ``points_cam`` (N,3) metres in the camera frame (z forward), ``K`` (3,3) at the grid size ``size_wh`` (W,H).
-    Keeps ``min_depth < z < max_depth`` and pixels ``floor(u + 0.5), floor(v + 0.5)`` inside the grid; one point
-    per pixel (smallest z, ties: lower index), returned in row-major pixel order.
-    """
-    pts = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
-    w, h = int(size_wh[0]), int(size_wh[1])
-    z = pts[:, 2]
-    idx = np.flatnonzero(np.isfinite(z) & (z > min_depth) & (z < max_depth))
-    proj = pts[idx] @ np.asarray(K, dtype=np.float64).T
-    u = np.floor(proj[:, 0] / proj[:, 2] + 0.5).astype(np.int64)
-    v = np.floor(proj[:, 1] / proj[:, 2] + 0.5).astype(np.int64)
-    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    idx, u, v = idx[inside], u[inside], v[inside]
-    order = np.lexsort((idx, z[idx]))  # nearest first, ties by lower point index
-    idx, u, v = idx[order], u[order], v[order]
-    _, first = np.unique(v * w + u, return_index=True)
-    return idx[first], np.stack([u[first], v[first]], axis=1)
 
 
 def kitti_categories(points_velo_m: np.ndarray, boxes) -> np.ndarray:

@@ -24,7 +24,7 @@ import numpy as np
 
 from r4dyn.eval.metrics import MAX_DEPTH, MIN_DEPTH
 
-__all__ = ["UNLABELLED", "GroundTruth", "lidar_ground_truth"]
+__all__ = ["UNLABELLED", "GroundTruth", "lidar_ground_truth", "project_to_grid"]
 
 UNLABELLED = "static.other"
 LIDAR_CHANNEL = "LIDAR_TOP"
@@ -111,6 +111,29 @@ def _box_labels(nusc, lidar_token: str, points_lidar: np.ndarray, T_lidar_from_g
     return cats.astype(str), attrs.astype(str)
 
 
+def project_to_grid(points_cam: np.ndarray, K: np.ndarray, size_wh: tuple[int, int],
+                    min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH) -> tuple[np.ndarray, np.ndarray]:
+    """(index (M,) int64 into ``points_cam``, uv (M,2) int64 pixel column, row): the nearest point per pixel.
+
+    ``points_cam`` (N,3) metres in the camera frame (z forward), ``K`` (3,3) at the grid size ``size_wh`` (W,H).
+    Keeps ``min_depth < z < max_depth`` and pixels ``floor(u + 0.5), floor(v + 0.5)`` inside the grid; one point
+    per pixel (smallest z, ties: lower index), returned in row-major pixel order.
+    """
+    pts = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
+    w, h = int(size_wh[0]), int(size_wh[1])
+    z = pts[:, 2]
+    idx = np.flatnonzero(np.isfinite(z) & (z > min_depth) & (z < max_depth))
+    proj = pts[idx] @ np.asarray(K, dtype=np.float64).T
+    u = np.floor(proj[:, 0] / proj[:, 2] + 0.5).astype(np.int64)
+    v = np.floor(proj[:, 1] / proj[:, 2] + 0.5).astype(np.int64)
+    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    idx, u, v = idx[inside], u[inside], v[inside]
+    order = np.lexsort((idx, z[idx]))  # nearest first, ties by lower point index
+    idx, u, v = idx[order], u[order], v[order]
+    _, first = np.unique(v * w + u, return_index=True)
+    return idx[first], np.stack([u[first], v[first]], axis=1)
+
+
 def lidar_ground_truth(nusc, cam_token: str, size_wh: tuple[int, int], min_depth: float = MIN_DEPTH,
                        max_depth: float = MAX_DEPTH, half_pixel: bool = True, classes: bool = True) -> GroundTruth:
     """Projected LiDAR ground truth of one CAM_FRONT key-frame ``sample_data`` (see the module docstring).
@@ -143,17 +166,8 @@ def lidar_ground_truth(nusc, cam_token: str, size_wh: tuple[int, int], min_depth
     K0 = torch.tensor(cs["camera_intrinsic"], dtype=torch.float64)
     K = resize_intrinsics(K0, _orig_wh(nusc, cam), (w, h), half_pixel=half_pixel).numpy()
     z = p_cam[2]
-    ok = np.isfinite(z) & (z > min_depth) & (z < max_depth)
-    idx = np.nonzero(ok)[0]
-    proj = K @ p_cam[:, idx]
-    u = np.floor(proj[0] / proj[2] + 0.5).astype(np.int64)
-    v = np.floor(proj[1] / proj[2] + 0.5).astype(np.int64)
-    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    idx, u, v = idx[inside], u[inside], v[inside]
-    order = np.lexsort((idx, z[idx]))  # nearest first (ties: lower point index)
-    idx, u, v = idx[order], u[order], v[order]
-    _, first = np.unique(v * w + u, return_index=True)
-    idx, u, v = idx[first], u[first], v[first]  # one point per pixel, in row-major pixel order
+    idx, uv = project_to_grid(p_cam.T, K, (w, h), min_depth, max_depth)
+    u, v = uv[:, 0], uv[:, 1]
 
     if not classes:
         return GroundTruth(uv=np.stack([u, v], axis=1), depth=z[idx].astype(np.float64),
