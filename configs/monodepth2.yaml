@@ -14,6 +14,7 @@ velocity_weight: 0.02
 min_depth: 0.1
 max_depth: 100.0
 automask: true
+median_scaling: true
 radar_input: false
 radar_supervision: false
 radar_loss_weight: 0.2

@@ -77,10 +77,16 @@ def _train(args: argparse.Namespace) -> int:
         else:
             cfg = load_preset(args.preset or "baseline")
         changes = _parse_overrides(args.set)
+        if args.val_every is not None:
+            changes["val_every"] = args.val_every
         for name in ("epochs", "batch_size", "num_workers"):
             if getattr(args, name) is not None:
                 changes[name] = getattr(args, name)
         cfg = cfg.replace(**changes)
+        if cfg.pretrained == "imagenet":  # fetch (or find cached) before any data is read; offline: one line
+            from r4dyn.models.resnet import imagenet_weights_path
+
+            imagenet_weights_path()
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from None
     if kind == "kitti":
@@ -113,8 +119,23 @@ def _train(args: argparse.Namespace) -> int:
                 raise ValueError(f"--device {args.device}: CUDA is not available")
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
         raise UserError(str(exc)) from None
+    validator = None
+    if cfg.val_every > 0:
+        if kind != "nuscenes":
+            print("r4dyn: warning: --val-every needs nuscenes data (LiDAR ground truth); no validation",
+                  file=sys.stderr)
+        else:
+            from r4dyn.train.validate import Validator
+
+            validator = Validator.from_nuscenes(root, version, cfg, nusc=dataset.nusc, split=args.val_split)
+            if validator is None:
+                print(f"r4dyn: warning: split {args.val_split} has no key frame with LiDAR: no validation",
+                      file=sys.stderr)
+            else:
+                print(f"r4dyn: validation every {cfg.val_every} steps on {len(validator)} {args.val_split} key frames",
+                      file=sys.stderr)
     result = train(cfg, dataset, args.out, max_steps=args.max_steps, resume=args.resume, progress=not args.quiet,
-                   device=args.device)
+                   device=args.device, validator=validator)
     print(f"r4dyn: step {result['step']} loss {result['loss']} checkpoint {result['checkpoint']}")
     return 0
 
@@ -136,6 +157,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--num-workers", type=int, default=None)
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field, value parsed as YAML (e.g. size_wh=[128,64])")
+    t.add_argument("--val-every", type=int, default=None, metavar="N",
+                   help="every N steps (and at the end) score cfg.val_samples val key frames against LiDAR: depth "
+                        "scale, AbsRel, d1, |t| against the ego motion, structure (val_log.jsonl, TensorBoard val/, "
+                        "one stderr line each); default: the config's val_every (0 = off)")
+    t.add_argument("--val-split", choices=("train", "val", "all"), default="val",
+                   help="scenes the validation frames come from (default val)")
     t.add_argument("--resume", default=None, help="checkpoint file or run directory")
     t.add_argument("--out", required=True, help="run directory")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -158,6 +185,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--max-samples", type=int, default=None, help="evaluate at most N samples")
     e.add_argument("--compare", nargs="+", default=None, metavar="ENTRY",
                    help="more checkpoints / run dirs / metrics.json files to compare with CHECKPOINT (the baseline)")
+    e.add_argument("--median-scaling", choices=("auto", "on", "off"), default="auto",
+                   help="per-image median scaling of the predictions (the paper's M* rows); auto = the checkpoint "
+                        "config's median_scaling field (default auto)")
     e.add_argument("--out", default=None,
                    help="output directory (default: CHECKPOINT's folder / eval, or / compare with --compare)")
     v = sub.add_parser("viz", help="per key frame PNG: image | depth | error | radar | radar mask | automask")
@@ -180,9 +210,13 @@ def _eval_data(args: argparse.Namespace, command: str = "eval") -> tuple[Path, s
     return root, _pick_version(root, args.version)
 
 
+def _median_flag(value: str) -> bool | None:
+    return {"auto": None, "on": True, "off": False}[value]
+
+
 def _eval_compare(args: argparse.Namespace) -> int:
     from r4dyn.eval.compare import CompareError, is_metrics_json, run_compare
-    from r4dyn.eval.run import EvalError, evaluate
+    from r4dyn.eval.run import EvalError, evaluate, open_nuscenes
 
     sources = [Path(args.checkpoint), *(Path(p) for p in args.compare)]
     for p in sources:
@@ -196,19 +230,13 @@ def _eval_compare(args: argparse.Namespace) -> int:
         root, version = _eval_data(args)
         shared: dict = {}
 
-        def evaluate_fn(path: Path) -> tuple[dict, dict]:
-            info: dict = {}
+        def evaluate_fn(path: Path, name: str):
             if "nusc" not in shared:
-                from nuscenes.nuscenes import NuScenes
-
-                try:
-                    shared["nusc"] = NuScenes(version=version, dataroot=str(root), verbose=False)
-                except (AssertionError, FileNotFoundError, OSError, ValueError) as exc:
-                    raise UserError(f"cannot load nuScenes {version} from {root}: {exc}") from None
-            results = evaluate(path, root, version, split=args.split, max_samples=args.max_samples,
-                               nusc=shared["nusc"], info=info)
-            print(f"r4dyn: {path}: {info['images']} images evaluated", file=sys.stderr)
-            return results, info
+                shared["nusc"] = open_nuscenes(root, version, UserError)
+            res = evaluate(path, root, version, split=args.split, max_samples=args.max_samples,
+                           median_scaling=_median_flag(args.median_scaling), nusc=shared["nusc"], name=name)
+            print(f"r4dyn: {path}: {res.info['images']} images evaluated", file=sys.stderr)
+            return res
 
     try:
         entries, paths = run_compare(sources, args.out, evaluate_fn)
@@ -230,16 +258,15 @@ def _eval(args: argparse.Namespace) -> int:
     ckpt = Path(args.checkpoint)
     if not ckpt.exists():
         raise UserError(f"checkpoint not found: {ckpt}")
-    info: dict = {}
     try:
-        results = evaluate(ckpt, root, version, split=args.split, max_samples=args.max_samples, info=info)
+        results = evaluate(ckpt, root, version, split=args.split, max_samples=args.max_samples,
+                           median_scaling=_median_flag(args.median_scaling))
     except EvalError as exc:
         raise UserError(str(exc)) from None
-    name = ckpt.stem if ckpt.is_file() else ckpt.name
     out = Path(args.out) if args.out is not None else (ckpt.parent if ckpt.is_file() else ckpt) / "eval"
-    paths = write_outputs(out, name, results, info)
-    print(render_markdown(name, results), end="")
-    print(f"r4dyn: {info['images']} images evaluated -> {paths['json']}", file=sys.stderr)
+    paths = write_outputs(out, results)
+    print(render_markdown(results), end="")
+    print(f"r4dyn: {results.info['images']} images evaluated -> {paths['json']}", file=sys.stderr)
     return 0
 
 

@@ -335,7 +335,6 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
     from r4dyn.data import NuScenesDepth
     from r4dyn.data import sample as S
     from r4dyn.eval.groundtruth import lidar_ground_truth
-    from r4dyn.eval.run import MEDIAN_SCALING_PRESETS
     from r4dyn.predict import PredictError, load_depth_model, run_depth_net
     from r4dyn.train import load_checkpoint
     from simradar.io.atomic import atomic_write_bytes
@@ -358,7 +357,7 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
     if n == 0:
         raise VizError(f"no samples to visualize in {dataroot} ({version}, split {split})")
     out = Path(out_dir) if out_dir is not None else (ckpt_path.parent if ckpt_path.is_file() else ckpt_path) / "viz"
-    median_scaling = cfg.preset in MEDIAN_SCALING_PRESETS
+    median_scaling = bool(cfg.median_scaling)
     paths: list[Path] = []
     for i in range(n):
         item = ds[i]

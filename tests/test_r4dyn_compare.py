@@ -10,6 +10,7 @@ import pytest
 
 from r4dyn.cli import main
 from r4dyn.eval.compare import entry_names, load_metrics_json
+from r4dyn.eval.results import Results
 from r4dyn.eval.run import evaluate, write_outputs
 
 SIZE = (128, 64)
@@ -47,7 +48,9 @@ def _metrics(abs_rel, rmse=5.0, d1=0.8):
 
 def _write_doc(path, name, results):
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({"checkpoint": name, "preset": "baseline", "images": 3, "results": results}))
+    path.write_text(json.dumps({"format": "r4dyn-results/1", "name": name, "info": {"preset": "baseline",
+                                                                                    "images": 3},
+                                "results": results}))
     return path
 
 
@@ -67,20 +70,26 @@ def test_compare_hand_written_metrics(tmp_path, capsys):
     assert printed == md
     assert "# Comparison (baseline: base)" in md
     headers = [line for line in md.splitlines() if line.startswith("| Method |")]
+    head_new, class_new, cond_new = [line for line in md.splitlines() if line.startswith("| new |")]
+    assert len(headers) == 3
+    # headline: all seven metrics of all points, Cars AbsRel, improvements 0.2 vs 0.25 -> +20.0 %, cars +50.0 %
+    assert headers[0].startswith("| Method | AbsRel | SqRel | RMSE | RMSElog | δ<1.25 | δ<1.25² | δ<1.25³ | Cars")
+    assert head_new == ("| new | 0.200 | 1.000 | 6.000 | 0.300 | 0.900 | 0.900 | 0.950 | 0.250 | +20.0 % | "
+                        "+50.0 % |")
     # class table: Cars abs_rel 0.25 vs 0.5 -> +50.0 %, rmse 12 vs 10 -> -20.0 %, d1 0.6 vs 0.5 -> +20.0 %
-    class_new, cond_new = [line for line in md.splitlines() if line.startswith("| new |")]
-    assert class_new.startswith("| new | 0.250 (+50.0%) | 1.000 (+0.0%) | 12.000 (-20.0%) | 0.300 (+0.0%) | "
-                                "0.600 (+20.0%) | - |")  # NP-Cars missing in both
-    assert len(headers) == 2 and headers[0].startswith("| Method | Cars abs_rel | Cars sq_rel |")
-    assert headers[1] == "| Method | all abs_rel | day-clear abs_rel | rain abs_rel | night abs_rel |"
+    assert class_new.startswith("| new | 0.250 (+50.0 %) | 1.000 (+0.0 %) | 12.000 (-20.0 %) | 0.300 (+0.0 %) | "
+                                "0.600 (+20.0 %) | - |")  # NP-Cars missing in both
+    assert headers[1].startswith("| Method | Cars AbsRel | Cars SqRel |")
+    assert headers[2] == "| Method | all AbsRel | day-clear AbsRel | rain AbsRel | night AbsRel |"
     # conditions: all 0.2 vs 0.25 -> +20.0 %, day-clear 0.3 vs 0.25 -> -20.0 %, rain no baseline, night +50 %
-    assert cond_new == "| new | 0.200 (+20.0%) | 0.300 (-20.0%) | 0.100 | 0.200 (+50.0%) |"
+    assert cond_new == "| new | 0.200 (+20.0 %) | 0.300 (-20.0 %) | 0.100 | 0.200 (+50.0 %) |"
     assert "| base | 0.250 | 0.250 | - | 0.400 |" in md
     doc = json.loads((out / "compare.json").read_text())
-    assert doc["names"] == ["base", "new"] and doc["baseline"] == "base"
-    assert set(doc["entries"]) == {"base", "new"} and doc["entries"]["new"]["evaluated"] is False
-    assert doc["entries"]["new"]["source"] == str(new) and doc["entries"]["base"]["preset"] == "baseline"
-    assert doc["entries"]["new"]["results"]["rain"]["All"]["abs_rel"] == 0.1
+    assert doc["format"] == "r4dyn-results-set/1" and doc["baseline"] == "base"
+    entries = {e["name"]: e for e in doc["entries"]}
+    assert [e["name"] for e in doc["entries"]] == ["base", "new"] and entries["new"]["info"]["evaluated"] is False
+    assert entries["new"]["info"]["source"] == str(new) and entries["base"]["info"]["preset"] == "baseline"
+    assert entries["new"]["results"]["rain"]["All"]["abs_rel"] == 0.1
     assert set(doc["improvements"]) == {"new"}
     imp = doc["improvements"]["new"]
     assert imp["all"]["All"]["abs_rel"] == pytest.approx(20.0)
@@ -94,20 +103,19 @@ def test_compare_hand_written_metrics(tmp_path, capsys):
 
 def test_metrics_json_round_trip(scene, tmp_path):
     root, run, nusc = scene
-    info: dict = {}
-    results = evaluate(run, root, VERSION, split="all", nusc=nusc, info=info)
-    assert ("all", "All") in results and info["images"] == 2
-    paths = write_outputs(tmp_path / "ev", "run", results, info)
-    back, back_info = load_metrics_json(paths["json"])
-    assert back == results
-    assert list(back) == list(results)
-    assert back_info["checkpoint"] == "run" and back_info["images"] == 2 and "counts" not in back_info
+    results = evaluate(run, root, VERSION, split="all", nusc=nusc, name="run")
+    assert ("all", "All") in results.metrics and results.info["images"] == 2
+    paths = write_outputs(tmp_path / "ev", results)
+    back = load_metrics_json(paths["json"])
+    assert back.metrics == results.metrics and list(back.metrics) == list(results.metrics)
+    assert back.counts == results.counts
+    assert back.name == "run" and back.info["images"] == 2 and back.info["preset"] == "baseline"
 
 
 def test_cli_compare_checkpoint_and_metrics_json(scene, tmp_path, capsys):
     root, run, nusc = scene
     # the same checkpoint evaluated before, stored under another name: every improvement must be 0
-    ref = write_outputs(tmp_path / "ref", "earlier", evaluate(run, root, VERSION, split="all", nusc=nusc))["json"]
+    ref = write_outputs(tmp_path / "ref", evaluate(run, root, VERSION, split="all", nusc=nusc, name="earlier"))["json"]
     out = tmp_path / "cmp"
     assert main(["eval", str(run), "--data", f"nuscenes:{root}", "--split", "all", "--compare", str(ref),
                  "--out", str(out)]) == 0
@@ -115,13 +123,14 @@ def test_cli_compare_checkpoint_and_metrics_json(scene, tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == ["classes.png", "compare.json", "compare.md", "run"]
     assert sorted(p.name for p in (out / "run").iterdir()) == ["classes.png", "metrics.json", "metrics.md"]
     doc = json.loads((out / "compare.json").read_text())
-    assert doc["names"] == ["run", "earlier"] and doc["baseline"] == "run"
-    assert doc["entries"]["run"]["evaluated"] is True and doc["entries"]["earlier"]["evaluated"] is False
-    assert doc["entries"]["run"]["results"] == doc["entries"]["earlier"]["results"]
+    entries = {e["name"]: e for e in doc["entries"]}
+    assert list(entries) == ["run", "earlier"] and doc["baseline"] == "run"
+    assert entries["run"]["info"]["evaluated"] is True and entries["earlier"]["info"]["evaluated"] is False
+    assert entries["run"]["results"] == entries["earlier"]["results"]
     values = [v for per_group in doc["improvements"]["earlier"].values() for m in per_group.values()
               for v in m.values() if v is not None]
     assert values and all(v == 0.0 for v in values)
-    assert load_metrics_json(out / "run" / "metrics.json")[0] == load_metrics_json(ref)[0]
+    assert load_metrics_json(out / "run" / "metrics.json").metrics == load_metrics_json(ref).metrics
     assert "| earlier | " in (out / "compare.md").read_text()
 
 
@@ -138,8 +147,9 @@ def test_entry_names(tmp_path):
     assert entry_names([tmp_path / "runA", tmp_path / "runB"]) == ["runA", "runB"]  # run directories
     # metrics.json entries are named by their stored checkpoint name; equal names -> folder above eval/
     jsons = [tmp_path / r / "eval" / "metrics.json" for r in ("runA", "runB")]
-    assert entry_names(jsons, [{"checkpoint": "last"}, {"checkpoint": "last"}]) == ["runA", "runB"]
-    assert entry_names(jsons, [{"checkpoint": "x"}, {"checkpoint": "y"}]) == ["x", "y"]
+    stored = [Results(n, {}) for n in ("last", "last")]
+    assert entry_names(jsons, stored) == ["runA", "runB"]
+    assert entry_names(jsons, [Results("x", {}), Results("y", {})]) == ["x", "y"]
 
 
 @pytest.mark.parametrize("case", ["no-data", "missing", "not-metrics", "bad-json", "bad-value", "kitti"])
@@ -148,7 +158,7 @@ def test_cli_compare_errors(scene, tmp_path, capsys, case):
     good = _write_doc(tmp_path / "good" / "metrics.json", "good", {"all": {"All": _metrics(0.2)}})
     other = tmp_path / "other.json"
     other.write_text({"not-metrics": '{"results": [1, 2]}', "bad-json": "{nope", "bad-value":
-                      '{"results": {"all": {"All": {"abs_rel": "x"}}}}'}.get(case, "{}"))
+                      '{"format": "r4dyn-results/1", "results": {"all": {"All": {"abs_rel": "x"}}}}'}.get(case, "{}"))
     args = {
         "no-data": [str(good), "--compare", str(run)],
         "missing": [str(good), "--compare", str(tmp_path / "nope.ckpt")],
@@ -168,5 +178,5 @@ def test_cli_compare_errors(scene, tmp_path, capsys, case):
 
 def test_round_trip_keeps_nan(tmp_path):
     path = _write_doc(tmp_path / "m.json", "m", {"all": {"All": {**_metrics(0.2), "rmse": None}}})
-    back, _ = load_metrics_json(path)
-    assert math.isnan(back[("all", "All")]["rmse"]) and back[("all", "All")]["abs_rel"] == 0.2
+    back = load_metrics_json(path)
+    assert math.isnan(back.value("all", "All", "rmse")) and back.value("all", "All", "abs_rel") == 0.2

@@ -16,8 +16,6 @@ from r4dyn.eval import (
     depth_metrics,
     eigen_crop_mask,
     group_masks,
-    markdown_table,
-    relative_improvement,
 )
 
 GT = np.array([2.0, 5.0, 10.0, 30.0])
@@ -154,23 +152,6 @@ def test_condition_of() -> None:
     assert condition_of("Night, parking lot") == "night"
     assert condition_of("Rain, intersection") == "rain"
     assert condition_of("Nice day") == "day-clear"
-
-
-def test_markdown_table_and_improvement() -> None:
-    results = {
-        "Baseline": {"Cars": {"abs_rel": 0.2, "d1": 0.5}, "All": {"abs_rel": 0.1, "d1": 0.8}},
-        "R4Dyn": {"Cars": {"abs_rel": 0.15, "d1": 0.6}},
-    }
-    md = markdown_table(results, ["Cars", "All"], ["abs_rel", "d1"], baseline="Baseline")
-    lines = md.strip().split("\n")
-    assert lines[0] == "| Method | Cars abs_rel | Cars d1 | All abs_rel | All d1 |"
-    assert lines[1] == "|:---|---:|---:|---:|---:|"
-    assert lines[2] == "| Baseline | 0.200 | 0.500 | 0.100 | 0.800 |"
-    assert lines[3] == "| R4Dyn | 0.150 (+25.0%) | 0.600 (+20.0%) | - | - |"
-    assert relative_improvement(0.25, 0.2, "abs_rel") == pytest.approx(-25.0)
-    assert relative_improvement(0.4, 0.5, "d1") == pytest.approx(-20.0)
-    with pytest.raises(KeyError):
-        markdown_table(results, ["Cars"], ["abs_rel"], baseline="missing")
 
 
 def test_bar_chart_png() -> None:

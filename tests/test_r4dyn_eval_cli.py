@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from r4dyn.cli import main
-from r4dyn.eval.groundtruth import UNLABELLED, lidar_ground_truth
-from r4dyn.eval.run import GT_KEY, evaluate
+from r4dyn.eval.groundtruth import UNLABELLED, lidar_ground_truth, native_ground_truth
+from r4dyn.eval.run import GT_KEY, evaluate, upsample_depth
 
 SIZE = (128, 64)
 VERSION = "v1.0-synth"
@@ -125,34 +125,85 @@ def test_crafted_predictions(scene, monkeypatch):
 
     root, run, nusc = scene
     exact = evaluate(run, root, VERSION, split="all", predict_fn=_gt_map, nusc=nusc)
-    assert ("all", "All") in exact and ("all", "Cars") in exact
-    for key, m in exact.items():
+    assert ("all", "All") in exact.metrics and ("all", "Cars") in exact.metrics
+    for key, m in exact.metrics.items():
         assert m["abs_rel"] == pytest.approx(0.0, abs=1e-12), key
         assert m["d1"] == 1.0, key
     half = evaluate(run, root, VERSION, split="all", predict_fn=lambda it: _gt_map(it, 0.5), nusc=nusc)
-    assert half[("all", "All")]["abs_rel"] == pytest.approx(0.5, abs=1e-12)
-    assert half[("all", "All")]["d3"] == 0.0  # thresh 2 > 1.25**3
+    assert half.value("all", "All", "abs_rel") == pytest.approx(0.5, abs=1e-12)
+    assert half.value("all", "All", "d3") == 0.0  # thresh 2 > 1.25**3
 
     # 2 x GT: keep GT below 40 m so that no doubled prediction is clipped at 80 m
     def near_gt(*args, **kwargs):
-        gt = lidar_ground_truth(*args, **kwargs)
+        gt = native_ground_truth(*args, **kwargs)
         keep = gt.depth < 40.0
         return dataclasses.replace(gt, uv=gt.uv[keep], depth=gt.depth[keep], categories=gt.categories[keep],
                                    attributes=gt.attributes[keep], index=gt.index[keep])
 
-    monkeypatch.setattr(run_mod, "lidar_ground_truth", near_gt)
+    monkeypatch.setattr(run_mod, "native_ground_truth", near_gt)
     double = evaluate(run, root, VERSION, split="all", predict_fn=lambda it: _gt_map(it, 2.0), nusc=nusc,
                       median_scaling=False)
-    for key, m in double.items():
+    for key, m in double.metrics.items():
         assert m["abs_rel"] == pytest.approx(1.0, abs=1e-12), key
         assert m["d1"] == m["d2"] == m["d3"] == 0.0, key
     scaled = evaluate(run, root, VERSION, split="all", predict_fn=lambda it: _gt_map(it, 2.0), nusc=nusc,
                       median_scaling=True)
-    assert scaled[("all", "All")]["abs_rel"] == pytest.approx(0.0, abs=1e-9)
-    assert scaled[("all", "All")]["d1"] == 1.0
-    one = evaluate(run, root, VERSION, split="all", max_samples=1, predict_fn=_gt_map, nusc=nusc, info=(info := {}))
-    assert info["samples"] == 1 and info["images"] == 1 and info["median_scaling"] is False
-    assert one[("all", "All")]["rmse"] == pytest.approx(0.0, abs=1e-9)
+    assert scaled.value("all", "All", "abs_rel") == pytest.approx(0.0, abs=1e-9)
+    assert scaled.value("all", "All", "d1") == 1.0
+    one = evaluate(run, root, VERSION, split="all", max_samples=1, predict_fn=_gt_map, nusc=nusc)
+    assert one.info["samples"] == 1 and one.info["images"] == 1 and one.info["median_scaling"] is False
+    assert one.value("all", "All", "rmse") == pytest.approx(0.0, abs=1e-9)
+
+
+def test_upsample_depth_is_bilinear_in_disparity():
+    depth = np.array([[1.0, 2.0], [4.0, 8.0]])
+    up = upsample_depth(depth, (4, 4))
+    assert up.shape == (4, 4)
+    # the centre of pixel (1, 1) of the 4x4 grid lies at (0.25, 0.25) in the 2x2 grid's pixel-centre coordinates:
+    # bilinear weights 9/16, 3/16, 3/16, 1/16 on the disparities 1, 1/2, 1/4, 1/8
+    disp = (9 * 1.0 + 3 * 0.5 + 3 * 0.25 + 1 * 0.125) / 16
+    assert up[1, 1] == pytest.approx(1.0 / disp)
+    assert up[0, 0] == pytest.approx(1.0)  # the outer half pixel takes the corner value
+    assert np.array_equal(upsample_depth(depth, (2, 2)), depth)
+
+
+def test_gt_and_scores_do_not_depend_on_the_network_size(scene, tmp_path, monkeypatch):
+    """The same true depth field (a wall at 20 m), predicted at two input sizes, scores the same native-resolution
+    points with AbsRel 0."""
+    import torch
+
+    import r4dyn.eval.run as run_mod
+
+    root, run, nusc = scene
+    ckpt = torch.load(run / "checkpoints" / "last.ckpt", weights_only=False)
+    small = tmp_path / "small.ckpt"
+    ckpt["config"] = {**ckpt["config"], "size_wh": [64, 32]}
+    torch.save(ckpt, small)
+
+    def wall(*args, **kwargs):
+        gt = native_ground_truth(*args, **kwargs)
+        return dataclasses.replace(gt, depth=np.full(len(gt), 20.0))
+
+    monkeypatch.setattr(run_mod, "native_ground_truth", wall)
+    seen: dict[tuple[int, int], list] = {}
+
+    def predict(item):
+        h, w = item["image"].shape[-2:]
+        seen.setdefault((w, h), []).append(item[GT_KEY].uv.copy())
+        return np.full((h, w), 20.0)
+
+    big = evaluate(run, root, VERSION, split="all", predict_fn=predict, nusc=nusc)
+    little = evaluate(small, root, VERSION, split="all", predict_fn=predict, nusc=nusc)
+    assert set(seen) == {SIZE, (64, 32)}
+    assert len(seen[SIZE]) == len(seen[(64, 32)]) > 0
+    for a, b in zip(seen[SIZE], seen[(64, 32)], strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert big.counts == little.counts and big.info["images"] == little.info["images"] > 0
+    for res in (big, little):
+        assert res.value("all", "All", "abs_rel") == 0.0 and res.value("all", "All", "d1") == 1.0
+    cam = nusc.get("sample_data", _key_cam(nusc))
+    gt = native_ground_truth(nusc, cam["token"])
+    assert gt.size_wh == (cam["width"], cam["height"])
 
 
 def test_cli_eval_outputs(scene, tmp_path, capsys):
@@ -160,17 +211,20 @@ def test_cli_eval_outputs(scene, tmp_path, capsys):
     out = tmp_path / "ev"
     assert main(["eval", str(run), "--data", f"nuscenes:{root}", "--split", "all", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "| Method | Cars abs_rel |" in printed and "| run |" in printed
+    assert "| Method | AbsRel | SqRel | RMSE | RMSElog | δ<1.25 | δ<1.25² | δ<1.25³ |" in printed  # headline row
+    assert "| Method | Cars AbsRel |" in printed and "| run |" in printed
     assert sorted(p.name for p in out.iterdir()) == ["classes.png", "metrics.json", "metrics.md"]
     text = (out / "metrics.json").read_text()
     doc = json.loads(text)
-    assert doc["preset"] == "baseline" and doc["median_scaling"] is False
+    assert doc["info"]["preset"] == "baseline" and doc["info"]["median_scaling"] is False
+    assert doc["info"]["gt_resolution"] == "native" and 0.0 <= doc["info"]["structure"]["top_farther_share"] <= 1.0
     for group in ("All", "Cars"):
         assert all(math.isfinite(v) for v in doc["results"]["all"][group].values())
     assert set(doc["results"]) == {"all", "day-clear"}
-    assert text == json.dumps(doc, indent=2, sort_keys=True) + "\n"
+    assert text == json.dumps(doc, indent=2, sort_keys=True, ensure_ascii=False) + "\n"
     md = (out / "metrics.md").read_text()
-    assert "| all abs_rel | day-clear abs_rel | rain abs_rel | night abs_rel |" in md
+    assert md in printed
+    assert "| Method | all AbsRel | day-clear AbsRel |" in md
     assert (out / "classes.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

@@ -15,7 +15,7 @@ from r4dyn.eval.metrics import METRICS
 from simradar.cli.main import main as simradar_main
 from transfer.eval_kitti import main
 from transfer.frames import FrameError, parse_split_lines, subsample, usable_frames
-from transfer.groundtruth import kitti_categories, kitti_ground_truth, network_intrinsics
+from transfer.groundtruth import kitti_categories, kitti_ground_truth, native_crop_intrinsics, network_intrinsics
 from transfer.radar import default_setting
 from transfer.run import GT_KEY, load_models, markdown_rows
 from transfer.sweep import SweepError, parse_sweep
@@ -49,7 +49,8 @@ def study(tmp_path_factory, _one_thread):
     base = out / "base" / "checkpoints" / "last.ckpt"
     ckpt = torch.load(base, weights_only=False)
     md2 = out / "md2.ckpt"  # same weights, the M* protocol (median scaling)
-    torch.save({"config": {**ckpt["config"], "preset": "monodepth2"}, "depth_net": ckpt["depth_net"]}, md2)
+    md2_config = {**ckpt["config"], "preset": "monodepth2", "median_scaling": True}
+    torch.save({"config": md2_config, "depth_net": ckpt["depth_net"]}, md2)
     li = out / "li.ckpt"
     torch.save(_radar_checkpoint(), li)
     return {"out": out, "root": root, "base": base, "li": li, "md2": md2}
@@ -108,6 +109,19 @@ def test_gt_matches_pykitti_projection_and_the_crop(study):
     k = len(gt) // 2
     assert gt.depth[k] == pytest.approx(p[gt.index[k], 2], abs=1e-9)
 
+    # the evaluation GT: the same points at the native resolution of the crop window (no resize)
+    native = kitti_ground_truth(drive, frame, SIZE, native=True)
+    assert native.size_wh == (w_crop, H0)
+    un = np.floor(u0 - x0 + 0.5).astype(int)
+    vn = np.floor(v0 + 0.5).astype(int)
+    inside = (un >= 0) & (un < w_crop) & (vn >= 0) & (vn < H0)
+    nearest = {}
+    for uu, vv, zz in zip(un[inside], vn[inside], z[ok][inside], strict=True):
+        nearest[(uu, vv)] = min(zz, nearest.get((uu, vv), math.inf))
+    got = {(int(a), int(b)): d for (a, b), d in zip(native.uv, native.depth, strict=True)}
+    assert got.keys() == nearest.keys() and all(got[k] == pytest.approx(nearest[k], abs=1e-6) for k in got)
+    assert native_crop_intrinsics(K, (W0, H0), SIZE[0] / SIZE[1])[1] == (w_crop, H0)
+
     # the network-size K is KittiDepth's item["K"]
     item = KittiDepth(study["root"], size_wh=SIZE)[0]
     np.testing.assert_allclose(network_intrinsics(drive.calib.K_cam2, drive.calib.image_wh, SIZE),
@@ -152,50 +166,54 @@ def test_crafted_predictions_give_the_known_metrics(study):
     frames = subsample(usable_frames(study["root"]), 3)
     exact = evaluate_model(base, frames, study["root"], predict_fn=_gt_depth_map)
     assert exact.images == 3
-    assert exact.metrics["All"]["abs_rel"] == 0.0 and exact.metrics["All"]["rmse"] == 0.0
-    assert exact.metrics["All"]["d1"] == 1.0 and exact.metrics["Cars"]["d1"] == 1.0
+    assert exact.results.value("all", "All", "abs_rel") == 0.0 and exact.results.value("all", "All", "rmse") == 0.0
+    assert exact.results.value("all", "All", "d1") == 1.0 and exact.results.value("all", "Cars", "d1") == 1.0
 
     double = evaluate_model(base, frames, study["root"], predict_fn=lambda it: _gt_depth_map(it, 2.0))
     # by hand, per image then averaged over the 3 images; 2 gt is clipped to 80 m like every prediction
     per_image = []
     for f in frames:
-        g = kitti_ground_truth(f.drive, f.frame, SIZE).depth
+        g = kitti_ground_truth(f.drive, f.frame, SIZE, native=True).depth
         p = np.minimum(2.0 * g, 80.0)
         t = np.maximum(g / p, p / g)
         per_image.append([np.mean(np.abs(g - p) / g), np.mean((g - p) ** 2 / g), np.sqrt(np.mean((g - p) ** 2)),
                           np.mean(t < 1.25), np.mean(t < 1.25**3), np.sqrt(np.mean((np.log(g) - np.log(p)) ** 2))])
     want = np.mean(per_image, axis=0)
-    assert double.metrics["All"]["abs_rel"] == pytest.approx(want[0], rel=1e-12)
-    assert double.metrics["All"]["sq_rel"] == pytest.approx(want[1], rel=1e-12)
-    assert double.metrics["All"]["rmse"] == pytest.approx(want[2], rel=1e-12)
-    assert double.metrics["All"]["rmse_log"] == pytest.approx(want[5], rel=1e-12)
+    assert double.results.value("all", "All", "abs_rel") == pytest.approx(want[0], rel=1e-12)
+    assert double.results.value("all", "All", "sq_rel") == pytest.approx(want[1], rel=1e-12)
+    assert double.results.value("all", "All", "rmse") == pytest.approx(want[2], rel=1e-12)
+    assert double.results.value("all", "All", "rmse_log") == pytest.approx(want[5], rel=1e-12)
     # thresh = max(g/p, p/g) = 2 > 1.25^3 except where the clip to 80 m brings p back near g
-    assert double.metrics["All"]["d1"] == pytest.approx(want[3], rel=1e-12)
-    assert double.metrics["All"]["d3"] == pytest.approx(want[4], rel=1e-12)
-    assert double.metrics["All"]["abs_rel"] < 1.0  # far points clipped to 80 m
+    assert double.results.value("all", "All", "d1") == pytest.approx(want[3], rel=1e-12)
+    assert double.results.value("all", "All", "d3") == pytest.approx(want[4], rel=1e-12)
+    assert double.results.value("all", "All", "abs_rel") < 1.0  # far points clipped to 80 m
 
     # half GT: nothing is clipped, so the closed forms hold exactly: |g - g/2| / g = 1/2, (g/2)^2 / g = g/4
     half = evaluate_model(base, frames, study["root"], predict_fn=lambda it: _gt_depth_map(it, 0.5))
-    gts = [kitti_ground_truth(f.drive, f.frame, SIZE).depth for f in frames]
-    assert half.metrics["All"]["abs_rel"] == pytest.approx(0.5, rel=1e-12)
-    assert half.metrics["All"]["sq_rel"] == pytest.approx(np.mean([np.mean(g) / 4 for g in gts]), rel=1e-12)
-    assert half.metrics["All"]["rmse"] == pytest.approx(np.mean([np.sqrt(np.mean(g**2)) / 2 for g in gts]), rel=1e-12)
-    assert half.metrics["All"]["rmse_log"] == pytest.approx(np.log(2.0), rel=1e-12)
-    assert half.metrics["All"]["d1"] == 0.0 and half.metrics["All"]["d3"] == 0.0  # thresh 2 > 1.25^3
+    gts = [kitti_ground_truth(f.drive, f.frame, SIZE, native=True).depth for f in frames]
+    hv = half.results.metrics[("all", "All")]
+    assert hv["abs_rel"] == pytest.approx(0.5, rel=1e-12)
+    assert hv["sq_rel"] == pytest.approx(np.mean([np.mean(g) / 4 for g in gts]), rel=1e-12)
+    assert hv["rmse"] == pytest.approx(np.mean([np.sqrt(np.mean(g**2)) / 2 for g in gts]), rel=1e-12)
+    assert hv["rmse_log"] == pytest.approx(np.log(2.0), rel=1e-12)
+    assert hv["d1"] == 0.0 and hv["d3"] == 0.0  # thresh 2 > 1.25^3
 
     scaled = evaluate_model(md2, frames, study["root"], predict_fn=lambda it: _gt_depth_map(it, 2.0))
-    assert scaled.metrics["All"]["abs_rel"] == pytest.approx(0.0, abs=1e-12)  # median scaling undoes 2x
-    assert scaled.metrics["All"]["d1"] == 1.0
+    assert scaled.results.value("all", "All", "abs_rel") == pytest.approx(0.0, abs=1e-12)  # median scaling undoes 2x
+    assert scaled.results.value("all", "All", "d1") == 1.0
 
 
 def test_table_relative_improvement_is_the_papers():
-    rows = [{"name": "monodepth2", "supervision": "M*", "input": "Im", "metrics": {"All": {"abs_rel": 0.1162}}},
-            {"name": "r4dyn-li", "supervision": "Mvr", "input": "Im+R",
-             "metrics": {"All": {"abs_rel": 0.1028, "d1": 0.9}, "Cars": {"abs_rel": 0.2}}}]
+    from r4dyn.eval.results import Results
+
+    rows = [Results("monodepth2", {("all", "All"): {"abs_rel": 0.1162}}, info={"supervision": "M*", "input": "Im"}),
+            Results("r4dyn-li", {("all", "All"): {"abs_rel": 0.1028, "d1": 0.9}, ("all", "Cars"): {"abs_rel": 0.2}},
+                    info={"supervision": "Mvr", "input": "Im+R"})]
     lines = markdown_rows(rows).splitlines()
-    assert lines[0].startswith("| Method | Supervision | Input | AbsRel |") and lines[0].endswith("rel. impr. |")
-    assert lines[2] == "| monodepth2 | nuScenes: M* | Im | 0.1162 | - | - | - | - | - | - | - | baseline |"
-    assert lines[3] == "| r4dyn-li | nuScenes: Mvr | Im+R | 0.1028 | - | - | - | 0.9000 | - | - | 0.2000 | +11.5% |"
+    assert lines[0].startswith("| Method | Supervision | Input | AbsRel |")
+    assert lines[0].endswith("| Cars AbsRel | AbsRel impr. | Cars impr. |")
+    assert lines[2] == "| monodepth2 | M* | Im | 0.1162 | - | - | - | - | - | - | - | baseline | baseline |"
+    assert lines[3] == "| r4dyn-li | Mvr | Im+R | 0.1028 | - | - | - | 0.9000 | - | - | 0.2000 | +11.5 % | - |"
 
 
 def test_parsers():
@@ -220,19 +238,22 @@ def test_cli_end_to_end_table_metrics_figure(study, tmp_path, capsys):
     table = (out / "table.md").read_text()
     assert table.strip() in stdout
     rows = [ln for ln in table.splitlines() if ln.startswith("| ") and not ln.startswith("| Method")]
-    assert len(rows) == 2 and rows[0].startswith("| baseline | nuScenes: Mv | Im |") and "baseline |" in rows[0]
-    assert rows[1].startswith("| r4dyn-li | nuScenes: Mvr | Im+R |")
+    assert len(rows) == 2 and rows[0].startswith("| baseline | Mv | Im |") and "baseline |" in rows[0]
+    assert rows[1].startswith("| r4dyn-li | Mvr | Im+R |")
     doc = json.loads((out / "metrics.json").read_text())
+    assert doc["format"] == "r4dyn-results-set/1" and doc["baseline"] == "baseline"
     s = doc["settings"]
     assert (s["density"], s["ghosts"], s["see_through"], s["seed"], s["frames"]) == (0.03, 0.25, 0.1, 0, 8)
     assert s["kitti_root"] == str(study["root"].resolve()) and s["radar_generated"] is True
-    assert [r["name"] for r in doc["rows"]] == ["baseline", "r4dyn-li"]
-    for r in doc["rows"]:
-        assert r["images"] == 8 and r["median_scaling"] is False
-        assert set(r["metrics"]["All"]) == set(METRICS) and "Cars" in r["metrics"]
-        assert r["counts"]["All"]["images"] == 8
-    a0, a1 = (r["metrics"]["All"]["abs_rel"] for r in doc["rows"])
-    assert rows[1].endswith(f"| {100 * (a0 - a1) / a0:+.1f}% |")
+    assert [r["name"] for r in doc["entries"]] == ["baseline", "r4dyn-li"]
+    for r in doc["entries"]:
+        assert r["info"]["images"] == 8 and r["info"]["median_scaling"] is False
+        assert r["info"]["gt_resolution"] == "native"
+        assert set(r["results"]["all"]["All"]) == set(METRICS) and "Cars" in r["results"]["all"]
+        assert r["counts"]["all"]["All"]["images"] == 8
+    a0, a1 = (r["results"]["all"]["All"]["abs_rel"] for r in doc["entries"])
+    assert f"| {100 * (a0 - a1) / a0:+.1f} % |" in rows[1]
+    assert doc["improvements"]["r4dyn-li"]["all"]["All"]["abs_rel"] == pytest.approx(100 * (a0 - a1) / a0)
     radar = out / "radar" / default_setting().name / DATE / f"{DATE}_drive_0001_sync" / "radar_sim" / "data"
     assert len(list(radar.glob("*.pcd"))) == 10  # the whole drive, generated on the fly
     assert (out / "qualitative.png").read_bytes().startswith(PNG)
@@ -258,7 +279,7 @@ def test_cli_sweep_with_radar_dir_and_files(study, tmp_path, capsys):
     entries = sweep["sweep"]["r4dyn-li"]["density"]
     assert list(sweep["sweep"]) == ["r4dyn-li"] and [e["value"] for e in entries] == [0.03, 0.12]
     # the in-tree radar (simradar defaults) and the on-the-fly 0.03 % setting are the same pseudo-radar
-    li = doc["rows"][1]["metrics"]
+    li = doc["entries"][1]["results"]["all"]
     assert entries[0]["All"] == pytest.approx(li["All"]["abs_rel"], rel=1e-9)
     assert entries[0]["Cars"] == pytest.approx(li["Cars"]["abs_rel"], rel=1e-9)
     assert all(isinstance(e["All"], float) for e in entries)
@@ -338,10 +359,10 @@ def test_sweep_feeds_each_setting_s_radar(study, tmp_path):
     with open(tmp_path / "stdout.md", "w") as fh:
         res = run_study(opts, predict_factory=factory, out=fh)
     base_row, li_row = res["rows"]
-    assert base_row["metrics"]["All"]["abs_rel"] == 0.0 and li_row["metrics"]["All"]["abs_rel"] > 0.0
+    assert base_row.value("all", "All", "abs_rel") == 0.0 and li_row.value("all", "All", "abs_rel") > 0.0
     entries = res["sweep"]["r4dyn-li"]["density"]
     low, high = entries[0]["All"], entries[1]["All"]
-    assert 0.0 < low < li_row["metrics"]["All"]["abs_rel"] < high  # 0.01 % < 0.03 % (table) < 0.12 %
+    assert 0.0 < low < li_row.value("all", "All", "abs_rel") < high  # 0.01 % < 0.03 % (table) < 0.12 %
     assert res["sweep"]["r4dyn-li"]["ghosts"][0]["setting"] == "density0.03_ghosts0_seethrough0.1_seed0"
     assert sorted(p.name for p in (tmp_path / "f" / "radar").iterdir()) == [
         "density0.01_ghosts0.25_seethrough0.1_seed0", "density0.03_ghosts0.25_seethrough0.1_seed0",

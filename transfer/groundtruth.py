@@ -21,7 +21,8 @@ import numpy as np
 from r4dyn.eval.groundtruth import UNLABELLED, GroundTruth, project_to_grid
 from r4dyn.eval.metrics import MAX_DEPTH, MIN_DEPTH
 
-__all__ = ["KITTI_TO_NUSCENES", "kitti_categories", "kitti_ground_truth", "network_intrinsics", "project_to_grid"]
+__all__ = ["KITTI_TO_NUSCENES", "kitti_categories", "kitti_ground_truth", "native_crop_intrinsics",
+           "network_intrinsics", "project_to_grid"]
 
 KITTI_TO_NUSCENES: dict[str, str] = {
     "Car": "vehicle.car",
@@ -72,12 +73,25 @@ def kitti_categories(points_velo_m: np.ndarray, boxes) -> np.ndarray:
     return cats.astype(str)
 
 
+def native_crop_intrinsics(K_cam2: np.ndarray, image_wh: tuple[int, int], aspect: float
+                           ) -> tuple[np.ndarray, tuple[int, int]]:
+    """(K (3,3) float64, (w, h)) of the nuScenes-aspect crop window of image_02 at its native pixel size."""
+    from simradar.geometry import aspect_crop_window
+
+    x0, y0, w, h = aspect_crop_window(tuple(image_wh), aspect)
+    K = np.asarray(K_cam2, dtype=np.float64).copy()
+    K[0, 2] -= x0
+    K[1, 2] -= y0
+    return K, (int(w), int(h))
+
+
 def kitti_ground_truth(drive, frame: int, size_wh: tuple[int, int], min_depth: float = MIN_DEPTH,
-                       max_depth: float = MAX_DEPTH, half_pixel: bool = True) -> GroundTruth:
+                       max_depth: float = MAX_DEPTH, half_pixel: bool = True, native: bool = False) -> GroundTruth:
     """The velodyne ground truth of frame ``frame`` of a `simradar.sources.kitti.RawDrive` (module docstring).
 
-    ``GroundTruth.uv`` pixels at the network size ``size_wh``, ``depth`` camera-2 z in metres, ``categories``
-    nuScenes names, ``attributes`` all '', ``index`` into the raw scan.
+    ``GroundTruth.uv`` pixels at the network size ``size_wh`` or, with ``native``, at the native resolution of the
+    crop window of that aspect (the evaluation protocol; ``GroundTruth.size_wh`` is then the window size);
+    ``depth`` camera-2 z in metres, ``categories`` nuScenes names, ``attributes`` all '', ``index`` into the scan.
     """
     from simradar.geometry import apply_transform
     from simradar.sources.kitti import load_raw_frame
@@ -86,7 +100,10 @@ def kitti_ground_truth(drive, frame: int, size_wh: tuple[int, int], min_depth: f
     calib = kf.calib
     pts_velo = np.asarray(kf.lidar.points_m, dtype=np.float64)
     pts_cam = apply_transform(calib.T_cam2_from_velo, pts_velo)
-    K = network_intrinsics(calib.K_cam2, calib.image_wh, size_wh, half_pixel=half_pixel)
+    if native:
+        K, size_wh = native_crop_intrinsics(calib.K_cam2, calib.image_wh, size_wh[0] / size_wh[1])
+    else:
+        K = network_intrinsics(calib.K_cam2, calib.image_wh, size_wh, half_pixel=half_pixel)
     idx, uv = project_to_grid(pts_cam, K, size_wh, min_depth, max_depth)
     cats = kitti_categories(pts_velo[idx], kf.boxes)
     return GroundTruth(uv=uv, depth=pts_cam[idx, 2].astype(np.float64), categories=cats,

@@ -3,21 +3,23 @@
 Per checkpoint (:func:`r4dyn.predict.load_depth_model`): the frames are read through
 :class:`r4dyn.data.kitti.KittiDepth` at the checkpoint's ``size_wh`` (image_02 cropped to the nuScenes aspect and
 resized, intrinsics ``item["K"]`` adjusted; radar-input presets get the pseudo-radar image from ``radar_root``),
-the depth net runs as in ``r4dyn eval`` (``disp_to_depth`` with the config's depth range) and its depth map is read
-at the velodyne ground-truth pixels of :func:`transfer.groundtruth.kitti_ground_truth` (<= 80 m, inside the
-crop). Metrics: :class:`r4dyn.eval.MetricAccumulator` (per-image means, GT range (1e-3, 80), predictions clipped)
-with the groups of :func:`r4dyn.eval.group_masks`; median scaling iff the preset is in
-``r4dyn.eval.run.MEDIAN_SCALING_PRESETS`` (monodepth2, the paper's M*). KITTI 'Cars' includes vans.
+the depth net runs as in ``r4dyn eval`` (``disp_to_depth`` with the config's depth range) and, as there (the
+Monodepth2 protocol), its depth map is upsampled to the crop window's *native* resolution
+(:func:`r4dyn.eval.run.upsample_depth`) and read at the velodyne ground-truth pixels of
+:func:`transfer.groundtruth.kitti_ground_truth` (<= 80 m, inside the crop, projected at native resolution), so the
+scored points do not depend on the network size. Metrics: :class:`r4dyn.eval.MetricAccumulator` (per-image
+means, GT range (1e-3, 80), predictions clipped) with the groups of :func:`r4dyn.eval.group_masks`; median scaling
+from the checkpoint config's ``median_scaling`` field (the paper's M*). KITTI 'Cars' includes vans.
 
-Table columns: method, supervision in the paper's notation (M: monocular sequences, *: median scaling, v: weak
-velocity, r: weak radar, GT: LiDAR; all on nuScenes), input (Im, or Im+R with the pseudo-radar), AbsRel, SqRel, RMSE,
-RMSElog, d1, d2, d3, AbsRel Cars and the relative AbsRel improvement over the first checkpoint (the baseline).
+Results: one :class:`r4dyn.eval.results.Results` per checkpoint (``info``: checkpoint, preset, supervision,
+input, median_scaling, images). Table columns (:func:`markdown_rows`): method, supervision in the paper's notation
+(M: monocular sequences, *: median scaling, v: weak velocity, r: weak radar, GT: LiDAR; all on nuScenes), input
+(Im, or Im+R with the pseudo-radar), the seven metrics, Cars AbsRel and the AbsRel improvements over the first
+checkpoint (positive = better).
 """
 
 from __future__ import annotations
 
-import json
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,21 +28,19 @@ from typing import Any
 import numpy as np
 
 from r4dyn.eval.groundtruth import GroundTruth
-from r4dyn.eval.metrics import ALL, METRICS, MetricAccumulator
-from r4dyn.eval.report import relative_improvement
-from r4dyn.eval.run import add_prediction
+from r4dyn.eval.metrics import MetricAccumulator
+from r4dyn.eval.results import Results, headline_table, results_set_document
+from r4dyn.eval.run import add_prediction, results_from_accumulator
+from r4dyn.eval.structure import StructureTally
 from transfer.frames import Frame
 from transfer.groundtruth import kitti_ground_truth
 
 __all__ = ["GT_KEY", "Model", "TransferError", "evaluate_model", "load_models", "markdown_rows", "metrics_document",
-           "row_for", "supervision_label"]
+           "supervision_label"]
 
 GT_KEY = "gt"  # the frame's GroundTruth, added to the item handed to a predict function
 CARS = "Cars"
-TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
-    ("AbsRel", ALL, "abs_rel"), ("SqRel", ALL, "sq_rel"), ("RMSE", ALL, "rmse"), ("RMSElog", ALL, "rmse_log"),
-    ("d1", ALL, "d1"), ("d2", ALL, "d2"), ("d3", ALL, "d3"), ("AbsRel Cars", CARS, "abs_rel"),
-)
+INFO_COLUMNS = (("Supervision", "supervision"), ("Input", "input"))
 
 PredictFn = Callable[[dict], np.ndarray]
 
@@ -68,9 +68,7 @@ class Model:
 
     @property
     def median_scaling(self) -> bool:
-        from r4dyn.eval.run import MEDIAN_SCALING_PRESETS
-
-        return self.preset in MEDIAN_SCALING_PRESETS
+        return bool(self.cfg.median_scaling)
 
     @property
     def supervision(self) -> str:
@@ -123,13 +121,15 @@ def net_predictor(model: Model) -> PredictFn:
 
 @dataclass
 class EvalResult:
-    """Metrics ``{group: {metric: v}}`` (groups with points), per-group (images, points), kept depth maps."""
+    """The :class:`Results` of one model (subset 'all') and the kept depth maps and images (qualitative figure)."""
 
-    metrics: dict[str, dict[str, float]]
-    counts: dict[str, tuple[int, int]]
-    images: int
+    results: Results
     kept: dict[str, np.ndarray] = field(default_factory=dict)  # token -> (H, W) depth metres
     kept_images: dict[str, np.ndarray] = field(default_factory=dict)  # token -> (H, W, 3) RGB in [0, 1]
+
+    @property
+    def images(self) -> int:
+        return int(self.results.info.get("images", 0))
 
 
 def _datasets(frames: Sequence[Frame], kitti_root: Path, size_wh: tuple[int, int], radar_input: bool,
@@ -159,7 +159,7 @@ def evaluate_model(model: Model, frames: Sequence[Frame], kitti_root: str | Path
     ``radar_root``: the mirror tree holding the pseudo-radar (None: each drive's own radar_sim/).
     ``predict_fn(item) -> (H, W) depth``: replaces the net (tests); the item is KittiDepth's plus ``item[GT_KEY]``.
     ``keep``: tokens whose depth map and image are returned (the qualitative figure). ``gt_cache``: a dict shared
-    between models, keyed by (token, size_wh) (about 2 MB per frame at 576x320); None recomputes the GT.
+    between models, keyed by (token, crop aspect) (the GT is at native resolution); None recomputes the GT.
     """
     from r4dyn.data import sample as S
 
@@ -171,14 +171,16 @@ def evaluate_model(model: Model, frames: Sequence[Frame], kitti_root: str | Path
     datasets = _datasets(frames, Path(kitti_root), size_wh, model.radar_input,
                          None if radar_root is None else Path(radar_root))
     acc = MetricAccumulator(median_scaling=median_scaling)
-    result = EvalResult(metrics={}, counts={}, images=0)
+    structure = StructureTally()
+    kept: dict[str, np.ndarray] = {}
+    kept_images: dict[str, np.ndarray] = {}
     keep = set(keep)
     for f in frames:
         ds, index = datasets[f.drive.name]
-        key = (f.token, size_wh)
+        key = (f.token, round(size_wh[0] / size_wh[1], 6))
         gt: GroundTruth | None = None if gt_cache is None else gt_cache.get(key)
         if gt is None:
-            gt = kitti_ground_truth(f.drive, f.frame, size_wh, half_pixel=ds.half_pixel)
+            gt = kitti_ground_truth(f.drive, f.frame, size_wh, native=True)
             if gt_cache is not None:
                 gt_cache[key] = gt
         if len(gt) == 0 or f.frame not in index:
@@ -186,62 +188,23 @@ def evaluate_model(model: Model, frames: Sequence[Frame], kitti_root: str | Path
         item = dict(ds[index[f.frame]])
         item[GT_KEY] = gt
         depth = np.asarray(predict_fn(item), dtype=np.float64)
-        add_prediction(acc, gt, depth)
+        add_prediction(acc, gt, depth, structure=structure)
         if f.token in keep:
-            result.kept[f.token] = depth.astype(np.float32)
-            result.kept_images[f.token] = item[S.IMAGE].permute(1, 2, 0).numpy().copy()
-    result.metrics = acc.result("all")
-    result.counts = {g: acc.count("all", g) for g in result.metrics}
-    result.images = len(acc.ratios)
-    return result
+            kept[f.token] = depth.astype(np.float32)
+            kept_images[f.token] = item[S.IMAGE].permute(1, 2, 0).numpy().copy()
+    info = {"checkpoint": str(model.checkpoint), "preset": model.preset, "supervision": model.supervision,
+            "input": model.input, "median_scaling": bool(median_scaling), "images": len(acc.ratios),
+            "size_wh": list(size_wh), "gt_resolution": "native", "structure": structure.result()}
+    return EvalResult(results_from_accumulator(model.name, acc, info), kept, kept_images)
 
 
-def _clean(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
+def markdown_rows(entries: Sequence[Results], digits: int = 4) -> str:
+    """Table 9 as markdown (:func:`r4dyn.eval.results.headline_table`): supervision, input, the seven metrics,
+    Cars AbsRel and the improvements over ``entries[0]`` (positive = better)."""
+    return headline_table(entries, baseline=entries[0].name if entries else None, info_columns=INFO_COLUMNS,
+                          cars=True, digits=digits)
 
 
-def row_for(model: Model, res: EvalResult) -> dict[str, Any]:
-    """One metrics.json row: name, checkpoint, preset, supervision, input, median_scaling, images, metrics, counts."""
-    ordered = [ALL] + sorted(g for g in res.metrics if g != ALL)
-    return {
-        "name": model.name, "checkpoint": str(model.checkpoint), "preset": model.preset,
-        "supervision": model.supervision, "input": model.input, "median_scaling": model.median_scaling,
-        "images": res.images,
-        "metrics": {g: {m: _clean(res.metrics[g][m]) for m in METRICS} for g in ordered if g in res.metrics},
-        "counts": {g: {"images": res.counts[g][0], "points": res.counts[g][1]} for g in ordered if g in res.counts},
-    }
-
-
-def _value(row: dict, group: str, metric: str) -> float:
-    v = row.get("metrics", {}).get(group, {}).get(metric)
-    return float("nan") if v is None else float(v)
-
-
-def markdown_rows(rows: Sequence[dict[str, Any]], digits: int = 4) -> str:
-    """Table 9 as markdown, one line per row; 'rel. impr.' = AbsRel improvement over rows[0] (positive = better)."""
-    header = ["Method", "Supervision", "Input", *(c[0] for c in TABLE_COLUMNS), "rel. impr."]
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join([":---"] * 3 + ["---:"] * (len(header) - 3)) + "|"]
-    base = _value(rows[0], ALL, "abs_rel") if rows else float("nan")
-    for i, row in enumerate(rows):
-        cells = [str(row["name"]), f"nuScenes: {row['supervision']}", str(row["input"])]
-        for _, group, metric in TABLE_COLUMNS:
-            v = _value(row, group, metric)
-            cells.append(f"{v:.{digits}f}" if math.isfinite(v) else "-")
-        imp = relative_improvement(_value(row, ALL, "abs_rel"), base, "abs_rel")
-        cells.append("baseline" if i == 0 else (f"{imp:+.1f}%" if math.isfinite(imp) else "-"))
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def metrics_document(settings: dict[str, Any], rows: Sequence[dict[str, Any]]) -> str:
-    """metrics.json text: {"settings": ..., "rows": [...]}, sorted keys, NaN -> null."""
-    def clean(x):
-        if isinstance(x, float):
-            return _clean(x)
-        if isinstance(x, dict):
-            return {str(k): clean(v) for k, v in x.items()}
-        if isinstance(x, list | tuple):
-            return [clean(v) for v in x]
-        return x
-
-    return json.dumps(clean({"settings": dict(settings), "rows": list(rows)}), indent=2, sort_keys=True) + "\n"
+def metrics_document(settings: dict[str, Any], entries: Sequence[Results]) -> dict[str, Any]:
+    """The transfer's metrics.json object: a results set (:mod:`r4dyn.eval.results`) with the study settings."""
+    return results_set_document(list(entries), settings=settings)

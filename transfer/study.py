@@ -24,8 +24,6 @@ from transfer.run import (
     evaluate_model,
     load_models,
     markdown_rows,
-    metrics_document,
-    row_for,
 )
 
 __all__ = ["StudyOptions", "run_study"]
@@ -85,11 +83,13 @@ def _frames(opts: StudyOptions):
 
 
 def _summary(res) -> dict[str, float | None]:
-    return {g: res.metrics.get(g, {}).get("abs_rel") for g in ("All", CARS)}
+    return {g: res.results.metrics.get(("all", g), {}).get("abs_rel") for g in ("All", CARS)}
 
 
 def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None, out=None) -> dict[str, Any]:
-    """Run the study and write its outputs; returns {"rows", "settings", "paths", "sweep"} (sweep None without)."""
+    """Run the study and write its outputs; returns {"rows" (one Results per checkpoint), "settings", "paths",
+    "sweep"} (sweep None without)."""
+    from r4dyn.eval.results import write_results_set
     from simradar.io.atomic import atomic_write_bytes, atomic_write_text
     from transfer.figure import figure_tokens, qualitative_png
     from transfer.sweep import run_sweep, sweep_json, sweep_markdown, sweep_png
@@ -122,14 +122,14 @@ def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None,
 
     tokens = figure_tokens([f.token for f in frames], opts.figure)
     gt_cache: dict | None = {} if len(frames) <= GT_CACHE_MAX_FRAMES else None
-    rows, images, depths, results = [], {}, {}, {}
+    rows, images, depths, results = [], {}, {}, {}  # rows: one Results per checkpoint
     for m in models:
         _log(f"{m.name}: {len(frames)} frame(s)")
         fn = predict_factory(m) if predict_factory is not None else None
         res = evaluate_model(m, frames, opts.kitti_root, radar_root if m.radar_input else None, predict_fn=fn,
                              keep=tokens, gt_cache=gt_cache)
         results[m.name] = res
-        rows.append(row_for(m, res))
+        rows.append(res.results)
         images.update(res.kept_images)
         depths[m.name] = res.kept
 
@@ -149,10 +149,10 @@ def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None,
     if radar_models:
         radar_note = f"pseudo-radar {table_setting.name}" if table_setting else f"pseudo-radar from {radar_root}"
     title = (f"## nuScenes -> KITTI transfer (no fine-tuning): {len(frames)} frames, {radar_note}\n\n"
-             "'Cars' includes KITTI vans; rel. impr. = AbsRel improvement over the first row.\n\n")
+             "'Cars' includes KITTI vans; impr. = improvement over the first row (positive = better).\n\n")
     table = title + markdown_rows(rows)
     atomic_write_text(paths["table"], table)
-    atomic_write_text(paths["metrics"], metrics_document(settings, rows))
+    write_results_set(paths["metrics"], rows, settings=settings)
     print(table, file=out)
     if tokens and images:
         paths["figure"] = out_dir / "qualitative.png"

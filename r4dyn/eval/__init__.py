@@ -4,16 +4,18 @@
   (subset, group)), `eigen_crop_mask`.
 - `classes`: nuScenes lidarseg point classes -> the R4Dyn groups (Cars, NP-Cars, ..., Other).
 - `conditions`: scene description -> 'day-clear' | 'rain' | 'night'.
-- `report`: paper-style markdown tables and a class-wise bar chart (PNG bytes).
+- `results`: the one results type (JSON documents, tables, relative improvement); `report`: the class chart.
 """
 
 from r4dyn.eval.classes import GROUPS, LIDARSEG_NAMES, group_masks
 from r4dyn.eval.conditions import CONDITIONS, condition_of
 from r4dyn.eval.metrics import METRICS, MetricAccumulator, depth_metrics, eigen_crop_mask, scale_and_clip
-from r4dyn.eval.report import class_bar_chart, markdown_table, relative_improvement
+from r4dyn.eval.report import class_bar_chart
+from r4dyn.eval.results import Results, class_table, condition_table, headline_table, relative_improvement
 
 __all__ = [
     "CONDITIONS",
+    "Results",
     "GROUPS",
     "LIDARSEG_NAMES",
     "METRICS",
@@ -23,7 +25,9 @@ __all__ = [
     "depth_metrics",
     "eigen_crop_mask",
     "group_masks",
-    "markdown_table",
+    "class_table",
+    "condition_table",
+    "headline_table",
     "relative_improvement",
     "scale_and_clip",
 ]

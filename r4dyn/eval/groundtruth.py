@@ -24,7 +24,7 @@ import numpy as np
 
 from r4dyn.eval.metrics import MAX_DEPTH, MIN_DEPTH
 
-__all__ = ["UNLABELLED", "GroundTruth", "lidar_ground_truth", "project_to_grid"]
+__all__ = ["UNLABELLED", "GroundTruth", "lidar_ground_truth", "native_ground_truth", "project_to_grid"]
 
 UNLABELLED = "static.other"
 LIDAR_CHANNEL = "LIDAR_TOP"
@@ -187,3 +187,11 @@ def lidar_ground_truth(nusc, cam_token: str, size_wh: tuple[int, int], min_depth
         index=idx.astype(np.int64),
         size_wh=(w, h),
     )
+
+
+def native_ground_truth(nusc, cam_token: str, min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH,
+                        classes: bool = True) -> GroundTruth:
+    """:func:`lidar_ground_truth` at the camera image's own (original) resolution: the evaluation ground truth of the
+    Monodepth2 protocol, independent of any network input size."""
+    cam = nusc.get("sample_data", cam_token)
+    return lidar_ground_truth(nusc, cam_token, _orig_wh(nusc, cam), min_depth, max_depth, classes=classes)

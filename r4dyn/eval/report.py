@@ -1,8 +1,4 @@
-"""Paper-style result tables (markdown) and a class-wise bar chart (PNG bytes).
-
-Layout as in the R4Dyn tables: one row per method, columns grouped by class group, each group showing
-the chosen metrics. Markdown has one header row, so columns are named '<group> <metric>'.
-"""
+"""The class-wise bar chart of the paper's class histogram figure (PNG bytes). Tables: :mod:`r4dyn.eval.results`."""
 
 from __future__ import annotations
 
@@ -10,23 +6,12 @@ import io
 import math
 from collections.abc import Mapping, Sequence
 
-from r4dyn.eval.metrics import LOWER_IS_BETTER, METRICS
+from r4dyn.eval.metrics import METRICS
+from r4dyn.eval.results import METRIC_LABELS
 
 Results = Mapping[str, Mapping[str, Mapping[str, float]]]
 
-__all__ = ["Results", "class_bar_chart", "markdown_table", "relative_improvement"]
-
-
-def relative_improvement(value: float, baseline: float, metric: str) -> float:
-    """Improvement of ``value`` over ``baseline`` in %, positive = better.
-
-    Errors (abs_rel, sq_rel, rmse, rmse_log): ``100 (baseline - value) / baseline``; accuracies (d1..d3):
-    ``100 (value - baseline) / baseline``. NaN when the baseline is 0 or either value is missing.
-    """
-    if baseline == 0 or not (math.isfinite(value) and math.isfinite(baseline)):
-        return float("nan")
-    sign = 1.0 if metric in LOWER_IS_BETTER else -1.0
-    return 100.0 * sign * (baseline - value) / abs(baseline)
+__all__ = ["class_bar_chart"]
 
 
 def _get(results: Results, method: str, group: str, metric: str) -> float:
@@ -34,42 +19,6 @@ def _get(results: Results, method: str, group: str, metric: str) -> float:
         return float(results[method][group][metric])
     except KeyError:
         return float("nan")
-
-
-def markdown_table(
-    results: Results,
-    groups: Sequence[str],
-    metrics: Sequence[str] = ("abs_rel", "sq_rel", "rmse", "rmse_log", "d1"),
-    baseline: str | None = None,
-    digits: int = 3,
-) -> str:
-    """Markdown table: rows = methods (in ``results`` order), columns = groups x metrics.
-
-    ``results``: ``{method: {group: {metric: value}}}``. Cells show the value with ``digits`` decimals,
-    '-' when missing. With ``baseline`` (a method name in ``results``), every other method's cell also
-    shows its relative improvement over the baseline row, e.g. ``0.120 (+20.0%)`` (positive = better,
-    see `relative_improvement`).
-    """
-    if baseline is not None and baseline not in results:
-        raise KeyError(f"baseline {baseline!r} not among the methods")
-    header = ["Method"] + [f"{g} {m}" for g in groups for m in metrics]
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join([":---"] + ["---:"] * (len(header) - 1)) + "|"]
-    for method in results:
-        cells = [str(method)]
-        for g in groups:
-            for m in metrics:
-                v = _get(results, method, g, m)
-                if not math.isfinite(v):
-                    cells.append("-")
-                    continue
-                cell = f"{v:.{digits}f}"
-                if baseline is not None and method != baseline:
-                    imp = relative_improvement(v, _get(results, baseline, g, m), m)
-                    if math.isfinite(imp):
-                        cell += f" ({imp:+.1f}%)"
-                cells.append(cell)
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
 
 
 def class_bar_chart(
@@ -80,8 +29,9 @@ def class_bar_chart(
 ) -> bytes:
     """PNG bytes of a grouped bar chart: x = groups, one bar per method, height = ``metric``.
 
-    ``groups`` default: every group present in any method, in first-seen order. Uses the Agg backend
-    through `matplotlib.figure.Figure` directly (no pyplot global state).
+    ``results``: ``{method: {group: {metric: value}}}``. ``groups`` default: every group present in any method, in
+    first-seen order. A missing value gets no bar but an "n/a" mark (so it does not read as 0). Uses the Agg
+    backend through `matplotlib.figure.Figure` directly (no pyplot global state).
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -101,15 +51,20 @@ def class_bar_chart(
     for i, method in enumerate(methods):
         xs = [j + (i - (len(methods) - 1) / 2) * width for j in range(len(groups))]
         ys = [_get(results, method, g, metric) for g in groups]
-        ys = [y if math.isfinite(y) else 0.0 for y in ys]
-        ax.bar(xs, ys, width=width, label=str(method))
+        bars = ax.bar(xs, [y if math.isfinite(y) else 0.0 for y in ys], width=width, label=str(method))
+        for x, y in zip(xs, ys, strict=True):
+            if not math.isfinite(y):
+                ax.text(x, 0.0, "n/a", rotation=90, ha="center", va="bottom", fontsize="x-small",
+                        color=bars.patches[0].get_facecolor() if bars.patches else "grey")
     ax.set_xticks(list(range(len(groups))))
     ax.set_xticklabels(list(groups), rotation=30, ha="right")
-    ax.set_ylabel(metric)
+    ax.set_xlabel("class group")
+    ax.set_ylabel(f"{METRIC_LABELS.get(metric, metric)} (lower is better)" if metric.startswith(("abs", "sq", "rmse"))
+                  else METRIC_LABELS.get(metric, metric))
     if title:
         ax.set_title(title)
     if methods:
-        ax.legend(fontsize="small")
+        ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")

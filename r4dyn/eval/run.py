@@ -4,51 +4,68 @@ Samples: the CAM_FRONT key frames of the split that :class:`r4dyn.data.NuScenesD
 ``day_clear_only=False``, key frames only; like training items they need a prev and next CAM_FRONT record, so
 the first and last key frame of each scene are not evaluated), in dataset order, at most ``max_samples``.
 
-Per sample: the depth net of the checkpoint (:func:`r4dyn.predict.load_depth_model`) runs on the item's image
-(radar-input presets also get the item's ``radar_image``), ``disp_to_depth`` with the config's min/max depth
-gives depth at the network resolution, which is read at the GT pixels of
-:func:`r4dyn.eval.groundtruth.lidar_ground_truth`. Metrics follow SPEC section 5 through
-:class:`r4dyn.eval.MetricAccumulator` (per-image means; GT range (1e-3, 80), predictions clipped to it) with the
-groups of :func:`r4dyn.eval.group_masks`, per subset 'all' and the scene's condition (day-clear | rain | night).
+Protocol (Monodepth2's, SPEC section 5): the ground truth is the sample's raw LIDAR_TOP sweep projected at the
+*original* CAM_FRONT resolution (:func:`r4dyn.eval.groundtruth.native_ground_truth`), so the evaluated point set
+does not depend on the network input size. The depth net of the checkpoint (:func:`r4dyn.predict.load_depth_model`)
+runs on the item's image (radar-input presets also get the item's ``radar_image``); its depth at the network
+resolution is brought to the original resolution by :func:`upsample_depth` (the disparity resized bilinearly,
+as Monodepth2 resizes its disparity to the GT size) and read at the GT pixels. Metrics follow SPEC section 5
+through :class:`r4dyn.eval.MetricAccumulator` (per-image means; GT range (1e-3, 80), predictions clipped to it)
+with the groups of :func:`r4dyn.eval.group_masks`, per subset 'all' and the scene's condition (day-clear | rain |
+night). The structure figure (:mod:`r4dyn.eval.structure`: is the top third of the depth map farther than the
+bottom quarter?) is tallied over the same images.
 
-Median scaling (the paper's M*): :class:`r4dyn.train.TrainConfig` has no field for it, so it is decided by the
-preset name: on iff the checkpoint's preset is 'monodepth2' (overridable with ``median_scaling=``).
+Median scaling (the paper's M*): ``median_scaling=None`` ("auto") takes the checkpoint config's ``median_scaling``
+field (true for the monodepth2 preset); True / False force it.
 
-Outputs (atomic writes): ``DIR/metrics.json`` (sorted keys), ``DIR/metrics.md`` (class table and conditions
-table), ``DIR/classes.png`` (abs_rel per group).
+Outputs (atomic writes): ``DIR/metrics.json`` (an :mod:`r4dyn.eval.results` document), ``DIR/metrics.md`` (the
+seven-metric headline row, the conditions and the class tables, the same text ``r4dyn eval`` prints),
+``DIR/classes.png`` (AbsRel per group, missing groups marked n/a).
 """
 
 from __future__ import annotations
 
-import json
-import math
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from r4dyn.eval.classes import GROUPS, group_masks
 from r4dyn.eval.conditions import CONDITIONS
-from r4dyn.eval.groundtruth import GroundTruth, lidar_ground_truth
+from r4dyn.eval.groundtruth import GroundTruth, native_ground_truth
 from r4dyn.eval.metrics import ALL, MetricAccumulator
-from r4dyn.eval.report import class_bar_chart, markdown_table
+from r4dyn.eval.report import class_bar_chart
+from r4dyn.eval.results import Results, class_table, condition_table, headline_table, write_results
+from r4dyn.eval.structure import StructureTally
 
-__all__ = ["GT_KEY", "MEDIAN_SCALING_PRESETS", "EvalError", "add_prediction", "evaluate", "nested_results",
-           "net_predictor", "open_nuscenes", "render_markdown", "write_outputs"]
+__all__ = ["GT_KEY", "EvalError", "add_prediction", "evaluate", "net_predictor", "open_nuscenes", "render_markdown",
+           "results_from_accumulator", "upsample_depth", "write_outputs"]
 
-MEDIAN_SCALING_PRESETS = ("monodepth2",)
-TABLE_GROUPS: tuple[str, ...] = GROUPS  # the 10 class groups (All is in the conditions table)
+TABLE_GROUPS: tuple[str, ...] = GROUPS  # the 10 class groups (All is in the headline row)
 TABLE_METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "d1")
 SUBSETS = ("all", *CONDITIONS)
 GT_KEY = "gt"  # the GroundTruth of the sample, added to the item handed to ``predict_fn``
-
-Results = dict[tuple[str, str], dict[str, float]]
 
 
 class EvalError(Exception):
     """A user mistake (unreadable checkpoint, missing data, no samples)."""
 
+
+def upsample_depth(depth_m: np.ndarray, size_wh: tuple[int, int]) -> np.ndarray:
+    """(H, W) depth in metres at the network size -> depth at ``size_wh = (W0, H0)``.
+
+    The disparity ``1 / depth`` is resized bilinearly (``cv2.INTER_LINEAR``: pixel centres at half-integers of
+    the continuous image, the same geometry as the area resize that made the network input) and inverted.
+    Returns the input unchanged (as float64) when it already has that size.
+    """
+    import cv2
+
+    d = np.asarray(depth_m, dtype=np.float64)
+    w, h = int(size_wh[0]), int(size_wh[1])
+    if d.shape == (h, w):
+        return d
+    disp = cv2.resize(1.0 / np.maximum(d, 1e-6), (w, h), interpolation=cv2.INTER_LINEAR)
+    return 1.0 / disp
 
 def net_predictor(net, cfg) -> Callable[[dict], np.ndarray]:
     """``item -> (H, W)`` depth in metres of a dataset item from the depth net (radar presets read ``radar_image``)."""
@@ -62,14 +79,25 @@ def net_predictor(net, cfg) -> Callable[[dict], np.ndarray]:
     return predict
 
 
-def add_prediction(acc: MetricAccumulator, gt: GroundTruth, depth: np.ndarray, subsets=("all",)) -> None:
-    """Score one predicted depth map ``(H, W)`` metres (network size ``gt.size_wh``) at its GT pixels, with the
-    class-group masks of the GT points, into ``acc`` under ``subsets``."""
+def add_prediction(acc: MetricAccumulator, gt: GroundTruth, depth: np.ndarray, subsets=("all",),
+                   structure: StructureTally | None = None) -> None:
+    """Score one predicted depth map ``(H, W)`` metres (any size; upsampled to ``gt.size_wh`` by
+    :func:`upsample_depth`) at its GT pixels, with the class-group masks of the GT points, into ``acc`` under
+    ``subsets``; ``structure`` (optional) tallies the map at its own size."""
     depth = np.asarray(depth, dtype=np.float64)
-    w, h = gt.size_wh
-    if depth.shape != (h, w):
-        raise ValueError(f"prediction shape {depth.shape} != network size {(h, w)}")
-    acc.add(gt.depth, depth[gt.uv[:, 1], gt.uv[:, 0]], group_masks(gt.categories, gt.attributes), subsets=subsets)
+    if depth.ndim != 2:
+        raise ValueError(f"prediction must be an (H, W) depth map, got shape {depth.shape}")
+    if structure is not None:
+        structure.add(depth)
+    full = upsample_depth(depth, gt.size_wh)
+    acc.add(gt.depth, full[gt.uv[:, 1], gt.uv[:, 0]], group_masks(gt.categories, gt.attributes), subsets=subsets)
+
+
+def results_from_accumulator(name: str, acc: MetricAccumulator, info: dict | None = None) -> Results:
+    """The :class:`Results` of an accumulator (every key it holds, with its image and point counts)."""
+    metrics = {(str(s), g): m for (s, g), m in acc.results().items()}
+    counts = {k: acc.count(*k) for k in metrics}
+    return Results(name, dict(sorted(metrics.items())), counts, dict(info or {}))
 
 
 def open_nuscenes(dataroot: str | Path, version: str, error: type[Exception] = EvalError):
@@ -84,23 +112,26 @@ def open_nuscenes(dataroot: str | Path, version: str, error: type[Exception] = E
 
 def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: str = "val",
              max_samples: int | None = None, predict_fn: Callable[[dict], np.ndarray] | None = None,
-             median_scaling: bool | None = None, nusc=None, info: dict | None = None) -> Results:
-    """``{(subset, group): {metric: value}}`` of a checkpoint on a nuScenes split (see the module docstring).
+             median_scaling: bool | None = None, nusc=None, name: str | None = None, model=None) -> Results:
+    """The :class:`Results` of a checkpoint on a nuScenes split (see the module docstring).
 
     ``predict_fn(item) -> (H, W) depth``: replaces the network (tests); ``item`` is the dataset item plus
-    ``item[GT_KEY]``, the sample's :class:`GroundTruth`. ``info``: when a dict, filled with the preset, the
-    median-scaling flag, the sample count and the per-key ``(images, points)`` counts.
+    ``item[GT_KEY]``, the sample's :class:`GroundTruth`. ``median_scaling``: None = the config's field.
+    ``model``: an already loaded ``(depth net, TrainConfig)`` (then ``checkpoint`` only names it). ``info`` of the
+    result: preset, median_scaling, samples, images, split, version, size_wh, gt_resolution, structure.
     """
     from r4dyn.data import NuScenesDepth
     from r4dyn.data import sample as S
     from r4dyn.predict import PredictError, load_depth_model
 
-    try:
-        net, cfg = load_depth_model(checkpoint)
-    except PredictError as exc:
-        raise EvalError(str(exc)) from None
+    if model is None:
+        try:
+            model = load_depth_model(checkpoint)
+        except PredictError as exc:
+            raise EvalError(str(exc)) from None
+    net, cfg = model
     if median_scaling is None:
-        median_scaling = cfg.preset in MEDIAN_SCALING_PRESETS
+        median_scaling = bool(cfg.median_scaling)
     if predict_fn is None:
         predict_fn = net_predictor(net, cfg)
     if nusc is None:
@@ -111,52 +142,51 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
     if n == 0:
         raise EvalError(f"no samples to evaluate in {dataroot} ({version}, split {split})")
     acc = MetricAccumulator(median_scaling=median_scaling)
+    structure = StructureTally()
     for i in range(n):
         item = dict(ds[i])
-        gt: GroundTruth = lidar_ground_truth(nusc, item[S.SAMPLE_TOKEN], cfg.size_wh)
+        gt: GroundTruth = native_ground_truth(nusc, item[S.SAMPLE_TOKEN])
         if len(gt) == 0:
             continue
         item[GT_KEY] = gt
-        add_prediction(acc, gt, predict_fn(item), subsets=("all", item[S.CONDITION]))
-    results = {(str(s), g): m for (s, g), m in acc.results().items()}
-    if info is not None:
-        info.update({"preset": cfg.preset, "median_scaling": bool(median_scaling), "samples": n,
-                     "images": len(acc.ratios), "split": split, "version": version,
-                     "counts": {k: acc.count(*k) for k in results}})
-    return dict(sorted(results.items()))
+        add_prediction(acc, gt, predict_fn(item), subsets=("all", item[S.CONDITION]), structure=structure)
+    if name is None:
+        p = Path(checkpoint)
+        name = p.stem if p.is_file() else p.name
+    info = {"preset": cfg.preset, "median_scaling": bool(median_scaling), "samples": n, "images": len(acc.ratios),
+            "split": split, "version": version, "size_wh": list(cfg.size_wh), "gt_resolution": "native",
+            "structure": structure.result()}
+    return results_from_accumulator(name, acc, info)
 
 
-def nested_results(results: Results) -> dict[str, dict[str, dict[str, float | None]]]:
-    """``{subset: {group: {metric: value}}}`` with sorted keys and NaN as None (the metrics.json layout)."""
-    out: dict[str, dict[str, dict[str, float | None]]] = {}
-    for (subset, group), m in sorted(results.items()):
-        out.setdefault(subset, {})[group] = {k: (v if math.isfinite(v) else None) for k, v in sorted(m.items())}
-    return out
+def render_markdown(results: Results) -> str:
+    """metrics.md: the seven-metric headline row, the conditions table and the class table of one result."""
+    info = results.info
+    present = [s for s in SUBSETS if any(k[0] == s for k in results.metrics)]
+    st = info.get("structure") or {}
+    lines = [f"# Depth metrics: {results.name}", "",
+             f"{info.get('images', '?')} images of split {info.get('split', '?')}; ground truth at the native "
+             f"camera resolution, prediction upsampled from {info.get('size_wh', '?')}; median scaling "
+             f"{'on' if info.get('median_scaling') else 'off'}."]
+    if st.get("images"):
+        lines.append(f"Structure: top third farther than the bottom quarter on {100 * st['top_farther_share']:.0f} % "
+                     f"of {st['images']} images (median ratio {st['top_over_road_median']:.2f}).")
+    return "\n".join(lines) + "\n\n" + (
+        f"## All points\n\n{headline_table([results])}\n"
+        f"## Conditions (All points)\n\n{condition_table([results], present)}\n"
+        f"## Class-wise depth metrics (subset all)\n\n{class_table([results], TABLE_GROUPS, TABLE_METRICS)}")
 
 
-def render_markdown(name: str, results: Results) -> str:
-    """The class table (row ``name``, 10 groups x 5 metrics) and the conditions table (abs_rel)."""
-    per_group = {name: {g: m for (s, g), m in results.items() if s == "all"}}
-    per_cond = {name: {s: m for (s, g), m in results.items() if g == ALL}}
-    return (f"## Class-wise depth metrics (subset all)\n\n{markdown_table(per_group, TABLE_GROUPS, TABLE_METRICS)}"
-            f"\n## Conditions (All points)\n\n{markdown_table(per_cond, SUBSETS, ('abs_rel',))}")
-
-
-def write_outputs(out_dir: str | Path, name: str, results: Results, info: dict | None = None) -> dict[str, Path]:
+def write_outputs(out_dir: str | Path, results: Results) -> dict[str, Path]:
     """Write metrics.json, metrics.md and classes.png into ``out_dir``; returns their paths."""
     from simradar.io.atomic import atomic_write_bytes, atomic_write_text
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"json": out / "metrics.json", "md": out / "metrics.md", "png": out / "classes.png"}
-    info = dict(info or {})
-    counts = info.pop("counts", {})
-    doc: dict[str, Any] = {"checkpoint": name, **info, "results": nested_results(results)}
-    if counts:
-        doc["counts"] = {s: {g: {"images": c[0], "points": c[1]} for (s2, g), c in sorted(counts.items()) if s2 == s}
-                         for s in sorted({s for s, _ in counts})}
-    atomic_write_text(paths["json"], json.dumps(doc, indent=2, sort_keys=True) + "\n")
-    atomic_write_text(paths["md"], render_markdown(name, results))
-    per_group = {name: {g: m for (s, g), m in results.items() if s == "all" and g != ALL}}
-    atomic_write_bytes(paths["png"], class_bar_chart(per_group, "abs_rel", list(GROUPS), title=f"{name} abs_rel"))
+    write_results(paths["json"], results)
+    atomic_write_text(paths["md"], render_markdown(results))
+    per_group = {results.name: {g: m for (s, g), m in results.metrics.items() if s == "all" and g != ALL}}
+    atomic_write_bytes(paths["png"], class_bar_chart(per_group, "abs_rel", list(GROUPS),
+                                                     title=f"{results.name}: AbsRel per class group"))
     return paths

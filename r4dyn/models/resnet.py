@@ -18,6 +18,7 @@ __all__ = [
     "ResNet",
     "ResnetEncoder",
     "count_parameters",
+    "imagenet_weights_path",
     "load_imagenet_weights",
     "resnet18",
 ]
@@ -231,3 +232,29 @@ def load_imagenet_weights(model: ResNet, path: str | Path) -> ResNet:
         raise ValueError(f"{path} has mismatched shapes for {len(bad)} tensors, e.g. {bad[:3]}")
     model.load_state_dict(state, strict=True)
     return model
+
+
+#: torchvision's ImageNet ResNet-18 weights (``ResNet18_Weights.IMAGENET1K_V1``) and the hash prefix of the file.
+IMAGENET_URL = "https://download.pytorch.org/models/resnet18-f37072fd.pth"
+IMAGENET_HASH_PREFIX = "f37072fd"
+
+
+def imagenet_weights_path(url: str = IMAGENET_URL) -> Path:
+    """Local path of torchvision's ImageNet ResNet-18 weights, downloaded once into the torch hub cache.
+
+    Raises:
+        ValueError: one line when the file is not cached and cannot be downloaded (e.g. no network), saying how to
+            pass a local copy instead (``pretrained_path``).
+    """
+    name = url.rsplit("/", 1)[-1]
+    path = Path(torch.hub.get_dir()) / "checkpoints" / name
+    if path.is_file():
+        return path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        torch.hub.download_url_to_file(url, str(path), hash_prefix=IMAGENET_HASH_PREFIX, progress=False)
+    except Exception as exc:  # URLError, HTTPError, timeouts, hash mismatch: all mean "no usable download"
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"cannot download the ImageNet ResNet-18 weights from {url} ({first}); download "
+                         f"{name} elsewhere and pass --set pretrained_path=FILE") from None
+    return path

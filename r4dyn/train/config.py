@@ -32,6 +32,21 @@ Ablations (paper tables 2-4; defaults are the full method, so the four main pres
   with the L1 loss :func:`r4dyn.losses.lidar_l1_loss` on the projected LiDAR sweep of the key frame only
   (no photometric, smoothness, velocity or radar term; needs ``use_sweeps: false``).
 
+Initialisation (:mod:`r4dyn.models.init`; defaults = Monodepth2's, the paper's setting):
+
+* ``init_depth_m``: the depth decoder's disparity biases start every scale near this depth (metres);
+* ``init_forward_m``: the pose head's translation bias starts as this forward motion (metres per frame at the
+  camera rate, along the optical axis);
+* ``pretrained: imagenet`` loads torchvision's ImageNet ResNet-18 into the encoders through ``torch.hub`` (one
+  clear line when offline); ``pretrained_path`` loads a local copy. The paper's numbers assume ImageNet weights.
+
+Schedule: :func:`paper_schedule` gives the paper's epochs, lr steps and radar start in proportion to a shorter
+run (radar from 75 %, lr halved at every 25 %); the radar lr stays the paper's 1e-5.
+
+Evaluation and validation: ``median_scaling`` (per-image median scaling, the paper's M*; true for monodepth2,
+read by ``r4dyn eval --median-scaling auto``); ``val_every`` / ``val_samples`` (periodic validation,
+:mod:`r4dyn.train.validate`; 0 = off).
+
 Trainer (see :mod:`r4dyn.train.loop`): ``amp`` (autocast on CUDA with ``amp_dtype`` ``bf16`` or ``fp16``, the
 latter with a GradScaler; a no-op with a warning on the CPU), ``tensorboard`` / ``log_every`` / ``image_every``
 (TensorBoard scalars and images under ``<run>/tensorboard``).
@@ -46,7 +61,7 @@ from typing import Any
 
 import yaml
 
-__all__ = ["CONFIG_DIR", "PRESETS", "TrainConfig", "load_preset", "preset_names"]
+__all__ = ["CONFIG_DIR", "PRESETS", "TrainConfig", "load_preset", "paper_schedule", "preset_names"]
 
 #: Directory of the preset YAML files (repository ``configs/``).
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
@@ -56,6 +71,8 @@ PRESETS = ("monodepth2", "baseline", "r4dyn-l", "r4dyn-li", "lidar-supervised",
 SUPERVISION_MODES = ("raw", "box", "bilateral", "binary", "gradient")
 AMP_DTYPES = ("bf16", "fp16")
 BOX_SOURCES = ("annotations", "detector")
+#: ``pretrained`` values: None (random init, or ``pretrained_path``) or the torchvision ImageNet weights.
+PRETRAINED = (None, "imagenet")
 
 
 @dataclass(frozen=True)
@@ -99,6 +116,12 @@ class TrainConfig:
     augment: bool = True
     day_clear_only: bool = True
     use_sweeps: bool = False
+    # initialisation (module docstring): None = Monodepth2's (random heads; the paper's setting)
+    init_depth_m: float | None = None
+    init_forward_m: float | None = None
+    pretrained: str | None = None
+    # evaluation: median scaling of predictions (the paper's M* rows, e.g. monodepth2)
+    median_scaling: bool = False
     # run
     seed: int = 0
     num_workers: int = 0
@@ -107,6 +130,8 @@ class TrainConfig:
     amp: bool = False
     amp_dtype: str = "bf16"
     tensorboard: bool = True
+    val_every: int = 0
+    val_samples: int = 16
     log_every: int = 10
     image_every: int = 200
     notes: dict[str, str] = field(default_factory=dict)
@@ -115,8 +140,11 @@ class TrainConfig:
         """Numbers given as strings become numbers of the field's type: YAML 1.1 reads ``5e-05`` (no dot) as a
         string, and ``--set radar_lr=5e-05`` must still mean 5e-5. Anything else raises a one-line ValueError."""
         for f in fields(self):
-            kind = {"float": float, "int": int}.get(str(f.type))
+            optional = str(f.type).endswith(" | None")
+            kind = {"float": float, "int": int}.get(str(f.type).removesuffix(" | None"))
             v = getattr(self, f.name)
+            if optional and v is None:
+                continue
             if kind is None or isinstance(v, bool):
                 if kind is not None:
                     raise ValueError(f"{f.name} must be a number, got {v!r}")
@@ -163,6 +191,18 @@ class TrainConfig:
             raise ValueError(f"box_source must be one of {', '.join(BOX_SOURCES)}, got {self.box_source!r}")
         if self.amp_dtype not in AMP_DTYPES:
             raise ValueError(f"amp_dtype must be one of {', '.join(AMP_DTYPES)}, got {self.amp_dtype!r}")
+        if self.init_depth_m is not None and not self.min_depth < self.init_depth_m < self.max_depth:
+            raise ValueError(f"init_depth_m must lie in (min_depth, max_depth) = ({self.min_depth}, "
+                             f"{self.max_depth}) m, got {self.init_depth_m}")
+        if self.init_forward_m is not None and not 0.0 <= self.init_forward_m < 1e3:
+            raise ValueError(f"init_forward_m must be a translation in [0, 1000) m per frame, got "
+                             f"{self.init_forward_m}")
+        if self.pretrained not in PRETRAINED:
+            raise ValueError(f"pretrained must be one of {', '.join(map(str, PRETRAINED))}, got {self.pretrained!r}")
+        if self.pretrained is not None and self.pretrained_path is not None:
+            raise ValueError("set pretrained or pretrained_path, not both")
+        if self.val_every < 0 or self.val_samples < 1:
+            raise ValueError(f"need val_every >= 0 and val_samples >= 1, got {self.val_every}, {self.val_samples}")
         if self.lidar_supervision and (self.radar_supervision or self.use_sweeps):
             raise ValueError("lidar_supervision excludes radar_supervision and use_sweeps (LiDAR only on key frames)")
 
@@ -184,6 +224,8 @@ class TrainConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown config keys: {', '.join(unknown)}")
+        if "median_scaling" not in data and data.get("preset") == "monodepth2":
+            data = {**data, "median_scaling": True}  # configs written before the field existed
         return cls(**data)
 
     def to_yaml(self) -> str:
@@ -208,6 +250,25 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown config keys: {', '.join(unknown)}")
         return dataclasses.replace(self, **changes)
+
+
+#: The paper's schedule (section 4.1): 40 epochs, lr halved every 10, radar supervision from epoch 30 with its own
+#: lr halved after 8 more epochs.
+PAPER_EPOCHS, PAPER_LR_STEP, PAPER_RADAR_START, PAPER_RADAR_LR_STEP = 40, 10, 30, 8
+
+
+def paper_schedule(epochs: int) -> dict[str, int]:
+    """The paper's schedule in proportion to a run of ``epochs`` epochs (a multiple of 4), as config fields.
+
+    ``lr_step_epochs = epochs / 4`` (halving at 25 %, 50 %, 75 % of the run), ``radar_start_epoch = 3 epochs / 4``,
+    ``radar_lr_step_epochs = max(1, round(epochs / 5))`` (8 of 40); ``epochs = 40`` gives the paper's numbers. The
+    radar learning rate itself (``radar_lr`` 1e-5) is not a proportion and stays the paper's.
+    """
+    if epochs < 4 or epochs % 4:
+        raise ValueError(f"the paper's schedule in proportion needs a multiple of 4 epochs, got {epochs}")
+    return {"epochs": epochs, "lr_step_epochs": epochs * PAPER_LR_STEP // PAPER_EPOCHS,
+            "radar_start_epoch": epochs * PAPER_RADAR_START // PAPER_EPOCHS,
+            "radar_lr_step_epochs": max(1, round(epochs * PAPER_RADAR_LR_STEP / PAPER_EPOCHS))}
 
 
 def preset_names() -> tuple[str, ...]:

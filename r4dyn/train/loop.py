@@ -69,14 +69,18 @@ from r4dyn.data import sample as S
 from r4dyn.data.nuscenes import LIDAR_DEPTH, RADAR_WEIGHT
 from r4dyn.losses import LossWeights, disp_to_depth, lidar_l1_loss, total_loss
 from r4dyn.models import DepthNet, PoseNet, RadarDepthNet, neighbour_poses
+from r4dyn.models.init import init_depth_bias, init_forward_translation
+from r4dyn.models.resnet import imagenet_weights_path
 from r4dyn.radar.targets import depth_gradient_target
 from r4dyn.train.checkpoint import capture_rng_state, load_checkpoint, restore_rng_state, save_checkpoint
 from r4dyn.train.config import TrainConfig
 
-__all__ = ["LOG_NAME", "TENSORBOARD_DIR", "build_models", "configure_dataset", "epoch_batches", "lr_factor",
-           "radar_active", "rank_batches", "steps_per_epoch", "train", "train_step"]
+__all__ = ["FORK_FIELDS", "LOG_NAME", "TENSORBOARD_DIR", "VAL_LOG_NAME", "build_models", "check_fork",
+           "configure_dataset", "epoch_batches", "lr_factor", "radar_active", "rank_batches", "steps_per_epoch",
+           "train", "train_step"]
 
 LOG_NAME = "train_log.jsonl"
+VAL_LOG_NAME = "val_log.jsonl"
 TENSORBOARD_DIR = "tensorboard"
 _ORDER_SALT = 0x5EED0DE5
 _MASK_SALT = 0xA070A5C
@@ -169,8 +173,18 @@ def configure_dataset(dataset: Dataset, cfg: TrainConfig, epoch: int = 0) -> Non
 
 
 def build_models(cfg: TrainConfig) -> tuple[torch.nn.Module, PoseNet]:
-    depth = RadarDepthNet(cfg.pretrained_path) if cfg.radar_input else DepthNet(cfg.pretrained_path)
-    return depth, PoseNet(cfg.pretrained_path)
+    """Depth and pose networks of a config: encoders from ``pretrained`` / ``pretrained_path`` (ImageNet) or random,
+    then the optional scale-aware head biases (``init_depth_m``, ``init_forward_m``; :mod:`r4dyn.models.init`)."""
+    weights = cfg.pretrained_path
+    if cfg.pretrained == "imagenet":
+        weights = str(imagenet_weights_path())
+    depth = RadarDepthNet(weights) if cfg.radar_input else DepthNet(weights)
+    pose = PoseNet(weights)
+    if cfg.init_depth_m is not None:
+        init_depth_bias(depth.decoder, cfg.init_depth_m, cfg.min_depth, cfg.max_depth)
+    if cfg.init_forward_m is not None:
+        init_forward_translation(pose.decoder, cfg.init_forward_m)
+    return depth, pose
 
 
 def train_step(
@@ -257,11 +271,16 @@ def _lidar_step(cfg: TrainConfig, disps: list[torch.Tensor], batch: dict[str, An
 
 
 def _read_log(path: Path, upto_step: int) -> list[str]:
+    """The lines of a JSONL log up to ``upto_step`` (a torn or undecodable line, e.g. after a kill, is dropped)."""
     if not path.is_file():
         return []
     keep = []
-    for line in path.read_text().splitlines():
-        if line.strip() and json.loads(line)["step"] <= upto_step:
+    for line in path.read_text(errors="replace").splitlines():
+        try:
+            rec = json.loads(line) if line.strip() else None
+        except json.JSONDecodeError:
+            continue
+        if isinstance(rec, dict) and isinstance(rec.get("step"), int) and rec["step"] <= upto_step:
             keep.append(line)
     return keep
 
@@ -315,6 +334,123 @@ def _log_images(writer: Any, maps: dict[str, torch.Tensor], step: int) -> None:
         writer.add_image("lidar_depth", _image_for_log(maps["lidar_depth"], True), step, dataformats="CHW")
 
 
+#: Config fields a fork (:func:`train` ``fork_from``) may change: the radar supervision and logging switches.
+FORK_FIELDS = frozenset({"preset", "radar_supervision", "radar_loss_weight", "radar_lr", "radar_lr_step_epochs",
+                         "radar_supervision_mode", "box_source", "boxes_file", "boxes_min_score", "notes",
+                         "checkpoint_every", "log_every", "image_every", "val_every", "val_samples", "tensorboard",
+                         "num_workers"})
+
+
+def check_fork(parent: TrainConfig, child: TrainConfig, step: int, steps_per_epoch_: int) -> None:
+    """ValueError unless ``child`` continues ``parent`` exactly: only :data:`FORK_FIELDS` differ and the fork step
+    lies before the child's radar supervision starts (so up to there both runs are the same computation)."""
+    a, b = parent.to_dict(), child.to_dict()
+    differ = sorted(k for k in a if a[k] != b[k] and k not in FORK_FIELDS)
+    if differ:
+        raise ValueError(f"cannot fork: the configs differ in {', '.join(differ)}")
+    if child.radar_supervision and step > child.radar_start_epoch * steps_per_epoch_:
+        raise ValueError(f"cannot fork at step {step}: radar supervision starts at step "
+                         f"{child.radar_start_epoch * steps_per_epoch_}")
+
+
+def _optimiser(cfg: TrainConfig, params) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LambdaLR]:
+    """Adam and the per-epoch learning-rate schedule :func:`lr_factor` (a LambdaLR for every config, so a fork that
+    switches radar supervision on changes only the factor function)."""
+    opt = torch.optim.Adam(params, lr=cfg.lr, betas=cfg.betas)
+    return opt, torch.optim.lr_scheduler.LambdaLR(opt, lambda e: lr_factor(cfg, e))
+
+
+def _restore(ckpt: dict[str, Any], cfg: TrainConfig, depth_net, pose_net, opt, sched, scaler, use_scaler: bool,
+             spe: int) -> int:
+    """Load a checkpoint's state into the run's objects; returns its step. The learning rate of the current epoch
+    is set from ``cfg`` (a no-op on a plain resume; a fork gets its own schedule from the fork step on)."""
+    depth_net.load_state_dict(ckpt["depth_net"])
+    pose_net.load_state_dict(ckpt["pose_net"])
+    opt.load_state_dict(ckpt["optimizer"])
+    sched.load_state_dict({"lr_lambdas": [None], **ckpt["scheduler"]})  # older runs stored a StepLR state
+    if "scaler" in ckpt and use_scaler:
+        scaler.load_state_dict(ckpt["scaler"])
+    restore_rng_state(ckpt["rng"])
+    step = int(ckpt["step"])
+    for group in opt.param_groups:
+        group["lr"] = cfg.lr * lr_factor(cfg, step // spe)
+    return step
+
+
+class _RunLog:
+    """Rank 0's outputs of a run: config.yaml, the JSONL logs (train and val), TensorBoard and the progress bar."""
+
+    def __init__(self, out: Path, cfg: TrainConfig, step: int, total: int, carry: Path | None, progress: bool,
+                 resumed: bool) -> None:
+        from simradar.io.atomic import atomic_write_text
+
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "config.yaml", cfg.to_yaml())
+        self.cfg = cfg
+        self.files = {}
+        for name in (LOG_NAME, VAL_LOG_NAME):
+            src = (carry / name) if carry is not None else (out / name if resumed else None)
+            old = _read_log(src, step) if src is not None else []
+            atomic_write_text(out / name, "".join(line + "\n" for line in old))
+            self.files[name] = (out / name).open("a")
+        self.writer = None
+        if cfg.tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(out / TENSORBOARD_DIR), purge_step=step + 1 if resumed else None)
+        self.bar = None
+        if progress:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=step, desc=f"train {cfg.preset}", unit="step", dynamic_ncols=True)
+
+    def wants_images(self, step: int) -> bool:
+        return self.writer is not None and ((step + 1) % self.cfg.image_every == 0 or step == 0)
+
+    def step(self, rec: dict[str, Any], maps: dict[str, torch.Tensor] | None, radar: bool) -> None:
+        step = rec["step"]
+        self.files[LOG_NAME].write(json.dumps(rec) + "\n")
+        self.files[LOG_NAME].flush()
+        if self.writer is not None:
+            if step % self.cfg.log_every == 0 or step == 1:
+                for key, value in rec.items():
+                    if key not in ("step", "epoch", "lr", "samples_per_s"):
+                        self.writer.add_scalar(f"loss/{key}", value, step)
+                self.writer.add_scalar("lr", rec["lr"], step)
+                self.writer.add_scalar("samples_per_s", rec["samples_per_s"], step)
+            if maps:
+                _log_images(self.writer, maps, step)
+        if self.bar is not None:
+            self.bar.update(1)
+            post = {"loss": f"{rec['loss']:.4f}", "photo": f"{rec['photometric']:.4f}"}
+            if radar:
+                post["radar"] = f"{rec['radar']:.3f}"
+            if self.cfg.lidar_supervision:
+                post["lidar"] = f"{rec['lidar']:.3f}"
+            post["samples/s"] = f"{rec['samples_per_s']:.2f}"
+            self.bar.set_postfix(post)
+
+    def val(self, rec: dict[str, Any]) -> None:
+        self.files[VAL_LOG_NAME].write(json.dumps(rec) + "\n")
+        self.files[VAL_LOG_NAME].flush()
+        if self.writer is not None:
+            for key, value in rec.items():
+                if key not in ("step", "epoch"):
+                    self.writer.add_scalar(f"val/{key}", value, rec["step"])
+        print(f"r4dyn: val step {rec['step']}: depth / LiDAR {rec['median_ratio']:.3f}, AbsRel {rec['abs_rel']:.3f} "
+              f"(median-scaled {rec['abs_rel_median_scaled']:.3f}), d1 {rec['d1']:.3f}, |t| / ego "
+              f"{rec.get('t_ratio', float('nan')):.3f}, top farther {100 * rec['top_farther_share']:.0f} %",
+              file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        for fh in self.files.values():
+            fh.close()
+        if self.writer is not None:
+            self.writer.close()
+        if self.bar is not None:
+            self.bar.close()
+
+
 def train(
     cfg: TrainConfig | None,
     dataset: Dataset,
@@ -323,29 +459,39 @@ def train(
     resume: str | Path | None = None,
     progress: bool = True,
     device: str | torch.device | None = None,
+    validator: Any = None,
+    fork_from: str | Path | None = None,
 ) -> dict[str, Any]:
-    """Train (or resume) and return a summary.
+    """Train (or resume, or fork) and return a summary.
 
     Args:
         cfg: the configuration; None with ``resume`` uses the checkpoint's stored config.
         dataset: a map-style dataset of :mod:`r4dyn.data.sample` items (``set_epoch`` is called if present).
         out_dir: run directory (created).
         max_steps: stop after this global step (default: ``cfg.epochs`` full epochs).
-        resume: a checkpoint file (or run directory) to continue from.
+        resume: a checkpoint file (or run directory) of this run to continue from.
         progress: show a tqdm bar (rank 0; losses and samples per second).
         device: ``"cpu"``, ``"cuda"``, ...; None = CUDA when available (``cuda:LOCAL_RANK`` under torchrun).
+        validator: ``validator(depth_net, pose_net) -> {key: value}`` (:class:`r4dyn.train.validate.Validator`),
+            run every ``cfg.val_every`` steps and at the last step when ``cfg.val_every > 0``; rank 0 only.
+        fork_from: a checkpoint of *another* run whose config differs from ``cfg`` only in :data:`FORK_FIELDS`
+            (e.g. baseline -> r4dyn-l at the radar start): training continues from it into ``out_dir`` with
+            ``cfg``, and the parent's logs up to the fork step are copied, so the run reads as one from step 0.
 
     Returns:
         dict with ``step``, ``epoch``, ``loss`` (last step), ``components`` (last step), ``losses`` (per step of
-        this call), ``checkpoint`` (last written path; None on ranks > 0), ``steps_per_epoch``, ``total_steps``,
-        ``seconds_per_step`` (mean wall time per step of this call, excluding the first), ``device``,
-        ``world_size``, ``depth_net`` and ``pose_net`` (unwrapped modules).
+        this call), ``val`` (the validation records of this call), ``checkpoint`` (last written path; None on
+        ranks > 0), ``steps_per_epoch``, ``total_steps``, ``seconds_per_step`` (mean wall time per step of this
+        call, excluding the first), ``device``, ``world_size``, ``depth_net`` and ``pose_net`` (unwrapped modules).
     """
+    if resume is not None and fork_from is not None:
+        raise ValueError("resume and fork_from exclude each other")
     out = Path(out_dir)
-    ckpt = load_checkpoint(resume) if resume is not None else None
+    source = resume if resume is not None else fork_from
+    ckpt = load_checkpoint(source) if source is not None else None
     if cfg is None:
-        if ckpt is None:
-            raise ValueError("train() needs a config or a checkpoint to resume from")
+        if ckpt is None or fork_from is not None:
+            raise ValueError("train() needs a config (or a checkpoint to resume from)")
         cfg = TrainConfig.from_dict(ckpt["config"])
     configure_dataset(dataset, cfg, 0)
 
@@ -357,12 +503,12 @@ def train(
     if cfg.amp and dev.type != "cuda" and main_rank:
         print(f"r4dyn: warning: amp needs CUDA, training in float32 on {dev}", file=sys.stderr)
     use_scaler = cfg.amp and dev.type == "cuda" and cfg.amp_dtype == "fp16"
-    if main_rank:
-        out.mkdir(parents=True, exist_ok=True)
 
     n = len(dataset)
     spe = len(rank_batches(n, cfg.batch_size, cfg.seed, 0, world, rank))
     total = cfg.epochs * spe if max_steps is None else min(int(max_steps), cfg.epochs * spe)
+    if fork_from is not None:
+        check_fork(TrainConfig.from_dict(ckpt["config"]), cfg, int(ckpt["step"]), spe)
 
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % 2**32)  # noqa: NPY002 (seed the legacy global RNG too)
@@ -370,67 +516,32 @@ def train(
     depth_net, pose_net = build_models(cfg)
     depth_net.to(dev)
     pose_net.to(dev)
-    params = list(depth_net.parameters()) + list(pose_net.parameters())
-    opt = torch.optim.Adam(params, lr=cfg.lr, betas=cfg.betas)
-    if cfg.radar_supervision:
-        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda e: lr_factor(cfg, e))
-    else:
-        sched = torch.optim.lr_scheduler.StepLR(opt, step_size=cfg.lr_step_epochs, gamma=cfg.lr_gamma)
+    opt, sched = _optimiser(cfg, list(depth_net.parameters()) + list(pose_net.parameters()))
     scaler = torch.amp.GradScaler("cuda", enabled=use_scaler)
-    step = 0
-    if ckpt is not None:
-        depth_net.load_state_dict(ckpt["depth_net"])
-        pose_net.load_state_dict(ckpt["pose_net"])
-        opt.load_state_dict(ckpt["optimizer"])
-        sched.load_state_dict(ckpt["scheduler"])
-        if "scaler" in ckpt and use_scaler:
-            scaler.load_state_dict(ckpt["scaler"])
-        step = int(ckpt["step"])
-        restore_rng_state(ckpt["rng"])
-    depth_model: torch.nn.Module = depth_net
-    pose_model: torch.nn.Module = pose_net
-    if world > 1:
-        from torch.nn.parallel import DistributedDataParallel as DDP
+    step = 0 if ckpt is None else _restore(ckpt, cfg, depth_net, pose_net, opt, sched, scaler, use_scaler, spe)
+    depth_model, pose_model = _wrap_ddp(cfg, depth_net, pose_net, dev, world)
+    carry = None
+    if fork_from is not None:
+        p = Path(fork_from)
+        carry = (p.parent.parent if p.is_file() else p)
+    log = _RunLog(out, cfg, step, total, carry, progress, resume is not None) if main_rank else None
 
-        ids = [dev.index] if dev.type == "cuda" else None
-        depth_model = DDP(depth_net, device_ids=ids)
-        if not cfg.lidar_supervision:  # the pose network gets no gradient under LiDAR supervision
-            pose_model = DDP(pose_net, device_ids=ids)
-    log_path = out / LOG_NAME
-    writer = None
-    if main_rank:
-        cfg.save(out / "config.yaml")
-        old = _read_log(log_path, step) if ckpt is not None else []
-        log_path.write_text("".join(line + "\n" for line in old))
-        if cfg.tensorboard:
-            from torch.utils.tensorboard import SummaryWriter
-
-            writer = SummaryWriter(str(out / TENSORBOARD_DIR), purge_step=step + 1 if ckpt is not None else None)
+    def state() -> dict[str, Any]:
+        st = {"step": step, "epoch": step // spe, "steps_per_epoch": spe,
+              "depth_net": depth_net.state_dict(), "pose_net": pose_net.state_dict(),
+              "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+              "rng": capture_rng_state(), "config": cfg.to_dict()}
+        if use_scaler:
+            st["scaler"] = scaler.state_dict()
+        return st
 
     depth_net.train()
     pose_net.train()
     losses: list[float] = []
     times: list[float] = []
+    vals: list[dict[str, Any]] = []
     components: dict[str, float] = {}
     last_path: Path | None = None
-
-    def state() -> dict[str, Any]:
-        st = {
-            "step": step, "epoch": step // spe, "steps_per_epoch": spe,
-            "depth_net": depth_net.state_dict(), "pose_net": pose_net.state_dict(),
-            "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
-            "rng": capture_rng_state(), "config": cfg.to_dict(),
-        }
-        if use_scaler:
-            st["scaler"] = scaler.state_dict()
-        return st
-
-    bar = None
-    if progress and main_rank:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, initial=step, desc=f"train {cfg.preset}", unit="step", dynamic_ncols=True)
-    log = log_path.open("a") if main_rank else None
     try:
         while step < total:
             epoch, first = divmod(step, spe)
@@ -444,12 +555,11 @@ def train(
             t0 = time.perf_counter()
             for batch in loader:
                 batch = _to_device(batch, dev)
-                gen = _generator(_MASK_SALT, cfg.seed, step)
                 lr = opt.param_groups[0]["lr"]
-                want_images = writer is not None and ((step + 1) % cfg.image_every == 0 or step == 0)
-                maps: dict[str, torch.Tensor] | None = {} if want_images else None
+                maps: dict[str, torch.Tensor] | None = {} if log is not None and log.wants_images(step) else None
                 with _autocast(cfg, dev):
-                    loss, components = train_step(cfg, depth_model, pose_model, batch, gen, use_radar=use_radar,
+                    loss, components = train_step(cfg, depth_model, pose_model, batch,
+                                                  _generator(_MASK_SALT, cfg.seed, step), use_radar=use_radar,
                                                   maps=maps)
                 opt.zero_grad(set_to_none=True)
                 scaler.scale(loss).backward()
@@ -460,56 +570,40 @@ def train(
                     sched.step()
                 if dev.type == "cuda":
                     torch.cuda.synchronize(dev)
-                dt = time.perf_counter() - t0
-                t0 = time.perf_counter()
+                dt, t0 = time.perf_counter() - t0, time.perf_counter()
                 times.append(dt)
                 losses.append(components["loss"])
                 bs = batch[S.IMAGE].shape[0] * world
-                rec = {"step": step, "epoch": epoch, "lr": lr, **components, "samples_per_s": bs / dt}
                 if log is not None:
-                    log.write(json.dumps(rec) + "\n")
-                    log.flush()
-                if writer is not None:
-                    if step % cfg.log_every == 0 or step == 1:
-                        for key, value in components.items():
-                            writer.add_scalar(f"loss/{key}", value, step)
-                        writer.add_scalar("lr", lr, step)
-                        writer.add_scalar("samples_per_s", bs / dt, step)
-                    if maps:
-                        _log_images(writer, maps, step)
-                if bar is not None:
-                    bar.update(1)
-                    post = {"loss": f"{components['loss']:.4f}", "photo": f"{components['photometric']:.4f}"}
-                    if use_radar:
-                        post["radar"] = f"{components['radar']:.3f}"
-                    if cfg.lidar_supervision:
-                        post["lidar"] = f"{components['lidar']:.3f}"
-                    post["samples/s"] = f"{bs / dt:.2f}"
-                    bar.set_postfix(post)
+                    log.step({"step": step, "epoch": epoch, "lr": lr, **components, "samples_per_s": bs / dt}, maps,
+                             use_radar)
+                    if validator is not None and cfg.val_every > 0 and (step % cfg.val_every == 0 or step == total):
+                        vals.append({"step": step, "epoch": epoch, **validator(depth_net, pose_net)})
+                        log.val(vals[-1])
+                        t0 = time.perf_counter()  # validation time is not step time
                 if main_rank and (step % cfg.checkpoint_every == 0 or step == total):
                     last_path = save_checkpoint(out, state())
     finally:
         if log is not None:
             log.close()
-        if writer is not None:
-            writer.close()
-        if bar is not None:
-            bar.close()
-    if main_rank and last_path is None and ckpt is None:
+    if main_rank and last_path is None and resume is None:
         last_path = save_checkpoint(out, state())
     timed = times[1:] if len(times) > 1 else times
     return {
-        "step": step,
-        "epoch": step // spe,
-        "loss": losses[-1] if losses else None,
-        "components": components,
-        "losses": losses,
-        "checkpoint": str(last_path) if last_path is not None else None,
-        "steps_per_epoch": spe,
-        "total_steps": total,
-        "seconds_per_step": float(np.mean(timed)) if timed else None,
-        "device": str(dev),
-        "world_size": world,
-        "depth_net": depth_net,
-        "pose_net": pose_net,
+        "step": step, "epoch": step // spe, "loss": losses[-1] if losses else None, "components": components,
+        "losses": losses, "val": vals, "checkpoint": str(last_path) if last_path is not None else None,
+        "steps_per_epoch": spe, "total_steps": total,
+        "seconds_per_step": float(np.mean(timed)) if timed else None, "device": str(dev), "world_size": world,
+        "depth_net": depth_net, "pose_net": pose_net,
     }
+
+
+def _wrap_ddp(cfg: TrainConfig, depth_net, pose_net, dev: torch.device, world: int):
+    """The modules the step runs: DistributedDataParallel wrappers under torchrun, else the nets themselves."""
+    if world <= 1:
+        return depth_net, pose_net
+    from torch.nn.parallel import DistributedDataParallel as DDP
+
+    ids = [dev.index] if dev.type == "cuda" else None
+    pose = pose_net if cfg.lidar_supervision else DDP(pose_net, device_ids=ids)  # no pose gradient under LiDAR
+    return DDP(depth_net, device_ids=ids), pose

@@ -1,0 +1,201 @@
+"""The training protocol of "R4Dyn learns": scale-aware initialisation, the paper's schedule in proportion, forks,
+periodic validation and the ImageNet path (known answers)."""
+
+from __future__ import annotations
+
+import json
+import math
+import urllib.error
+
+import numpy as np
+import pytest
+import torch
+
+from r4dyn.cli import main
+from r4dyn.models import DepthNet, PoseNet, disp_to_depth, neighbour_poses
+from r4dyn.models.init import depth_to_sigmoid, init_depth_bias, init_forward_translation
+from r4dyn.train import TrainConfig, load_checkpoint, load_preset, train
+from r4dyn.train.config import paper_schedule
+from r4dyn.train.loop import build_models, check_fork, lr_factor
+
+VERSION = "v1.0-synth"
+
+
+def test_depth_to_sigmoid_inverts_disp_to_depth():
+    for d in (0.5, 10.0, 42.0, 99.0):
+        s = depth_to_sigmoid(d)
+        assert float(disp_to_depth(torch.tensor(s, dtype=torch.float64))[1]) == pytest.approx(d, rel=1e-12)
+    with pytest.raises(ValueError):
+        depth_to_sigmoid(100.0)
+
+
+@pytest.mark.parametrize("depth_m", [5.0, 10.0, 30.0])
+def test_init_depth_bias_gives_the_asked_depth(depth_m):
+    torch.manual_seed(1)
+    net = DepthNet().eval()
+    image = torch.rand(2, 3, 64, 128)
+    with torch.no_grad():
+        before = disp_to_depth(net(image)[("disp", 0)])[1]
+        init_depth_bias(net.decoder, depth_m)
+        out = net(image)
+    assert float(before.median()) < 1.0  # Monodepth2's start: a fraction of a metre
+    for s in range(4):  # every scale starts near the asked depth; the heads' random weights add a little spread
+        depth = disp_to_depth(out[("disp", s)])[1]
+        assert float(depth.median()) == pytest.approx(depth_m, rel=0.15), s
+    logit = math.log(depth_to_sigmoid(depth_m) / (1 - depth_to_sigmoid(depth_m)))
+    assert all(float(c.bias.detach()) == pytest.approx(logit) for c in net.decoder.dispconv.values())
+
+
+def test_init_forward_translation_gives_the_asked_motion():
+    torch.manual_seed(2)
+    pose = PoseNet().eval()
+    init_forward_translation(pose.decoder, 0.8)
+    frames = [torch.rand(2, 3, 64, 128) for _ in range(3)]
+    with torch.no_grad():
+        T_prev, T_next = neighbour_poses(pose, *frames)
+    # the next camera is 0.8 m ahead: a target point is 0.8 m closer in it (z -0.8); the previous one 0.8 m behind
+    np.testing.assert_allclose(T_next[:, :3, 3].numpy(), [[0, 0, -0.8]] * 2, atol=0.02)
+    np.testing.assert_allclose(T_prev[:, :3, 3].numpy(), [[0, 0, 0.8]] * 2, atol=0.02)
+    bias = pose.decoder.out.bias.detach()
+    assert float(bias[5]) == pytest.approx(-80.0) and float(bias[:5].abs().max()) == 0
+
+
+def test_config_fields_and_build_models():
+    cfg = TrainConfig(init_depth_m="10", init_forward_m=0.5, size_wh=(128, 64))
+    assert cfg.init_depth_m == 10.0 and TrainConfig.from_yaml(cfg.to_yaml()) == cfg
+    torch.manual_seed(0)
+    depth, pose = build_models(cfg)
+    assert float(depth.decoder.dispconv["0"].bias.detach()) == pytest.approx(math.log(depth_to_sigmoid(10.0) /
+                                                                             (1 - depth_to_sigmoid(10.0))))
+    assert float(pose.decoder.out.bias[5].detach()) == pytest.approx(-50.0)
+    faithful = build_models(TrainConfig())[1]
+    assert abs(float(faithful.decoder.out.bias[5].detach())) < 1.0  # default: Monodepth2's random heads
+    for bad in ({"init_depth_m": 200.0}, {"init_forward_m": -1.0}, {"pretrained": "coco"},
+                {"pretrained": "imagenet", "pretrained_path": "x.pth"}, {"val_every": -1}):
+        with pytest.raises(ValueError):
+            TrainConfig(**bad)
+    assert load_preset("monodepth2").median_scaling and not load_preset("baseline").median_scaling
+    # configs stored before the median_scaling field existed keep monodepth2's M* protocol
+    old = {k: v for k, v in load_preset("monodepth2").to_dict().items() if k != "median_scaling"}
+    assert TrainConfig.from_dict(old).median_scaling
+
+
+def test_paper_schedule_in_proportion():
+    assert paper_schedule(40) == {"epochs": 40, "lr_step_epochs": 10, "radar_start_epoch": 30,
+                                  "radar_lr_step_epochs": 8}
+    assert paper_schedule(8) == {"epochs": 8, "lr_step_epochs": 2, "radar_start_epoch": 6, "radar_lr_step_epochs": 2}
+    with pytest.raises(ValueError):
+        paper_schedule(6)
+    base = load_preset("baseline").replace(**paper_schedule(8))
+    radar = load_preset("r4dyn-l").replace(**paper_schedule(8))
+    assert [lr_factor(base, e) for e in range(8)] == [1, 1, 0.5, 0.5, 0.25, 0.25, 0.125, 0.125]
+    # radar from 75 %: the paper's 1e-5 (= 0.05 x 2e-4), halved after radar_lr_step_epochs
+    assert [lr_factor(radar, e) for e in range(8)] == pytest.approx([1, 1, 0.5, 0.5, 0.25, 0.25, 0.05, 0.05])
+    long = load_preset("r4dyn-l").replace(**paper_schedule(16))
+    assert [lr_factor(long, e) for e in range(12, 16)] == pytest.approx([0.05, 0.05, 0.05, 0.025])
+    paper = load_preset("r4dyn-l")
+    assert lr_factor(paper, 29) == 0.25 and lr_factor(paper, 30) == pytest.approx(0.05)  # 5e-5, then 1e-5
+    assert lr_factor(paper, 38) == pytest.approx(0.025)
+
+
+def _radar_cfg(**kw):
+    return load_preset("r4dyn-l").replace(size_wh=(64, 64), batch_size=2, epochs=2, radar_start_epoch=1,
+                                          tensorboard=False, augment=True, **kw)
+
+
+def test_fork_continues_exactly_like_a_run_from_scratch(synth_root, tmp_path):
+    """baseline until the radar start, then forked into r4dyn-l == r4dyn-l trained from step 0."""
+    from r4dyn.data import NuScenesDepth
+
+    def data():
+        return NuScenesDepth(synth_root, VERSION, size_wh=(64, 64), augment=True)
+
+    whole = train(_radar_cfg(), data(), tmp_path / "whole", progress=False)
+    spe = whole["steps_per_epoch"]
+    assert whole["step"] == 2 * spe and spe >= 1
+    parent_cfg = _radar_cfg(radar_supervision=False, preset="baseline")
+    parent = train(parent_cfg, data(), tmp_path / "parent", max_steps=spe, progress=False)
+    fork = train(_radar_cfg(), data(), tmp_path / "fork", progress=False, fork_from=parent["checkpoint"])
+    assert fork["losses"] == whole["losses"][spe:]
+    a, b = load_checkpoint(tmp_path / "whole"), load_checkpoint(tmp_path / "fork")
+    for net in ("depth_net", "pose_net"):
+        for k, v in a[net].items():
+            assert torch.equal(v, b[net][k]), (net, k)
+    assert b["config"] == a["config"]
+    log = [json.loads(x) for x in (tmp_path / "fork" / "train_log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in log] == list(range(1, 2 * spe + 1))  # the parent's steps are carried over
+    assert [r["radar_weight"] > 0 for r in log] == [False] * spe + [True] * spe
+    with pytest.raises(ValueError, match="differ in lr"):
+        check_fork(parent_cfg, _radar_cfg(lr=1e-3), spe, spe)
+    with pytest.raises(ValueError, match="radar supervision starts"):
+        check_fork(parent_cfg, _radar_cfg(), 2 * spe, spe)
+
+
+class _ConstantDepth(torch.nn.Module):
+    """Depth net stand-in: the disparity that decodes to ``depth_m`` everywhere."""
+
+    def __init__(self, depth_m: float) -> None:
+        super().__init__()
+        self.s = torch.nn.Parameter(torch.tensor(depth_to_sigmoid(depth_m)), requires_grad=False)
+
+    def forward(self, image):
+        b, _, h, w = image.shape
+        return {("disp", 0): self.s.expand(b, 1, h, w)}
+
+
+class _ForwardPose(torch.nn.Module):
+    def __init__(self, t_m: float) -> None:
+        super().__init__()
+        self.t = torch.nn.Parameter(torch.tensor([0.0, 0.0, -t_m]), requires_grad=False)
+
+    def forward(self, a, b):
+        return torch.zeros(a.shape[0], 1, 3), self.t.expand(a.shape[0], 1, 3)
+
+
+def test_validator_known_answers(synth_root):
+    from r4dyn.data import sample as S
+    from r4dyn.train.validate import VAL_KEYS, Validator
+
+    cfg = TrainConfig(size_wh=(128, 64), val_samples=3)
+    val = Validator.from_nuscenes(synth_root, VERSION, cfg, split="all")
+    assert val is not None and len(val) == 3
+    out = val(_ConstantDepth(12.0), _ForwardPose(0.7))
+    assert set(out) == set(VAL_KEYS)
+    ratios, rels = [], []
+    for gt in val.gts:  # by hand, on the native-resolution GT points (GT range (1e-3, 80))
+        g = gt.depth[(gt.depth > 1e-3) & (gt.depth < 80)]
+        ratios.append(12.0 / np.median(g))
+        rels.append(np.mean(np.abs(12.0 - g) / g))
+    assert out["median_ratio"] == pytest.approx(np.median(ratios), rel=1e-5)
+    assert out["abs_rel"] == pytest.approx(np.mean(rels), rel=1e-5)
+    assert out["top_farther_share"] == 0.0 and out["top_over_road_median"] == pytest.approx(1.0)
+    ego = np.mean([float(torch.linalg.vector_norm(it[S.TRANSLATION_NEXT])) for it in val.items])
+    assert out["t_pred_m"] == pytest.approx(0.7) and out["t_ego_m"] == pytest.approx(ego)
+    assert out["t_ratio"] == pytest.approx(0.7 / ego)
+
+
+def test_cli_train_validates_while_it_runs(synth_root, tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["train", "--preset", "baseline", "--data", f"nuscenes:{synth_root}", "--out", str(run),
+                 "--max-steps", "2", "--batch-size", "2", "--set", "size_wh=[64,64]", "--set", "val_samples=2",
+                 "--set", "init_depth_m=10", "--set", "init_forward_m=0.5", "--val-every", "1", "--val-split", "all",
+                 "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "validation every 1 steps on 2 all key frames" in err and err.count("r4dyn: val step ") == 2
+    recs = [json.loads(x) for x in (run / "val_log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in recs] == [1, 2]
+    assert 0.2 < recs[0]["median_ratio"] < 5.0  # scale-aware start: metres, not centimetres
+    assert TrainConfig.load(run / "config.yaml").val_every == 1
+
+
+def test_imagenet_download_failure_is_one_line(synth_root, tmp_path, monkeypatch, capsys):
+    def offline(*args, **kwargs):
+        raise urllib.error.URLError("[Errno -3] Temporary failure in name resolution")
+
+    monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path / "hub"))
+    monkeypatch.setattr(torch.hub, "download_url_to_file", offline)
+    assert main(["train", "--preset", "baseline", "--data", f"nuscenes:{synth_root}", "--out", str(tmp_path / "r"),
+                 "--max-steps", "1", "--set", "pretrained=imagenet", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "ImageNet ResNet-18" in err[0] and "pretrained_path" in err[0]
+    assert not (tmp_path / "r").exists()
