@@ -103,7 +103,7 @@ def _train(args: argparse.Namespace) -> int:
     else:
         dataset = NuScenesDepth(
             root, version, split=args.split, size_wh=cfg.size_wh, day_clear_only=cfg.day_clear_only,
-            augment=cfg.augment, seed=cfg.seed, use_sweeps=cfg.use_sweeps,
+            augment=cfg.augment, seed=cfg.seed, use_sweeps=cfg.use_sweeps, target_stride=cfg.target_stride,
         )
     print(f"r4dyn: {dataset.summary()}", file=sys.stderr)
     if len(dataset) == 0:
@@ -134,8 +134,17 @@ def _train(args: argparse.Namespace) -> int:
             else:
                 print(f"r4dyn: validation every {cfg.val_every} steps on {len(validator)} {args.val_split} key frames",
                       file=sys.stderr)
-    result = train(cfg, dataset, args.out, max_steps=args.max_steps, resume=args.resume, progress=not args.quiet,
-                   device=args.device, validator=validator)
+    if args.fork_from is not None and args.resume is not None:
+        raise UserError("--fork-from and --resume exclude each other")
+    try:
+        result = train(cfg, dataset, args.out, max_steps=args.max_steps, resume=args.resume,
+                       progress=not args.quiet, device=args.device, validator=validator, fork_from=args.fork_from)
+    except FileNotFoundError as exc:
+        raise UserError(str(exc)) from None
+    except ValueError as exc:
+        if "cannot fork" not in str(exc):
+            raise
+        raise UserError(str(exc)) from None
     print(f"r4dyn: step {result['step']} loss {result['loss']} checkpoint {result['checkpoint']}")
     return 0
 
@@ -164,6 +173,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--val-split", choices=("train", "val", "all"), default="val",
                    help="scenes the validation frames come from (default val)")
     t.add_argument("--resume", default=None, help="checkpoint file or run directory")
+    t.add_argument("--fork-from", default=None, metavar="CKPT",
+                   help="continue another run's checkpoint into --out with this run's config, which may differ "
+                        "only in the radar supervision and logging fields (e.g. r4dyn-l from a baseline checkpoint "
+                        "at the radar start epoch: the same result as training r4dyn-l from step 0)")
     t.add_argument("--out", required=True, help="run directory")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.add_argument("--device", default=None,

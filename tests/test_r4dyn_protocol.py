@@ -199,3 +199,54 @@ def test_imagenet_download_failure_is_one_line(synth_root, tmp_path, monkeypatch
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "ImageNet ResNet-18" in err[0] and "pretrained_path" in err[0]
     assert not (tmp_path / "r").exists()
+
+
+def test_cached_items_equal_the_dataset_s_items(synth_root):
+    from r4dyn.data import NuScenesDepth
+    from r4dyn.data.cache import CachedItems
+
+    kw = dict(size_wh=(64, 64), augment=True, radar_supervision=True, radar_input=True, use_sweeps=True)
+    ref = NuScenesDepth(synth_root, VERSION, seed=3, **kw)
+    base = NuScenesDepth(synth_root, VERSION, seed=0, nusc=ref.nusc, **kw)
+    calls = []
+    original = base.base_item
+    base.base_item = lambda j: calls.append(j) or original(j)
+    cache = CachedItems(base, indices=[1, 4, 7]).with_seed(3)
+    for epoch in (0, 1, 2):
+        ref.set_epoch(epoch)
+        cache.set_epoch(epoch)
+        for i, j in enumerate([1, 4, 7]):
+            got, want = cache[i], ref[j]
+            assert set(got) == set(want)
+            for k, v in want.items():
+                assert torch.equal(got[k], v) if torch.is_tensor(v) else got[k] == v, (epoch, j, k)
+    assert sorted(calls) == [1, 4, 7]  # each base item read once, whatever the epochs and seeds
+    assert len(cache) == 3 and "3 of them used" in cache.summary()
+
+
+def test_true_warp_explains_every_band(synth_root):
+    """Warping a neighbour with the true depth and pose leaves well below the unwarped error in every band, the
+    near road included (the synthetic textures give the photometric loss something to learn from)."""
+    from r4dyn.data import NuScenesDepth
+    from r4dyn.eval.photometric_check import BANDS, band_warp_errors, true_warp_check
+    from r4dyn.eval.structure import band_rows
+
+    ds = NuScenesDepth(synth_root, VERSION, size_wh=(128, 64), use_sweeps=True)
+    out = true_warp_check(ds, range(0, len(ds), 6))
+    for band in BANDS:  # a wrong warp (pose, K or depth) leaves ratios near or above 1
+        assert out["pixels"][band] > 500
+        assert out["warped"][band] < 0.85 * out["unwarped"][band], (band, out)
+    assert out["ratio"]["road"] < 0.6, out  # the near road, where aliasing textures would hide the signal
+    # known answer: a wall at 10 m seen after a sideways move of 0.5 m with f = 40 px shifts by f t / Z = 2 px, so
+    # the true warp reproduces the target (up to SSIM's 3x3 window at the edge of the valid region)
+    torch.manual_seed(0)
+    target = torch.rand(3, 32, 48)
+    source = torch.zeros_like(target)
+    source[:, :, 2:] = target[:, :, :-2]
+    K = torch.tensor([[40.0, 0, 23.5], [0, 40.0, 15.5], [0, 0, 1]])
+    T = torch.eye(4)
+    T[0, 3] = 0.5
+    res = band_warp_errors(target, [source], torch.full((32, 48), 10.0), [T], K)
+    for band in BANDS:
+        assert res.pixels[band] == len(range(*band_rows(32)[band].indices(32))) * 46  # 2 columns leave the image
+        assert res.warped[band] < 0.05 * res.unwarped[band] and res.ratio(band) < 0.05

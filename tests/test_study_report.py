@@ -1,4 +1,4 @@
-"""The synthetic study's report logic: relative changes, tables and the paper's claims on crafted metrics."""
+"""The synthetic study's logic on crafted results: configs, the scale check, the verdict rule and the claims."""
 
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 
 import pytest
+
+from r4dyn.eval.results import Results
 
 SCRIPT = Path(__file__).resolve().parents[1] / "studies" / "synthetic" / "run_study.py"
 
@@ -21,56 +23,80 @@ def study():
     return mod
 
 
-def _doc(all_abs: float, cars_abs: float, rain: float | None = None) -> dict:
-    res = {"all": {"All": {"abs_rel": all_abs}, "Cars": {"abs_rel": cars_abs}},
-           "day-clear": {"All": {"abs_rel": all_abs}, "Cars": {"abs_rel": cars_abs}}}
-    if rain is not None:
-        res["rain"] = {"All": {"abs_rel": rain}, "Cars": {"abs_rel": None}}
-    return {"results": res}
+def _res(all_abs: float, cars_abs: float, d1: float = 0.8, share: float = 1.0) -> Results:
+    m = {(s, g): {"abs_rel": v, "d1": d1} for s in ("all", "day-clear") for g, v in (("All", all_abs),
+                                                                                       ("Cars", cars_abs))}
+    return Results("x", m, info={"structure": {"top_farther_share": share, "top_over_road_median": 2.0}})
 
 
-def test_rel_change_sign_and_missing(study):
-    assert study.rel_change(0.075, 0.1) == pytest.approx(-25.0)
-    assert study.rel_change(0.11, 0.1) == pytest.approx(10.0)
-    assert math.isnan(study.rel_change(float("nan"), 0.1))
-    assert math.isnan(study.rel_change(0.1, 0.0))
+def test_study_configs_follow_the_plan(study):
+    plan = study.PLANS["full"]
+    li = study.study_config(plan, "r4dyn-li", 2, 0.8)
+    assert (li.epochs, li.lr_step_epochs, li.radar_start_epoch, li.radar_lr) == (4, 1, 3, 1e-5)  # paper in proportion
+    assert li.seed == 2 and li.size_wh == plan.size_wh and li.init_depth_m == plan.init_depth_m
+    assert li.init_forward_m == 0.8
+    assert li.radar_input and li.target_stride == plan.target_stride and li.use_sweeps
+    ab = study.study_config(plan, study.ABLATION, 0, 0.8)
+    assert ab.init_depth_m is None and ab.init_forward_m is None and ab.velocity_loss and not ab.radar_supervision
+    md = study.study_config(plan, "monodepth2", 0, 0.8)
+    assert md.median_scaling and not md.velocity_loss
+    sets = study.overrides(plan, "baseline", 0, 0.8)
+    assert "epochs=4" in sets and "init_depth_m=10.0" in sets and "init_forward_m=0.8" in sets
+    assert "size_wh=[128, 64]" in sets
+    # the r4dyn-l fork is legal: baseline and r4dyn-l differ only in fork fields
+    from r4dyn.train.loop import check_fork
+
+    check_fork(study.study_config(plan, "baseline", 0, 0.8), study.study_config(plan, "r4dyn-l", 0, 0.8), 30, 10)
+    for p in study.PLANS.values():
+        assert p.epochs % 4 == 0 and len(p.seeds) >= (1 if p.name == "quick" else 3)
 
 
-def test_claims_on_crafted_metrics(study):
-    evals = {"baseline": _doc(0.20, 0.40), "r4dyn-l": _doc(0.19, 0.30), "r4dyn-li": _doc(0.22, 0.39)}
-    rows = {r[0]: r for r in study.claims(evals, {"monodepth2": {"All": {"abs_rel": 0.2}},
-                                                  "r4dyn-li": {"All": {"abs_rel": 0.18}}})}
-    assert rows["r4dyn-l lowers Cars AbsRel vs baseline (day-clear)"][2:] == ("-25.0 %", "agrees")
-    assert rows["r4dyn-li lowers Cars AbsRel vs baseline (day-clear)"][2:] == ("-2.5 %", "disagrees")  # above -5 %
-    assert rows["r4dyn-l overall AbsRel not worse than baseline (day-clear)"][2:] == ("-5.0 %", "agrees")
-    assert rows["r4dyn-li overall AbsRel not worse than baseline (day-clear)"][2:] == ("+10.0 %", "disagrees")
-    # Cars -25 % against All -5 %: the gain is on cars (gap -20 points); r4dyn-li: -2.5 - 10 = -12.5
-    gap = "r4dyn-l: Cars gain exceeds the overall gain (Cars change minus All change, day-clear)"
-    assert rows[gap][1:] == ("-26.6 %", "-20.0 %", "agrees")  # paper: -27.9 % - (-1.4 %)
-    assert rows["r4dyn-li beats monodepth2 on KITTI-format transfer (AbsRel)"][2:] == ("-10.0 %", "agrees")
+def test_scale_check(study):
+    assert study.scale_check("baseline", _res(0.2, 0.3)) == (True, "passes")
+    ok, why = study.scale_check("baseline", _res(0.9, 0.9, d1=0.1))
+    assert not ok and "unscaled d1 0.100 < 0.5" in why
+    ok, why = study.scale_check("monodepth2", _res(0.9, 0.9, d1=0.1))  # median-scaled: no metric requirement
+    assert ok
+    ok, why = study.scale_check("r4dyn-l", _res(0.2, 0.3, share=0.5))
+    assert not ok and "50 %" in why
 
 
-def test_sanity_flags_models_without_depth_scale(study):
-    ok = {"results": {"all": {"All": {"abs_rel": 0.2, "d1": 0.7, "rmse_log": 0.3}}}}
-    collapsed = {"results": {"all": {"All": {"abs_rel": 0.98, "d1": 0.0, "rmse_log": 4.0}}}}
-    assert study.sanity({"a": ok, "b": collapsed}) == ["b: d1 0.000, RMSElog 4.000"]
+def test_verdict_rule(study):
+    assert study.verdict([10.0, 12.0, 14.0], 5.0) == pytest.approx((12.0, 2 / math.sqrt(3), "agrees"))
+    assert study.verdict([1.0, 2.0, 3.0], 5.0)[2] == "disagrees"
+    assert study.verdict([0.0, 10.0, 20.0], 5.0)[2] == "within the seed spread"
+    assert study.verdict([6.0], 5.0) == (6.0, 0.0, "agrees")  # one seed: the value decides
+    assert study.verdict([float("nan")], 5.0)[2] == "n/a"
 
 
-def test_tables_show_values_changes_and_present_conditions(study):
-    evals = {"baseline": _doc(0.20, 0.40, rain=0.3), "r4dyn-l": _doc(0.19, 0.30)}
-    table = study.class_table(evals)
-    assert "| r4dyn-l | 0.190 (-5.0 %) | 0.300 (-25.0 %) |" in table
-    assert "| baseline | 0.200 | 0.400 |" in table
-    cond = study.condition_table(evals)
-    assert "rain AbsRel" in cond and "night" not in cond  # only conditions with results get columns
-    assert "| r4dyn-l | 0.190 | 0.190 | - | 0.300 | 0.300 | - |" in cond
+def test_claims_on_crafted_results(study):
+    base = [_res(0.20, 0.40), _res(0.21, 0.40), _res(0.19, 0.40)]
+    results = {"monodepth2": base, "baseline": base,
+               "r4dyn-l": [_res(0.19, 0.30), _res(0.20, 0.29), _res(0.18, 0.31)],
+               "r4dyn-li": [_res(0.22, 0.39), _res(0.23, 0.39), _res(0.21, 0.39)]}
+    checks = dict.fromkeys(results, True)
+    rows = {r[0]: r for r in study.claim_rows(results, {}, checks)}
+    cars_l = rows["r4dyn-l lowers Cars AbsRel vs baseline (day-clear)"]
+    assert cars_l[1:3] == ["+27.9 %", "> +5.0 %"] and cars_l[4] == "+25.0, +27.5, +22.5" and cars_l[5] == "agrees"
+    assert rows["r4dyn-li lowers Cars AbsRel vs baseline (day-clear)"][5] == "disagrees"  # +2.5 % every seed
+    assert rows["r4dyn-li overall AbsRel not worse than baseline (day-clear)"][5] == "disagrees"  # -10 % each
+    gap = rows["r4dyn-l: the Cars gain exceeds the overall gain (points) (day-clear)"]
+    assert gap[5] == "agrees"
+    checks["r4dyn-li"] = False
+    rows = {r[0]: r for r in study.claim_rows(results, {}, checks)}
+    assert rows["r4dyn-li lowers Cars AbsRel vs baseline (day-clear)"][5].startswith("not read: r4dyn-li")
+    assert rows["r4dyn-l lowers Cars AbsRel vs baseline (day-clear)"][5] == "agrees"
+    transfer = {"monodepth2": [_res(0.5, 0.5)], "r4dyn-li": [_res(0.4, 0.5)]}
+    checks["r4dyn-li"] = True
+    rows = {r[0]: r for r in study.claim_rows({k: v[:1] for k, v in results.items()}, transfer, checks)}
+    assert rows[study.TRANSFER_CLAIM[0]][3:] == ["+20.0 %", "+20.0", "agrees"]
 
 
-def test_train_overrides_scale_the_paper_schedule(study):
-    plan = study.FULL.__class__(**{**study.FULL.__dict__, "epochs": 40})
-    items = dict(s.split("=", 1) for s in study.train_overrides(plan))
-    assert items["lr_step_epochs"] == "10" and items["radar_start_epoch"] == "20"
-    assert float(items["radar_lr"]) == pytest.approx(5e-5)  # 2e-4 halved twice by epoch 20
-    assert items["radar_lr_step_epochs"] == "10" and items["use_sweeps"] == "true"
-    quick = dict(s.split("=", 1) for s in study.train_overrides(study.QUICK))
-    assert quick["radar_start_epoch"] == "1" and float(quick["radar_lr"]) == pytest.approx(1e-4)
+def test_stamps_refuse_another_plan(study, tmp_path):
+    quick = study.PLANS["quick"]
+    st = study.Stamps(tmp_path, quick, redo=False)
+    st.mark("synth", 1.0)
+    assert study.Stamps(tmp_path, quick, redo=False).done("synth")["seconds"] == 1.0
+    with pytest.raises(SystemExit, match="another plan"):
+        study.Stamps(tmp_path, study.PLANS["full"], redo=False)
+    assert study.Stamps(tmp_path, study.PLANS["full"], redo=True).done("synth") is None

@@ -129,6 +129,8 @@ class NuScenesDepth(Dataset):
             lidar_supervision: ablation switches (module docstring); radar_seed defaults to ``seed``.
         boxes_file: detector boxes JSON (see :meth:`load_boxes_file`) replacing the annotation boxes.
         boxes_min_score: drop detector boxes scoring below this.
+        target_stride: keep every n-th target frame of each scene (neighbours stay the adjacent frames), to spread
+            a small step budget over more scenes.
 
     ``radar_supervision`` / ``radar_input`` are plain attributes; :func:`r4dyn.train.train` switches them on
     when the configuration needs them.
@@ -159,7 +161,10 @@ class NuScenesDepth(Dataset):
         boxes_file: str | os.PathLike | None = None,
         boxes_min_score: float = 0.0,
         lidar_supervision: bool = False,
+        target_stride: int = 1,
     ) -> None:
+        if int(target_stride) < 1:
+            raise ValueError(f"target_stride must be >= 1, got {target_stride}")
         if split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
         if len(size_wh) != 2 or min(size_wh) <= 0:
@@ -218,11 +223,14 @@ class NuScenesDepth(Dataset):
             sd = nusc.get("sample_data", sample["data"][CHANNEL])
             while sd["prev"]:  # the first CAM_FRONT record of the scene (may be a sweep)
                 sd = nusc.get("sample_data", sd["prev"])
+            kept = 0
             while True:
                 if sd["is_key_frame"] or use_sweeps:
                     if sd["prev"] and sd["next"]:
-                        items.append((sd["token"], scene_condition[scene["token"]]))
-                        per_condition[scene_condition[scene["token"]]] += 1
+                        if kept % int(target_stride) == 0:
+                            items.append((sd["token"], scene_condition[scene["token"]]))
+                            per_condition[scene_condition[scene["token"]]] += 1
+                        kept += 1
                     else:
                         counts["frames_without_neighbours"] += 1
                 if not sd["next"]:
@@ -407,7 +415,9 @@ class NuScenesDepth(Dataset):
             out[S.BOXES] = b
         return out
 
-    def __getitem__(self, index: int) -> dict[str, Tensor | str]:
+    def base_item(self, index: int) -> dict[str, Tensor | str]:
+        """Item ``index`` before augmentation (a pure function of the index and the dataset's switches, so it can be
+        cached: :class:`r4dyn.data.cache.CachedItems`); :meth:`augment_item` turns it into the training item."""
         token, condition = self.items[index]
         sd = self.nusc.get("sample_data", token)
         sd_prev = self.nusc.get("sample_data", sd["prev"])
@@ -418,33 +428,46 @@ class NuScenesDepth(Dataset):
         cal = self.nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
         K0 = torch.tensor(cal["camera_intrinsic"], dtype=torch.float64)
         K = resize_intrinsics(K0, orig_wh, self.size_wh, half_pixel=self.half_pixel).float()
-        t_prev = self._relative_translation(token, sd_prev["token"])
-        t_next = self._relative_translation(token, sd_next["token"])
         radar = self._radar(token, K, image, orig_wh) if (self.radar_supervision or self.radar_input) else {}
         if self.lidar_supervision:
             radar[LIDAR_DEPTH] = self.lidar_depth(token)
-        image_aug = image
-        if self.augment:
-            g = item_generator(self.seed, self.epoch, index)
-            flip = bool(torch.rand((), generator=g) < 0.5)
-            jitter = sample_jitter(g)
-            if flip:
-                image, image_prev, image_next = (x.flip(-1) for x in (image, image_prev, image_next))
-                K = flip_intrinsics(K, self.size_wh[0])
-                t_prev = t_prev * torch.tensor([-1.0, 1.0, 1.0])
-                t_next = t_next * torch.tensor([-1.0, 1.0, 1.0])
-                radar = self._flip_radar(radar, self.size_wh[0])
-            image_aug = color_jitter(image, jitter)
         item: dict[str, Tensor | str] = {
             S.IMAGE: image,
             S.IMAGE_PREV: image_prev,
             S.IMAGE_NEXT: image_next,
-            S.IMAGE_AUG: image_aug,
             S.K: K,
-            S.TRANSLATION_PREV: t_prev,
-            S.TRANSLATION_NEXT: t_next,
+            S.TRANSLATION_PREV: self._relative_translation(token, sd_prev["token"]),
+            S.TRANSLATION_NEXT: self._relative_translation(token, sd_next["token"]),
             S.CONDITION: condition,
             S.SAMPLE_TOKEN: token,
         }
         item.update({k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in radar.items()})
         return item
+
+    def augment_item(self, item: dict[str, Tensor | str], index: int, seed: int | None = None,
+                     epoch: int | None = None) -> dict[str, Tensor | str]:
+        """The training item of a :meth:`base_item`: ``image_aug`` added and, with ``augment``, the flip and colour
+        jitter of ``(seed, epoch, index)`` applied (default: the dataset's own; the input dict is not modified)."""
+        out = dict(item)
+        image = item[S.IMAGE]
+        if not self.augment:
+            out[S.IMAGE_AUG] = image
+            return out
+        g = item_generator(self.seed if seed is None else seed, self.epoch if epoch is None else epoch, index)
+        flip = bool(torch.rand((), generator=g) < 0.5)
+        jitter = sample_jitter(g)
+        if flip:
+            for key in (S.IMAGE, S.IMAGE_PREV, S.IMAGE_NEXT):
+                out[key] = item[key].flip(-1)
+            out[S.K] = flip_intrinsics(item[S.K], self.size_wh[0])
+            for key in (S.TRANSLATION_PREV, S.TRANSLATION_NEXT):
+                out[key] = item[key] * torch.tensor([-1.0, 1.0, 1.0])
+            radar_keys = [k for k in (*S.RADAR_SUPERVISION_KEYS, *S.RADAR_INPUT_KEYS, RADAR_WEIGHT, LIDAR_DEPTH)
+                          if k in item]
+            flipped = self._flip_radar({k: item[k].numpy() for k in radar_keys}, self.size_wh[0])
+            out.update({k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in flipped.items()})
+        out[S.IMAGE_AUG] = color_jitter(out[S.IMAGE], jitter)
+        return out
+
+    def __getitem__(self, index: int) -> dict[str, Tensor | str]:
+        return self.augment_item(self.base_item(index), index)

@@ -112,12 +112,14 @@ def open_nuscenes(dataroot: str | Path, version: str, error: type[Exception] = E
 
 def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: str = "val",
              max_samples: int | None = None, predict_fn: Callable[[dict], np.ndarray] | None = None,
-             median_scaling: bool | None = None, nusc=None, name: str | None = None, model=None) -> Results:
+             median_scaling: bool | None = None, nusc=None, name: str | None = None, model=None,
+             gt_cache: dict | None = None) -> Results:
     """The :class:`Results` of a checkpoint on a nuScenes split (see the module docstring).
 
     ``predict_fn(item) -> (H, W) depth``: replaces the network (tests); ``item`` is the dataset item plus
     ``item[GT_KEY]``, the sample's :class:`GroundTruth`. ``median_scaling``: None = the config's field.
-    ``model``: an already loaded ``(depth net, TrainConfig)`` (then ``checkpoint`` only names it). ``info`` of the
+    ``model``: an already loaded ``(depth net, TrainConfig)`` (then ``checkpoint`` only names it). ``gt_cache``: a
+    dict shared between evaluations on the same dataroot (ground truth by camera token). ``info`` of the
     result: preset, median_scaling, samples, images, split, version, size_wh, gt_resolution, structure.
     """
     from r4dyn.data import NuScenesDepth
@@ -145,7 +147,12 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
     structure = StructureTally()
     for i in range(n):
         item = dict(ds[i])
-        gt: GroundTruth = native_ground_truth(nusc, item[S.SAMPLE_TOKEN])
+        token = item[S.SAMPLE_TOKEN]
+        gt: GroundTruth | None = None if gt_cache is None else gt_cache.get(token)
+        if gt is None:
+            gt = native_ground_truth(nusc, token)
+            if gt_cache is not None:
+                gt_cache[token] = gt
         if len(gt) == 0:
             continue
         item[GT_KEY] = gt

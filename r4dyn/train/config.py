@@ -116,6 +116,7 @@ class TrainConfig:
     augment: bool = True
     day_clear_only: bool = True
     use_sweeps: bool = False
+    target_stride: int = 1
     # initialisation (module docstring): None = Monodepth2's (random heads; the paper's setting)
     init_depth_m: float | None = None
     init_forward_m: float | None = None
@@ -169,7 +170,7 @@ class TrainConfig:
         if self.size_wh[0] % 32 or self.size_wh[1] % 32 or min(self.size_wh) <= 0:
             raise ValueError(f"size_wh must be positive multiples of 32, got {self.size_wh}")
         for name in ("batch_size", "epochs", "lr_step_epochs", "checkpoint_every", "radar_input_sweeps", "log_every",
-                     "image_every"):
+                     "image_every", "target_stride"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.num_workers < 0:

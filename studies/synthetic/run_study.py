@@ -1,297 +1,543 @@
-"""The synthetic R4Dyn study in one command: data, four trainings, class-wise evaluation, transfer, REPORT.md.
+"""The synthetic R4Dyn study in one command: world, trainings over seeds, scale check, claims, transfer, REPORT.md.
 
-    python studies/synthetic/run_study.py [--quick] [--out DIR] [--seed S] [--workers N]
+    python studies/synthetic/run_study.py [--quick | --device cuda] [--out DIR] [--workers N] [--redo]
 
-Stages (each skipped when its outputs exist, so a rerun resumes; ``--redo`` forces them again):
+Everything runs in this process through the libraries (``simradar.synth``, ``r4dyn.train``, ``r4dyn.eval``,
+``transfer.study``); no command of our own tools is spawned. Stages resume: a finished stage leaves a stamp
+(``OUT/stamps/<stage>.json`` holding the plan), a training resumes from its last checkpoint, and a rerun with
+another plan into the same ``--out`` stops with one line (use ``--redo`` or another ``--out``).
 
-1. ``simradar synth`` a nuScenes-format world (``--preset study``; full: 15 scenes x 20 s, conditions
-   clear/rain/night cycling, every fifth scene in val, so val holds one scene per condition) and, with
-   another seed, a KITTI-format world of day-clear drives for the transfer study.
-2. ``r4dyn train`` of monodepth2, baseline, r4dyn-l and r4dyn-li on the day-clear training scenes, with the
-   paper's schedule scaled to the epoch budget (see :func:`train_overrides`), camera sweeps as extra targets
-   (``use_sweeps``) because the synthetic world has them and the CPU budget needs the data.
-3. ``r4dyn eval`` of each run on the val scenes (all conditions), class-wise and per condition.
-4. ``r4dyn viz`` of r4dyn-li on two val frames (the automask figure), then ``python transfer/eval_kitti.py``
-   of the four checkpoints on the KITTI-format world with ``simradar kitti`` pseudo-radar at 0.03 %
-   (generated on the fly), no fine-tuning, and the same for r4dyn-li with one simulator knob varied at a time
-   (density 0.01-0.12 %, ghosts 0-0.3, see-through 0-0.3).
-5. ``REPORT.md`` (in ``--report``, default ``studies/synthetic/REPORT.md`` for the full run and
-   ``studies/synthetic/REPORT-quick.md`` for ``--quick``): tables, figures (copied next to the report), the
-   exact commands, seeds, durations and the device, and the paper's claims checked against the numbers.
+Protocol (see :data:`PLANS`; the report lists every deviation from the paper next to the numbers):
 
-The work folder (``--out``, default ``/tmp/r4dyn-study[-quick]``) holds data, runs and raw outputs.
+1. A ``simradar synth`` nuScenes-format world (day-clear training scenes; val scenes clear, rain and night in the
+   full plan) and a KITTI-format world of day-clear drives for the transfer.
+2. The photometric signal check (:mod:`r4dyn.eval.photometric_check`): true-depth, true-pose warp error per image
+   band at the network size, against the unwarped error.
+3. Per seed: ``monodepth2``, ``baseline``, ``r4dyn-l``, ``r4dyn-li`` and the ablation ``baseline-faithful``
+   (Monodepth2's initialisation), each with the paper's schedule in proportion
+   (:func:`r4dyn.train.config.paper_schedule`: lr halved at every 25 %, radar supervision from 75 % at the paper's
+   radar lr 1e-5) and, except the ablation, the scale-aware initialisation (``init_depth_m``, ``init_forward_m``).
+   ``r4dyn-l`` is forked from ``baseline`` at the radar start (:func:`r4dyn.train.train` ``fork_from``: the same
+   computation as training it from step 0, tested). Periodic validation logs the scale and structure while the
+   runs train. The items are read once into a shared in-memory cache (:class:`r4dyn.data.cache.CachedItems`).
+4. ``r4dyn eval`` of every run on the val scenes (Monodepth2 protocol), the scale check of every run, the claims of
+   the paper with paired per-seed changes, and the transfer of every seed's models to the KITTI-format world.
+5. ``REPORT.md`` (full) or ``REPORT-quick.md`` (``--quick``) or ``REPORT-gpu.md`` (``--device cuda``) next to this
+   file, with figures in ``figures-<plan>/``; a person's reading of the numbers goes in ``interpretation-<plan>.md``
+   and is embedded.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
 import platform
-import shlex
 import shutil
 import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
+if str(REPO) not in sys.path:  # run as a script from anywhere: the repository's packages first
+    sys.path.insert(0, str(REPO))
+
+VERSION = "v1.0-synth"
 MODELS = ("monodepth2", "baseline", "r4dyn-l", "r4dyn-li")
-GROUPS = ("All", "Cars", "NP-Cars", "Vehicles", "NP-Vehicles", "Pedestrians", "Objects", "Other")
-CONDITIONS = ("all", "day-clear", "rain", "night")
-SWEEP = ("density=0.01%,0.03%,0.06%,0.12%", "ghosts=0,0.1,0.3", "see-through=0,0.1,0.3")
+ABLATION = "baseline-faithful"
+METRIC_MODELS = ("baseline", "r4dyn-l", "r4dyn-li", ABLATION)  # trained with a metric scale source
+GROUPS = ("All", "Cars", "NP-Cars", "Vehicles", "NP-Vehicles", "Pedestrians", "Other")
+#: The scale check, fixed before any run (issue "R4Dyn learns"): unscaled d1 for metric models and the share of
+#: val images whose top third is farther than their bottom quarter.
+D1_MIN = 0.5
+STRUCTURE_MIN = 0.9
 
 
 @dataclass(frozen=True)
 class StudyPlan:
-    """Sizes of one study variant (data, training, evaluation)."""
+    """Sizes of one study variant."""
 
     name: str
     scenes: int
     seconds: float
-    conditions: str
+    conditions: tuple[str, ...]  # per scene, cycled; scene i % 5 == 4 (or the last of < 5) is a val scene
+    synth_preset: str
     kitti_drives: int
     kitti_seconds: float
     size_wh: tuple[int, int]
     batch_size: int
-    epochs: int
-    eval_max_samples: int | None
+    epochs: int  # a multiple of 4 (the paper's schedule in proportion)
+    target_stride: int
+    seeds: tuple[int, ...]
+    ablation: bool
+    val_every: int
+    val_samples: int
     transfer_max_frames: int | None
-    synth_preset: str = "study"
+    device: str = "cpu"
+    amp: bool = False
+    init_depth_m: float = 10.0  # an urban scene's typical depth, a prior (not measured on the data)
+    world_seed: int = 0
 
 
-FULL = StudyPlan("full", scenes=15, seconds=15.0, conditions="clear,rain,night", kitti_drives=2, kitti_seconds=12.0,
-                 size_wh=(192, 96), batch_size=4, epochs=4, eval_max_samples=None, transfer_max_frames=60)
-QUICK = StudyPlan("quick", scenes=5, seconds=6.0, conditions="clear", kitti_drives=1, kitti_seconds=4.0,
-                  size_wh=(128, 64), batch_size=4, epochs=2, eval_max_samples=None, transfer_max_frames=16,
-                  synth_preset="tiny")
+PLANS = {
+    "quick": StudyPlan("quick", scenes=3, seconds=5.0, conditions=("clear",), synth_preset="tiny", kitti_drives=1,
+                       kitti_seconds=4.0, size_wh=(128, 64), batch_size=4, epochs=4, target_stride=1, seeds=(0,),
+                       ablation=False, val_every=10, val_samples=8, transfer_max_frames=16),
+    "full": StudyPlan("full", scenes=15, seconds=6.0,
+                      conditions=("clear",) * 4 + ("rain",) + ("clear",) * 9 + ("night",), synth_preset="study",
+                      kitti_drives=2, kitti_seconds=6.0, size_wh=(128, 64), batch_size=4, epochs=4, target_stride=4,
+                      seeds=(0, 1, 2), ablation=True, val_every=20, val_samples=12, transfer_max_frames=60),
+    # sized for one H100 in <= 10 minutes (not run yet: no GPU was lent to the session that wrote it)
+    "gpu": StudyPlan("gpu", scenes=15, seconds=8.0,
+                     conditions=("clear",) * 4 + ("rain",) + ("clear",) * 9 + ("night",), synth_preset="study",
+                     kitti_drives=2, kitti_seconds=8.0, size_wh=(320, 192), batch_size=12, epochs=8,
+                     target_stride=2, seeds=(0, 1, 2), ablation=True, val_every=50, val_samples=16,
+                     transfer_max_frames=100, device="cuda", amp=True),
+}
 
 
-def train_overrides(plan: StudyPlan) -> list[str]:
-    """``--set`` items: the paper's schedule shape scaled to ``plan.epochs``.
-
-    Paper: 40 epochs, lr 2e-4 halved every 10; radar supervision from epoch 30 with lr 1e-5 halved every 8.
-    Here: lr halved every ``epochs // 4`` epochs; radar supervision from ``epochs // 2`` on. Deviation: the radar
-    runs keep the learning rate the schedule has at that epoch (``radar_lr`` = 2e-4 * 0.5^k, halved at the same
-    steps) instead of dropping to 1e-5, because a few CPU epochs at 1e-5 would leave the networks almost
-    unchanged; so r4dyn-l and baseline differ only by the radar loss.
-    """
-    e = plan.epochs
-    step = max(1, e // 4)
-    start = max(1, e // 2)
-    radar_lr = 2e-4 * 0.5 ** (start // step)
-    return [f"size_wh=[{plan.size_wh[0]},{plan.size_wh[1]}]", "use_sweeps=true", f"lr_step_epochs={step}",
-            f"radar_start_epoch={start}", f"radar_lr={radar_lr:g}", f"radar_lr_step_epochs={step}"]
+def log(msg: str) -> None:
+    print(f"[study] {msg}", file=sys.stderr, flush=True)
 
 
-# ------------------------------------------------------------------------------------------------ running
+def run_name(model: str, seed: int) -> str:
+    return f"{model}-s{seed}"
 
 
-@dataclass
-class Step:
-    name: str
-    argv: list[str]
-    seconds: float = float("nan")
-    skipped: bool = False
-    commit: str = ""  # code the stage ran with ('' when not recorded)
+def study_config(plan: StudyPlan, model: str, seed: int, forward_m: float):
+    """The TrainConfig of one run (preset + the plan; the ablation is baseline with Monodepth2's initialisation).
+
+    ``forward_m``: the initial forward translation per frame (the training set's mean odometry translation, see
+    :func:`odometry`)."""
+    from r4dyn.train import load_preset
+    from r4dyn.train.config import paper_schedule
+
+    cfg = load_preset("baseline" if model == ABLATION else model)
+    init = {} if model == ABLATION else {"init_depth_m": plan.init_depth_m, "init_forward_m": round(forward_m, 4)}
+    return cfg.replace(size_wh=plan.size_wh, batch_size=plan.batch_size, use_sweeps=True,
+                       target_stride=plan.target_stride, seed=seed, val_every=plan.val_every,
+                       val_samples=plan.val_samples, checkpoint_every=10**9, amp=plan.amp,
+                       preset=model if model == ABLATION else cfg.preset,
+                       **paper_schedule(plan.epochs), **init)
 
 
-def _tool(name: str) -> str:
-    exe = Path(sys.executable).parent / name
-    return str(exe) if exe.exists() else name
+def overrides(plan: StudyPlan, model: str, seed: int, forward_m: float) -> list[str]:
+    """The ``--set`` items that turn the preset into :func:`study_config` (for the equivalent CLI commands)."""
+    from r4dyn.train import load_preset
+
+    base = load_preset("baseline" if model == ABLATION else model).to_dict()
+    cfg = study_config(plan, model, seed, forward_m).to_dict()
+    out = []
+    for k, v in cfg.items():
+        if v != base[k] and k not in ("preset", "notes"):
+            out.append(f"{k}={json.dumps(v) if isinstance(v, list) else v}")
+    return out
 
 
-def _display(argv: list[str]) -> str:
-    out = list(argv)
-    if out and out[0].endswith(("/simradar", "/r4dyn")):
-        out[0] = Path(out[0]).name
-    if out and out[0] == sys.executable:
-        out[0] = "python"
-    return " ".join(shlex.quote(a) for a in out)
+# ------------------------------------------------------------------------------------------------ stages
 
 
-def run_step(step: Step, done: Path, log_dir: Path, redo: bool) -> Step:
-    """Run ``step.argv`` unless it finished before (its stamp ``log_dir/NAME.json`` and ``done`` exist).
+class Stamps:
+    """Done-marks of the stages, each holding the plan fingerprint (a rerun with another plan is refused)."""
 
-    stdout/stderr go to ``log_dir/NAME.log``; an interrupted training resumes from its last checkpoint.
-    """
-    log_dir.mkdir(parents=True, exist_ok=True)
-    stamp = log_dir / f"{step.name}.json"
-    if stamp.is_file() and done.exists() and not redo:
-        prev = json.loads(stamp.read_text())
-        return replace(step, seconds=float(prev.get("seconds", float("nan"))), skipped=True,
-                       commit=str(prev.get("commit", "")))
-    argv = list(step.argv)
-    if step.name.startswith("train-") and done.exists() and not redo:
-        argv += ["--resume", str(done)]
-    print(f"[study] {step.name}: {_display(step.argv)}", file=sys.stderr, flush=True)
+    def __init__(self, work: Path, plan: StudyPlan, redo: bool) -> None:
+        self.dir = work / "stamps"
+        self.plan = asdict(plan)
+        self.fingerprint = hashlib.sha1(json.dumps(self.plan, sort_keys=True).encode()).hexdigest()[:12]
+        self.redo = redo
+        self.dir.mkdir(parents=True, exist_ok=True)
+        for p in self.dir.glob("*.json"):
+            doc = json.loads(p.read_text())
+            if doc.get("fingerprint") != self.fingerprint and not redo:
+                other = doc.get("plan", {}).get("name")
+                raise SystemExit(f"study: {work} holds a run of another plan ({p.name}: {other}); pass --redo to "
+                                 "start over there, or choose another --out")
+
+    def done(self, stage: str) -> dict | None:
+        p = self.dir / f"{stage}.json"
+        if self.redo or not p.is_file():
+            return None
+        return json.loads(p.read_text())
+
+    def mark(self, stage: str, seconds: float, **extra: Any) -> None:
+        from simradar.io.atomic import atomic_write_text
+
+        doc = {"fingerprint": self.fingerprint, "plan": self.plan, "seconds": seconds, "commit": git_commit(),
+               **extra}
+        atomic_write_text(self.dir / f"{stage}.json", json.dumps(doc, indent=1) + "\n")
+
+
+def timed(stamps: Stamps, stage: str, fn, durations: dict[str, tuple[float, bool]]) -> Any:
+    prev = stamps.done(stage)
+    if prev is not None:
+        durations[stage] = (float(prev["seconds"]), True)
+        return prev
+    log(f"{stage} ...")
     t0 = time.perf_counter()
-    with open(log_dir / f"{step.name}.log", "w") as log:
-        rc = subprocess.run(argv, cwd=REPO, stdout=log, stderr=subprocess.STDOUT).returncode
+    extra = fn() or {}
     dt = time.perf_counter() - t0
-    if rc != 0:
-        tail = (log_dir / f"{step.name}.log").read_text().strip().splitlines()[-3:]
-        raise SystemExit(f"study: step {step.name} failed (exit {rc}): {' / '.join(tail)}")
-    stamp.write_text(json.dumps({"seconds": dt, "argv": step.argv, "commit": git_commit()}) + "\n")
-    print(f"[study] {step.name}: {dt:.0f} s", file=sys.stderr, flush=True)
-    return replace(step, seconds=dt, commit=git_commit())
+    stamps.mark(stage, dt, **extra)
+    durations[stage] = (dt, False)
+    log(f"{stage}: {dt:.0f} s")
+    return stamps.done(stage) or extra
 
 
-def plan_steps(plan: StudyPlan, work: Path, seed: int, workers: int) -> list[tuple[Step, Path]]:
-    """Every command of the study with the file whose existence marks it done."""
-    data, kitti_data, runs, evals = work / "data", work / "kitti_world", work / "runs", work / "eval"
-    simradar, r4dyn = _tool("simradar"), _tool("r4dyn")
-    steps: list[tuple[Step, Path]] = [
-        (Step("synth-nuscenes", [simradar, "synth", str(data), "--format", "nuscenes", "--preset", plan.synth_preset,
-                                 "--scenes", str(plan.scenes), "--seconds", str(plan.seconds), "--seed", str(seed),
-                                 "--conditions", plan.conditions, "--workers", str(workers)]),
-         data / "nuscenes" / "v1.0-synth" / "scene.json"),
-        (Step("synth-kitti", [simradar, "synth", str(kitti_data), "--format", "kitti", "--preset", plan.synth_preset,
-                              "--scenes", str(plan.kitti_drives), "--seconds", str(plan.kitti_seconds), "--seed",
-                              str(seed + 1), "--conditions", "clear", "--workers", str(workers)]),
-         kitti_data / "kitti"),
-    ]
-    for model in MODELS:
-        argv = [r4dyn, "train", "--preset", model, "--data", f"nuscenes:{data / 'nuscenes'}", "--out",
-                str(runs / model), "--epochs", str(plan.epochs), "--batch-size", str(plan.batch_size), "--quiet"]
-        for item in [*train_overrides(plan), f"seed={seed}"]:
-            argv += ["--set", item]
-        steps.append((Step(f"train-{model}", argv), runs / model / "checkpoints" / "last.ckpt"))
-    for model in MODELS:
-        argv = [r4dyn, "eval", str(runs / model), "--data", f"nuscenes:{data / 'nuscenes'}", "--split", "val",
-                "--out", str(evals / model)]
-        if plan.eval_max_samples:
-            argv += ["--max-samples", str(plan.eval_max_samples)]
-        steps.append((Step(f"eval-{model}", argv), evals / model / "metrics.json"))
-    steps.append((Step("viz-r4dyn-li", [r4dyn, "viz", str(runs / "r4dyn-li"), "--data", f"nuscenes:{data / 'nuscenes'}",
-                                        "--split", "val", "--max-samples", "2", "--out", str(work / "viz")]),
-                  work / "viz"))
-    argv = [sys.executable, "transfer/eval_kitti.py", "--kitti-root", str(kitti_data / "kitti"), "--checkpoints",
-            *[str(runs / m) for m in MODELS], "--density", "0.03%", "--out", str(work / "transfer"), "--figure", "3"]
-    if plan.transfer_max_frames:
-        argv += ["--max-frames", str(plan.transfer_max_frames)]
-    steps.append((Step("transfer", argv), work / "transfer" / "metrics.json"))
-    # How much does the r4dyn-li transfer depend on the simulator's choices? One knob at a time.
-    argv = [sys.executable, "transfer/eval_kitti.py", "--kitti-root", str(kitti_data / "kitti"), "--checkpoints",
-            str(runs / "r4dyn-li"), "--density", "0.03%", "--out", str(work / "transfer_sweep"), "--figure", "0",
-            "--sweep", *SWEEP]
-    if plan.transfer_max_frames:
-        argv += ["--max-frames", str(plan.transfer_max_frames)]
-    steps.append((Step("transfer-sweep", argv), work / "transfer_sweep" / "sweep.json"))
-    return steps
+def synth_worlds(plan: StudyPlan, work: Path, workers: int) -> dict:
+    from simradar.synth.dataset import synthesize
+
+    s = synthesize(work / "data", "nuscenes", plan.scenes, plan.seconds, plan.world_seed, plan.synth_preset,
+                   plan.conditions, workers=workers)
+    k = synthesize(work / "kitti_world", "kitti", plan.kitti_drives, plan.kitti_seconds, plan.world_seed + 1,
+                   "tiny", ("clear",), workers=workers)
+    return {"nuscenes": s, "kitti": k}
+
+
+def odometry(plan: StudyPlan, work: Path) -> dict:
+    """Mean norm (m) of the odometry translation between a training target and its next camera frame.
+
+    The scale-aware initialisation starts the pose head at this forward motion: at this budget the pose head's
+    translation hardly moves from where it starts (its output is scaled by 0.01, and Adam's steps are about the
+    learning rate), so the velocity supervision's scale enters through the start value. It is a statistic of the
+    odometry the velocity-supervised models train with anyway; monodepth2 gets the same start (median scaling
+    removes its scale at evaluation)."""
+    import numpy as np
+
+    from r4dyn.data import NuScenesDepth
+
+    ds = NuScenesDepth(work / "data" / "nuscenes", VERSION, split="train", size_wh=plan.size_wh, use_sweeps=True,
+                       target_stride=plan.target_stride)
+    norms = []
+    for token, _ in ds.items:
+        nxt = ds.nusc.get("sample_data", token)["next"]
+        norms.append(float(np.linalg.norm(ds._relative_translation(token, nxt).numpy())))
+    return {"mean_translation_m": float(np.mean(norms)), "p10_m": float(np.percentile(norms, 10)),
+            "p90_m": float(np.percentile(norms, 90)), "items": len(norms)}
+
+
+def photometric_check(plan: StudyPlan, work: Path) -> dict:
+    from r4dyn.data import NuScenesDepth
+    from r4dyn.eval.photometric_check import true_warp_check
+    from r4dyn.train.validate import val_indices
+
+    ds = NuScenesDepth(work / "data" / "nuscenes", VERSION, split="train", size_wh=plan.size_wh, augment=False,
+                       use_sweeps=True)
+    idx = val_indices(len(ds), 24)
+    return {"size_wh": list(plan.size_wh), "items": len(idx), **true_warp_check(ds, idx)}
+
+
+def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forward_m: float) -> None:
+    """Every run of every seed (resuming), in an order that lets r4dyn-l fork from baseline at the radar start."""
+    import torch
+
+    from r4dyn.data import NuScenesDepth
+    from r4dyn.data.cache import CachedItems
+    from r4dyn.train import train
+    from r4dyn.train.loop import steps_per_epoch
+    from r4dyn.train.validate import Validator
+
+    todo = [(m, s) for s in plan.seeds for m in (*MODELS, *((ABLATION,) if plan.ablation else ()))
+            if stamps.done(f"train-{run_name(m, s)}") is None]
+    if not todo:  # every run is done: nothing to load
+        for s in plan.seeds:
+            for m in (*MODELS, *((ABLATION,) if plan.ablation else ())):
+                durations[f"train-{run_name(m, s)}"] = (stamps.done(f"train-{run_name(m, s)}")["seconds"], True)
+        return
+    torch.manual_seed(0)
+    root = work / "data" / "nuscenes"
+    t0 = time.perf_counter()
+    base_cfg = study_config(plan, "r4dyn-li", plan.seeds[0], forward_m)
+    ds = NuScenesDepth(root, VERSION, split="train", size_wh=plan.size_wh, augment=True, use_sweeps=True,
+                       target_stride=plan.target_stride, radar_supervision=True, radar_input=True)
+    cache = CachedItems(ds)
+    cache.fill()
+    val_items = Validator.from_nuscenes(root, VERSION, base_cfg, nusc=ds.nusc)
+    if val_items is None:
+        raise SystemExit(f"study: no val key frame with LiDAR in {root}")
+    log(f"data: {cache.summary()}; validation on {len(val_items)} val key frames "
+        f"({time.perf_counter() - t0:.0f} s)")
+    runs = work / "runs"
+
+    def run(model: str, seed: int, **kw) -> dict:
+        cfg = study_config(plan, model, seed, forward_m)
+        validator = Validator(val_items.items, val_items.gts, cfg.radar_input, cfg.min_depth, cfg.max_depth)
+        out = runs / run_name(model, seed)
+        resume = out / "checkpoints" / "last.ckpt"
+        if resume.is_file() and "fork_from" not in kw:
+            kw["resume"] = resume
+        elif resume.is_file():  # a fork that already started: continue it as its own run
+            kw = {k: v for k, v in kw.items() if k != "fork_from"} | {"resume": resume}
+        res = train(cfg, cache.with_seed(seed), out, progress=False, device=plan.device, validator=validator, **kw)
+        return {"step": res["step"], "total": res["total_steps"], "steps_per_epoch": res["steps_per_epoch"],
+                "seconds_per_step": res["seconds_per_step"]}
+
+    spe = steps_per_epoch(len(cache), plan.batch_size)
+
+    def stage_run(model: str, seed: int, **kw) -> None:
+        stage = f"train-{run_name(model, seed)}"
+        if stamps.done(stage) is not None:
+            durations[stage] = (stamps.done(stage)["seconds"], True)
+            return
+        t = time.perf_counter()
+        log(stage + (" (forked from baseline at the radar start)" if "fork_from" in kw else ""))
+        info = run(model, seed, **kw)
+        part = stamps.done(f"part-{stage}")
+        secs = time.perf_counter() - t + (float(part["seconds"]) if part else 0.0)
+        stamps.mark(stage, secs, **info)
+        durations[stage] = (secs, False)
+
+    for seed in plan.seeds:
+        fork_step = study_config(plan, "r4dyn-l", seed, forward_m).radar_start_epoch * spe
+        fork_ckpt = runs / run_name("baseline", seed) / "checkpoints" / f"step_{fork_step:07d}.ckpt"
+        stage_run("monodepth2", seed)
+        b_stage = f"train-{run_name('baseline', seed)}"
+        if stamps.done(b_stage) is None and stamps.done(f"part-{b_stage}") is None:
+            t = time.perf_counter()
+            log(f"{b_stage}: steps 1-{fork_step} (r4dyn-l forks there)")
+            if not fork_ckpt.is_file():
+                run("baseline", seed, max_steps=fork_step)
+            stamps.mark(f"part-{b_stage}", time.perf_counter() - t)
+        stage_run("r4dyn-l", seed, fork_from=fork_ckpt)
+        stage_run("baseline", seed)  # the rest of its run (a resume: the same as one uninterrupted run)
+        stage_run("r4dyn-li", seed)
+        if plan.ablation:
+            stage_run(ABLATION, seed)
+
+
+def evaluate_all(plan: StudyPlan, work: Path) -> dict:
+    from r4dyn.eval.run import evaluate, open_nuscenes, write_outputs
+
+    root = work / "data" / "nuscenes"
+    nusc = open_nuscenes(root, VERSION)
+    cache: dict = {}
+    out = {}
+    for seed in plan.seeds:
+        for model in (*MODELS, *((ABLATION,) if plan.ablation else ())):
+            name = run_name(model, seed)
+            res = evaluate(work / "runs" / name, root, VERSION, split="val", nusc=nusc, name=name, gt_cache=cache)
+            write_outputs(work / "eval" / name, res)
+            out[name] = res.info["images"]
+    return {"images": out}
+
+
+def transfer_all(plan: StudyPlan, work: Path) -> dict:
+    from transfer.radar import default_setting
+    from transfer.study import StudyOptions, run_study
+
+    out = {}
+    first = plan.seeds[0]
+    radar = work / "transfer" / f"s{first}" / "radar" / default_setting(0.03, None, None, 0).name
+    for seed in plan.seeds:  # the first seed generates the pseudo-radar, the others read it
+        opts = StudyOptions(kitti_root=work / "kitti_world" / "kitti",
+                            checkpoints=[work / "runs" / run_name(m, seed) for m in MODELS],
+                            out=work / "transfer" / f"s{seed}", max_frames=plan.transfer_max_frames, density=0.03,
+                            figure=3 if seed == first else 0, radar_dir=None if seed == first else radar)
+        with open(os.devnull, "w") as sink:
+            res = run_study(opts, out=sink)
+        out[seed] = res["settings"]["frames"]
+    return {"frames": out}
+
+
+def viz(plan: StudyPlan, work: Path) -> dict:
+    from r4dyn.viz import visualize
+
+    paths = visualize(work / "runs" / run_name("r4dyn-li", plan.seeds[0]), work / "data" / "nuscenes", VERSION,
+                      split="val", max_samples=2, out_dir=work / "viz")
+    return {"frames": len(paths)}
+
+
+# ------------------------------------------------------------------------------------------------ analysis
+
+
+def load_results(plan: StudyPlan, work: Path) -> dict[str, list]:
+    """``{model: [Results per seed]}`` of the val evaluations (seed order of the plan)."""
+    from r4dyn.eval.results import read_results
+
+    models = (*MODELS, *((ABLATION,) if plan.ablation else ()))
+    return {m: [read_results(work / "eval" / run_name(m, s) / "metrics.json").renamed(m) for s in plan.seeds]
+            for m in models}
+
+
+def load_transfer(plan: StudyPlan, work: Path) -> dict[str, list]:
+    from r4dyn.eval.results import read_results_set
+
+    out: dict[str, list] = {m: [] for m in MODELS}
+    for seed in plan.seeds:
+        entries, _, _ = read_results_set(work / "transfer" / f"s{seed}" / "metrics.json")
+        for e in entries:
+            out[str(e.info.get("preset"))].append(e.renamed(str(e.info.get("preset"))))
+    return out
+
+
+def scale_check(model: str, res) -> tuple[bool, str]:
+    """(passed, reason) of one run's val results against :data:`D1_MIN` / :data:`STRUCTURE_MIN`."""
+    d1 = res.value("all", "All", "d1")
+    share = float((res.info.get("structure") or {}).get("top_farther_share", float("nan")))
+    problems = []
+    if model in METRIC_MODELS and not d1 >= D1_MIN:
+        problems.append(f"unscaled d1 {d1:.3f} < {D1_MIN}")
+    if not share >= STRUCTURE_MIN:
+        problems.append(f"top third farther on {100 * share:.0f} % < {100 * STRUCTURE_MIN:.0f} % of images")
+    return not problems, "; ".join(problems) or "passes"
+
+
+def _subset(results: dict[str, list]) -> str:
+    return "day-clear" if all(math.isfinite(r.value("day-clear")) for rs in results.values() for r in rs) else "all"
+
+
+def paired(a: list, b: list, subset: str, group: str) -> list[float]:
+    """Per-seed AbsRel improvement of runs ``a`` over runs ``b`` (positive = better), same seeds."""
+    from r4dyn.eval.results import relative_improvement
+
+    return [relative_improvement(x.value(subset, group), y.value(subset, group), "abs_rel") for x, y in
+            zip(a, b, strict=True)]
+
+
+def verdict(values: list[float], threshold: float) -> tuple[float, float, str]:
+    """(mean, standard error, verdict) of per-seed improvements against a claim ``improvement > threshold``.
+
+    Fixed rule: 'agrees' when mean - 2 se > threshold, 'disagrees' when mean + 2 se < threshold, else 'within the
+    seed spread'; with one seed the mean alone decides (and the report says it is one seed).
+    """
+    import numpy as np
+
+    v = np.asarray([x for x in values if math.isfinite(x)], dtype=np.float64)
+    if v.size == 0:
+        return float("nan"), float("nan"), "n/a"
+    mean = float(v.mean())
+    se = float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else 0.0
+    if mean - 2 * se > threshold:
+        return mean, se, "agrees"
+    if mean + 2 * se < threshold:
+        return mean, se, "disagrees"
+    return mean, se, "within the seed spread"
+
+
+#: (claim, paper improvement in %, threshold in %, how it is measured)
+CLAIMS = (
+    ("r4dyn-l lowers Cars AbsRel vs baseline", 27.9, 5.0, ("r4dyn-l", "baseline", "Cars")),
+    ("r4dyn-li lowers Cars AbsRel vs baseline", 32.9, 5.0, ("r4dyn-li", "baseline", "Cars")),
+    ("r4dyn-l overall AbsRel not worse than baseline", 1.4, -1.0, ("r4dyn-l", "baseline", "All")),
+    ("r4dyn-li overall AbsRel not worse than baseline", 4.3, -1.0, ("r4dyn-li", "baseline", "All")),
+    ("r4dyn-l: the Cars gain exceeds the overall gain (points)", 26.5, 5.0, ("r4dyn-l", "baseline", "gap")),
+    ("r4dyn-li: the Cars gain exceeds the overall gain (points)", 28.6, 5.0, ("r4dyn-li", "baseline", "gap")),
+    ("radar input helps: r4dyn-li vs r4dyn-l, AbsRel", 2.9, 0.0, ("r4dyn-li", "r4dyn-l", "All")),
+    ("radar input helps: r4dyn-li vs r4dyn-l, Cars AbsRel", 6.9, 0.0, ("r4dyn-li", "r4dyn-l", "Cars")),
+)
+TRANSFER_CLAIM = ("r4dyn-li beats monodepth2 on the KITTI-format transfer, AbsRel", 11.5, 0.0)
+
+
+def claim_rows(results: dict[str, list], transfer: dict[str, list], checks: dict[str, bool]) -> list[list[str]]:
+    subset = _subset(results)
+    rows = []
+
+    def add(label, paper, threshold, values, needs):
+        mean, se, v = verdict(values, threshold)
+        if not all(checks.get(m, False) for m in needs):
+            v = "not read: " + ", ".join(m for m in needs if not checks.get(m, False)) + " failed the scale check"
+        rows.append([label, f"{paper:+.1f} %", f"> {threshold:+.1f} %",
+                     "-" if not math.isfinite(mean) else f"{mean:+.1f} %" + (f" ± {se:.1f}" if len(values) > 1
+                                                                           else ""),
+                     ", ".join(f"{x:+.1f}" for x in values), v])
+
+    for label, paper, threshold, (a, b, group) in CLAIMS:
+        if group == "gap":
+            values = [c - o for c, o in zip(paired(results[a], results[b], subset, "Cars"),
+                                            paired(results[a], results[b], subset, "All"), strict=True)]
+        else:
+            values = paired(results[a], results[b], subset, group)
+        add(f"{label} ({subset})", paper, threshold, values, (a, b))
+    if transfer.get("r4dyn-li") and transfer.get("monodepth2"):
+        label, paper, threshold = TRANSFER_CLAIM
+        add(label, paper, threshold, paired(transfer["r4dyn-li"], transfer["monodepth2"], "all", "All"),
+            ("r4dyn-li", "monodepth2"))
+    return rows
+
+
+def _val_log(work: Path, name: str) -> list[dict]:
+    p = work / "runs" / name / "val_log.jsonl"
+    return [json.loads(x) for x in p.read_text().splitlines() if x.strip()] if p.is_file() else []
+
+
+def radar_start_records(plan: StudyPlan, work: Path) -> dict[int, dict]:
+    """Per seed, baseline's validation record at the radar start: the last record before the radar epochs in
+    r4dyn-l's log (its steps up to the fork are baseline's, carried over)."""
+    out = {}
+    start = plan.epochs * 3 // 4
+    for s in plan.seeds:
+        before = [r for r in _val_log(work, run_name("r4dyn-l", s)) if r["epoch"] < start]
+        if before:
+            out[s] = before[-1]
+    return out
+
+
+def pose_rows(plan: StudyPlan, work: Path) -> list[list[str]]:
+    rows = []
+    for s in plan.seeds:
+        for m in (*MODELS, *((ABLATION,) if plan.ablation else ())):
+            recs = [r for r in _val_log(work, run_name(m, s)) if "t_ratio" in r]
+            if recs:
+                a, b = recs[0], recs[-1]
+                rows.append([run_name(m, s), f"{a['t_ratio']:.3f} (step {a['step']})",
+                             f"{b['t_ratio']:.3f} (step {b['step']})", f"{a['t_pred_m']:.3f} -> {b['t_pred_m']:.3f}"])
+    return rows
+
+
+def md_table(head: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join([":---"] + ["---:"] * (len(head) - 2) + [":---"]) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def curves_png(plan: StudyPlan, work: Path) -> bytes:
+    """Validation curves of every run: depth/LiDAR scale, unscaled d1, median-scaled AbsRel, structure share."""
+    import io
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    panels = (("median_ratio", "predicted / LiDAR depth (median)", True), ("d1", "unscaled δ<1.25", False),
+              ("abs_rel_median_scaled", "AbsRel, median-scaled", False),
+              ("top_farther_share", "share: top third farther than bottom quarter", False))
+    fig = Figure(figsize=(11, 7.5), dpi=100)
+    FigureCanvasAgg(fig)
+    models = (*MODELS, *((ABLATION,) if plan.ablation else ()))
+    colours = dict(zip(models, ("tab:grey", "tab:blue", "tab:orange", "tab:green", "tab:red"), strict=False))
+    for k, (key, title, logy) in enumerate(panels):
+        ax = fig.add_subplot(2, 2, k + 1)
+        for m in models:
+            for i, s in enumerate(plan.seeds):
+                p = work / "runs" / run_name(m, s) / "val_log.jsonl"
+                if not p.is_file():
+                    continue
+                recs = [json.loads(x) for x in p.read_text().splitlines() if x.strip()]
+                ax.plot([r["step"] for r in recs], [r.get(key, float("nan")) for r in recs], color=colours[m],
+                        alpha=0.85, lw=1.2, label=m if i == 0 else None)
+        if key == "median_ratio":
+            ax.axhline(1.0, color="black", lw=0.6, ls="--")
+        if key == "d1":
+            ax.axhline(D1_MIN, color="black", lw=0.6, ls="--")
+        if key == "top_farther_share":
+            ax.axhline(STRUCTURE_MIN, color="black", lw=0.6, ls="--")
+        if logy:
+            ax.set_yscale("log")
+        ax.set_title(title, fontsize="medium")
+        ax.set_xlabel("training step")
+        if k == 0:
+            ax.legend(fontsize="small")
+    fig.suptitle(f"Validation during training ({len(plan.seeds)} seed(s) per model; dashed: 1.0 / the scale check)")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
 
 
 # ------------------------------------------------------------------------------------------------ report
-
-
-def load_eval(path: Path) -> dict:
-    """``metrics.json`` of ``r4dyn eval``: ``{subset: {group: {metric: value or None}}}`` plus counts."""
-    return json.loads(path.read_text())
-
-
-def value(doc: dict, subset: str, group: str, metric: str = "abs_rel") -> float:
-    v = doc.get("results", {}).get(subset, {}).get(group, {}).get(metric)
-    return float(v) if v is not None else float("nan")
-
-
-def rel_change(new: float, base: float) -> float:
-    """Relative change of an error in % (negative = lower error = better, as the paper states its gains)."""
-    if not (math.isfinite(new) and math.isfinite(base)) or base == 0:
-        return float("nan")
-    return 100.0 * (new - base) / base
-
-
-def fmt(v: float, digits: int = 3) -> str:
-    return "-" if not math.isfinite(v) else f"{v:.{digits}f}"
-
-
-def fmt_pct(v: float) -> str:
-    return "-" if not math.isfinite(v) else f"{v:+.1f} %"
-
-
-def class_table(evals: dict[str, dict], baseline: str = "baseline") -> str:
-    head = "| Method | " + " | ".join(GROUPS) + " |"
-    lines = [head, "|:---|" + "---:|" * len(GROUPS)]
-    for name, doc in evals.items():
-        cells = []
-        for g in GROUPS:
-            v = value(doc, "all", g)
-            cell = fmt(v)
-            if name != baseline and baseline in evals:
-                cell += f" ({fmt_pct(rel_change(v, value(evals[baseline], 'all', g)))})"
-            cells.append(cell)
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def full_metrics_table(evals: dict[str, dict], subset: str = "all", group: str = "All") -> str:
-    metrics = ("abs_rel", "sq_rel", "rmse", "rmse_log", "d1", "d2", "d3")
-    lines = ["| Method | " + " | ".join(metrics) + " |", "|:---|" + "---:|" * len(metrics)]
-    for name, doc in evals.items():
-        lines.append(f"| {name} | " + " | ".join(fmt(value(doc, subset, group, m)) for m in metrics) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def condition_table(evals: dict[str, dict]) -> str:
-    present = [c for c in CONDITIONS if any(math.isfinite(value(d, c, "All")) for d in evals.values())]
-    lines = ["| Method | " + " | ".join(f"{c} AbsRel" for c in present) + " | " +
-             " | ".join(f"{c} Cars" for c in present) + " |", "|:---|" + "---:|" * (2 * len(present))]
-    for name, doc in evals.items():
-        lines.append(f"| {name} | " + " | ".join(fmt(value(doc, c, "All")) for c in present) + " | " +
-                     " | ".join(fmt(value(doc, c, "Cars")) for c in present) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def transfer_rows(doc: dict) -> dict[str, dict]:
-    """``{name: {group: {metric: value}}}`` of ``transfer/eval_kitti.py``'s metrics.json."""
-    return {row["name"]: row.get("metrics", {}) for row in doc.get("rows", [])}
-
-
-def claims(evals: dict[str, dict], transfer: dict[str, dict] | None) -> list[tuple[str, str, str, str]]:
-    """(claim, paper, measured, verdict) rows; nuScenes claims on the day-clear val images like the paper's
-    table 1 (all val images when no day-clear result exists)."""
-    out = []
-    sub = "day-clear" if all(math.isfinite(value(d, "day-clear", "All")) for d in evals.values()) and evals else "all"
-
-    def check(label: str, paper: str, measured: float, ok: bool | None) -> None:
-        verdict = "n/a" if ok is None else ("agrees" if ok else "disagrees")
-        out.append((label, paper, fmt_pct(measured), verdict))
-
-    base = evals.get("baseline")
-    for model, paper, paper_all in (("r4dyn-l", "-28 %", "-1.4 %"), ("r4dyn-li", "-33 %", "-4.3 %")):
-        if base is None or model not in evals:
-            continue
-        d = rel_change(value(evals[model], sub, "Cars"), value(base, sub, "Cars"))
-        check(f"{model} lowers Cars AbsRel vs baseline ({sub})", paper, d, None if not math.isfinite(d) else d < -5.0)
-        d_all = rel_change(value(evals[model], sub, "All"), value(base, sub, "All"))
-        check(f"{model} overall AbsRel not worse than baseline ({sub})", paper_all, d_all,
-              None if not math.isfinite(d_all) else d_all <= 1.0)
-        # The paper's point: the gain is concentrated on cars (dynamic objects), not a global rescaling.
-        gap = d - d_all if math.isfinite(d) and math.isfinite(d_all) else float("nan")
-        check(f"{model}: Cars gain exceeds the overall gain (Cars change minus All change, {sub})",
-              f"{float(paper.split()[0]) - float(paper_all.split()[0]):+.1f} %".replace("+-", "-"), gap,
-              None if not math.isfinite(gap) else gap < -5.0)
-    if transfer and "monodepth2" in transfer and "r4dyn-li" in transfer:
-        t0 = transfer["monodepth2"].get("All", {}).get("abs_rel")
-        t1 = transfer["r4dyn-li"].get("All", {}).get("abs_rel")
-        d = rel_change(float(t1 if t1 is not None else "nan"), float(t0 if t0 is not None else "nan"))
-        check("r4dyn-li beats monodepth2 on KITTI-format transfer (AbsRel)", "-11.5 %", d,
-              None if not math.isfinite(d) else d < 0.0)
-    return out
-
-
-def sanity(evals: dict[str, dict], d1_floor: float = 0.2) -> list[str]:
-    """Models whose d1 (all points) is below ``d1_floor``: they have not learned the depth scale, so comparisons
-    against them measure scale learning, not the dynamic-object effect the paper is about."""
-    out = []
-    for name, doc in evals.items():
-        d1 = value(doc, "all", "All", "d1")
-        if math.isfinite(d1) and d1 < d1_floor:
-            out.append(f"{name}: d1 {d1:.3f}, RMSElog {fmt(value(doc, 'all', 'All', 'rmse_log'))}")
-    return out
 
 
 def device_line() -> str:
@@ -321,151 +567,233 @@ def git_commit() -> str:
         return "unknown"
 
 
-def dataset_counts(log: Path) -> str:
-    """The dataset summary line ``r4dyn train`` printed (train items per condition)."""
-    if not log.is_file():
-        return "-"
-    for line in log.read_text().splitlines():
-        if "items" in line and ("nuScenes" in line or "scenes" in line):
-            return line.strip()
-    return "-"
+def speed_reference() -> float:
+    """Seconds of a fixed 3 M-step Python loop now (this VM's speed varies several-fold between days)."""
+    t = time.perf_counter()
+    x = 0
+    for i in range(3_000_000):
+        x += i & 7
+    return time.perf_counter() - t
 
 
-def _demote(markdown: str) -> str:
-    """Headings of an embedded Markdown file one level down, below the report's own '##' sections."""
-    return "\n".join("#" + line if line.startswith("#") else line for line in markdown.splitlines()) + "\n"
+def commands(plan: StudyPlan, work: Path, forward_m: float) -> list[str]:
+    """Equivalent CLI commands of the stages (the study itself calls the libraries)."""
+    data = work / "data" / "nuscenes"
+    conds = ",".join(plan.conditions)
+    out = [f"simradar synth {work / 'data'} --format nuscenes --preset {plan.synth_preset} --scenes {plan.scenes} "
+           f"--seconds {plan.seconds} --seed {plan.world_seed} --conditions {conds}",
+           f"simradar synth {work / 'kitti_world'} --format kitti --preset tiny --scenes {plan.kitti_drives} "
+           f"--seconds {plan.kitti_seconds} --seed {plan.world_seed + 1} --conditions clear"]
+    s = plan.seeds[0]
+    for m in (*MODELS, *((ABLATION,) if plan.ablation else ())):
+        preset = "baseline" if m == ABLATION else m
+        sets = " ".join(f"--set '{o}'" for o in overrides(plan, m, s, forward_m))
+        extra = ""
+        if m == "r4dyn-l":
+            extra = f" --fork-from {work / 'runs' / run_name('baseline', s)}/checkpoints/step_<radar start>.ckpt"
+        out.append(f"r4dyn train --preset {preset} --data nuscenes:{data} --out {work / 'runs' / run_name(m, s)} "
+                   f"--device {plan.device} --quiet {sets}{extra}")
+    out.append(f"r4dyn eval {work / 'runs' / run_name('r4dyn-li', s)} --data nuscenes:{data} --split val "
+               f"--out {work / 'eval' / run_name('r4dyn-li', s)}")
+    ckpts = " ".join(str(work / "runs" / run_name(m, s)) for m in MODELS)
+    out.append(f"python transfer/eval_kitti.py --kitti-root {work / 'kitti_world' / 'kitti'} --checkpoints {ckpts} "
+               f"--density 0.03% --max-frames {plan.transfer_max_frames} --out {work / 'transfer' / f's{s}'}")
+    return out
 
 
-def write_report(path: Path, plan: StudyPlan, seed: int, work: Path, steps: list[Step], started: str) -> str:
-    evals = {m: load_eval(work / "eval" / m / "metrics.json") for m in MODELS
-             if (work / "eval" / m / "metrics.json").is_file()}
-    tdoc = json.loads((work / "transfer" / "metrics.json").read_text()) \
-        if (work / "transfer" / "metrics.json").is_file() else None
-    transfer = transfer_rows(tdoc) if tdoc else None
+def write_report(path: Path, plan: StudyPlan, work: Path, durations: dict, started: str, argv: list[str],
+                 speed_s: float) -> str:
+    from r4dyn.eval.results import class_table, condition_table, headline_table, mean_over_seeds
+
+    results = load_results(plan, work)
+    transfer = load_transfer(plan, work) if (work / "transfer").is_dir() else {}
+    odo = json.loads((work / "stamps" / "odometry.json").read_text())
+    forward_m = float(odo["mean_translation_m"])
+    means = {m: mean_over_seeds(rs, m) for m, rs in results.items()}
+    subset = _subset(results)
     fig_dir = path.parent / f"figures-{plan.name}"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    figures = []
-    for m in MODELS:
-        src = work / "eval" / m / "classes.png"
+    (fig_dir / "validation.png").write_bytes(curves_png(plan, work))
+    figures = [("Validation curves of every run", "validation.png")]
+    for src, dst, title in ((work / "transfer" / f"s{plan.seeds[0]}" / "qualitative.png", "transfer.png",
+                             "KITTI-format transfer: image and each model's depth (seed 0)"),):
         if src.is_file():
-            shutil.copyfile(src, fig_dir / f"classes-{m}.png")
-            figures.append((f"Per-class AbsRel, {m}", f"{fig_dir.name}/classes-{m}.png"))
-    viz = sorted((work / "viz").glob("*.png")) if (work / "viz").is_dir() else []
-    if viz:
-        shutil.copyfile(viz[0], fig_dir / "viz-r4dyn-li.png")
-        figures.append(("r4dyn viz of r4dyn-li on a val frame: image | inverse depth | AbsRel error / radar overlay | "
-                        "radar mask W | automask", f"{fig_dir.name}/viz-r4dyn-li.png"))
-    for src_name, title in (("compare/classes.png", "Per-class AbsRel, all models"),
-                            ("transfer/qualitative.png", "KITTI-format transfer: image and predictions"),
-                            ("transfer_sweep/sweep.png", "Transfer AbsRel of r4dyn-li against each simulator knob")):
-        src = work / src_name
-        if src.is_file():
-            dst = fig_dir / src_name.replace("/", "-")
-            shutil.copyfile(src, dst)
-            figures.append((title, f"{fig_dir.name}/{dst.name}"))
+            shutil.copyfile(src, fig_dir / dst)
+            figures.append((title, dst))
+    viz_png = sorted((work / "viz").glob("*.png")) if (work / "viz").is_dir() else []
+    if viz_png:
+        shutil.copyfile(viz_png[0], fig_dir / "viz-r4dyn-li.png")
+        figures.append(("r4dyn viz of r4dyn-li on a val frame: image | inverse depth | AbsRel error with radar | "
+                        "radar mask W | automask", "viz-r4dyn-li.png"))
+    from r4dyn.eval.report import class_bar_chart
 
-    total = sum(s.seconds for s in steps if math.isfinite(s.seconds))
-    commits = sorted({s.commit for s in steps if s.commit})
-    out = [f"# Synthetic R4Dyn study ({plan.name})", "",
-           f"Generated by `python studies/synthetic/run_study.py{' --quick' if plan.name == 'quick' else ''} "
-           f"--seed {seed}` (report written {started}, code at commit {git_commit()}; the stages ran with "
-           f"{', '.join(commits) if commits else 'commits not recorded in their stamps'}).", "",
-           f"Device: {device_line()}.", "",
-           f"Plan: {json.dumps(asdict(plan))}; training overrides: `{' '.join(train_overrides(plan))}`.", "",
-           f"Total time of the stages run: {total / 60:.1f} min.", "",
-           "## Claims of the paper, checked", "",
-           "| Claim | Paper | Measured | Verdict |", "|:---|---:|---:|:---|"]
-    for row in claims(evals, transfer):
-        out.append("| " + " | ".join(row) + " |")
-    out += ["", "Verdict thresholds: 'lowers Cars AbsRel' needs a change below -5 %; 'not worse' allows +1 %; "
-            "'Cars gain exceeds the overall gain' needs the Cars change 5 points below the All change; the "
-            "transfer needs any improvement. A single seed: differences of a few percent are within the "
-            "run-to-run spread of such short trainings.", ""]
-    bad = sanity(evals)
-    if bad:
-        out += ["**Scale check failed** (d1 below 0.2: the model has not learned the metric depth scale, "
-                "so the claims above compare scale learning rather than dynamic-object depth): " + "; ".join(bad)
-                + ".", ""]
-    if evals:
-        out += ["## Class-wise AbsRel on the val scenes (all conditions; change vs baseline)", "", class_table(evals),
-                "## All metrics, all points, val scenes", "", full_metrics_table(evals),
-                "## Per condition (AbsRel, all points and Cars)", "", condition_table(evals)]
-        counts = next(iter(evals.values())).get("counts", {}).get("all", {})
-        if counts:
-            out += ["Evaluated images / GT points per group (subset all): " +
-                    ", ".join(f"{g} {c['images']}/{c['points']}" for g, c in counts.items() if g in GROUPS), ""]
-    if tdoc:
-        out += ["## Transfer to the KITTI-format world (no fine-tuning, simradar kitti pseudo-radar)", "",
-                _demote((work / "transfer" / "table.md").read_text()) if (work / "transfer" / "table.md").is_file()
-                else "",
-                f"Settings: `{json.dumps(tdoc.get('settings', {}), sort_keys=True)}`", ""]
+    per_group = {m: {g: r.metrics.get(("all", g), {}) for g in GROUPS if g != "All"} for m, r in means.items()}
+    (fig_dir / "classes.png").write_bytes(class_bar_chart(per_group, "abs_rel", list(GROUPS[1:]),
+                                                          title="AbsRel per class group, mean over seeds"))
+    figures.append(("AbsRel per class group (mean over seeds; n/a: no such object in the val scenes)", "classes.png"))
+
+    checks_per_run = {m: [scale_check(m, r) for r in rs] for m, rs in results.items()}
+    checks = {m: all(ok for ok, _ in c) for m, c in checks_per_run.items()}
+    claim_models_ok = all(checks[m] for m in MODELS)
+    total = sum(s for s, _ in durations.values())
+    photo_path = work / "stamps" / "photometric.json"
+    photo = json.loads(photo_path.read_text()) if photo_path.is_file() else None
+    n = len(plan.seeds)
+    one_seed = n == 1
+
+    o = [f"# Synthetic R4Dyn study ({plan.name})", "",
+         f"Generated by `python studies/synthetic/run_study.py {' '.join(argv)}`".rstrip() + f" (report written "
+         f"{started}, code at commit {git_commit()}).", "",
+         f"Device: {device_line()}. Speed reference: a 3 M-step Python loop took {speed_s:.2f} s in this run "
+         "(this VM's speed varies several-fold between days; compare durations only with that in mind).", "",
+         f"Plan: `{json.dumps(asdict(plan))}`.", "",
+         f"Total time of the stages run: {total / 60:.1f} min"
+         + (" (some stages ran earlier; their times are counted)" if any(s for _, s in durations.values()) else "")
+         + ".", "",
+         "## Protocol and deviations from the paper", "",
+         "- Data: a `simradar synth` world, not nuScenes. Training on its day-clear train scenes (camera sweeps as "
+         f"targets, every {plan.target_stride}. frame), evaluation on its val scenes "
+         f"({', '.join(sorted({c for i, c in enumerate(plan.conditions * plan.scenes) if i < plan.scenes}))}).",
+         f"- Network input {plan.size_wh[0]}x{plan.size_wh[1]} (paper 576x320), batch {plan.batch_size} (paper 16), "
+         f"{plan.epochs} epochs (paper 40) with the paper's schedule in proportion: lr 2e-4 halved at every 25 % of "
+         "the run, radar supervision from 75 % with the paper's radar lr 1e-5 (halved after 20 % of the run).",
+         "- No ImageNet pretraining (the paper's models are ImageNet-initialised; nothing can be downloaded here).",
+         f"- Scale-aware initialisation (not the paper's, an explicit option): the depth heads start at "
+         f"{plan.init_depth_m:g} m (a prior) and the pose head at {forward_m:.3f} m forward per frame, the training "
+         f"set's mean odometry translation per camera frame (p10-p90 {odo['p10_m']:.2f}-{odo['p90_m']:.2f} m). At "
+         "this budget the pose head's translation stays at its start (see 'Pose translation' below), so the "
+         "velocity supervision's scale enters through this start value; monodepth2 gets the same start. "
+         + ("The row `baseline-faithful` keeps Monodepth2's initialisation (the paper's setting) as the ablation."
+            if plan.ablation else "The ablation with Monodepth2's initialisation runs in the full plan only."),
+         "- `r4dyn-l` is `baseline` forked at the radar start (identical until there, as in the paper where radar "
+         "starts on a model that already learned the scale).",
+         f"- Seeds: {', '.join(map(str, plan.seeds))}; tables show the mean ± the sample standard deviation over "
+         "seeds" + (" (one seed: no spread)" if one_seed else "") + ".",
+         "- Evaluation: Monodepth2 protocol (LiDAR GT at the native camera resolution, prediction upsampled, "
+         "GT < 80 m, per-image means); median scaling only for monodepth2 (M*).", ""]
+    if photo:
+        o += ["## Photometric signal: true-depth, true-pose warp per image band", "",
+              f"{photo['items']} training frames at {photo['size_wh'][0]}x{photo['size_wh'][1]}, static world only "
+              "(pixels of annotated bodies left out), minimum over the two neighbours; the loss can learn where "
+              "the warped error is well below the unwarped one.", "",
+              md_table(["Band", "warped", "unwarped", "warped / unwarped"],
+                       [[b, f"{photo['warped'][b]:.4f}", f"{photo['unwarped'][b]:.4f}", f"{photo['ratio'][b]:.2f}"]
+                        for b in ("top", "middle", "road")])]
+    o += ["## Scale check (before any claim is read)", "",
+          f"Every metric model needs an unscaled δ<1.25 >= {D1_MIN} on the val images, and every model a top "
+          f"third farther than its bottom quarter on >= {100 * STRUCTURE_MIN:.0f} % of them, in every seed.", ""]
+    rows = []
+    for m, rs in results.items():
+        d1 = [r.value("all", "All", "d1") for r in rs]
+        sh = [float((r.info.get("structure") or {}).get("top_farther_share", float("nan"))) for r in rs]
+        ratio = [float((r.info.get("structure") or {}).get("top_over_road_median", float("nan"))) for r in rs]
+        rows.append([m, ", ".join(f"{x:.3f}" for x in d1), ", ".join(f"{100 * x:.0f} %" for x in sh),
+                     ", ".join(f"{x:.2f}" for x in ratio), "; ".join(reason for _, reason in checks_per_run[m])
+                     if not checks[m] else "passes", "pass" if checks[m] else "FAIL"])
+    o += [md_table(["Model", "unscaled δ<1.25 per seed", "top farther per seed", "top / bottom depth per seed",
+                    "problems", "check"], rows)]
+    o += ["The paper's own precondition is the scale at the radar start (\"when the correct depth scale had "
+          "already been learned\"): `baseline` at the fork step, from the validation log (the val subset):", "",
+          md_table(["Seed", "step", "predicted / LiDAR depth", "unscaled δ<1.25", "top farther"],
+                   [[str(s), str(r["step"]), f"{r['median_ratio']:.3f}", f"{r['d1']:.3f}",
+                     f"{100 * r['top_farther_share']:.0f} %"] for s, r in radar_start_records(plan, work).items()])]
+    o += ["Pose translation: the pose net's mean |t| over the val subset against the ego motion, at the first and "
+          "the last validation of each run.", "",
+          md_table(["Run", "|t| / ego at the first validation", "at the last", "|t| (m) first -> last"],
+                   pose_rows(plan, work))]
+    if claim_models_ok:
+        o += ["All four models pass: the claims below can be read.", ""]
+    else:
+        bad = [m for m in MODELS if not checks[m]]
+        o += [f"**{', '.join(bad)} failed the scale check**: claims involving them are not read; see their "
+              "validation curves below.", ""]
+    o += ["## The paper's claims", "",
+          "Improvement = AbsRel improvement in % (positive = better), paired per seed. Verdict rule, fixed before "
+          "the runs: 'agrees' when mean − 2 se > threshold, 'disagrees' when mean + 2 se < threshold, else 'within "
+          "the seed spread'" + (" (one seed: the value alone decides)" if one_seed else "") + ".", "",
+          md_table(["Claim", "paper", "threshold", "measured", "per seed", "verdict"],
+                   claim_rows(results, transfer, checks))]
+    order = [m for m in (*MODELS, ABLATION) if m in means]
+    o += [f"## Val scenes, {subset} (mean ± std over seeds)", "",
+          headline_table([means[m] for m in order], subset=subset, baseline="baseline", cars=True), "",
+          "### All val images", "", headline_table([means[m] for m in order], baseline="baseline", cars=True), "",
+          "### AbsRel per class group (all val images)", "",
+          class_table([means[m] for m in order], GROUPS, ("abs_rel",), baseline="baseline"), "",
+          "### Per condition (AbsRel)", "",
+          condition_table([means[m] for m in order],
+                          [c for c in ("all", "day-clear", "rain", "night") if any(
+                              math.isfinite(means[m].value(c)) for m in order)], groups=("All", "Cars")), ""]
+    counts = results["baseline"][0].counts
+    o += ["Evaluated images / GT points per group (one seed): " + ", ".join(
+        f"{g} {counts[('all', g)][0]}/{counts[('all', g)][1]}" for g in GROUPS if ("all", g) in counts), ""]
+    if plan.ablation:
+        o += ["## Ablation: Monodepth2's initialisation against the scale-aware one (baseline)", "",
+              headline_table([means["baseline"], means[ABLATION]], baseline="baseline"), "",
+              f"Scale check of `{ABLATION}`: {'passes' if checks[ABLATION] else 'fails'} "
+              f"({'; '.join(r for _, r in checks_per_run[ABLATION])}).", ""]
+    if transfer:
+        tm = {m: mean_over_seeds(rs, m) for m, rs in transfer.items() if rs}
+        for m, rs in transfer.items():
+            if rs:
+                tm[m].info.update({k: rs[0].info.get(k) for k in ("supervision", "input")})
+        o += ["## Transfer to the KITTI-format world (no fine-tuning, simradar kitti pseudo-radar at 0.03 %)", "",
+              "'Cars' includes vans; impr. over monodepth2, as in the paper's table 9.", "",
+              headline_table([tm[m] for m in MODELS if m in tm], baseline="monodepth2",
+                             info_columns=(("Supervision", "supervision"), ("Input", "input")), cars=True), ""]
     notes = path.parent / f"interpretation-{plan.name}.md"
-    if notes.is_file():  # written by a person after reading the numbers; kept apart from the generated tables
-        out += ["## Interpretation", "", notes.read_text().strip(), ""]
-    if (work / "transfer_sweep" / "sweep.md").is_file():
-        out += ["## Transfer robustness: r4dyn-li under other pseudo-radar settings", "",
-                "One simulator knob varied at a time around density 0.03 % and the simradar defaults; AbsRel "
-                "on the KITTI-format frames, all points and Cars.", "",
-                _demote((work / "transfer_sweep" / "sweep.md").read_text()), ""]
-    out += ["## Training data", ""]
-    for m in MODELS:
-        out.append(f"- {m}: {dataset_counts(work / 'logs' / f'train-{m}.log')}")
-    out += ["", "## Commands and durations", "", "| Stage | Seconds | Command |", "|:---|---:|:---|"]
-    for s in steps:
-        secs = fmt(s.seconds, 0) + (" (earlier run)" if s.skipped else "")
-        out.append(f"| {s.name} | {secs} | `{_display(s.argv)}` |")
-    if figures:
-        out += ["", "## Figures", ""]
-        for title, rel in figures:
-            out += [f"{title}:", "", f"![{title}]({rel})", ""]
-    text = "\n".join(out).rstrip() + "\n"
-    tmp = path.with_suffix(".md.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    if notes.is_file():  # written by a person after reading the numbers
+        o += ["## Interpretation", "", notes.read_text().strip(), ""]
+    o += ["## Durations", "", md_table(["Stage", "seconds", "when"], [
+        [k, f"{s:.0f}", "earlier run" if skipped else "this run"] for k, (s, skipped) in durations.items()]), "",
+        "## Equivalent commands (seed 0)", "",
+        "The study calls the libraries; these commands reproduce its stages one by one (`r4dyn train` reads the "
+        "items itself instead of the study's shared cache, with the same result).", "",
+        "```bash", *commands(plan, work, forward_m), "```", "", "## Figures", ""]
+    for title, rel in figures:
+        o += [f"{title}:", "", f"![{title}]({fig_dir.name}/{rel})", ""]
+    text = "\n".join(o).rstrip() + "\n"
+    from simradar.io.atomic import atomic_write_text
+
+    atomic_write_text(path, text)
     return text
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="the small variant (under 15 min on 2 CPU cores)")
-    ap.add_argument("--out", default=None, help="work folder (default /tmp/r4dyn-study[-quick])")
-    ap.add_argument("--report", default=None, help="report path (default studies/synthetic/REPORT[-quick].md)")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--workers", type=int, default=2, help="simradar synth worker processes")
-    ap.add_argument("--epochs", type=int, default=None, help="override the plan's training epochs")
-    ap.add_argument("--redo", action="store_true", help="run every stage again even when its outputs exist")
-    ap.add_argument("--stages", default="all", help="comma list of stage prefixes to run (synth,train,eval,transfer)")
+    ap.add_argument("--quick", action="store_true", help="the small variant (1 seed, <= 10 min on 2 CPU cores)")
+    ap.add_argument("--device", default="cpu", help="cpu (default) or cuda: the GPU plan, sized for one H100")
+    ap.add_argument("--out", default=None, help="work folder (default /tmp/r4dyn-study-<plan>)")
+    ap.add_argument("--report", default=None, help="report path (default studies/synthetic/REPORT[-plan].md)")
+    ap.add_argument("--workers", type=int, default=2, help="simradar synth worker processes (default 2)")
+    ap.add_argument("--redo", action="store_true", help="run every stage again even when it is stamped done")
     args = ap.parse_args(argv)
-    plan = QUICK if args.quick else FULL
-    if args.epochs is not None:
-        plan = replace(plan, epochs=args.epochs)
-    work = Path(args.out or f"/tmp/r4dyn-study{'-quick' if args.quick else ''}")
-    report = Path(args.report) if args.report else HERE / ("REPORT-quick.md" if args.quick else "REPORT.md")
+    if args.quick and args.device != "cpu":
+        ap.error("--quick is the CPU smoke variant; --device cuda selects the GPU plan")
+    plan = PLANS["quick" if args.quick else ("gpu" if args.device.startswith("cuda") else "full")]
+    if plan.device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise SystemExit("study: --device cuda needs a CUDA build of torch and a GPU (torch.cuda is unavailable)")
+        plan = replace(plan, device=args.device)
+    work = Path(args.out or f"/tmp/r4dyn-study-{plan.name}")
+    report = Path(args.report) if args.report else HERE / ("REPORT.md" if plan.name == "full"
+                                                           else f"REPORT-{plan.name}.md")
     started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    wanted = None if args.stages == "all" else tuple(s.strip() for s in args.stages.split(",") if s.strip())
-    steps = []
-    for step, done in plan_steps(plan, work, args.seed, args.workers):
-        if wanted is not None and not step.name.startswith(wanted):
-            steps.append(replace(step, skipped=True))
-            continue
-        steps.append(run_step(step, done, work / "logs", args.redo))
-        if step.name == "eval-r4dyn-li":
-            _compare(work)
-    write_report(report, plan, args.seed, work, steps, started)
-    print(f"[study] report: {report}", file=sys.stderr)
+    speed_s = speed_reference()
+    stamps = Stamps(work, plan, args.redo)
+    durations: dict[str, tuple[float, bool]] = {}
+    timed(stamps, "synth", lambda: synth_worlds(plan, work, args.workers), durations)
+    odo = timed(stamps, "odometry", lambda: odometry(plan, work), durations)
+    timed(stamps, "photometric", lambda: photometric_check(plan, work), durations)
+    train_all(plan, work, stamps, durations, float(odo["mean_translation_m"]))
+    timed(stamps, "eval", lambda: evaluate_all(plan, work), durations)
+    timed(stamps, "transfer", lambda: transfer_all(plan, work), durations)
+    timed(stamps, "viz", lambda: viz(plan, work), durations)
+    write_report(report, plan, work, durations, started, argv, speed_s)
+    log(f"report: {report}")
     return 0
-
-
-def _compare(work: Path) -> None:
-    """All four models in one table and one class chart via ``r4dyn eval --compare`` on the metrics files."""
-    files = [work / "eval" / m / "metrics.json" for m in MODELS]
-    if not all(f.is_file() for f in files):
-        return
-    argv = [_tool("r4dyn"), "eval", str(files[1]), "--compare", str(files[0]), *map(str, files[2:]),
-            "--out", str(work / "compare")]
-    rc = subprocess.run(argv, cwd=REPO, capture_output=True, text=True)
-    if rc.returncode != 0:
-        print(f"[study] compare skipped: {rc.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
 
 
 if __name__ == "__main__":
