@@ -1,0 +1,48 @@
+"""The simulator's output bytes for fixed inputs and seeds, against hashes recorded before the "Library first"
+refactor (the code of commit 2a57e08): a change of any output byte, of a PCD, a provenance sidecar, a depth PNG or the
+synthetic world's radar, fails here. Regenerate the hashes only for an intended change of the simulator's output,
+and say so in the commit."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+from kitti_fixtures import make_raw_tree
+
+from simradar.cli.main import main as simradar_main
+
+KITTI_SHA1 = "4ee10b4faf4730c1876771e10d2cb22ec0464125"
+NUSCENES_SHA1 = "52b165209b2b8af0a45a75a25bb227b41d8b7afa"
+SYNTH_RADAR_SHA1 = "9a0febc9f5752d2e83d8ae32fafaea952103e506"
+
+
+def _tree_sha1(root: Path, patterns: tuple[str, ...]) -> str:
+    h = hashlib.sha1()
+    files = sorted({p for pat in patterns for p in root.glob(pat) if p.is_file()})
+    assert files, f"no files matching {patterns} under {root}"
+    for p in files:
+        h.update(str(p.relative_to(root)).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def test_kitti_conversion_bytes(tmp_path):
+    tree = make_raw_tree(tmp_path / "kitti", n_frames=3)
+    out = tmp_path / "out"
+    assert simradar_main(["kitti", str(tree), "--out", str(out), "--seed", "3", "--ghosts", "0.3", "--see-through",
+                          "0.2", "--depth-png"]) == 0
+    got = _tree_sha1(out, ("**/radar_sim/data/*.pcd", "**/radar_sim/provenance/*.npy", "**/radar_sim/depth_02/*.png",
+                           "**/radar_sim/calib_radar_to_velo.txt"))
+    assert got == KITTI_SHA1
+
+
+def test_nuscenes_conversion_bytes(synth_root, tmp_path):
+    out = tmp_path / "sim"
+    assert simradar_main(["nuscenes", str(synth_root), "--version", "v1.0-synth", "--out", str(out), "--seed",
+                          "5"]) == 0
+    assert _tree_sha1(out, ("samples/RADAR_FRONT_SIM*/*", "sweeps/RADAR_FRONT_SIM*/*")) == NUSCENES_SHA1
+
+
+def test_synthetic_world_radar_bytes(synth_root):
+    assert _tree_sha1(synth_root, ("samples/RADAR_FRONT/*.pcd", "sweeps/RADAR_FRONT/*.pcd")) == SYNTH_RADAR_SHA1
