@@ -27,8 +27,8 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from simradar.cli.kitti import T_velo_from_radar_for, reference_view_for  # noqa: E402
 from simradar.config import SimConfig  # noqa: E402
+from simradar.convert import T_velo_from_radar_for, reference_view_for  # noqa: E402
 from simradar.geometry import apply_transform, invert_transform, project_points  # noqa: E402
 from simradar.io.kitti import KittiCameraCalib, read_velodyne_bin  # noqa: E402
 from simradar.pipeline import simulate, sweep_rng  # noqa: E402

@@ -15,10 +15,7 @@ import sys
 from pathlib import Path
 
 from r4dyn import __version__
-
-
-class UserError(Exception):
-    """A mistake in the command line or the inputs (exit status 2)."""
+from simradar.errors import UserError
 
 
 def _parse_data(spec: str) -> tuple[str, Path]:
@@ -91,14 +88,14 @@ def _train(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     if kind == "kitti":
         from r4dyn.data import KittiDepth
-        from simradar.errors import UserError as SimUserError
+
 
         if cfg.radar_supervision:
             raise UserError("KITTI has no radar: radar supervision presets need nuscenes data")
         try:
             dataset = KittiDepth(root, size_wh=cfg.size_wh, radar_input=cfg.radar_input, augment=cfg.augment,
                                  seed=cfg.seed)
-        except (SimUserError, FileNotFoundError) as exc:
+        except (UserError, FileNotFoundError) as exc:
             raise UserError(str(exc)) from None
     else:
         dataset = NuScenesDepth(
@@ -228,8 +225,8 @@ def _median_flag(value: str) -> bool | None:
 
 
 def _eval_compare(args: argparse.Namespace) -> int:
-    from r4dyn.eval.compare import CompareError, is_metrics_json, run_compare
-    from r4dyn.eval.run import EvalError, evaluate, open_nuscenes
+    from r4dyn.eval.compare import is_metrics_json, run_compare
+    from r4dyn.eval.run import evaluate, open_nuscenes
 
     sources = [Path(args.checkpoint), *(Path(p) for p in args.compare)]
     for p in sources:
@@ -253,7 +250,7 @@ def _eval_compare(args: argparse.Namespace) -> int:
 
     try:
         entries, paths = run_compare(sources, args.out, evaluate_fn)
-    except (CompareError, EvalError) as exc:
+    except UserError as exc:
         raise UserError(str(exc)) from None
     print(paths["md"].read_text(), end="")
     print(f"r4dyn: {len(entries)} entries compared (baseline {entries[0].name}) -> {paths['md']}", file=sys.stderr)
@@ -261,7 +258,7 @@ def _eval_compare(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from r4dyn.eval.run import EvalError, evaluate, render_markdown, write_outputs
+    from r4dyn.eval.run import evaluate, render_markdown, write_outputs
 
     if args.max_samples is not None and args.max_samples < 1:
         raise UserError("--max-samples must be >= 1")
@@ -274,7 +271,7 @@ def _eval(args: argparse.Namespace) -> int:
     try:
         results = evaluate(ckpt, root, version, split=args.split, max_samples=args.max_samples,
                            median_scaling=_median_flag(args.median_scaling))
-    except EvalError as exc:
+    except UserError as exc:
         raise UserError(str(exc)) from None
     out = Path(args.out) if args.out is not None else (ckpt.parent if ckpt.is_file() else ckpt) / "eval"
     paths = write_outputs(out, results)
@@ -284,7 +281,7 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _viz(args: argparse.Namespace) -> int:
-    from r4dyn.viz import VizError, visualize
+    from r4dyn.viz import visualize
 
     if args.max_samples is not None and args.max_samples < 1:
         raise UserError("--max-samples must be >= 1")
@@ -295,19 +292,19 @@ def _viz(args: argparse.Namespace) -> int:
     try:
         paths = visualize(ckpt, root, version, split=args.split, max_samples=args.max_samples, out_dir=args.out,
                           warn=lambda msg: print(msg, file=sys.stderr))
-    except VizError as exc:
+    except UserError as exc:
         raise UserError(str(exc)) from None
     print(f"r4dyn: {len(paths)} frames -> {paths[0].parent}")
     return 0
 
 
 def _predict(args: argparse.Namespace) -> int:
-    from r4dyn.predict import PredictError, predict
+    from r4dyn.predict import predict
 
     try:
         res = predict(args.checkpoint, args.image, args.out, radar=args.radar, calib=args.calib,
                       warn=lambda msg: print(msg, file=sys.stderr))
-    except PredictError as exc:
+    except UserError as exc:
         raise UserError(str(exc)) from None
     d = res.depth
     print(f"r4dyn: depth {d.shape[1]}x{d.shape[0]} {d.min():.2f}..{d.max():.2f} m -> {res.paths['png']}")

@@ -30,6 +30,7 @@ __all__ = [
     "pixels_to_grid",
     "project",
     "project_to_pixels",
+    "resize_intrinsics",
     "scale_intrinsics",
     "warp",
 ]
@@ -196,3 +197,15 @@ def scale_intrinsics(K: Tensor, factor: float | Sequence[float], *, half_pixel: 
         out[..., 0, 2] = out[..., 0, 2] + 0.5 * sx - 0.5
         out[..., 1, 2] = out[..., 1, 2] + 0.5 * sy - 0.5
     return out
+
+
+def resize_intrinsics(K: Tensor, orig_wh: tuple[int, int], size_wh: tuple[int, int], half_pixel: bool = True) -> Tensor:
+    """Intrinsics after resizing ``orig_wh`` to ``size_wh`` (no crop), ``s_x = W/W0``, ``s_y = H/H0``.
+
+    ``half_pixel=True`` (default, exact for area resizing with pixel centres at integer coordinates, the
+    ``r4dyn.geometry`` convention): ``f' = s f``, ``c' = s (c + 0.5) - 0.5``. ``half_pixel=False``: the plain
+    ``K' = diag(s_x, s_y, 1) K`` (pixel-corner convention, differs by ``0.5 (1 - s)`` px in the principal point).
+    """
+    sx = size_wh[0] / orig_wh[0]
+    sy = size_wh[1] / orig_wh[1]
+    return scale_intrinsics(K, (sx, sy), half_pixel=half_pixel)

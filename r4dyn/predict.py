@@ -27,11 +27,11 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PredictError", "PredictResult", "load_calib", "load_depth_model", "predict", "radar_image_from_pcds"]
+from simradar.errors import UserError
+
+__all__ = ["PredictResult", "load_calib", "load_depth_model", "predict", "radar_image_from_pcds"]
 
 
-class PredictError(Exception):
-    """A user mistake (missing or unreadable checkpoint, image, radar file or calibration)."""
 
 
 @dataclass(frozen=True)
@@ -49,18 +49,18 @@ def load_depth_model(checkpoint: str | Path) -> tuple[Any, Any]:
     try:
         ckpt = load_checkpoint(checkpoint)
     except (FileNotFoundError, OSError, RuntimeError, EOFError, ValueError) as exc:
-        raise PredictError(f"cannot read checkpoint {checkpoint}: {exc}") from None
+        raise UserError(f"cannot read checkpoint {checkpoint}: {exc}") from None
     if not isinstance(ckpt, dict) or "config" not in ckpt or "depth_net" not in ckpt:
-        raise PredictError(f"not an r4dyn training checkpoint: {checkpoint}")
+        raise UserError(f"not an r4dyn training checkpoint: {checkpoint}")
     try:
         cfg = TrainConfig.from_dict(ckpt["config"])
     except (ValueError, TypeError) as exc:
-        raise PredictError(f"bad config in checkpoint {checkpoint}: {exc}") from None
+        raise UserError(f"bad config in checkpoint {checkpoint}: {exc}") from None
     net = RadarDepthNet() if cfg.radar_input else DepthNet()
     try:
         net.load_state_dict(ckpt["depth_net"])
     except RuntimeError as exc:
-        raise PredictError(f"checkpoint {checkpoint} does not match its preset {cfg.preset}: {exc}") from None
+        raise UserError(f"checkpoint {checkpoint} does not match its preset {cfg.preset}: {exc}") from None
     net.eval()
     return net, cfg
 
@@ -85,9 +85,9 @@ def _matrix(value: Any, shape: tuple[int, int], name: str, path: Path) -> np.nda
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise PredictError(f"bad calib {path}: {name} is not a numeric matrix") from None
+        raise UserError(f"bad calib {path}: {name} is not a numeric matrix") from None
     if arr.shape != shape or not np.isfinite(arr).all():
-        raise PredictError(f"bad calib {path}: {name} must be a finite {shape[0]}x{shape[1]} matrix")
+        raise UserError(f"bad calib {path}: {name} must be a finite {shape[0]}x{shape[1]} matrix")
     return arr
 
 
@@ -97,33 +97,33 @@ def load_calib(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     try:
         data = json.loads(p.read_text())
     except FileNotFoundError:
-        raise PredictError(f"calib file not found: {p}") from None
+        raise UserError(f"calib file not found: {p}") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise PredictError(f"bad calib {p}: {exc}") from None
+        raise UserError(f"bad calib {p}: {exc}") from None
     if not isinstance(data, dict) or "K" not in data or "T_cam_from_radar" not in data:
-        raise PredictError(f"bad calib {p}: expected a JSON object with K and T_cam_from_radar")
+        raise UserError(f"bad calib {p}: expected a JSON object with K and T_cam_from_radar")
     K = _matrix(data["K"], (3, 3), "K", p)
     T = _matrix(data["T_cam_from_radar"], (4, 4), "T_cam_from_radar", p)
     if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], (0, 0, 1)):
-        raise PredictError(f"bad calib {p}: K needs positive focal lengths and last row 0 0 1")
+        raise UserError(f"bad calib {p}: K needs positive focal lengths and last row 0 0 1")
     R = T[:3, :3]
     if not np.allclose(T[3], (0, 0, 0, 1)) or not np.allclose(R @ R.T, np.eye(3), atol=1e-4) \
             or np.linalg.det(R) <= 0:
-        raise PredictError(f"bad calib {p}: T_cam_from_radar must be a rigid transform (last row 0 0 0 1)")
+        raise UserError(f"bad calib {p}: T_cam_from_radar must be a rigid transform (last row 0 0 0 1)")
     return K, T
 
 
 def read_image(path: str | Path, size_wh: tuple[int, int]) -> tuple[Any, tuple[int, int]]:
-    """((3, H, W) float32 tensor in [0, 1], original (W, H)); PredictError when missing or unreadable."""
+    """((3, H, W) float32 tensor in [0, 1], original (W, H)); UserError when missing or unreadable."""
     from r4dyn.data.transforms import load_image
 
     p = Path(path)
     if not p.is_file():
-        raise PredictError(f"image not found: {p}")
+        raise UserError(f"image not found: {p}")
     try:
         return load_image(str(p), size_wh)
     except FileNotFoundError:
-        raise PredictError(f"cannot read image {p}") from None
+        raise UserError(f"cannot read image {p}") from None
 
 
 def radar_image_from_pcds(pcds: list[str | Path], K_orig: np.ndarray, T_cam_from_radar: np.ndarray,
@@ -133,7 +133,6 @@ def radar_image_from_pcds(pcds: list[str | Path], K_orig: np.ndarray, T_cam_from
 
     from r4dyn.data.transforms import resize_intrinsics
     from r4dyn.radar.image import radar_input_depth
-    from simradar.errors import UserError
     from simradar.io.pcd import read_radar_pcd
 
     sweeps = []
@@ -141,7 +140,7 @@ def radar_image_from_pcds(pcds: list[str | Path], K_orig: np.ndarray, T_cam_from
         try:
             records = read_radar_pcd(pcd)
         except UserError as exc:
-            raise PredictError(f"cannot read radar PCD: {exc}") from None
+            raise UserError(f"cannot read radar PCD: {exc}") from None
         sweeps.append((records, np.eye(4), 0.0))
     K = resize_intrinsics(torch.as_tensor(K_orig, dtype=torch.float64), orig_wh, size_wh).numpy().copy()
     K[0, 2] += 0.5  # radar pixel convention: pixel (i, j) covers [i, i+1) x [j, j+1)
@@ -177,7 +176,7 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
     radar = list(radar or [])
     for pcd in radar:
         if not Path(pcd).is_file():
-            raise PredictError(f"radar PCD not found: {pcd}")
+            raise UserError(f"radar PCD not found: {pcd}")
     K_T = load_calib(calib) if calib is not None else None
     net, cfg = load_depth_model(checkpoint)
     img, orig_wh = read_image(image, cfg.size_wh)
@@ -186,7 +185,7 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
     if cfg.radar_input:
         if radar:
             if K_T is None:
-                raise PredictError("--radar needs --calib JSON with K and T_cam_from_radar")
+                raise UserError("--radar needs --calib JSON with K and T_cam_from_radar")
             rimg = radar_image_from_pcds(radar, K_T[0], K_T[1], orig_wh, cfg.size_wh)
         else:
             warn(f"r4dyn: warning: preset {cfg.preset} takes radar input but no --radar given; "

@@ -48,6 +48,8 @@ from typing import Any
 
 import numpy as np
 
+from simradar.errors import UserError
+
 __all__ = [
     "ERROR_DILATE_PX",
     "ERROR_MAX",
@@ -56,7 +58,7 @@ __all__ = [
     "PANEL_LABELS",
     "RADAR_MAX_DEPTH_M",
     "RED",
-    "VizError",
+    "UserError",
     "abs_rel_map",
     "automask_map",
     "automask_panel",
@@ -84,8 +86,6 @@ GRID_COLS = 3
 PANEL_LABELS = ("image", "depth", f"abs rel 0-{ERROR_MAX:g}", "radar", "radar W", "automask")
 
 
-class VizError(Exception):
-    """A user mistake (unreadable checkpoint, missing data, no samples)."""
 
 
 def _jet_lut() -> np.ndarray:
@@ -335,27 +335,27 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
     from r4dyn.data import NuScenesDepth
     from r4dyn.data import sample as S
     from r4dyn.eval.groundtruth import lidar_ground_truth
-    from r4dyn.predict import PredictError, load_depth_model, run_depth_net
+    from r4dyn.predict import load_depth_model, run_depth_net
     from r4dyn.train import load_checkpoint
     from simradar.io.atomic import atomic_write_bytes
 
     ckpt_path = Path(checkpoint)
     try:
         net, cfg = load_depth_model(ckpt_path)
-    except PredictError as exc:
-        raise VizError(str(exc)) from None
+    except UserError as exc:
+        raise UserError(str(exc)) from None
     pose_net = pose_net_from_checkpoint(load_checkpoint(ckpt_path))
     if pose_net is None and warn is not None:
         warn(f"r4dyn: warning: checkpoint {ckpt_path} holds no usable pose network; automask panel n/a")
     if nusc is None:
         from r4dyn.eval.run import open_nuscenes
 
-        nusc = open_nuscenes(dataroot, version, VizError)
+        nusc = open_nuscenes(dataroot, version, UserError)
     ds = NuScenesDepth(dataroot, version, split=split, size_wh=cfg.size_wh, day_clear_only=False, augment=False,
                        radar_supervision=True, radar_input=True, nusc=nusc)
     n = len(ds) if max_samples is None else min(len(ds), max(0, int(max_samples)))
     if n == 0:
-        raise VizError(f"no samples to visualize in {dataroot} ({version}, split {split})")
+        raise UserError(f"no samples to visualize in {dataroot} ({version}, split {split})")
     out = Path(out_dir) if out_dir is not None else (ckpt_path.parent if ckpt_path.is_file() else ckpt_path) / "viz"
     median_scaling = bool(cfg.median_scaling)
     paths: list[Path] = []

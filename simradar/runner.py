@@ -97,7 +97,7 @@ def _call(job: FrameJob) -> dict | None:
 
 
 def run_jobs(jobs: list[FrameJob], work: Callable[[FrameJob], dict], workers: int, overwrite: bool,
-             desc: str) -> tuple[dict[str, dict], set[str]]:
+             desc: str, progress: bool = True) -> tuple[dict[str, dict], set[str]]:
     """Run `work` on every unfinished job; return ({job key: frame summary} incl. skipped frames,
     the keys skipped because they were already done).
 
@@ -115,7 +115,7 @@ def run_jobs(jobs: list[FrameJob], work: Callable[[FrameJob], dict], workers: in
         else:
             todo.append(job)
     skipped = set(summaries)
-    bar = tqdm(total=len(todo), desc=desc, unit="sweep", disable=not todo or not sys.stderr.isatty(),
+    bar = tqdm(total=len(todo), desc=desc, unit="sweep", disable=not (progress and todo and sys.stderr.isatty()),
                file=sys.stderr, dynamic_ncols=True)
     _WORK = work
     try:

@@ -25,7 +25,8 @@ from scipy.spatial import cKDTree
 from scipy.stats import ks_2samp, wasserstein_distance
 
 from simradar.errors import UserError
-from simradar.geometry import apply_transform, invert_transform, transform_from_quaternion
+from simradar.geometry import apply_transform, invert_transform
+from simradar.io.nuscenes import T_from_pose_record
 from simradar.io.pcd import RADAR_DTYPE, default_filter_mask, read_radar_pcd
 
 # Figures of the LiDAR / box support test (SPEC.md section 2).
@@ -370,10 +371,6 @@ def lidar_points_in_radar_frame(lidar_xyz_sensor: np.ndarray, T_ego_from_lidar: 
 
 # ---------------------------------------------------------------------- support (nuScenes devkit)
 
-def _record_transform(rec: dict) -> np.ndarray:
-    return transform_from_quaternion(rec["rotation"], rec["translation"])
-
-
 def _match_sample_data(nusc, files: Sequence[Path]) -> list[tuple[dict, dict]]:
     """Per file (pose_sd, radar_cs, lidar_sd): the sample_data record whose ego pose places the radar
     (and whose token gives the boxes), the RADAR_FRONT calibrated_sensor record, and the LIDAR_TOP
@@ -422,8 +419,8 @@ def nuscenes_supports(radar_set: RadarSet, dataroot: os.PathLike | str, version:
     supports = []
     for (pose_sd, radar_cs, lidar_sd), sweep in zip(_match_sample_data(nusc, radar_set.files),
                                                     radar_set.sweeps, strict=True):
-        T_ego_from_radar = _record_transform(radar_cs)
-        T_global_from_radar_ego = _record_transform(nusc.get("ego_pose", pose_sd["ego_pose_token"]))
+        T_ego_from_radar = T_from_pose_record(radar_cs)
+        T_global_from_radar_ego = T_from_pose_record(nusc.get("ego_pose", pose_sd["ego_pose_token"]))
         T_radar_from_global = invert_transform(T_global_from_radar_ego @ T_ego_from_radar)
         radar_xy = np.stack([sweep["x"], sweep["y"]], axis=1).astype(np.float64)
 
@@ -436,8 +433,8 @@ def nuscenes_supports(radar_set: RadarSet, dataroot: os.PathLike | str, version:
         lidar_xyz = lidar.reshape(-1, 5)[:, :3]
         lidar_radar = lidar_points_in_radar_frame(
             lidar_xyz,
-            _record_transform(nusc.get("calibrated_sensor", lidar_sd["calibrated_sensor_token"])),
-            _record_transform(nusc.get("ego_pose", lidar_sd["ego_pose_token"])),
+            T_from_pose_record(nusc.get("calibrated_sensor", lidar_sd["calibrated_sensor_token"])),
+            T_from_pose_record(nusc.get("ego_pose", lidar_sd["ego_pose_token"])),
             T_global_from_radar_ego, T_ego_from_radar)
         lidar_ok = lidar_support_mask(radar_xy, lidar_radar[:, :2])
 

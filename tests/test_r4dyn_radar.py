@@ -26,7 +26,6 @@ from r4dyn.radar import (
     is_supervision_category,
     minpool_filter,
     nuscenes_radar_sweeps,
-    nuscenes_T_global_from_sensor,
     object_focus,
     prepare_supervision,
     project_boxes_2d,
@@ -39,6 +38,7 @@ from r4dyn.radar import (
 from r4dyn.radar.expand import box_pixel_ranges
 from r4dyn.radar.targets import depth_gradient_target, stack_association_maps
 from simradar.geometry import invert_transform, make_transform, transform_from_xyz_yaw
+from simradar.io.nuscenes import T_global_from_sensor
 from simradar.io.pcd import RADAR_DTYPE
 
 # Radar frame (x forward, y left, z up) to camera frame (x right, y down, z forward), no offset.
@@ -402,8 +402,8 @@ def test_real_nuscenes_scene_0523():
     K = np.array(cs["camera_intrinsic"], float)
     K[0] *= W / cam["width"]
     K[1] *= H / cam["height"]
-    T_cam_from_global = invert_transform(nuscenes_T_global_from_sensor(nusc, ctok))
-    T_cam_from_ref = T_cam_from_global @ nuscenes_T_global_from_sensor(nusc, rtok)
+    T_cam_from_global = invert_transform(T_global_from_sensor(nusc, ctok))
+    T_cam_from_ref = T_cam_from_global @ T_global_from_sensor(nusc, rtok)
     rgb = np.asarray(Image.open(dataroot / cam["filename"]).convert("RGB").resize((W, H), Image.BILINEAR))
     intensity = rgb_to_intensity(rgb)
 

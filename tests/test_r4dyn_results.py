@@ -10,7 +10,6 @@ import pytest
 from r4dyn.eval.results import (
     METRIC_LABELS,
     Results,
-    ResultsError,
     class_table,
     condition_table,
     headline_table,
@@ -22,6 +21,7 @@ from r4dyn.eval.results import (
     write_results,
     write_results_set,
 )
+from simradar.errors import UserError
 
 SEVEN = ("abs_rel", "sq_rel", "rmse", "rmse_log", "d1", "d2", "d3")
 
@@ -61,13 +61,13 @@ def test_document_round_trip(tmp_path) -> None:
 def test_bad_documents_name_the_file(tmp_path) -> None:
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
-    with pytest.raises(ResultsError, match="bad.json"):
+    with pytest.raises(UserError, match="bad.json"):
         read_results(bad)
     other = tmp_path / "other.json"
     other.write_text(json.dumps({"rows": []}))
-    with pytest.raises(ResultsError, match="other.json"):
+    with pytest.raises(UserError, match="other.json"):
         read_results(other)
-    with pytest.raises(ResultsError, match="missing.json"):
+    with pytest.raises(UserError, match="missing.json"):
         read_results(tmp_path / "missing.json")
 
 

@@ -13,12 +13,13 @@ import torch
 from r4dyn.cli import main as r4dyn_main
 from r4dyn.eval.metrics import METRICS
 from simradar.cli.main import main as simradar_main
+from simradar.errors import UserError
 from transfer.eval_kitti import main
-from transfer.frames import FrameError, parse_split_lines, subsample, usable_frames
+from transfer.frames import parse_split_lines, subsample, usable_frames
 from transfer.groundtruth import kitti_categories, kitti_ground_truth, native_crop_intrinsics, network_intrinsics
 from transfer.radar import default_setting
 from transfer.run import GT_KEY, load_models, markdown_rows
-from transfer.sweep import SweepError, parse_sweep
+from transfer.sweep import parse_sweep
 
 SIZE = (128, 64)
 DATE = "2011_09_26"
@@ -220,11 +221,11 @@ def test_parsers():
     assert parse_sweep(["density=0.01%,0.03", "see_through=0,0.1"]) == {"density": [0.01, 0.03],
                                                                         "see-through": [0.0, 0.1]}
     for bad in (["foo=1"], ["ghosts"], ["ghosts=1.5"], ["density=0"], ["ghosts="], ["ghosts=0", "ghosts=0.1"]):
-        with pytest.raises(SweepError):
+        with pytest.raises(UserError):
             parse_sweep(bad)
     text = f"{DATE}/{DATE}_drive_0001_sync 0000000005 l\n\n{DATE}/{DATE}_drive_0001_sync 12 l\n"
     assert parse_split_lines(text) == [(f"{DATE}_drive_0001_sync", 5), (f"{DATE}_drive_0001_sync", 12)]
-    with pytest.raises(FrameError, match="only 'l'"):
+    with pytest.raises(UserError, match="only 'l'"):
         parse_split_lines(f"{DATE}/{DATE}_drive_0001_sync 5 r\n", "x.txt")
     assert default_setting().name == "density0.03_ghosts0.25_seethrough0.1_seed0"
 

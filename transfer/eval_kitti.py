@@ -13,6 +13,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from simradar.errors import UserError
+
 EPILOG = """examples:
   python transfer/eval_kitti.py --kitti-root /data/kitti_raw --checkpoints md2.ckpt r4dyn_li.ckpt
   python transfer/eval_kitti.py --kitti-root /data/kitti_raw --checkpoints md2.ckpt r4dyn_li.ckpt \\
@@ -86,13 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)  # before the heavy imports: --help and usage errors stay fast
-
-    from simradar.errors import UserError
-    from transfer.frames import FrameError
-    from transfer.radar import RadarError
-    from transfer.run import TransferError
     from transfer.study import StudyOptions, run_study
-    from transfer.sweep import SweepError, parse_sweep
+    from transfer.sweep import parse_sweep
 
     try:
         opts = StudyOptions(kitti_root=args.kitti_root, checkpoints=list(args.checkpoints), out=args.out,
@@ -101,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
                             radar_dir=args.radar_dir, sweep=parse_sweep(args.sweep), figure=args.figure,
                             workers=args.workers)
         run_study(opts)
-    except (TransferError, FrameError, RadarError, SweepError, UserError) as exc:
+    except UserError as exc:
         lines = str(exc).strip().splitlines() or [type(exc).__name__]
         print(f"eval_kitti: error: {lines[0]}", file=sys.stderr)
         return 2

@@ -20,7 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["SPLITS", "Frame", "FrameError", "parse_split_lines", "select_frames", "split_file", "subsample",
+from simradar.errors import UserError
+
+__all__ = ["SPLITS", "Frame", "parse_split_lines", "select_frames", "split_file", "subsample",
            "usable_frames"]
 
 # split name -> candidate paths relative to --split-dir (Monodepth2's splits/ layout first)
@@ -29,8 +31,6 @@ SPLITS: dict[str, tuple[str, ...]] = {
 }
 
 
-class FrameError(Exception):
-    """A user mistake in the frame selection (bad split file, unknown split, nothing usable)."""
 
 
 @dataclass(frozen=True)
@@ -57,28 +57,28 @@ def parse_split_lines(text: str, source: str = "split file") -> list[tuple[str, 
         if not parts:
             continue
         if len(parts) != 3:
-            raise FrameError(f"{source}:{n}: expected 'DATE/DRIVE_sync FRAME l', got {line.strip()!r}")
+            raise UserError(f"{source}:{n}: expected 'DATE/DRIVE_sync FRAME l', got {line.strip()!r}")
         folder, frame, side = parts
         if side != "l":
-            raise FrameError(f"{source}:{n}: side {side!r} not supported (only 'l' = image_02)")
+            raise UserError(f"{source}:{n}: side {side!r} not supported (only 'l' = image_02)")
         if not frame.isdigit():
-            raise FrameError(f"{source}:{n}: frame {frame!r} is not a number")
+            raise UserError(f"{source}:{n}: frame {frame!r} is not a number")
         out.append((Path(folder).name, int(frame)))
     return out
 
 
 def split_file(split: str, split_dir: str | Path | None) -> Path:
-    """The file of a named split under ``split_dir`` (FrameError when unknown, not given or missing)."""
+    """The file of a named split under ``split_dir`` (UserError when unknown, not given or missing)."""
     if split not in SPLITS:
-        raise FrameError(f"unknown split {split!r} (known: {', '.join(SPLITS)})")
+        raise UserError(f"unknown split {split!r} (known: {', '.join(SPLITS)})")
     if split_dir is None:
-        raise FrameError(f"the {split} split file is not shipped (it cannot be downloaded here): pass --split-dir "
+        raise UserError(f"the {split} split file is not shipped (it cannot be downloaded here): pass --split-dir "
                          f"DIR holding {SPLITS[split][0]} (Monodepth2's splits/ folder) or --files LIST")
     for rel in SPLITS[split]:
         path = Path(split_dir) / rel
         if path.is_file():
             return path
-    raise FrameError(f"no {SPLITS[split][0]} for split {split} in {split_dir}")
+    raise UserError(f"no {SPLITS[split][0]} for split {split} in {split_dir}")
 
 
 def usable_frames(root: str | Path) -> list[Frame]:

@@ -1,4 +1,4 @@
-"""Pseudo-radar for the transfer study: `simradar kitti` run in-process, one cached folder per setting.
+"""Pseudo-radar for the transfer study: :func:`simradar.convert.convert_kitti`, one cached folder per setting.
 
 A `RadarSetting` (density in % of the 576x320 reference view, ghost fraction, see-through fraction, seed) names
 its folder ``OUT/radar/<setting.name>/``, which mirrors the KITTI tree as ``simradar kitti ROOT --out DIR``
@@ -10,20 +10,16 @@ KITTI defaults (front bumper, the nuScenes RADAR_FRONT field of view).
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-__all__ = ["KNOBS", "RadarError", "RadarSetting", "default_setting", "ensure_pseudo_radar", "setting_from_meta"]
+__all__ = ["KNOBS", "RadarSetting", "default_setting", "ensure_pseudo_radar", "setting_from_meta", "sim_config"]
 
 KNOBS: dict[str, str] = {"density": "density_percent", "ghosts": "ghosts", "see-through": "see_through"}
 
 
-class RadarError(Exception):
-    """Pseudo-radar generation failed (the simradar message is included)."""
 
 
 @dataclass(frozen=True)
@@ -75,33 +71,30 @@ def setting_from_meta(meta_path: Path) -> RadarSetting | None:
         return None
 
 
-def simradar_argv(kitti_root: Path, out_dir: Path, setting: RadarSetting, date: str, drive: str,
-                  workers: int = 1) -> list[str]:
-    """The `simradar kitti` command line that writes one drive's pseudo-radar for a setting into out_dir."""
-    return ["kitti", str(kitti_root), "--date", date, "--drive", drive, "--out", str(out_dir),
-            "--density", f"{setting.density_percent!r}", "--ghosts", f"{setting.ghosts!r}",
-            "--see-through", f"{setting.see_through!r}", "--seed", str(setting.seed), "--workers", str(workers)]
+def sim_config(setting: RadarSetting):
+    """The :class:`simradar.config.SimConfig` of a setting (simradar's defaults for everything else)."""
+    from simradar.config import SimConfig, with_changes
+
+    return with_changes(SimConfig(), seed=setting.seed,
+                        density={"density_percent": setting.density_percent, "points_in_view": None},
+                        artefacts={"ghost_fraction": setting.ghosts, "see_through_fraction": setting.see_through})
 
 
 def ensure_pseudo_radar(kitti_root: str | Path, radar_base: str | Path, setting: RadarSetting,
                         drives: Iterable, workers: int = 1) -> Path:
     """``radar_base/<setting.name>`` holding the pseudo-radar of every drive (`RawDrive`) given; returns it.
 
-    Runs ``simradar kitti`` in-process once per drive (its report is swallowed); frames already there are
-    skipped. RadarError with simradar's message when it fails.
+    Calls :func:`simradar.convert.convert_kitti` once per drive; frames already there are skipped. Its
+    :class:`simradar.errors.UserError` (one line) passes through.
     """
-    from simradar.cli.main import main as simradar_main
+    from simradar.convert import convert_kitti
 
     out_dir = Path(radar_base) / setting.name
+    cfg = sim_config(setting)
     done: set[tuple[str, str]] = set()
     for d in drives:
         if (d.date, d.drive) in done:
             continue
         done.add((d.date, d.drive))
-        err = io.StringIO()
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
-            rc = simradar_main(simradar_argv(Path(kitti_root), out_dir, setting, d.date, d.drive, workers))
-        if rc != 0:
-            lines = [ln for ln in err.getvalue().splitlines() if ln.strip()]
-            raise RadarError(lines[-1] if lines else f"simradar kitti failed (exit {rc}) for {d.name}")
+        convert_kitti(kitti_root, cfg, out=out_dir, date=d.date, drive=d.drive, workers=workers, progress=False)
     return out_dir

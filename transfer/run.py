@@ -32,10 +32,11 @@ from r4dyn.eval.metrics import MetricAccumulator
 from r4dyn.eval.results import Results, headline_table, results_set_document
 from r4dyn.eval.run import add_prediction, results_from_accumulator
 from r4dyn.eval.structure import StructureTally
+from simradar.errors import UserError
 from transfer.frames import Frame
 from transfer.groundtruth import kitti_ground_truth
 
-__all__ = ["GT_KEY", "Model", "TransferError", "evaluate_model", "load_models", "markdown_rows", "metrics_document",
+__all__ = ["GT_KEY", "Model", "evaluate_model", "load_models", "markdown_rows", "metrics_document",
            "supervision_label"]
 
 GT_KEY = "gt"  # the frame's GroundTruth, added to the item handed to a predict function
@@ -45,8 +46,6 @@ INFO_COLUMNS = (("Supervision", "supervision"), ("Input", "input"))
 PredictFn = Callable[[dict], np.ndarray]
 
 
-class TransferError(Exception):
-    """A user mistake (unreadable checkpoint, missing radar, nothing to evaluate)."""
 
 
 @dataclass
@@ -97,17 +96,17 @@ def _names(checkpoints: Sequence[Path], presets: Sequence[str]) -> list[str]:
 
 
 def load_models(checkpoints: Sequence[str | Path]) -> list[Model]:
-    """Load every checkpoint (TransferError naming the first unreadable one)."""
-    from r4dyn.predict import PredictError, load_depth_model
+    """Load every checkpoint (UserError naming the first unreadable one)."""
+    from r4dyn.predict import load_depth_model
 
     loaded = []
     for c in checkpoints:
         try:
             loaded.append((Path(c), *load_depth_model(c)))
-        except PredictError as exc:
-            raise TransferError(str(exc)) from None
+        except UserError as exc:
+            raise UserError(str(exc)) from None
         except Exception as exc:  # e.g. UnpicklingError / KeyError from a file that is no torch checkpoint
-            raise TransferError(f"cannot read checkpoint {c}: {type(exc).__name__}: {exc}") from None
+            raise UserError(f"cannot read checkpoint {c}: {type(exc).__name__}: {exc}") from None
     names = _names([c for c, _, _ in loaded], [str(cfg.preset) for _, _, cfg in loaded])
     return [Model(c, n, net, cfg) for (c, net, cfg), n in zip(loaded, names, strict=True)]
 
@@ -146,7 +145,7 @@ def _datasets(frames: Sequence[Frame], kitti_root: Path, size_wh: tuple[int, int
             ds = KittiDepth(kitti_root, size_wh=size_wh, date=d.date, drive=d.drive, radar_input=radar_input,
                             augment=False, radar_root=radar_root)
         except FileNotFoundError as exc:
-            raise TransferError(str(exc)) from None
+            raise UserError(str(exc)) from None
         out[d.name] = (ds, {frame: i for i, (_, frame) in enumerate(ds.items)})
     return out
 

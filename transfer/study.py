@@ -14,13 +14,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from transfer.frames import FrameError, parse_split_lines, select_frames, split_file, subsample, usable_frames
+from simradar.errors import UserError
+from transfer.frames import parse_split_lines, select_frames, split_file, subsample, usable_frames
 from transfer.radar import RadarSetting, default_setting, ensure_pseudo_radar, setting_from_meta
 from transfer.run import (
     CARS,
     Model,
     PredictFn,
-    TransferError,
     evaluate_model,
     load_models,
     markdown_rows,
@@ -58,19 +58,18 @@ def _log(msg: str) -> None:
 
 
 def _frames(opts: StudyOptions):
-    from simradar.errors import UserError
 
     try:
         usable = usable_frames(opts.kitti_root)
     except UserError as exc:
-        raise TransferError(str(exc)) from None
+        raise UserError(str(exc)) from None
     wanted, selection = None, "all"
     if opts.files is not None or opts.split is not None:
         path = opts.files if opts.files is not None else split_file(opts.split, opts.split_dir)
         try:
             text = Path(path).read_text()
         except (OSError, UnicodeDecodeError) as exc:
-            raise FrameError(f"cannot read frame list {path}: {getattr(exc, 'strerror', None) or exc}") from None
+            raise UserError(f"cannot read frame list {path}: {getattr(exc, 'strerror', None) or exc}") from None
         wanted = parse_split_lines(text, str(path))
         selection = f"split:{opts.split}" if opts.files is None else f"files:{path}"
     frames, missing = select_frames(usable, wanted)
@@ -78,7 +77,7 @@ def _frames(opts: StudyOptions):
         _log(f"{missing} listed frame(s) not usable (no such drive/frame, or no t-1/t+1/OXTS): skipped")
     frames = subsample(frames, opts.max_frames)
     if not frames:
-        raise FrameError(f"no usable frames to evaluate under {opts.kitti_root} ({selection})")
+        raise UserError(f"no usable frames to evaluate under {opts.kitti_root} ({selection})")
     return frames, selection
 
 
@@ -96,12 +95,12 @@ def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None,
 
     out = out or sys.stdout
     if not Path(opts.kitti_root).is_dir():
-        raise TransferError(f"KITTI raw root not found: {opts.kitti_root}")
+        raise UserError(f"KITTI raw root not found: {opts.kitti_root}")
     frames, selection = _frames(opts)
     models = load_models(opts.checkpoints)
     radar_models = [m for m in models if m.radar_input]
     if opts.sweep and not radar_models:
-        raise TransferError("--sweep needs at least one radar-input checkpoint (e.g. preset r4dyn-li)")
+        raise UserError("--sweep needs at least one radar-input checkpoint (e.g. preset r4dyn-li)")
     drives = list({f.drive.name: f.drive for f in frames}.values())
     base = default_setting(opts.density, opts.ghosts, opts.see_through, opts.seed)
     radar_base = Path(opts.out) / "radar"
@@ -111,7 +110,7 @@ def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None,
     if radar_models:
         if opts.radar_dir is not None:
             if not Path(opts.radar_dir).is_dir():
-                raise TransferError(f"radar dir not found: {opts.radar_dir}")
+                raise UserError(f"radar dir not found: {opts.radar_dir}")
             from r4dyn.data.kitti import radar_dir_for
 
             radar_root = Path(opts.radar_dir)

@@ -16,16 +16,15 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from simradar.errors import UserError
 from transfer.radar import KNOBS, RadarSetting
 
-__all__ = ["KNOB_ALIASES", "SweepError", "parse_sweep", "run_sweep", "sweep_json", "sweep_markdown", "sweep_png"]
+__all__ = ["KNOB_ALIASES", "parse_sweep", "run_sweep", "sweep_json", "sweep_markdown", "sweep_png"]
 
 KNOB_ALIASES: dict[str, str] = {"density": "density", "ghosts": "ghosts", "see-through": "see-through",
                                 "see_through": "see-through", "seethrough": "see-through"}
 
 
-class SweepError(Exception):
-    """A malformed --sweep spec."""
 
 
 def _value(knob: str, text: str) -> float:
@@ -35,13 +34,13 @@ def _value(knob: str, text: str) -> float:
     try:
         v = float(t)
     except ValueError:
-        raise SweepError(f"bad --sweep value {text!r} for {knob}: not a number") from None
+        raise UserError(f"bad --sweep value {text!r} for {knob}: not a number") from None
     if not math.isfinite(v):
-        raise SweepError(f"bad --sweep value {text!r} for {knob}: not finite")
+        raise UserError(f"bad --sweep value {text!r} for {knob}: not finite")
     if knob == "density" and not v > 0:
-        raise SweepError(f"bad --sweep value {text!r} for density: must be > 0 (percent)")
+        raise UserError(f"bad --sweep value {text!r} for density: must be > 0 (percent)")
     if knob != "density" and not 0.0 <= v < 1.0:
-        raise SweepError(f"bad --sweep value {text!r} for {knob}: a fraction in [0, 1)")
+        raise UserError(f"bad --sweep value {text!r} for {knob}: a fraction in [0, 1)")
     return v
 
 
@@ -52,12 +51,12 @@ def parse_sweep(specs: Sequence[str]) -> dict[str, list[float]]:
         name, sep, values = spec.partition("=")
         knob = KNOB_ALIASES.get(name.strip().lower())
         if not sep or knob is None:
-            raise SweepError(f"bad --sweep spec {spec!r}: expected KNOB=V1,V2,... with KNOB one of {', '.join(KNOBS)}")
+            raise UserError(f"bad --sweep spec {spec!r}: expected KNOB=V1,V2,... with KNOB one of {', '.join(KNOBS)}")
         if knob in out:
-            raise SweepError(f"bad --sweep spec {spec!r}: {knob} given twice")
+            raise UserError(f"bad --sweep spec {spec!r}: {knob} given twice")
         items = [v for v in values.split(",") if v.strip()]
         if not items:
-            raise SweepError(f"bad --sweep spec {spec!r}: no values")
+            raise UserError(f"bad --sweep spec {spec!r}: no values")
         vals = [_value(knob, v) for v in items]
         out[knob] = list(dict.fromkeys(vals))  # drop repeats, keep order
     return out

@@ -3,6 +3,6 @@ image transforms."""
 
 from r4dyn.data import sample
 from r4dyn.data.kitti import KittiDepth
-from r4dyn.data.nuscenes import NuScenesDepth, pose_matrix, scene_splits
+from r4dyn.data.nuscenes import NuScenesDepth, scene_splits
 
-__all__ = ["KittiDepth", "NuScenesDepth", "pose_matrix", "sample", "scene_splits"]
+__all__ = ["KittiDepth", "NuScenesDepth", "sample", "scene_splits"]

@@ -57,8 +57,9 @@ from r4dyn.data.transforms import (
     resize_intrinsics,
     sample_jitter,
 )
+from simradar.io.nuscenes import T_global_from_sensor
 
-__all__ = ["CHANNEL", "LIDAR_DEPTH", "RADAR_WEIGHT", "NuScenesDepth", "pose_matrix", "scene_splits"]
+__all__ = ["CHANNEL", "LIDAR_DEPTH", "RADAR_WEIGHT", "NuScenesDepth", "scene_splits"]
 
 CHANNEL = "CAM_FRONT"
 RADAR_CHANNEL = "RADAR_FRONT"
@@ -66,24 +67,6 @@ SPLITS = ("train", "val", "all")
 #: Extra sample keys of the ablation modes (module docstring).
 RADAR_WEIGHT = "radar_weight"
 LIDAR_DEPTH = "lidar_depth"
-
-
-def pose_matrix(translation, rotation_wxyz) -> np.ndarray:
-    """4x4 float64 ``[R | t]`` from a nuScenes translation and (w, x, y, z) quaternion."""
-    w, x, y, z = (float(v) for v in rotation_wxyz)
-    n = np.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    R = np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = np.asarray(translation, dtype=np.float64)
-    return T
 
 
 def scene_splits(dataroot: str | os.PathLike, version: str, scene_names: list[str]) -> dict[str, set[str]]:
@@ -258,11 +241,8 @@ class NuScenesDepth(Dataset):
         return len(self.items)
 
     def camera_pose(self, sd_token: str) -> np.ndarray:
-        """``T_world_from_cam`` (4x4 float64) of a sample_data record."""
-        sd = self.nusc.get("sample_data", sd_token)
-        ego = self.nusc.get("ego_pose", sd["ego_pose_token"])
-        cal = self.nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
-        return pose_matrix(ego["translation"], ego["rotation"]) @ pose_matrix(cal["translation"], cal["rotation"])
+        """``T_world_from_cam`` (4x4 float64) of a sample_data record (the nuScenes global frame)."""
+        return T_global_from_sensor(self.nusc, sd_token)
 
     def _relative_translation(self, target: str, other: str) -> Tensor:
         T = np.linalg.inv(self.camera_pose(target)) @ self.camera_pose(other)
@@ -349,7 +329,7 @@ class NuScenesDepth(Dataset):
         ref = self.radar_reference(cam_token)
         T_cam_from_ref = None
         if ref is not None:
-            T_global_from_ref = R.nuscenes_T_global_from_sensor(self.nusc, ref)
+            T_global_from_ref = T_global_from_sensor(self.nusc, ref)
             T_cam_from_ref = np.linalg.inv(self.camera_pose(cam_token)) @ T_global_from_ref
         out: dict[str, np.ndarray] = {}
         if self.radar_supervision:

@@ -11,7 +11,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from r4dyn.geometry import scale_intrinsics
+from r4dyn.geometry import resize_intrinsics
 
 __all__ = [
     "ColorJitterParams",
@@ -52,18 +52,6 @@ def load_image(path: str, size_wh: tuple[int, int]) -> tuple[Tensor, tuple[int, 
         bgr = cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA)
     rgb = np.ascontiguousarray(bgr[:, :, ::-1])
     return torch.from_numpy(rgb).permute(2, 0, 1).float().div_(255.0), (w0, h0)
-
-
-def resize_intrinsics(K: Tensor, orig_wh: tuple[int, int], size_wh: tuple[int, int], half_pixel: bool = True) -> Tensor:
-    """Intrinsics after resizing ``orig_wh`` to ``size_wh`` (no crop), ``s_x = W/W0``, ``s_y = H/H0``.
-
-    ``half_pixel=True`` (default, exact for area resizing with pixel centres at integer coordinates, the
-    ``r4dyn.geometry`` convention): ``f' = s f``, ``c' = s (c + 0.5) - 0.5``. ``half_pixel=False``: the plain
-    ``K' = diag(s_x, s_y, 1) K`` (pixel-corner convention, differs by ``0.5 (1 - s)`` px in the principal point).
-    """
-    sx = size_wh[0] / orig_wh[0]
-    sy = size_wh[1] / orig_wh[1]
-    return scale_intrinsics(K, (sx, sy), half_pixel=half_pixel)
 
 
 def flip_intrinsics(K: Tensor, width: int) -> Tensor:

@@ -33,15 +33,15 @@ from r4dyn.eval.metrics import ALL
 from r4dyn.eval.report import class_bar_chart
 from r4dyn.eval.results import (
     Results,
-    ResultsError,
     class_table,
     condition_table,
     headline_table,
     read_results,
     write_results_set,
 )
+from simradar.errors import UserError
 
-__all__ = ["GENERIC_DIRS", "CompareError", "default_out_dir", "entry_names", "is_metrics_json", "load_metrics_json",
+__all__ = ["GENERIC_DIRS", "default_out_dir", "entry_names", "is_metrics_json", "load_metrics_json",
            "render_compare", "run_compare", "write_compare"]
 
 #: Folder names skipped when an ancestor folder names a duplicated entry.
@@ -50,8 +50,6 @@ TABLE_METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "d1")
 SUBSETS = ("all", "day-clear", "rain", "night")
 
 
-class CompareError(Exception):
-    """A user mistake (unreadable metrics.json, missing data for an entry that must be evaluated)."""
 
 
 def is_metrics_json(path: str | Path) -> bool:
@@ -61,12 +59,12 @@ def is_metrics_json(path: str | Path) -> bool:
 
 
 def load_metrics_json(path: str | Path) -> Results:
-    """The :class:`Results` of a metrics.json written by ``r4dyn eval``; CompareError (one line, naming the file)
+    """The :class:`Results` of a metrics.json written by ``r4dyn eval``; UserError (one line, naming the file)
     when it is unreadable or has another layout."""
     try:
         return read_results(path)
-    except ResultsError as exc:
-        raise CompareError(str(exc)) from None
+    except UserError as exc:
+        raise UserError(str(exc)) from None
 
 
 def _base_name(path: Path, stored: Results | None) -> str:
@@ -154,14 +152,14 @@ def run_compare(
 
     paths_in = [Path(p) for p in sources]
     if not paths_in:
-        raise CompareError("nothing to compare")
+        raise UserError("nothing to compare")
     for p in paths_in:
         if not p.exists():
-            raise CompareError(f"checkpoint not found: {p}")
+            raise UserError(f"checkpoint not found: {p}")
     stored: list[Results | None] = [load_metrics_json(p) if is_metrics_json(p) else None for p in paths_in]
     pending = [p for p, got in zip(paths_in, stored, strict=True) if got is None]
     if pending and evaluate_fn is None:
-        raise CompareError(f"--data is required to evaluate {pending[0]} (only metrics.json entries need no data)")
+        raise UserError(f"--data is required to evaluate {pending[0]} (only metrics.json entries need no data)")
     names = entry_names(paths_in, stored)
     out = Path(out_dir) if out_dir is not None else default_out_dir(paths_in[0])
     entries: list[Results] = []

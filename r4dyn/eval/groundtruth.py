@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from r4dyn.eval.metrics import MAX_DEPTH, MIN_DEPTH
+from simradar.io.nuscenes import T_global_from_sensor
 
 __all__ = ["UNLABELLED", "GroundTruth", "lidar_ground_truth", "native_ground_truth", "project_to_grid"]
 
@@ -41,14 +42,6 @@ class GroundTruth:
 
     def __len__(self) -> int:
         return int(self.depth.shape[0])
-
-
-def _sensor_to_global(nusc, sd: dict) -> np.ndarray:
-    from r4dyn.data.nuscenes import pose_matrix
-
-    cs = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
-    ego = nusc.get("ego_pose", sd["ego_pose_token"])
-    return pose_matrix(ego["translation"], ego["rotation"]) @ pose_matrix(cs["translation"], cs["rotation"])
 
 
 def _orig_wh(nusc, sd: dict) -> tuple[int, int]:
@@ -144,7 +137,7 @@ def lidar_ground_truth(nusc, cam_token: str, size_wh: tuple[int, int], min_depth
     import torch
     from nuscenes.utils.data_classes import LidarPointCloud
 
-    from r4dyn.data.transforms import resize_intrinsics
+    from r4dyn.geometry import resize_intrinsics
 
     cam = nusc.get("sample_data", cam_token)
     sample = nusc.get("sample", cam["sample_token"])
@@ -158,8 +151,8 @@ def lidar_ground_truth(nusc, cam_token: str, size_wh: tuple[int, int], min_depth
     pc = LidarPointCloud.from_file(os.path.join(nusc.dataroot, lidar["filename"]))
     pts = pc.points[:3].astype(np.float64)  # (3, N) lidar frame
     n = pts.shape[1]
-    T_global_from_lidar = _sensor_to_global(nusc, lidar)
-    T_cam_from_lidar = np.linalg.inv(_sensor_to_global(nusc, cam)) @ T_global_from_lidar
+    T_global_from_lidar = T_global_from_sensor(nusc, lidar)
+    T_cam_from_lidar = np.linalg.inv(T_global_from_sensor(nusc, cam)) @ T_global_from_lidar
     p_cam = T_cam_from_lidar[:3, :3] @ pts + T_cam_from_lidar[:3, 3:4]
 
     cs = nusc.get("calibrated_sensor", cam["calibrated_sensor_token"])

@@ -39,8 +39,9 @@ from typing import Any
 import numpy as np
 
 from r4dyn.eval.metrics import ALL, LOWER_IS_BETTER, METRICS
+from simradar.errors import UserError
 
-__all__ = ["FORMAT", "METRIC_LABELS", "SET_FORMAT", "Results", "ResultsError", "class_table", "condition_table",
+__all__ = ["FORMAT", "METRIC_LABELS", "SET_FORMAT", "Results", "class_table", "condition_table",
            "fmt_value", "headline_table", "improvements", "mean_over_seeds", "read_results", "read_results_set",
            "relative_improvement", "results_set_document", "write_results", "write_results_set"]
 
@@ -51,8 +52,6 @@ METRIC_LABELS: dict[str, str] = {"abs_rel": "AbsRel", "sq_rel": "SqRel", "rmse":
 Key = tuple[str, str]
 
 
-class ResultsError(ValueError):
-    """An unreadable or malformed results document (the message names the file)."""
 
 
 def relative_improvement(value: float, baseline: float, metric: str) -> float:
@@ -179,19 +178,19 @@ def _load_json(path: str | Path) -> Any:
     try:
         return json.loads(p.read_text())
     except FileNotFoundError:
-        raise ResultsError(f"results file not found: {p}") from None
+        raise UserError(f"results file not found: {p}") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ResultsError(f"cannot read results file {p}: {exc}".replace("\n", " ")) from None
+        raise UserError(f"cannot read results file {p}: {exc}".replace("\n", " ")) from None
 
 
 def read_results(path: str | Path) -> Results:
-    """One results document (``metrics.json`` of ``r4dyn eval``); ResultsError naming the file."""
+    """One results document (``metrics.json`` of ``r4dyn eval``); UserError naming the file."""
     try:
         return Results.from_document(_load_json(path))
-    except ResultsError:
+    except UserError:
         raise
     except (ValueError, TypeError, AttributeError) as exc:
-        raise ResultsError(f"{path}: {exc}") from None
+        raise UserError(f"{path}: {exc}") from None
 
 
 def improvements(entries: Sequence[Results], baseline: str) -> dict[str, dict[Key, dict[str, float]]]:
@@ -230,7 +229,7 @@ def write_results_set(path: str | Path, entries: Sequence[Results], baseline: st
 
 
 def read_results_set(path: str | Path) -> tuple[list[Results], str, dict[str, Any]]:
-    """(entries, baseline name, settings) of a results-set document; ResultsError naming the file."""
+    """(entries, baseline name, settings) of a results-set document; UserError naming the file."""
     doc = _load_json(path)
     try:
         if not isinstance(doc, dict) or doc.get("format") != SET_FORMAT:
@@ -238,7 +237,7 @@ def read_results_set(path: str | Path) -> tuple[list[Results], str, dict[str, An
         entries = [Results.from_document(e) for e in doc.get("entries", [])]
         return entries, str(doc.get("baseline", entries[0].name if entries else "")), dict(doc.get("settings") or {})
     except (ValueError, TypeError, AttributeError) as exc:
-        raise ResultsError(f"{path}: {exc}") from None
+        raise UserError(f"{path}: {exc}") from None
 
 
 def mean_over_seeds(runs: Sequence[Results], name: str | None = None) -> Results:

@@ -37,8 +37,9 @@ from r4dyn.eval.metrics import ALL, MetricAccumulator
 from r4dyn.eval.report import class_bar_chart
 from r4dyn.eval.results import Results, class_table, condition_table, headline_table, write_results
 from r4dyn.eval.structure import StructureTally
+from simradar.errors import UserError
 
-__all__ = ["GT_KEY", "EvalError", "add_prediction", "evaluate", "net_predictor", "open_nuscenes", "render_markdown",
+__all__ = ["GT_KEY", "add_prediction", "evaluate", "net_predictor", "open_nuscenes", "render_markdown",
            "results_from_accumulator", "upsample_depth", "write_outputs"]
 
 TABLE_GROUPS: tuple[str, ...] = GROUPS  # the 10 class groups (All is in the headline row)
@@ -47,8 +48,6 @@ SUBSETS = ("all", *CONDITIONS)
 GT_KEY = "gt"  # the GroundTruth of the sample, added to the item handed to ``predict_fn``
 
 
-class EvalError(Exception):
-    """A user mistake (unreadable checkpoint, missing data, no samples)."""
 
 
 def upsample_depth(depth_m: np.ndarray, size_wh: tuple[int, int]) -> np.ndarray:
@@ -100,7 +99,7 @@ def results_from_accumulator(name: str, acc: MetricAccumulator, info: dict | Non
     return Results(name, dict(sorted(metrics.items())), counts, dict(info or {}))
 
 
-def open_nuscenes(dataroot: str | Path, version: str, error: type[Exception] = EvalError):
+def open_nuscenes(dataroot: str | Path, version: str, error: type[Exception] = UserError):
     """The devkit's ``NuScenes`` of ``dataroot``; a table it cannot load raises ``error`` with one line."""
     from nuscenes.nuscenes import NuScenes
 
@@ -124,13 +123,13 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
     """
     from r4dyn.data import NuScenesDepth
     from r4dyn.data import sample as S
-    from r4dyn.predict import PredictError, load_depth_model
+    from r4dyn.predict import load_depth_model
 
     if model is None:
         try:
             model = load_depth_model(checkpoint)
-        except PredictError as exc:
-            raise EvalError(str(exc)) from None
+        except UserError as exc:
+            raise UserError(str(exc)) from None
     net, cfg = model
     if median_scaling is None:
         median_scaling = bool(cfg.median_scaling)
@@ -142,7 +141,7 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
                        radar_input=cfg.radar_input, nusc=nusc)
     n = len(ds) if max_samples is None else min(len(ds), max(0, int(max_samples)))
     if n == 0:
-        raise EvalError(f"no samples to evaluate in {dataroot} ({version}, split {split})")
+        raise UserError(f"no samples to evaluate in {dataroot} ({version}, split {split})")
     acc = MetricAccumulator(median_scaling=median_scaling)
     structure = StructureTally()
     for i in range(n):

@@ -22,7 +22,6 @@ from r4dyn.radar.accumulate import (
     compensate_sweep,
     detection_keep_mask,
     nuscenes_radar_sweeps,
-    nuscenes_T_global_from_sensor,
     project_radar,
 )
 from r4dyn.radar.expand import (
@@ -74,7 +73,6 @@ __all__ = [
     "is_detector_supervision_class",
     "is_supervision_category",
     "minpool_filter",
-    "nuscenes_T_global_from_sensor",
     "nuscenes_radar_sweeps",
     "object_focus",
     "parse_boxes_file",

@@ -32,8 +32,8 @@ from simradar.geometry import (
     invert_transform,
     project_points,
     rotate_vectors,
-    transform_from_quaternion,
 )
+from simradar.io.nuscenes import T_global_from_sensor
 from simradar.io.pcd import RADAR_DTYPE, default_filter_mask
 
 # Sweep offsets relative to the reference (key) sweep, as in the paper's experimental setup:
@@ -182,18 +182,6 @@ def detection_keep_mask(n_points: int, keep_fraction: float, seed: int, sweep_ke
 # nuScenes helpers (duck-typed on a nuscenes.nuscenes.NuScenes object; the devkit is not imported).
 
 
-def _pose(rec: dict[str, Any]) -> np.ndarray:
-    return transform_from_quaternion(rec["rotation"], rec["translation"])
-
-
-def nuscenes_T_global_from_sensor(nusc: Any, sample_data_token: str) -> np.ndarray:
-    """(4,4) transform from a sample_data's sensor frame to the nuScenes global frame (ego pose x calibration)."""
-    sd = nusc.get("sample_data", sample_data_token)
-    cs = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
-    ego = nusc.get("ego_pose", sd["ego_pose_token"])
-    return _pose(ego) @ _pose(cs)
-
-
 def nuscenes_radar_sweeps(nusc: Any, ref_sample_data_token: str,
                           offsets: Sequence[int] = SUPERVISION_SWEEP_OFFSETS, keep_fraction: float = 1.0,
                           seed: int = 0) -> list[Sweep]:
@@ -211,7 +199,7 @@ def nuscenes_radar_sweeps(nusc: Any, ref_sample_data_token: str,
     from simradar.io.pcd import read_radar_pcd
 
     ref = nusc.get("sample_data", ref_sample_data_token)
-    T_ref_from_global = invert_transform(nuscenes_T_global_from_sensor(nusc, ref_sample_data_token))
+    T_ref_from_global = invert_transform(T_global_from_sensor(nusc, ref_sample_data_token))
     out: list[Sweep] = []
     for off in offsets:
         token = ref_sample_data_token
@@ -224,6 +212,6 @@ def nuscenes_radar_sweeps(nusc: Any, ref_sample_data_token: str,
         records = read_radar_pcd(Path(nusc.dataroot) / sd["filename"])
         if keep_fraction < 1.0:
             records = records[detection_keep_mask(len(records), keep_fraction, seed, str(token))]
-        T = T_ref_from_global @ nuscenes_T_global_from_sensor(nusc, token)
+        T = T_ref_from_global @ T_global_from_sensor(nusc, token)
         out.append((records, T, (ref["timestamp"] - sd["timestamp"]) * 1e-6))
     return out

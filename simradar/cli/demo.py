@@ -29,17 +29,20 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from simradar.cli import kitti
+    from simradar.cli.common import sim_config_from_args
+    from simradar.convert import convert_kitti
     from simradar.demo import write_demo_drive
     from simradar.errors import UserError
+    from simradar.runner import format_summary, parse_shard
 
     if args.frames < 1:
         raise UserError("--frames must be >= 1")
     root = Path(args.out) / "kitti_raw"
     print(f"simradar demo: writing a {args.frames}-frame synthetic KITTI raw drive to {root}", file=sys.stderr)
     write_demo_drive(root, n_frames=args.frames, seed=args.seed or 0)
-    for name, value in (("root", str(root)), ("layout", "raw"), ("date", None), ("drive", None),
-                        ("mount", None)):
-        setattr(args, name, value)
-    args.out = None  # radar sweeps go inside the demo tree
-    return kitti.run(args)
+    cfg = sim_config_from_args(args)
+    summary = convert_kitti(root, cfg, depth_png=args.depth_png, shard=parse_shard(args.shard),
+                            workers=args.workers, overwrite=args.overwrite)  # radar sweeps inside the demo tree
+    print(f"simradar kitti: {summary.jobs} scans in {len(summary.folders)} folder(s) under {root}", file=sys.stderr)
+    print(format_summary(summary.figures, cfg.density.density_percent))
+    return 0

@@ -4,23 +4,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-from simradar import __version__
 from simradar.cli.common import add_sim_options, sim_config_from_args
-from simradar.runner import (
-    FrameJob,
-    Timer,
-    format_summary,
-    frame_summary,
-    meta_name,
-    parse_shard,
-    run_jobs,
-    select_shard,
-    summarise,
-    write_frame,
-    write_meta,
-)
+from simradar.runner import format_summary, parse_shard
 
 EPILOG = """Writes OUT/samples/RADAR_FRONT_SIM/<LIDAR_TOP file stem>.pcd (sweeps/ for non-key frames), in
 the RADAR_FRONT sensor frame of the same sample, plus OUT/samples/RADAR_FRONT_SIM_PROVENANCE/*.npy
@@ -45,46 +31,12 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from simradar.pipeline import simulate, sweep_rng
-    from simradar.sources import nuscenes as src
+    from simradar.convert import convert_nuscenes
 
     cfg = sim_config_from_args(args)
-    shard = parse_shard(args.shard)
-    nusc = src.open_nuscenes(args.dataroot, args.version)
-    out = Path(args.out) if args.out else Path(args.dataroot)
-    jobs = []
-    for tok in src.lidar_tokens(nusc):
-        sd = nusc.get("sample_data", tok)
-        if args.key_frames_only and not sd["is_key_frame"]:
-            continue
-        split = "samples" if sd["is_key_frame"] else "sweeps"
-        name = src.sim_file_name(sd["filename"])
-        jobs.append(FrameJob(
-            key=name,
-            pcd_path=out / split / "RADAR_FRONT_SIM" / name,
-            provenance_path=out / split / "RADAR_FRONT_SIM_PROVENANCE" / (name[: -len(".pcd")] + ".npy"),
-            payload=tok,
-        ))
-    jobs = select_shard(jobs, shard)
-    ref_wh = cfg.density.reference_wh
-
-    def work(job: FrameJob) -> dict:
-        frame = src.load_frame(nusc, job.payload, ref_wh)
-        res = simulate(frame.lidar, frame.T_radar_from_lidar, frame.ego, frame.view, cfg,
-                       sweep_rng(cfg.seed, job.key))
-        write_frame(job, res)
-        return frame_summary(res.provenance)
-
-    with Timer() as t:
-        summaries, skipped = run_jobs(jobs, work, args.workers, args.overwrite, "nuscenes")
-    summary = summarise(list(summaries.values()), ref_wh, t.seconds, len(skipped))
-    meta = {
-        "tool": "simradar nuscenes", "version": __version__, "dataroot": str(Path(args.dataroot).resolve()),
-        "table_version": args.version, "shard": list(shard), "frame": "RADAR_FRONT sensor frame",
-        "seed": cfg.seed, "options": {"key_frames_only": bool(args.key_frames_only), "workers": args.workers},
-        "config": cfg.to_dict(), "summary": summary,
-    }
-    write_meta(out / f"RADAR_FRONT_SIM_{meta_name(shard)}", meta)
-    print(f"simradar nuscenes: {len(jobs)} LIDAR_TOP sweeps -> {out}", file=sys.stderr)
-    print(format_summary(summary, cfg.density.density_percent))
+    summary = convert_nuscenes(args.dataroot, args.version, cfg, out=args.out,
+                               key_frames_only=args.key_frames_only, shard=parse_shard(args.shard),
+                               workers=args.workers, overwrite=args.overwrite)
+    print(f"simradar nuscenes: {summary.jobs} LIDAR_TOP sweeps -> {summary.folders[0]}", file=sys.stderr)
+    print(format_summary(summary.figures, cfg.density.density_percent))
     return 0

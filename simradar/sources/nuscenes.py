@@ -13,26 +13,12 @@ from pathlib import Path
 import numpy as np
 
 from simradar.errors import UserError
-from simradar.geometry import invert_transform, points_in_oriented_boxes, transform_from_quaternion
+from simradar.geometry import invert_transform, points_in_oriented_boxes
+from simradar.io.nuscenes import T_from_pose_record
 from simradar.stages.mount import NUSCENES_T_EGO_FROM_RADAR_FRONT
 from simradar.sweep import UNKNOWN_CLASS, CameraView, EgoMotion, LidarSweep, class_id_from_name
 
 NUSCENES_IMAGE_WH = (1600, 900)
-
-
-def open_nuscenes(dataroot: str | Path, version: str):
-    """NuScenes(...) with one-line errors for a missing root or tables."""
-    root = Path(dataroot)
-    if not root.is_dir():
-        raise UserError("nuScenes dataroot not found", root)
-    if not (root / version).is_dir():
-        raise UserError(f"no table folder '{version}' (wrong --version?)", root)
-    from nuscenes.nuscenes import NuScenes
-
-    try:
-        return NuScenes(version=version, dataroot=str(root), verbose=False)
-    except (AssertionError, FileNotFoundError, KeyError, ValueError) as e:
-        raise UserError(f"devkit could not load the tables: {e}", root / version) from None
 
 
 def sim_file_name(lidar_filename: str) -> str:
@@ -45,10 +31,6 @@ def lidar_tokens(nusc) -> list[str]:
     """All LIDAR_TOP sample_data tokens (key frames and sweeps), sorted by timestamp."""
     recs = [sd for sd in nusc.sample_data if sd["channel"] == "LIDAR_TOP"]
     return [sd["token"] for sd in sorted(recs, key=lambda sd: (sd["timestamp"], sd["token"]))]
-
-
-def _pose(rec) -> np.ndarray:
-    return transform_from_quaternion(rec["rotation"], rec["translation"])
 
 
 def _sensor_record(nusc, sample_token: str, channel: str):
@@ -65,9 +47,9 @@ def ego_motion_ego_frame(nusc, sd_token: str) -> tuple[np.ndarray, np.ndarray]:
     next_sd = nusc.get("sample_data", sd["next"]) if sd["next"] else sd
     if prev_sd["token"] == next_sd["token"]:
         return np.zeros(3), np.zeros(3)
-    Ta = _pose(nusc.get("ego_pose", prev_sd["ego_pose_token"]))
-    Tb = _pose(nusc.get("ego_pose", next_sd["ego_pose_token"]))
-    T = _pose(nusc.get("ego_pose", sd["ego_pose_token"]))
+    Ta = T_from_pose_record(nusc.get("ego_pose", prev_sd["ego_pose_token"]))
+    Tb = T_from_pose_record(nusc.get("ego_pose", next_sd["ego_pose_token"]))
+    T = T_from_pose_record(nusc.get("ego_pose", sd["ego_pose_token"]))
     dt = (next_sd["timestamp"] - prev_sd["timestamp"]) * 1e-6
     v_global = (Tb[:3, 3] - Ta[:3, 3]) / dt
     from scipy.spatial.transform import Rotation
@@ -106,7 +88,7 @@ def reference_view(nusc, sample_token: str, T_ego_from_radar: np.ndarray,
     W, H = cam.get("width") or NUSCENES_IMAGE_WH[0], cam.get("height") or NUSCENES_IMAGE_WH[1]
     sx, sy = reference_wh[0] / W, reference_wh[1] / H
     K = np.diag([sx, sy, 1.0]) @ K
-    T_cam_from_radar = invert_transform(_pose(cs)) @ T_ego_from_radar
+    T_cam_from_radar = invert_transform(T_from_pose_record(cs)) @ T_ego_from_radar
     return CameraView(K=K, size_wh=tuple(reference_wh), T_cam_from_radar=T_cam_from_radar)
 
 
@@ -125,11 +107,11 @@ def load_frame(nusc, sd_token: str, reference_wh: tuple[int, int]) -> NuscenesFr
         raise UserError("LIDAR_TOP sweep contains NaN/inf points", path)
     intensity = np.clip(pc.points[3].astype(np.float64) / 255.0, 0.0, 1.0)
     cs_lidar = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
-    T_ego_from_lidar = _pose(cs_lidar)
+    T_ego_from_lidar = T_from_pose_record(cs_lidar)
     ego_pose = nusc.get("ego_pose", sd["ego_pose_token"])
-    T_global_from_ego = _pose(ego_pose)
+    T_global_from_ego = T_from_pose_record(ego_pose)
     radar_sd = _sensor_record(nusc, sd["sample_token"], "RADAR_FRONT")
-    T_ego_from_radar = (_pose(nusc.get("calibrated_sensor", radar_sd["calibrated_sensor_token"]))
+    T_ego_from_radar = (T_from_pose_record(nusc.get("calibrated_sensor", radar_sd["calibrated_sensor_token"]))
                         if radar_sd is not None else NUSCENES_T_EGO_FROM_RADAR_FRONT)
     T_radar_from_lidar = invert_transform(T_ego_from_radar) @ T_ego_from_lidar
 

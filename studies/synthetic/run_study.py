@@ -36,7 +36,6 @@ import math
 import os
 import platform
 import shutil
-import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass, replace
@@ -557,13 +556,27 @@ def device_line() -> str:
 
 
 def git_commit() -> str:
+    """The checkout's HEAD commit (short), read from the .git files ('unknown' outside a git checkout)."""
+    git = REPO / ".git"
     try:
-        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True,
-                             check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
-                               capture_output=True, text=True).stdout.strip()
-        return sha + (" (with uncommitted changes)" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
+        if git.is_file():  # a worktree: "gitdir: PATH"
+            git = Path(git.read_text().split(":", 1)[1].strip())
+        head = (git / "HEAD").read_text().strip()
+        if head.startswith("ref: "):
+            ref = head[5:]
+            common = Path((git / "commondir").read_text().strip()) if (git / "commondir").is_file() else None
+            roots = [git] + ([git / common if not common.is_absolute() else common] if common else [])
+            for root in roots:
+                if (root / ref).is_file():
+                    return (root / ref).read_text().strip()[:7]
+                packed = root / "packed-refs"
+                if packed.is_file():
+                    for line in packed.read_text().splitlines():
+                        if line.endswith(" " + ref):
+                            return line.split()[0][:7]
+            return "unknown"
+        return head[:7]
+    except (OSError, IndexError):
         return "unknown"
 
 

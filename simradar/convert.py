@@ -1,0 +1,262 @@
+"""Whole-dataset conversions, the library behind ``simradar kitti`` and ``simradar nuscenes``.
+
+:func:`convert_kitti` simulates a front bumper radar for every velodyne scan of a KITTI raw tree (or the object
+benchmark); :func:`convert_nuscenes` simulates RADAR_FRONT from every LIDAR_TOP sweep of a nuScenes dataroot.
+Both take a :class:`simradar.config.SimConfig` and return a :class:`Summary`; the command-line tools, the transfer
+study and the synthetic study call them. Output layout, resume, shards and workers: :mod:`simradar.runner`.
+Bad input raises :class:`simradar.errors.UserError` (one line naming the file).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from simradar import __version__
+from simradar.config import SimConfig
+from simradar.errors import UserError
+from simradar.runner import (
+    FrameJob,
+    Timer,
+    frame_summary,
+    meta_name,
+    run_jobs,
+    select_shard,
+    summarise,
+    write_frame,
+    write_meta,
+)
+
+__all__ = ["Summary", "T_velo_from_radar_for", "calib_radar_to_velo_text", "convert_kitti", "convert_nuscenes",
+           "depth_png_bytes", "reference_view_for"]
+
+
+@dataclass(frozen=True)
+class Summary:
+    """What a conversion did: sweeps in this shard, output folders, the figures of :func:`simradar.runner.summarise`
+    (``frames``, ``skipped``, points per sweep, achieved density, artefact shares, seconds) and the meta files."""
+
+    jobs: int
+    folders: tuple[Path, ...]
+    figures: dict
+    meta_paths: tuple[Path, ...] = field(default_factory=tuple)
+
+
+def T_velo_from_radar_for(mount: tuple[float, float, float, float] | None) -> np.ndarray:
+    """The radar mount as ``T_velo_from_radar``: None = the KITTI default (front bumper, 0.5 m above the road), else
+    ``(x, y, z, yaw_deg)`` in the velodyne frame (metres, degrees)."""
+    from simradar.geometry import transform_from_xyz_yaw
+    from simradar.stages.mount import kitti_default_T_velo_from_radar
+
+    if mount is None:
+        return kitti_default_T_velo_from_radar()
+    x, y, z, yaw_deg = (float(v) for v in mount)
+    if not all(np.isfinite((x, y, z, yaw_deg))):
+        raise UserError(f"the radar mount must be finite, got {mount}")
+    return transform_from_xyz_yaw(x, y, z, np.radians(yaw_deg))
+
+
+def calib_radar_to_velo_text(T_velo_from_radar: np.ndarray) -> str:
+    """KITTI-style calibration text: ``R:`` 9 floats and ``T:`` 3 floats, ``p_velo = R p_radar + T``."""
+    R = " ".join(f"{v:.9e}" for v in T_velo_from_radar[:3, :3].ravel())
+    t = " ".join(f"{v:.9e}" for v in T_velo_from_radar[:3, 3])
+    return f"calib_time: simradar {__version__}\nR: {R}\nT: {t}\n"
+
+
+def reference_view_for(calib, T_velo_from_radar: np.ndarray, reference_wh: tuple[int, int]):
+    """The nuScenes-aspect centre crop of image_02, resized to the reference size."""
+    from simradar.geometry import aspect_crop_window, crop_resize_intrinsics
+    from simradar.sweep import CameraView
+
+    window = aspect_crop_window(calib.image_wh, reference_wh[0] / reference_wh[1])
+    K = crop_resize_intrinsics(calib.K_cam2, window, reference_wh)
+    return CameraView(K=K, size_wh=tuple(reference_wh), T_cam_from_radar=calib.T_cam2_from_velo @ T_velo_from_radar)
+
+
+def depth_png_bytes(records: np.ndarray, calib, T_velo_from_radar: np.ndarray) -> bytes:
+    """KITTI depth-completion PNG: uint16 depth_m * 256 at the projected pixels, nearest wins."""
+    import cv2
+
+    from simradar.geometry import project_points
+
+    W, H = calib.image_wh
+    xyz = np.column_stack([records["x"], records["y"], records["z"]]).astype(np.float64)
+    uv, z, inside = project_points(xyz, calib.T_cam2_from_velo @ T_velo_from_radar, calib.K_cam2, (W, H))
+    img = np.zeros((H, W), np.uint16)
+    order = np.argsort(-z[inside])  # far first, so nearer points overwrite
+    u = uv[inside, 0].astype(int)[order]
+    v = uv[inside, 1].astype(int)[order]
+    img[v, u] = np.clip(np.round(z[inside][order] * 256.0), 1, 65535).astype(np.uint16)
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
+
+
+@dataclass(frozen=True)
+class _KittiPayload:
+    layout: str
+    drive_index: int  # index into the drive list (raw) or frame list (object)
+    frame: int
+
+
+def _check_run_options(shard: tuple[int, int], workers: int) -> None:
+    i, n = shard
+    if not (n >= 1 and 0 <= i < n):
+        raise UserError(f"bad shard {i}/{n}: need 0 <= I < N")
+    if workers < 1:
+        raise UserError("--workers must be >= 1")
+
+
+def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | Path | None = None,
+                  layout: str = "raw", date: str | None = None, drive: str | None = None,
+                  mount: tuple[float, float, float, float] | None = None, depth_png: bool = False,
+                  shard: tuple[int, int] = (0, 1), workers: int = 1, overwrite: bool = False,
+                  progress: bool = True) -> Summary:
+    """Simulate a front radar for every velodyne scan of a KITTI raw tree (``layout='raw'``, optionally one date /
+    drive) or object tree (``layout='object'``).
+
+    Per drive (or split) it writes ``radar_sim/data/NNNNNNNNNN.pcd`` (radar frame), ``radar_sim/provenance/*.npy``,
+    ``radar_sim/calib_radar_to_velo.txt``, ``radar_sim/meta.json`` and with ``depth_png`` ``radar_sim/depth_02/``,
+    inside the tree or under ``out`` mirroring it. Frames already written are skipped unless ``overwrite``.
+    """
+    from simradar.geometry import invert_transform
+    from simradar.io.atomic import atomic_write_text
+    from simradar.pipeline import simulate, sweep_rng
+    from simradar.sources import kitti as src
+    from simradar.sweep import EgoMotion
+
+    cfg = cfg or SimConfig()
+    _check_run_options(shard, workers)
+    if layout not in ("raw", "object"):
+        raise UserError(f"layout must be raw or object, got {layout!r}")
+    root = Path(root)
+    T_velo_from_radar = T_velo_from_radar_for(mount)
+    T_radar_from_velo = invert_transform(T_velo_from_radar)
+    ref_wh = cfg.density.reference_wh
+
+    jobs: list[FrameJob] = []
+    groups: dict[Path, list[str]] = {}  # radar_sim folder -> job keys
+    if layout == "raw":
+        if (date or drive) and not root.is_dir():
+            raise UserError("KITTI raw root not found", root)
+        containers = src.find_raw_drives(root, date=date, drive=drive)
+        for d_i, d in enumerate(containers):
+            rel = d.path.relative_to(root) if d.path.is_relative_to(root) else Path(d.path.name)
+            out_dir = (Path(out) / rel if out else d.path) / "radar_sim"
+            for name in d.frame_names:
+                key = f"{d.name}/{name}"
+                jobs.append(FrameJob(key=key, pcd_path=out_dir / "data" / f"{name}.pcd",
+                                     provenance_path=out_dir / "provenance" / f"{name}.npy",
+                                     payload=_KittiPayload("raw", d_i, int(name)),
+                                     depth_png_path=out_dir / "depth_02" / f"{name}.png" if depth_png else None))
+                groups.setdefault(out_dir, []).append(key)
+    else:
+        if date or drive:
+            raise UserError("--date/--drive apply to the raw layout only")
+        containers = src.find_object_frames(root)
+        for f_i, ref in enumerate(containers):
+            split_dir = ref.velodyne_path.parent.parent
+            rel = split_dir.relative_to(root) if split_dir.is_relative_to(root) else Path(split_dir.name)
+            out_dir = (Path(out) / rel if out else split_dir) / "radar_sim"
+            jobs.append(FrameJob(key=ref.key, pcd_path=out_dir / "data" / f"{ref.name}.pcd",
+                                 provenance_path=out_dir / "provenance" / f"{ref.name}.npy",
+                                 payload=_KittiPayload("object", f_i, 0),
+                                 depth_png_path=out_dir / "depth_02" / f"{ref.name}.png" if depth_png else None))
+            groups.setdefault(out_dir, []).append(ref.key)
+    if not jobs:
+        raise UserError("no velodyne scans found", root)
+    jobs = select_shard(jobs, shard)
+    selected = {j.key for j in jobs}
+
+    def work(job: FrameJob) -> dict:
+        pl: _KittiPayload = job.payload
+        if pl.layout == "raw":
+            frame = src.load_raw_frame(containers[pl.drive_index], pl.frame)
+        else:
+            frame = src.load_object_frame(containers[pl.drive_index])
+        ego = (src.ego_motion_in_frame(frame.oxts, T_radar_from_velo, frame.calib.T_velo_from_imu)
+               if frame.oxts is not None else EgoMotion())
+        view = reference_view_for(frame.calib, T_velo_from_radar, ref_wh)
+        res = simulate(frame.lidar, T_radar_from_velo, ego, view, cfg, sweep_rng(cfg.seed, job.key))
+        png = depth_png_bytes(res.records, frame.calib, T_velo_from_radar) if job.depth_png_path else None
+        write_frame(job, res, png)
+        return frame_summary(res.provenance)
+
+    for out_dir, keys in groups.items():
+        if selected.intersection(keys):
+            atomic_write_text(out_dir / "calib_radar_to_velo.txt", calib_radar_to_velo_text(T_velo_from_radar))
+    with Timer() as t:
+        summaries, skipped = run_jobs(jobs, work, workers, overwrite, "kitti", progress=progress)
+    metas = []
+    for out_dir, keys in groups.items():
+        mine = [summaries[k] for k in keys if k in summaries]
+        if not mine:
+            continue
+        group_skipped = sum(1 for k in keys if k in skipped)
+        meta = {
+            "tool": "simradar kitti", "version": __version__, "root": str(root.resolve()),
+            "layout": layout, "shard": list(shard), "frame": "radar (x forward, y left, z up)",
+            "T_velo_from_radar": T_velo_from_radar.tolist(), "seed": cfg.seed,
+            "options": {"date": date, "drive": drive, "depth_png": bool(depth_png), "workers": workers},
+            "config": cfg.to_dict(),
+            "summary": summarise(mine, ref_wh, t.seconds * len(mine) / max(len(summaries), 1), group_skipped),
+        }
+        metas.append(out_dir / meta_name(shard))
+        write_meta(metas[-1], meta)
+    total = summarise(list(summaries.values()), ref_wh, t.seconds, len(skipped))
+    return Summary(len(jobs), tuple(groups), total, tuple(metas))
+
+
+def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None = None, *,
+                     out: str | Path | None = None, key_frames_only: bool = False, shard: tuple[int, int] = (0, 1),
+                     workers: int = 1, overwrite: bool = False, progress: bool = True) -> Summary:
+    """Simulate RADAR_FRONT from every LIDAR_TOP sweep of a nuScenes dataroot, in the RADAR_FRONT sensor frame of
+    the same sample: ``OUT/samples|sweeps/RADAR_FRONT_SIM/<LIDAR_TOP stem>.pcd``, the provenance sidecars in
+    ``RADAR_FRONT_SIM_PROVENANCE/`` and ``OUT/RADAR_FRONT_SIM_meta.json`` (``OUT`` = ``out`` or the dataroot).
+    The dataset's own tables and files are never modified."""
+    from simradar.io.nuscenes import open_nuscenes
+    from simradar.pipeline import simulate, sweep_rng
+    from simradar.sources import nuscenes as src
+
+    cfg = cfg or SimConfig()
+    _check_run_options(shard, workers)
+    nusc = open_nuscenes(dataroot, version)
+    out_root = Path(out) if out else Path(dataroot)
+    jobs = []
+    for tok in src.lidar_tokens(nusc):
+        sd = nusc.get("sample_data", tok)
+        if key_frames_only and not sd["is_key_frame"]:
+            continue
+        split = "samples" if sd["is_key_frame"] else "sweeps"
+        name = src.sim_file_name(sd["filename"])
+        jobs.append(FrameJob(
+            key=name,
+            pcd_path=out_root / split / "RADAR_FRONT_SIM" / name,
+            provenance_path=out_root / split / "RADAR_FRONT_SIM_PROVENANCE" / (name[: -len(".pcd")] + ".npy"),
+            payload=tok,
+        ))
+    jobs = select_shard(jobs, shard)
+    ref_wh = cfg.density.reference_wh
+
+    def work(job: FrameJob) -> dict:
+        frame = src.load_frame(nusc, job.payload, ref_wh)
+        res = simulate(frame.lidar, frame.T_radar_from_lidar, frame.ego, frame.view, cfg,
+                       sweep_rng(cfg.seed, job.key))
+        write_frame(job, res)
+        return frame_summary(res.provenance)
+
+    with Timer() as t:
+        summaries, skipped = run_jobs(jobs, work, workers, overwrite, "nuscenes", progress=progress)
+    figures = summarise(list(summaries.values()), ref_wh, t.seconds, len(skipped))
+    meta = {
+        "tool": "simradar nuscenes", "version": __version__, "dataroot": str(Path(dataroot).resolve()),
+        "table_version": version, "shard": list(shard), "frame": "RADAR_FRONT sensor frame",
+        "seed": cfg.seed, "options": {"key_frames_only": bool(key_frames_only), "workers": workers},
+        "config": cfg.to_dict(), "summary": figures,
+    }
+    meta_path = out_root / f"RADAR_FRONT_SIM_{meta_name(shard)}"
+    write_meta(meta_path, meta)
+    return Summary(len(jobs), (out_root,), figures, (meta_path,))
