@@ -86,34 +86,30 @@ def _train(args: argparse.Namespace) -> int:
             imagenet_weights_path()
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from None
-    if kind == "kitti":
-        from r4dyn.data import KittiDepth
+    from r4dyn.data.spec import data_spec
+    from r4dyn.train.loop import check_dataset
 
+    try:  # config, detector boxes file, device: fail here with one line, not inside the loop
+        cfg.check_runnable()
+        if kind == "kitti":
+            from r4dyn.data import KittiDepth
 
-        if cfg.radar_supervision:
-            raise UserError("KITTI has no radar: radar supervision presets need nuscenes data")
-        try:
-            dataset = KittiDepth(root, size_wh=cfg.size_wh, radar_input=cfg.radar_input, augment=cfg.augment,
-                                 seed=cfg.seed)
-        except (UserError, FileNotFoundError) as exc:
-            raise UserError(str(exc)) from None
-    else:
-        dataset = NuScenesDepth(
-            root, version, split=args.split, size_wh=cfg.size_wh, day_clear_only=cfg.day_clear_only,
-            augment=cfg.augment, seed=cfg.seed, use_sweeps=cfg.use_sweeps, target_stride=cfg.target_stride,
-        )
-    print(f"r4dyn: {dataset.summary()}", file=sys.stderr)
-    if len(dataset) == 0:
-        raise UserError(f"no training items in {root} ({version or kind}, split {args.split})")
-    from r4dyn.train.loop import configure_dataset
-
-    try:  # ablation switches, detector boxes file, device: fail here with one line, not inside the loop
-        configure_dataset(dataset, cfg)
+            if cfg.radar_supervision or cfg.lidar_supervision:
+                raise UserError("KITTI has no radar or LiDAR supervision: those presets need nuscenes data")
+            dataset = KittiDepth(root, data_spec(cfg))
+        else:
+            dataset = NuScenesDepth(root, version, split=args.split, spec=data_spec(cfg))
+        print(f"r4dyn: {dataset.summary()}", file=sys.stderr)
+        if len(dataset) == 0:
+            raise UserError(f"no training items in {root} ({version or kind}, split {args.split})")
+        check_dataset(dataset, cfg)
         if args.device is not None:
             import torch
 
             if torch.device(args.device).type == "cuda" and not torch.cuda.is_available():
-                raise ValueError(f"--device {args.device}: CUDA is not available")
+                cuda = torch.version.cuda
+                raise ValueError(f"--device {args.device}: CUDA is not available"
+                                 + ("" if cuda else f" (this torch {torch.__version__} is a CPU-only build)"))
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
         raise UserError(str(exc)) from None
     validator = None
@@ -151,8 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"r4dyn {__version__}")
     sub = parser.add_subparsers(dest="command")
     t = sub.add_parser("train", help="self-supervised depth training on nuScenes CAM_FRONT")
-    t.add_argument("--preset", default=None, help="monodepth2 | baseline | r4dyn-l | r4dyn-li | lidar-supervised | "
-                   "l1..l7 | i1..i6 (paper ablations; default baseline)")
+    t.add_argument("--preset", default=None, metavar="NAME|FILE.yaml",
+                   help="monodepth2 | baseline | r4dyn-l | r4dyn-li | lidar-supervised | l1..l7 | i1..i6 (paper "
+                        "ablations), or a YAML file with 'base: PRESET' and the fields that differ (default baseline)")
     t.add_argument("--data", required=True, help="nuscenes:DATAROOT or kitti:ROOT (KITTI raw)")
     t.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
     t.add_argument("--epochs", type=int, default=None)

@@ -43,7 +43,7 @@ class PredictResult:
 
 def load_depth_model(checkpoint: str | Path) -> tuple[Any, Any]:
     """(depth network in eval mode, TrainConfig) from a checkpoint file or run directory."""
-    from r4dyn.models import DepthNet, RadarDepthNet
+    from r4dyn.models import DepthNet
     from r4dyn.train import TrainConfig, load_checkpoint
 
     try:
@@ -56,7 +56,7 @@ def load_depth_model(checkpoint: str | Path) -> tuple[Any, Any]:
         cfg = TrainConfig.from_dict(ckpt["config"])
     except (ValueError, TypeError) as exc:
         raise UserError(f"bad config in checkpoint {checkpoint}: {exc}") from None
-    net = RadarDepthNet() if cfg.radar_input else DepthNet()
+    net = DepthNet(radar_input=cfg.radar_input)
     try:
         net.load_state_dict(ckpt["depth_net"])
     except RuntimeError as exc:
@@ -76,7 +76,7 @@ def run_depth_net(net, cfg, image, radar_image=None):
     from r4dyn.models.depth_decoder import disp_to_depth
 
     with torch.no_grad():
-        out = net(image, radar_image) if cfg.radar_input else net(image)
+        out = net(image, radar_image)
         _, depth = disp_to_depth(out[("disp", 0)], cfg.min_depth, cfg.max_depth)
     return depth
 

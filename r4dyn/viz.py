@@ -266,7 +266,7 @@ def grid(panels: Sequence[np.ndarray], labels: Sequence[str] | None = None, cols
 
 def predict_poses(pose_net, prev, target, nxt) -> list:
     """:func:`r4dyn.models.pose.neighbour_poses` without gradients: ``[T_prev_from_t, T_next_from_t]``, exactly the
-    poses training uses (:func:`r4dyn.train.loop.train_step`)."""
+    poses training uses (:class:`r4dyn.train.model.R4DynModel`)."""
     import torch
 
     from r4dyn.models.pose import neighbour_poses
@@ -362,7 +362,8 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
     for i in range(n):
         item = ds[i]
         target = item[S.IMAGE].unsqueeze(0)
-        depth_t = run_depth_net(net, cfg, target, item[S.RADAR_IMAGE].unsqueeze(0) if cfg.radar_input else None)
+        radar = item.get(S.RADAR_IMAGE)
+        depth_t = run_depth_net(net, cfg, target, None if radar is None else radar.unsqueeze(0))
         depth = depth_t[0, 0].numpy().astype(np.float64)
         gt = lidar_ground_truth(nusc, item[S.SAMPLE_TOKEN], cfg.size_wh)
         img = image_panel(item[S.IMAGE].numpy())

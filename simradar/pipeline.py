@@ -113,43 +113,65 @@ def simulate(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, ego: EgoMotion, 
     cands, detected, p_detect = cell_candidates(fov, spec, det_cfg, rng)
     lap("detect")
 
+    def add_artefacts(dets: RadarPoints, clutter: RadarPoints, target_in: float) -> RadarPoints:
+        s = art.see_through_fraction
+        n_st = int(round(s / (1.0 - s) * len(dets))) if s < 1 else 0
+        st = make_see_through(fov, xyz_front, dets, view, n_st, collapse, art.see_through_margin_m,
+                              art.camera_zbuffer_dilate_px, rng)
+        lap("seethrough")
+        direct = RadarPoints.concat([dets, st])
+        ghosts = make_ghosts(direct, find_reflectors(dets, art), spec, art, ego.radar_velocity_mps(), rng)
+        lap("multipath")
+        pts = RadarPoints.concat([direct, ghosts, clutter])
+        if math.isfinite(target_in):
+            # Ghosts that left the FoV and a short supply of see-through candidates leave the view
+            # below target: top up with further cells, as the density stage would have picked them.
+            deficit = target_in - in_view_mask(view, reported_xyz(pts, collapse)).sum()
+            if deficit >= 1.0:
+                rest = ~np.isin(cands.source_index, pts.source_index)
+                extra = subsample_to_targets(cands.take(rest),
+                                             in_view_mask(view, reported_xyz(cands, collapse))[rest],
+                                             math.floor(deficit), 0.0, rng, detected=detected[rest],
+                                             p_detect=p_detect[rest],
+                                             range_weight_exponent=cfg.density.range_weight_exponent)
+                pts = RadarPoints.concat([pts, extra])
+        return pts
+
+    return report_detections(cands, detected, p_detect, spec, cfg, ego, view, rng, lap, add_artefacts=add_artefacts,
+                             times=times)
+
+
+def report_detections(cands: RadarPoints, detected: np.ndarray, p_detect: np.ndarray, spec: RadarSpec,
+                      cfg: SimConfig, ego: EgoMotion, view: CameraView | None, rng: np.random.Generator, lap,
+                      add_artefacts=None, times: dict[str, float] | None = None) -> SimResult:
+    """The sensor's report of one sweep's detection candidates, shared by every radar model (the LiDAR one here,
+    the mesh one of :mod:`simradar.synth.radar_mesh`).
+
+    Clutter, density subsampling of the candidates to the configured in-view target (reserving the shares of the
+    ghosts and see-through returns when ``add_artefacts`` will add them), ``add_artefacts(dets, clutter,
+    target_in) -> points`` (default: the detections and the clutter), the detection cap, elevation collapse,
+    measurement noise and the nuScenes fields (:func:`measure_and_encode`). ``lap(name)`` times the stages.
+    """
+    art = cfg.artefacts
+    collapse = cfg.measurement.collapse_elevation
     clutter = make_clutter(spec, art.clutter_per_sweep, rng)
     clutter_in = in_view_mask(view, clutter.xyz_m)
     target_in = cfg.density.target_in_view()
+    reserve = add_artefacts is not None
     r_in, r_out = real_detection_targets(
-        target_in, cfg.density.out_of_view_ratio, art.ghost_fraction,
-        art.see_through_fraction if view is not None else 0.0,
+        target_in, cfg.density.out_of_view_ratio, art.ghost_fraction if reserve else 0.0,
+        art.see_through_fraction if reserve and view is not None else 0.0,
         float(clutter_in.sum()), float((~clutter_in).sum()))
     dets = subsample_to_targets(cands, in_view_mask(view, reported_xyz(cands, collapse)), r_in, r_out, rng,
                                 detected=detected, p_detect=p_detect,
                                 range_weight_exponent=cfg.density.range_weight_exponent)
     lap("density")
-
-    s = art.see_through_fraction
-    n_st = int(round(s / (1.0 - s) * len(dets))) if s < 1 else 0
-    st = make_see_through(fov, xyz_front, dets, view, n_st, collapse, art.see_through_margin_m,
-                          art.camera_zbuffer_dilate_px, rng)
-    lap("seethrough")
-    direct = RadarPoints.concat([dets, st])
-    ghosts = make_ghosts(direct, find_reflectors(dets, art), spec, art, ego.radar_velocity_mps(), rng)
-    lap("multipath")
-    pts = RadarPoints.concat([direct, ghosts, clutter])
-    if math.isfinite(target_in):
-        # Ghosts that left the FoV and a short supply of see-through candidates leave the view
-        # below target: top up with further cells, as the density stage would have picked them.
-        deficit = target_in - in_view_mask(view, reported_xyz(pts, collapse)).sum()
-        if deficit >= 1.0:
-            rest = ~np.isin(cands.source_index, pts.source_index)
-            extra = subsample_to_targets(cands.take(rest), in_view_mask(view, reported_xyz(cands, collapse))[rest],
-                                         math.floor(deficit), 0.0, rng, detected=detected[rest],
-                                         p_detect=p_detect[rest],
-                                         range_weight_exponent=cfg.density.range_weight_exponent)
-            pts = RadarPoints.concat([pts, extra])
+    pts = add_artefacts(dets, clutter, target_in) if reserve else RadarPoints.concat([dets, clutter])
     pts = cap_detections(pts, spec, target_in, cfg.density.out_of_view_ratio)
     lap("clutter+cap")
     records, prov, in_view = measure_and_encode(pts, spec, cfg, ego, view, rng)
     lap("measure+fields")
-    return SimResult(records=records, provenance=prov, in_view=in_view, stage_ms=times)
+    return SimResult(records=records, provenance=prov, in_view=in_view, stage_ms=times if times is not None else {})
 
 
 def cap_detections(pts: RadarPoints, spec: RadarSpec, target_in_view: float, out_of_view_ratio: float) -> RadarPoints:

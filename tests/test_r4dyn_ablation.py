@@ -12,10 +12,11 @@ from r4dyn import radar as R
 from r4dyn.cli import main
 from r4dyn.data import NuScenesDepth, sample
 from r4dyn.data.nuscenes import LIDAR_DEPTH, RADAR_WEIGHT
+from r4dyn.data.spec import data_spec
 from r4dyn.losses import disp_to_depth, lidar_l1_loss, radar_loss
 from r4dyn.models import PoseNet
 from r4dyn.train import PRESETS, TrainConfig, load_preset, train, train_step
-from r4dyn.train.loop import configure_dataset, epoch_batches, rank_batches
+from r4dyn.train.loop import check_dataset, epoch_batches, rank_batches
 from simradar.io.pcd import RADAR_DTYPE
 
 SIZE = (128, 64)
@@ -26,15 +27,10 @@ def ds(synth_root):
     return NuScenesDepth(synth_root, "v1.0-synth", size_wh=SIZE, radar_supervision=True, radar_input=True)
 
 
-def _items(ds, **attrs):
-    old = {k: getattr(ds, k) for k in attrs}
-    for k, v in attrs.items():
-        setattr(ds, k, v)
-    try:
-        return [ds[i] for i in range(len(ds))]
-    finally:
-        for k, v in old.items():
-            setattr(ds, k, v)
+def _items(ds, **fields):
+    """The items of a dataset like ``ds`` built with some spec fields changed (same tables)."""
+    other = NuScenesDepth(ds.dataroot, ds.version, ds.split, spec=ds.spec.replace(**fields), nusc=ds.nusc)
+    return [other[i] for i in range(len(other))]
 
 
 # ----------------------------------------------------------------------------------------------- presets
@@ -285,15 +281,14 @@ def test_dataset_input_switches_and_radar_percentage(ds):
     assert 0.3 * n_all < n_half < 0.7 * n_all
     again = _items(ds, radar_percentage=50.0, input_minpool=False, supervision_mode="raw")
     assert all(torch.equal(a[sample.RADAR_MASK], b[sample.RADAR_MASK]) for a, b in zip(half, again, strict=True))
-    # configure_dataset hands the config over
-    cfg = load_preset("i4").replace(radar_percentage=25.0, seed=3)
-    configure_dataset(ds, cfg)
-    try:
-        assert (ds.input_sweeps, ds.input_doppler, ds.input_minpool, ds.radar_percentage, ds.radar_seed) == (
-            4, False, False, 25.0, 3)
-    finally:
-        configure_dataset(ds, load_preset("r4dyn-li").replace(seed=0))
-    assert (ds.input_doppler, ds.input_minpool, ds.radar_percentage) == (True, True, 100.0)
+    # the config's data spec carries the switches, and a dataset built for other switches is refused
+    cfg = load_preset("i4").replace(radar_percentage=25.0, seed=3, size_wh=SIZE)
+    spec = data_spec(cfg)
+    assert (spec.input_sweeps, spec.input_doppler, spec.input_minpool, spec.radar_percentage,
+            spec.effective_radar_seed) == (4, False, False, 25.0, 3)
+    with pytest.raises(ValueError, match="input_doppler, input_minpool, radar_percentage"):
+        check_dataset(ds, cfg)
+    check_dataset(NuScenesDepth(ds.dataroot, ds.version, spec=spec, nusc=ds.nusc), cfg)
 
 
 def test_detector_boxes_file(ds, tmp_path):
@@ -317,13 +312,14 @@ def test_detector_boxes_file(ds, tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({token: [[0, 0, 1, "car", 0.5]]}))
     with pytest.raises(ValueError, match="malformed box"):
-        det.load_boxes_file(bad)
+        NuScenesDepth(ds.dataroot, "v1.0-synth", size_wh=SIZE, nusc=ds.nusc, radar_supervision=True, boxes_file=bad)
     with pytest.raises(FileNotFoundError):
-        det.load_boxes_file(tmp_path / "missing.json")
-    cfg = load_preset("l7").replace(boxes_file=str(path))
-    plain = NuScenesDepth(ds.dataroot, "v1.0-synth", size_wh=SIZE, nusc=ds.nusc)
-    configure_dataset(plain, cfg)
-    assert plain.boxes_file == str(path) and plain.detector_boxes is not None
+        NuScenesDepth(ds.dataroot, "v1.0-synth", size_wh=SIZE, nusc=ds.nusc, boxes_file=tmp_path / "missing.json")
+    cfg = load_preset("l7").replace(boxes_file=str(path), size_wh=SIZE)
+    assert data_spec(cfg).boxes_file == str(path)
+    with_boxes = NuScenesDepth(ds.dataroot, "v1.0-synth", spec=data_spec(cfg), nusc=ds.nusc)
+    assert with_boxes.detector_boxes is not None
+    check_dataset(with_boxes, cfg)
 
 
 def test_lidar_depth_key_matches_ground_truth(ds):
@@ -362,7 +358,7 @@ def test_tensorboard_images_amp_warning_and_lidar_run(synth_root, ds, tmp_path, 
 
     cfg = load_preset("r4dyn-l").replace(size_wh=(64, 64), batch_size=1, radar_start_epoch=0, image_every=1,
                                          log_every=1, amp=True, augment=False)
-    data = NuScenesDepth(synth_root, "v1.0-synth", size_wh=cfg.size_wh, nusc=ds.nusc)
+    data = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg), nusc=ds.nusc)
     out = train(cfg, data, tmp_path / "tb", max_steps=1, progress=False, device="cpu")
     assert out["step"] == 1 and out["device"] == "cpu" and out["world_size"] == 1
     assert "amp needs CUDA" in capsys.readouterr().err
@@ -377,10 +373,10 @@ def test_tensorboard_images_amp_warning_and_lidar_run(synth_root, ds, tmp_path, 
     assert [e.value for e in acc.Scalars("loss/loss")] == pytest.approx([r["loss"] for r in log], rel=1e-6)
 
     lcfg = load_preset("lidar-supervised").replace(size_wh=(64, 64), batch_size=1, tensorboard=False)
-    ldata = NuScenesDepth(synth_root, "v1.0-synth", size_wh=lcfg.size_wh, nusc=ds.nusc, augment=True)
+    ldata = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(lcfg, augment=True), nusc=ds.nusc)
     lout = train(lcfg, ldata, tmp_path / "lidar", max_steps=1, progress=False)
     assert lout["components"]["lidar"] > 0 and lout["components"]["photometric"] == 0.0
-    assert type(lout["depth_net"]).__name__ == "RadarDepthNet" and not (tmp_path / "lidar" / "tensorboard").exists()
+    assert lout["depth_net"].radar_input and not (tmp_path / "lidar" / "tensorboard").exists()
 
 
 def test_cli_l7_without_boxes_file_exits_2(synth_root, tmp_path, capsys):

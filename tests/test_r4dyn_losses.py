@@ -261,7 +261,7 @@ def test_total_loss_known_components():
     assert comp["loss"] == pytest.approx(
         combine_losses(comp["photometric"], comp["smoothness"], comp["velocity"], comp["radar"])
     )
-    assert all(isinstance(v, float) for v in comp.values())
+    assert all(torch.is_tensor(v) and v.dim() == 0 and not v.requires_grad for v in comp.values())
 
 
 def test_total_loss_smoothness_uses_per_scale_halving():

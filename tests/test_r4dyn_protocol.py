@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from r4dyn.cli import main
+from r4dyn.data.spec import data_spec
 from r4dyn.models import DepthNet, PoseNet, disp_to_depth, neighbour_poses
 from r4dyn.models.init import depth_to_sigmoid, init_depth_bias, init_forward_translation
 from r4dyn.train import TrainConfig, load_checkpoint, load_preset, train
@@ -107,8 +108,8 @@ def test_fork_continues_exactly_like_a_run_from_scratch(synth_root, tmp_path):
     """baseline until the radar start, then forked into r4dyn-l == r4dyn-l trained from step 0."""
     from r4dyn.data import NuScenesDepth
 
-    def data():
-        return NuScenesDepth(synth_root, VERSION, size_wh=(64, 64), augment=True)
+    def data():  # one spec for both runs: the radar keys are there from step 1 in each
+        return NuScenesDepth(synth_root, VERSION, spec=data_spec(_radar_cfg()))
 
     whole = train(_radar_cfg(), data(), tmp_path / "whole", progress=False)
     spe = whole["steps_per_epoch"]

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from r4dyn.data import NuScenesDepth, sample
+from r4dyn.data.spec import data_spec
 from r4dyn.losses import LossWeights, combine_losses
 from r4dyn.train import load_preset, train
 from r4dyn.train.loop import lr_factor
@@ -122,9 +123,9 @@ def _cfg(preset, **kw):
 
 def test_r4dyn_l_logs_radar_loss_and_resume_is_exact(synth_root, radar_ds, tmp_path):
     cfg = _cfg("r4dyn-l", checkpoint_every=2)
-    ds = NuScenesDepth(synth_root, "v1.0-synth", size_wh=cfg.size_wh, augment=True, nusc=radar_ds.nusc)
+    ds = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg, augment=True), nusc=radar_ds.nusc)
     out = train(cfg, ds, tmp_path / "a", max_steps=4, progress=False)
-    assert ds.radar_supervision and not ds.radar_input
+    assert ds.spec.radar_supervision and not ds.spec.radar_input
     log = _log(tmp_path / "a")
     assert len(log) == 4
     assert all(r["radar"] > 0 and r["radar_weight"] == 0.2 and r["lr"] == pytest.approx(1e-5) for r in log)
@@ -134,9 +135,9 @@ def test_r4dyn_l_logs_radar_loss_and_resume_is_exact(synth_root, radar_ds, tmp_p
             combine_losses(r["photometric"], r["smoothness"], r["velocity"], r["radar"], w), rel=1e-5)
         without = combine_losses(r["photometric"], r["smoothness"], r["velocity"], 0.0, w)
         assert r["loss"] - without == pytest.approx(0.2 * r["radar"], rel=1e-4)
-    ds_b = NuScenesDepth(synth_root, "v1.0-synth", size_wh=cfg.size_wh, augment=True, nusc=radar_ds.nusc)
+    ds_b = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg, augment=True), nusc=radar_ds.nusc)
     train(cfg, ds_b, tmp_path / "b", max_steps=2, progress=False)
-    ds_c = NuScenesDepth(synth_root, "v1.0-synth", size_wh=cfg.size_wh, augment=True, nusc=radar_ds.nusc)
+    ds_c = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg, augment=True), nusc=radar_ds.nusc)
     train(None, ds_c, tmp_path / "b", max_steps=4, progress=False,
           resume=tmp_path / "b" / "checkpoints" / "step_0000002.ckpt")
     assert [r["loss"] for r in _log(tmp_path / "b")] == pytest.approx([r["loss"] for r in log], abs=1e-6)
@@ -145,28 +146,28 @@ def test_r4dyn_l_logs_radar_loss_and_resume_is_exact(synth_root, radar_ds, tmp_p
 
 def test_radar_off_before_start_epoch(synth_root, radar_ds, tmp_path):
     cfg = _cfg("r4dyn-l").replace(radar_start_epoch=30)
-    ds = NuScenesDepth(synth_root, "v1.0-synth", size_wh=cfg.size_wh, nusc=radar_ds.nusc)
+    ds = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg), nusc=radar_ds.nusc)
     train(cfg, ds, tmp_path / "off", max_steps=1, progress=False)
     (rec,) = _log(tmp_path / "off")
     assert rec["radar"] == 0.0 and rec["radar_weight"] == 0.0 and rec["lr"] == pytest.approx(2e-4)
-    assert not ds.radar_supervision
+    assert ds.spec.radar_supervision  # the keys are there from step 1; the loss waits for the start epoch
 
 
 def test_r4dyn_li_feeds_the_radar_image(synth_root, radar_ds, tmp_path, monkeypatch):
-    from r4dyn.models import RadarDepthNet
+    from r4dyn.models import DepthNet
 
     seen = []
-    forward = RadarDepthNet.forward
+    forward = DepthNet.forward
 
-    def spy(self, image, radar):
+    def spy(self, image, radar=None):
         seen.append(radar.detach().clone())
         return forward(self, image, radar)
 
-    monkeypatch.setattr(RadarDepthNet, "forward", spy)
+    monkeypatch.setattr(DepthNet, "forward", spy)
     cfg = _cfg("r4dyn-li")
-    ds = NuScenesDepth(synth_root, "v1.0-synth", size_wh=cfg.size_wh, nusc=radar_ds.nusc)
+    ds = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg), nusc=radar_ds.nusc)
     out = train(cfg, ds, tmp_path / "li", max_steps=2, progress=False)
-    assert type(out["depth_net"]).__name__ == "RadarDepthNet" and ds.radar_input
+    assert out["depth_net"].radar_input and ds.spec.radar_input
     assert seen and all(r.shape == (2, 1, *cfg.size_wh[::-1]) for r in seen)
     assert any(float(r.max()) > 0 for r in seen)
     assert all(r["radar"] > 0 for r in _log(tmp_path / "li"))

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from r4dyn.cli import main
+from r4dyn.data.spec import data_spec
 from r4dyn.train import PRESETS, TrainConfig, load_checkpoint, load_preset, train
 
 FAST = ["--batch-size", "2", "--set", "size_wh=[128,64]", "--set", "checkpoint_every=3", "--quiet"]
@@ -72,10 +73,10 @@ def test_radar_input_preset_runs_one_step(synth_root, tmp_path):
     from r4dyn.data import NuScenesDepth
 
     cfg = load_preset("r4dyn-li").replace(size_wh=(64, 64), batch_size=2)
-    ds = NuScenesDepth(synth_root, "v1.0-synth", size_wh=cfg.size_wh, augment=True)
+    ds = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg, augment=True))
     out = train(cfg, ds, tmp_path / "li", max_steps=1, progress=False)
     assert out["step"] == 1 and out["components"]["radar"] == 0.0
-    assert type(out["depth_net"]).__name__ == "RadarDepthNet"
+    assert out["depth_net"].radar_input
     assert (tmp_path / "li" / "checkpoints" / "step_0000001.ckpt").is_file()
 
 
@@ -150,3 +151,40 @@ def test_numbers_from_yaml_strings_are_coerced():
                         ({"lr": True}, "lr must be a number")):
         with pytest.raises(ValueError, match=needle):
             TrainConfig.from_dict(bad)
+
+
+def test_presets_inherit_and_files_work(tmp_path):
+    from r4dyn.train.config import PRESET_DIR
+
+    files = [PRESET_DIR / f"{n}.yaml" for n in PRESETS]
+    assert sum(len(f.read_text().splitlines()) for f in files) < 300
+    assert all("base:" in f.read_text() for f in files if f.name != "baseline.yaml")
+    li = load_preset("r4dyn-li")
+    assert (li.radar_input, li.radar_supervision, li.velocity_loss, li.preset) == (True, True, True, "r4dyn-li")
+    assert load_preset("i3").radar_input_sweeps == 1 and load_preset("i3").radar_supervision  # i3 -> i2 -> baseline
+    mine = tmp_path / "mine.yaml"
+    mine.write_text("base: r4dyn-li\nlr: 1.0e-4\nsize_wh: [128, 64]\n")
+    cfg = load_preset(mine)
+    assert cfg.preset == "mine" and cfg.lr == 1e-4 and cfg.size_wh == (128, 64) and cfg.radar_input
+    child = tmp_path / "child.yaml"
+    child.write_text("base: mine\nepochs: 4\n")  # a base next to the file
+    assert load_preset(str(child)).epochs == 4 and load_preset(child).lr == 1e-4
+    loop = tmp_path / "loop.yaml"
+    loop.write_text("base: loop\n")
+    for bad, match in ((loop, "loops"), (tmp_path / "none.yaml", "not found"), ("nope", "unknown preset")):
+        with pytest.raises(ValueError, match=match):
+            load_preset(bad)
+    typo = tmp_path / "typo.yaml"
+    typo.write_text("base: baseline\nlearning_rate: 1\n")
+    with pytest.raises(ValueError, match="unknown config keys: learning_rate"):
+        load_preset(typo)
+
+
+def test_cli_train_takes_a_preset_file(synth_root, tmp_path):
+    preset = tmp_path / "tiny.yaml"
+    preset.write_text("base: baseline\nbatch_size: 2\nsize_wh: [64, 64]\n")
+    run = tmp_path / "run"
+    assert main(["train", "--preset", str(preset), "--data", f"nuscenes:{synth_root}", "--out", str(run),
+                 "--max-steps", "1", "--quiet"]) == 0
+    cfg = TrainConfig.load(run / "config.yaml")
+    assert cfg.preset == "tiny" and cfg.batch_size == 2 and cfg.velocity_loss

@@ -4,9 +4,9 @@ A dataset whose items split into a deterministic :meth:`base_item` (images at ne
 radar maps) and :meth:`augment_item` (flip and colour jitter drawn from ``(seed, epoch, index)``), such as
 :class:`r4dyn.data.NuScenesDepth`, gives exactly the same training items through :class:`CachedItems`, but reads,
 resizes and prepares radar for each index only once: several models, seeds and epochs then share that work (the
-synthetic study trains 13 runs on one cache; a GPU run is no longer bound by JPEG decoding). The base dataset must
-have all the keys its users need switched on before the cache fills (e.g. radar supervision and input), since
-:func:`r4dyn.train.loop.configure_dataset` does not reach through the cache.
+synthetic study trains 13 runs on one cache; a GPU run is no longer bound by JPEG decoding). Build the base dataset
+with every key its users need (e.g. radar supervision and input): :func:`r4dyn.train.loop.check_dataset` accepts a
+dataset with more keys than a run uses.
 """
 
 from __future__ import annotations
@@ -35,6 +35,11 @@ class CachedItems(Dataset):
         self.seed = int(dataset.seed if seed is None else seed)
         self.epoch = 0
         self.store: dict[int, dict] = {} if store is None else store
+
+    @property
+    def spec(self):
+        """The base dataset's :class:`r4dyn.data.spec.DataSpec`, with this view's augmentation seed."""
+        return self.dataset.spec.replace(seed=self.seed)
 
     def with_seed(self, seed: int) -> CachedItems:
         return CachedItems(self.dataset, self.indices, seed, self.store)

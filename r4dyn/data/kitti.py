@@ -20,11 +20,12 @@ import torch
 from torch import Tensor
 
 from r4dyn.data import sample as S
-from r4dyn.data.transforms import color_jitter, flip_intrinsics, item_generator, resize_intrinsics, sample_jitter
+from r4dyn.data.base import DepthDataset
+from r4dyn.data.spec import DataSpec
+from r4dyn.data.transforms import resize_intrinsics
 from simradar.geometry import aspect_crop_window, invert_transform
 
 RADAR_DIR = "radar_sim"
-INPUT_SWEEPS = 4  # t-3 .. t0
 
 
 def _read_calib_radar_to_velo(path: Path) -> np.ndarray:
@@ -42,7 +43,7 @@ def radar_dir_for(root: str | Path, drive_path: Path, radar_root: str | Path | N
     return Path(radar_root) / rel / RADAR_DIR
 
 
-class KittiDepth(torch.utils.data.Dataset):
+class KittiDepth(DepthDataset):
     """Items are (drive, frame) pairs that have frames t-1 and t+1 and an OXTS pose for each.
 
     Keys as `r4dyn.data.sample` documents (condition is always 'day-clear'; sample_token is
@@ -50,17 +51,14 @@ class KittiDepth(torch.utils.data.Dataset):
     the pseudo-radar from that mirror tree instead of DRIVE/radar_sim (see `radar_dir_for`).
     """
 
-    def __init__(self, root: str | Path, size_wh: tuple[int, int] = (576, 320), date: str | None = None,
-                 drive: str | int | None = None, radar_input: bool = False, augment: bool = False, seed: int = 0,
-                 half_pixel: bool = True, radar_root: str | Path | None = None):
+    def __init__(self, root: str | Path, spec: DataSpec | None = None, date: str | None = None,
+                 drive: str | int | None = None, radar_root: str | Path | None = None, **spec_fields):
         from simradar.sources.kitti import drive_world_poses, find_raw_drives
 
-        self.size_wh = tuple(size_wh)
-        self.radar_input = radar_input
-        self.augment = augment
-        self.seed = seed
+        self.spec = (spec or DataSpec()).replace(**spec_fields) if spec_fields else (spec or DataSpec())
+        if self.spec.radar_supervision or self.spec.lidar_supervision:
+            raise ValueError("KITTI raw has no radar or LiDAR supervision keys (radar input only)")
         self.epoch = 0
-        self.half_pixel = half_pixel
         self.drives = find_raw_drives(root, date=date, drive=drive)
         self.items: list[tuple[int, int]] = []
         self.T_world_from_velo: list[dict[int, np.ndarray]] = []
@@ -76,15 +74,12 @@ class KittiDepth(torch.utils.data.Dataset):
             for f in frames:
                 if {f - 1, f, f + 1} <= have and {f - 1, f, f + 1} <= poses.keys():
                     self.items.append((d_i, f))
-        if radar_input and any(t is None for t in self.T_velo_from_radar):
+        if self.spec.radar_input and any(t is None for t in self.T_velo_from_radar):
             missing = [str(r.parent) for r, t in zip(self.radar_dirs, self.T_velo_from_radar, strict=True) if t is None]
             raise FileNotFoundError(f"no {RADAR_DIR}/ (run `simradar kitti` first) in {missing[0]}")
 
     def __len__(self) -> int:
         return len(self.items)
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = int(epoch)
 
     def summary(self) -> str:
         return f"KITTI raw: {len(self.items)} items from {len(self.drives)} drives"
@@ -106,7 +101,7 @@ class KittiDepth(torch.utils.data.Dataset):
         K = torch.tensor(self.drives[d_i].calib.K_cam2, dtype=torch.float64).clone()
         K[0, 2] -= x0
         K[1, 2] -= y0
-        return resize_intrinsics(K, (w, h), self.size_wh, half_pixel=self.half_pixel).float()
+        return resize_intrinsics(K, (w, h), self.size_wh, half_pixel=self.spec.half_pixel).float()
 
     def T_world_from_cam2(self, d_i: int, frame: int) -> np.ndarray:
         return self.T_world_from_velo[d_i][frame] @ invert_transform(self.drives[d_i].calib.T_cam2_from_velo)
@@ -127,7 +122,7 @@ class KittiDepth(torch.utils.data.Dataset):
         T_w_r0 = poses[frame] @ T_vr
         names = {int(n): i for i, n in enumerate(d.frame_names)}
         sweeps = []
-        for k in range(frame - INPUT_SWEEPS + 1, frame + 1):
+        for k in range(frame - self.spec.input_sweeps + 1, frame + 1):
             pcd = self.radar_dirs[d_i] / "data" / f"{k:010d}.pcd"
             if k not in poses or k not in names or not pcd.is_file():
                 continue
@@ -138,36 +133,23 @@ class KittiDepth(torch.utils.data.Dataset):
         K_radar[:2, 2] += 0.5  # the radar code counts pixel i as covering [i, i+1)
         if not sweeps:
             return np.zeros((1, self.size_wh[1], self.size_wh[0]), np.float32)
-        img = radar_input_depth(sweeps, d.calib.T_cam2_from_velo @ T_vr, K_radar, self.size_wh)
+        img = radar_input_depth(sweeps, d.calib.T_cam2_from_velo @ T_vr, K_radar, self.size_wh,
+                                minpool=self.spec.input_minpool, doppler=self.spec.input_doppler)
         return img[None].astype(np.float32)
 
-    def __getitem__(self, index: int) -> dict[str, Tensor | str]:
+    def base_item(self, index: int) -> dict[str, Tensor | str]:
+        """Item ``index`` before augmentation (:class:`r4dyn.data.base.DepthDataset` adds it)."""
         d_i, frame = self.items[index]
         image, window = self._image(d_i, frame)
         image_prev, _ = self._image(d_i, frame - 1)
         image_next, _ = self._image(d_i, frame + 1)
         K = self._intrinsics(d_i, window)
-        t_prev = self._translation(d_i, frame, frame - 1)
-        t_next = self._translation(d_i, frame, frame + 1)
-        radar = self._radar_image(d_i, frame, K) if self.radar_input else None
-        image_aug = image
-        if self.augment:
-            g = item_generator(self.seed, self.epoch, index)
-            flip = bool(torch.rand((), generator=g) < 0.5)
-            jitter = sample_jitter(g)
-            if flip:
-                image, image_prev, image_next = (x.flip(-1) for x in (image, image_prev, image_next))
-                K = flip_intrinsics(K, self.size_wh[0])
-                t_prev = t_prev * torch.tensor([-1.0, 1.0, 1.0])
-                t_next = t_next * torch.tensor([-1.0, 1.0, 1.0])
-                if radar is not None:
-                    radar = radar[..., ::-1]
-            image_aug = color_jitter(image, jitter)
         item: dict[str, Tensor | str] = {
-            S.IMAGE: image, S.IMAGE_PREV: image_prev, S.IMAGE_NEXT: image_next, S.IMAGE_AUG: image_aug, S.K: K,
-            S.TRANSLATION_PREV: t_prev, S.TRANSLATION_NEXT: t_next, S.CONDITION: "day-clear",
+            S.IMAGE: image, S.IMAGE_PREV: image_prev, S.IMAGE_NEXT: image_next, S.K: K,
+            S.TRANSLATION_PREV: self._translation(d_i, frame, frame - 1),
+            S.TRANSLATION_NEXT: self._translation(d_i, frame, frame + 1), S.CONDITION: "day-clear",
             S.SAMPLE_TOKEN: f"{self.drives[d_i].name}/{frame:010d}",
         }
-        if radar is not None:
-            item[S.RADAR_IMAGE] = torch.from_numpy(np.ascontiguousarray(radar))
+        if self.spec.radar_input:
+            item[S.RADAR_IMAGE] = torch.from_numpy(np.ascontiguousarray(self._radar_image(d_i, frame, K)))
         return item

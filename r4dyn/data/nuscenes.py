@@ -45,18 +45,12 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import Tensor
-from torch.utils.data import Dataset
 
 from r4dyn import radar as R
 from r4dyn.data import sample as S
-from r4dyn.data.transforms import (
-    color_jitter,
-    flip_intrinsics,
-    item_generator,
-    load_image,
-    resize_intrinsics,
-    sample_jitter,
-)
+from r4dyn.data.base import DepthDataset
+from r4dyn.data.spec import DataSpec
+from r4dyn.data.transforms import load_image, resize_intrinsics
 from simradar.io.nuscenes import T_global_from_sensor
 
 __all__ = ["CHANNEL", "LIDAR_DEPTH", "RADAR_WEIGHT", "NuScenesDepth", "scene_splits"]
@@ -65,8 +59,21 @@ CHANNEL = "CAM_FRONT"
 RADAR_CHANNEL = "RADAR_FRONT"
 SPLITS = ("train", "val", "all")
 #: Extra sample keys of the ablation modes (module docstring).
-RADAR_WEIGHT = "radar_weight"
-LIDAR_DEPTH = "lidar_depth"
+RADAR_WEIGHT = S.RADAR_WEIGHT
+LIDAR_DEPTH = S.LIDAR_DEPTH
+
+
+def _read_boxes_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Detector boxes of a JSON file (layout: :func:`r4dyn.radar.parse_boxes_file`); FileNotFoundError /
+    ValueError (one line naming the file) for a missing or malformed file."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"boxes file not found: {p}")
+    try:
+        data = json.loads(p.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"boxes file {p} is not valid JSON: {exc}") from None
+    return R.parse_boxes_file(data, str(p))
 
 
 def scene_splits(dataroot: str | os.PathLike, version: str, scene_names: list[str]) -> dict[str, set[str]]:
@@ -90,91 +97,32 @@ def scene_splits(dataroot: str | os.PathLike, version: str, scene_names: list[st
     return {"train": set(official["train"]), "val": set(official["val"])}
 
 
-class NuScenesDepth(Dataset):
+class NuScenesDepth(DepthDataset):
     """Torch dataset of CAM_FRONT (t-1, t, t+1) triplets; see the module docstring and :mod:`r4dyn.data.sample`.
 
     Args:
         dataroot, version: as for ``nuscenes.nuscenes.NuScenes``.
         split: 'train', 'val' or 'all'.
-        size_wh: network resolution ``(W, H)``; images are resized without cropping (``cv2.INTER_AREA``).
-        day_clear_only: keep only day-clear scenes (no 'night'/'rain' in the description).
-        augment: horizontal flip (p = 0.5, everything) and colour jitter (``image_aug`` only; brightness,
-            contrast, saturation +-0.2, hue +-0.05), drawn from a generator seeded by ``(seed, epoch, index)``.
-        seed: augmentation seed; call :meth:`set_epoch` once per epoch.
-        use_sweeps: also use non-key-frame CAM_FRONT records as targets.
-        half_pixel: intrinsics scaling convention, see :func:`r4dyn.data.transforms.resize_intrinsics`.
+        spec: the :class:`r4dyn.data.spec.DataSpec` (network size, augmentation, targets, radar and LiDAR keys and
+            their ablation switches); ``spec_fields`` override single fields of it (``size_wh=(128, 64)``, ...).
+            Images are resized without cropping (``cv2.INTER_AREA``); with ``spec.augment`` the base class
+            (:class:`r4dyn.data.base.DepthDataset`) flips (p = 0.5, every key) and colour-jitters ``image_aug``
+            (brightness, contrast, saturation +-0.2, hue +-0.05) from ``(seed, epoch, index)``.
         nusc: an already loaded ``NuScenes`` object to reuse (skips loading the tables again).
-        radar_supervision: add the weak-supervision keys (``radar_source_pixel``, ``radar_depth``,
-            ``radar_mask``, ``boxes``, ``boxes_valid``); see :mod:`r4dyn.data.sample`.
-        radar_input: add ``radar_image`` (sparse radar depth of 4 sweeps, the RadarDepthNet input).
-        max_boxes: ``M_max``, rows of ``boxes`` (extra boxes are still used for the supervision maps).
-        supervision_mode, input_sweeps, input_doppler, input_minpool, radar_percentage, radar_seed,
-            lidar_supervision: ablation switches (module docstring); radar_seed defaults to ``seed``.
-        boxes_file: detector boxes JSON (see :meth:`load_boxes_file`) replacing the annotation boxes.
-        boxes_min_score: drop detector boxes scoring below this.
-        target_stride: keep every n-th target frame of each scene (neighbours stay the adjacent frames), to spread
-            a small step budget over more scenes.
-
-    ``radar_supervision`` / ``radar_input`` are plain attributes; :func:`r4dyn.train.train` switches them on
-    when the configuration needs them.
     """
 
-    def __init__(
-        self,
-        dataroot: str | os.PathLike,
-        version: str,
-        split: str = "train",
-        size_wh: tuple[int, int] = (576, 320),
-        day_clear_only: bool = True,
-        augment: bool = False,
-        seed: int = 0,
-        use_sweeps: bool = False,
-        half_pixel: bool = True,
-        nusc=None,
-        verbose: bool = False,
-        radar_supervision: bool = False,
-        radar_input: bool = False,
-        max_boxes: int = S.MAX_BOXES,
-        supervision_mode: str = "gradient",
-        input_sweeps: int = R.NUM_INPUT_SWEEPS,
-        input_doppler: bool = True,
-        input_minpool: bool = True,
-        radar_percentage: float = 100.0,
-        radar_seed: int | None = None,
-        boxes_file: str | os.PathLike | None = None,
-        boxes_min_score: float = 0.0,
-        lidar_supervision: bool = False,
-        target_stride: int = 1,
-    ) -> None:
-        if int(target_stride) < 1:
-            raise ValueError(f"target_stride must be >= 1, got {target_stride}")
+    def __init__(self, dataroot: str | os.PathLike, version: str, split: str = "train", spec: DataSpec | None = None,
+                 nusc=None, verbose: bool = False, **spec_fields) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
-        if len(size_wh) != 2 or min(size_wh) <= 0:
-            raise ValueError(f"size_wh must be (W, H) > 0, got {size_wh}")
+        self.spec = (spec or DataSpec()).replace(**spec_fields) if spec_fields else (spec or DataSpec())
         self.dataroot = str(dataroot)
         self.version = version
         self.split = split
-        self.size_wh = (int(size_wh[0]), int(size_wh[1]))
-        self.augment = augment
-        self.seed = int(seed)
-        self.half_pixel = half_pixel
         self.epoch = 0
-        self.radar_supervision = bool(radar_supervision)
-        self.radar_input = bool(radar_input)
-        self.max_boxes = int(max_boxes)
-        self.supervision_mode = supervision_mode
-        self.input_sweeps = int(input_sweeps)
-        self.input_doppler = bool(input_doppler)
-        self.input_minpool = bool(input_minpool)
-        self.radar_percentage = float(radar_percentage)
-        self.radar_seed = self.seed if radar_seed is None else int(radar_seed)
-        self.boxes_min_score = float(boxes_min_score)
-        self.lidar_supervision = bool(lidar_supervision)
         self.detector_boxes: dict[str, np.ndarray] | None = None
-        self.boxes_file: str | None = None
-        if boxes_file is not None:
-            self.load_boxes_file(boxes_file)
+        if self.spec.boxes_file is not None:
+            self.detector_boxes = _read_boxes_file(self.spec.boxes_file)
         if nusc is None:
             from nuscenes.nuscenes import NuScenes
 
@@ -192,7 +140,7 @@ class NuScenesDepth(Dataset):
                 counts["scenes_other_split"] += 1
                 continue
             cond = S.condition_of(scene["description"])
-            if day_clear_only and cond != "day-clear":
+            if self.spec.day_clear_only and cond != "day-clear":
                 counts["scenes_condition_skipped"] += 1
                 continue
             scene_condition[scene["token"]] = cond
@@ -208,9 +156,9 @@ class NuScenesDepth(Dataset):
                 sd = nusc.get("sample_data", sd["prev"])
             kept = 0
             while True:
-                if sd["is_key_frame"] or use_sweeps:
+                if sd["is_key_frame"] or self.spec.use_sweeps:
                     if sd["prev"] and sd["next"]:
-                        if kept % int(target_stride) == 0:
+                        if kept % self.spec.target_stride == 0:
                             items.append((sd["token"], scene_condition[scene["token"]]))
                             per_condition[scene_condition[scene["token"]]] += 1
                         kept += 1
@@ -232,10 +180,6 @@ class NuScenesDepth(Dataset):
             f"({c['scenes_condition_skipped']} scenes skipped for condition, "
             f"{c['frames_without_neighbours']} frames without prev/next)"
         )
-
-    def set_epoch(self, epoch: int) -> None:
-        """Select the augmentation draw of this epoch (items are a function of ``(seed, epoch, index)``)."""
-        self.epoch = int(epoch)
 
     def __len__(self) -> int:
         return len(self.items)
@@ -274,21 +218,6 @@ class NuScenesDepth(Dataset):
                 cur = rec[key]
         return best
 
-    def load_boxes_file(self, path: str | os.PathLike) -> None:
-        """Use the detector boxes of a JSON file (layout: :func:`r4dyn.radar.parse_boxes_file`) from now on.
-
-        FileNotFoundError / ValueError (one line naming the file) for a missing or malformed file.
-        """
-        p = Path(path)
-        if not p.is_file():
-            raise FileNotFoundError(f"boxes file not found: {p}")
-        try:
-            data = json.loads(p.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise ValueError(f"boxes file {p} is not valid JSON: {exc}") from None
-        self.detector_boxes = R.parse_boxes_file(data, str(p))
-        self.boxes_file = str(p)
-
     def supervision_boxes(self, cam_token: str, K_radar: np.ndarray, orig_wh: tuple[int, int] | None = None
                           ) -> np.ndarray:
         """(M,4) float64 2-D boxes (radar pixel convention) of the vehicles/pedestrians at the network size.
@@ -306,7 +235,7 @@ class NuScenesDepth(Dataset):
                 return np.zeros((0, 4))
             if orig_wh is None:
                 orig_wh = self._image(sd)[1]
-            return R.detector_boxes_2d(rows, orig_wh, self.size_wh, self.boxes_min_score)
+            return R.detector_boxes_2d(rows, orig_wh, self.size_wh, self.spec.boxes_min_score)
         boxes = [b for b in self.nusc.get_boxes(cam_token) if R.is_supervision_category(b.name)]
         if not boxes:
             return np.zeros((0, 4))
@@ -316,8 +245,8 @@ class NuScenesDepth(Dataset):
         return out[valid]
 
     def _sweeps(self, ref: str, offsets: tuple[int, ...]) -> list:
-        return R.nuscenes_radar_sweeps(self.nusc, ref, offsets, keep_fraction=self.radar_percentage / 100.0,
-                                       seed=self.radar_seed)
+        return R.nuscenes_radar_sweeps(self.nusc, ref, offsets, keep_fraction=self.spec.radar_percentage / 100.0,
+                                       seed=self.spec.effective_radar_seed)
 
     def _radar(self, cam_token: str, K: Tensor, image: Tensor, orig_wh: tuple[int, int] | None = None
                ) -> dict[str, np.ndarray]:
@@ -332,36 +261,36 @@ class NuScenesDepth(Dataset):
             T_global_from_ref = T_global_from_sensor(self.nusc, ref)
             T_cam_from_ref = np.linalg.inv(self.camera_pose(cam_token)) @ T_global_from_ref
         out: dict[str, np.ndarray] = {}
-        if self.radar_supervision:
+        if self.spec.radar_supervision:
             boxes = self.supervision_boxes(cam_token, K_radar, orig_wh)
             src = np.full((h, w), -1, dtype=np.int64)
             dep = np.zeros((h, w), dtype=np.float32)
             mask = np.zeros((h, w), dtype=bool)
             weight = np.zeros((h, w), dtype=np.float32)
-            if ref is not None and (len(boxes) or self.supervision_mode == "raw"):
+            if ref is not None and (len(boxes) or self.spec.supervision_mode == "raw"):
                 sweeps = self._sweeps(ref, R.SUPERVISION_SWEEP_OFFSETS)
                 if sweeps:
                     intensity = R.rgb_to_intensity(image.permute(1, 2, 0).numpy())
                     maps = R.prepare_supervision(sweeps, T_cam_from_ref, K_radar, boxes.reshape(-1, 4), intensity,
-                                                 mode=self.supervision_mode)
+                                                 mode=self.spec.supervision_mode)
                     src, dep, mask = maps.source_pixel.astype(np.int64), maps.radar_depth, maps.mask
                     weight = np.where(mask, maps.weight, 0.0).astype(np.float32)
-            box_arr = np.zeros((self.max_boxes, 4), dtype=np.float32)
-            valid = np.zeros(self.max_boxes, dtype=bool)
-            n = min(len(boxes), self.max_boxes)
+            box_arr = np.zeros((self.spec.max_boxes, 4), dtype=np.float32)
+            valid = np.zeros(self.spec.max_boxes, dtype=bool)
+            n = min(len(boxes), self.spec.max_boxes)
             box_arr[:n] = boxes[:n]
             valid[:n] = True
             out.update({S.RADAR_SOURCE_PIXEL: src, S.RADAR_DEPTH: dep.astype(np.float32), S.RADAR_MASK: mask,
                         S.BOXES: box_arr, S.BOXES_VALID: valid})
-            if self.supervision_mode == "bilateral":
+            if self.spec.supervision_mode == "bilateral":
                 out[RADAR_WEIGHT] = weight
-        if self.radar_input:
+        if self.spec.radar_input:
             img = np.zeros((h, w), dtype=np.float32)
             if ref is not None:
-                sweeps = self._sweeps(ref, tuple(range(1 - self.input_sweeps, 1)))
+                sweeps = self._sweeps(ref, tuple(range(1 - self.spec.input_sweeps, 1)))
                 if sweeps:
                     img = R.radar_input_depth(sweeps, T_cam_from_ref, K_radar, self.size_wh,
-                                              minpool=self.input_minpool, doppler=self.input_doppler)
+                                              minpool=self.spec.input_minpool, doppler=self.spec.input_doppler)
             out[S.RADAR_IMAGE] = img[None].astype(np.float32)
         return out
 
@@ -373,27 +302,9 @@ class NuScenesDepth(Dataset):
         img = np.zeros((1, h, w), dtype=np.float32)
         if not self.nusc.get("sample_data", cam_token)["is_key_frame"]:
             return img
-        gt = lidar_ground_truth(self.nusc, cam_token, self.size_wh, half_pixel=self.half_pixel, classes=False)
+        gt = lidar_ground_truth(self.nusc, cam_token, self.size_wh, half_pixel=self.spec.half_pixel, classes=False)
         img[0, gt.uv[:, 1], gt.uv[:, 0]] = gt.depth
         return img
-
-    @staticmethod
-    def _flip_radar(radar: dict[str, np.ndarray], width: int) -> dict[str, np.ndarray]:
-        """Mirror the radar keys horizontally (``col -> W - 1 - col``, box ``u -> W - u``)."""
-        out = dict(radar)
-        for key in (S.RADAR_DEPTH, S.RADAR_MASK, S.RADAR_IMAGE, RADAR_WEIGHT, LIDAR_DEPTH):
-            if key in out:
-                out[key] = out[key][..., ::-1]
-        if S.RADAR_SOURCE_PIXEL in out:
-            src = out[S.RADAR_SOURCE_PIXEL][:, ::-1]
-            row, col = np.divmod(src, width)
-            out[S.RADAR_SOURCE_PIXEL] = np.where(src >= 0, row * width + (width - 1 - col), -1)
-        if S.BOXES in out:
-            b = out[S.BOXES].copy()
-            v = out[S.BOXES_VALID]
-            b[v, 0], b[v, 2] = width - out[S.BOXES][v, 2], width - out[S.BOXES][v, 0]
-            out[S.BOXES] = b
-        return out
 
     def base_item(self, index: int) -> dict[str, Tensor | str]:
         """Item ``index`` before augmentation (a pure function of the index and the dataset's switches, so it can be
@@ -407,9 +318,9 @@ class NuScenesDepth(Dataset):
         image_next, _ = self._image(sd_next)
         cal = self.nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
         K0 = torch.tensor(cal["camera_intrinsic"], dtype=torch.float64)
-        K = resize_intrinsics(K0, orig_wh, self.size_wh, half_pixel=self.half_pixel).float()
-        radar = self._radar(token, K, image, orig_wh) if (self.radar_supervision or self.radar_input) else {}
-        if self.lidar_supervision:
+        K = resize_intrinsics(K0, orig_wh, self.size_wh, half_pixel=self.spec.half_pixel).float()
+        radar = self._radar(token, K, image, orig_wh) if (self.spec.radar_supervision or self.spec.radar_input) else {}
+        if self.spec.lidar_supervision:
             radar[LIDAR_DEPTH] = self.lidar_depth(token)
         item: dict[str, Tensor | str] = {
             S.IMAGE: image,
@@ -423,31 +334,3 @@ class NuScenesDepth(Dataset):
         }
         item.update({k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in radar.items()})
         return item
-
-    def augment_item(self, item: dict[str, Tensor | str], index: int, seed: int | None = None,
-                     epoch: int | None = None) -> dict[str, Tensor | str]:
-        """The training item of a :meth:`base_item`: ``image_aug`` added and, with ``augment``, the flip and colour
-        jitter of ``(seed, epoch, index)`` applied (default: the dataset's own; the input dict is not modified)."""
-        out = dict(item)
-        image = item[S.IMAGE]
-        if not self.augment:
-            out[S.IMAGE_AUG] = image
-            return out
-        g = item_generator(self.seed if seed is None else seed, self.epoch if epoch is None else epoch, index)
-        flip = bool(torch.rand((), generator=g) < 0.5)
-        jitter = sample_jitter(g)
-        if flip:
-            for key in (S.IMAGE, S.IMAGE_PREV, S.IMAGE_NEXT):
-                out[key] = item[key].flip(-1)
-            out[S.K] = flip_intrinsics(item[S.K], self.size_wh[0])
-            for key in (S.TRANSLATION_PREV, S.TRANSLATION_NEXT):
-                out[key] = item[key] * torch.tensor([-1.0, 1.0, 1.0])
-            radar_keys = [k for k in (*S.RADAR_SUPERVISION_KEYS, *S.RADAR_INPUT_KEYS, RADAR_WEIGHT, LIDAR_DEPTH)
-                          if k in item]
-            flipped = self._flip_radar({k: item[k].numpy() for k in radar_keys}, self.size_wh[0])
-            out.update({k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in flipped.items()})
-        out[S.IMAGE_AUG] = color_jitter(out[S.IMAGE], jitter)
-        return out
-
-    def __getitem__(self, index: int) -> dict[str, Tensor | str]:
-        return self.augment_item(self.base_item(index), index)

@@ -68,7 +68,24 @@ BOXES = "boxes"
 BOXES_VALID = "boxes_valid"
 RADAR_IMAGE = "radar_image"
 #: Default number of box rows ``M_max`` of ``boxes`` / ``boxes_valid``.
+#: Keys of the ablation modes: the association value ``w`` on the mask (0 elsewhere), (H, W) float32, with
+#: ``supervision_mode='bilateral'``; the projected LIDAR_TOP sweep of a key frame, (1, H, W) float32 metres (0 = no
+#: point; all zero for camera sweeps), with ``lidar_supervision``.
+RADAR_WEIGHT = "radar_weight"
+LIDAR_DEPTH = "lidar_depth"
+
 MAX_BOXES = 32
+
+#: How a horizontal flip (``col -> W - 1 - col``) changes each key (the dataset base applies these,
+#: :func:`r4dyn.data.transforms.flip_item`): ``mirror`` the last axis; ``intrinsics`` ``c_x -> W - 1 - c_x``;
+#: ``translation`` negate x (mirrored world); ``source_pixel`` remap the flat index of the mirrored pixel;
+#: ``boxes`` ``u -> W - u`` on the valid rows; keys not listed are unchanged.
+FLIP_RULES = {
+    IMAGE: "mirror", IMAGE_PREV: "mirror", IMAGE_NEXT: "mirror", K: "intrinsics",
+    TRANSLATION_PREV: "translation", TRANSLATION_NEXT: "translation",
+    RADAR_DEPTH: "mirror", RADAR_MASK: "mirror", RADAR_IMAGE: "mirror", RADAR_WEIGHT: "mirror",
+    LIDAR_DEPTH: "mirror", RADAR_SOURCE_PIXEL: "source_pixel", BOXES: "boxes",
+}
 #: Keys added with ``radar_supervision=True``.
 RADAR_SUPERVISION_KEYS = (RADAR_SOURCE_PIXEL, RADAR_DEPTH, RADAR_MASK, BOXES, BOXES_VALID)
 #: Keys added with ``radar_input=True``.

@@ -21,6 +21,7 @@ __all__ = [
     "adjust_saturation",
     "color_jitter",
     "flip_intrinsics",
+    "flip_item",
     "hsv_to_rgb",
     "item_generator",
     "load_image",
@@ -152,4 +153,31 @@ def color_jitter(img: Tensor, params: ColorJitterParams) -> Tensor:
     out = img
     for k in order:
         out = ops[k](out)
+    return out
+
+
+def flip_item(item: dict, width: int) -> dict:
+    """A sample mirrored horizontally, every key by its rule in :data:`r4dyn.data.sample.FLIP_RULES` (a new dict)."""
+    from r4dyn.data import sample as S
+
+    out = dict(item)
+    for key, rule in S.FLIP_RULES.items():
+        if key not in item:
+            continue
+        v = item[key]
+        if rule == "mirror":
+            out[key] = v.flip(-1)
+        elif rule == "intrinsics":
+            out[key] = flip_intrinsics(v, width)
+        elif rule == "translation":
+            out[key] = v * torch.tensor([-1.0, 1.0, 1.0], dtype=v.dtype)
+        elif rule == "source_pixel":
+            src = v.flip(-1)
+            row, col = src.div(width, rounding_mode="floor"), src.remainder(width)
+            out[key] = torch.where(src >= 0, row * width + (width - 1 - col), torch.full_like(src, -1))
+        elif rule == "boxes":
+            valid = item[S.BOXES_VALID].bool()
+            b = v.clone()
+            b[valid, 0], b[valid, 2] = width - v[valid, 2], width - v[valid, 0]
+            out[key] = b
     return out

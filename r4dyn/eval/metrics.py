@@ -51,13 +51,8 @@ def eigen_crop_mask(height: int, width: int) -> np.ndarray:
     return mask
 
 
-def scale_and_clip(
-    gt: ArrayLike,
-    pred: ArrayLike,
-    median_scaling: bool = False,
-    min_depth: float = MIN_DEPTH,
-    max_depth: float = MAX_DEPTH,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+def scale_and_clip(gt: ArrayLike, pred: ArrayLike, median_scaling: bool = False, min_depth: float = MIN_DEPTH,
+                   max_depth: float = MAX_DEPTH) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Apply the GT range filter, optional median scaling and clipping to one image's points.
 
     Returns ``(valid, gt_v, pred_v, ratio)``: the (N,) bool mask of GT points in ``(min_depth, max_depth)``,
@@ -112,13 +107,8 @@ def _from_sums(s: np.ndarray) -> dict[str, float]:
     }
 
 
-def depth_metrics(
-    gt: ArrayLike,
-    pred: ArrayLike,
-    median_scaling: bool = False,
-    min_depth: float = MIN_DEPTH,
-    max_depth: float = MAX_DEPTH,
-) -> dict[str, float]:
+def depth_metrics(gt: ArrayLike, pred: ArrayLike, median_scaling: bool = False, min_depth: float = MIN_DEPTH,
+                  max_depth: float = MAX_DEPTH) -> dict[str, float]:
     """The 7 `METRICS` of one image from its GT and predicted depths at the LiDAR points (N,).
 
     GT outside ``(min_depth, max_depth)`` is dropped; the prediction is median-scaled (optional), then

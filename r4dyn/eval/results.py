@@ -322,47 +322,37 @@ def headline_table(entries: Sequence[Results], subset: str = "all", baseline: st
     return "\n".join(lines) + "\n"
 
 
-def class_table(entries: Sequence[Results], groups: Sequence[str], metrics: Sequence[str] = ("abs_rel",),
-                subset: str = "all", baseline: str | None = None, digits: int = 3) -> str:
-    """Rows = entries, columns = groups x metrics (``'<group> <label>'``); with ``baseline`` every other cell
-    also shows its improvement, e.g. ``0.120 (+20.0 %)``."""
+def _grid(entries: Sequence[Results], head: list[str], columns: list[tuple[str, str, str]], baseline: str | None,
+          digits: int) -> str:
+    """One row per entry, one cell per ``(subset, group, metric)`` column; with a baseline every other cell also
+    shows its improvement, e.g. ``0.120 (+20.0 %)``."""
     base = _base(entries, baseline)
-    multi = len(metrics) > 1
-    head = ["Method"] + [f"{g} {METRIC_LABELS[m]}" if multi else g for g in groups for m in metrics]
     lines = [_row(head), "|" + "|".join([":---"] + ["---:"] * (len(head) - 1)) + "|"]
     for e in entries:
         cells = [e.name]
-        for g in groups:
-            for m in metrics:
-                v = e.value(subset, g, m)
-                cell = fmt_value(v, e.std(subset, g, m), digits)
-                if base is not None and e is not base and math.isfinite(v):
-                    imp = relative_improvement(v, base.value(subset, g, m), m)
-                    if math.isfinite(imp):
-                        cell += f" ({imp:+.1f} %)"
-                cells.append(cell)
+        for subset, group, metric in columns:
+            v = e.value(subset, group, metric)
+            cell = fmt_value(v, e.std(subset, group, metric), digits)
+            if base is not None and e is not base and math.isfinite(v):
+                imp = relative_improvement(v, base.value(subset, group, metric), metric)
+                if math.isfinite(imp):
+                    cell += f" ({imp:+.1f} %)"
+            cells.append(cell)
         lines.append(_row(cells))
     return "\n".join(lines) + "\n"
+
+
+def class_table(entries: Sequence[Results], groups: Sequence[str], metrics: Sequence[str] = ("abs_rel",),
+                subset: str = "all", baseline: str | None = None, digits: int = 3) -> str:
+    """Rows = entries, columns = groups x metrics (``'<group> <label>'``), improvements over ``baseline``."""
+    multi = len(metrics) > 1
+    head = ["Method"] + [f"{g} {METRIC_LABELS[m]}" if multi else g for g in groups for m in metrics]
+    return _grid(entries, head, [(subset, g, m) for g in groups for m in metrics], baseline, digits)
 
 
 def condition_table(entries: Sequence[Results], subsets: Sequence[str], groups: Sequence[str] = (ALL,),
                     metric: str = "abs_rel", baseline: str | None = None, digits: int = 3) -> str:
-    """Rows = entries, columns = subsets (conditions) x groups of one metric, improvements as in
-    :func:`class_table`."""
-    base = _base(entries, baseline)
+    """Rows = entries, columns = subsets (conditions) x groups of one metric, improvements over ``baseline``."""
     head = ["Method"] + [f"{s} {METRIC_LABELS[metric]}" + ("" if g == ALL else f" {g}") for g in groups
                          for s in subsets]
-    lines = [_row(head), "|" + "|".join([":---"] + ["---:"] * (len(head) - 1)) + "|"]
-    for e in entries:
-        cells = [e.name]
-        for g in groups:
-            for s in subsets:
-                v = e.value(s, g, metric)
-                cell = fmt_value(v, e.std(s, g, metric), digits)
-                if base is not None and e is not base and math.isfinite(v):
-                    imp = relative_improvement(v, base.value(s, g, metric), metric)
-                    if math.isfinite(imp):
-                        cell += f" ({imp:+.1f} %)"
-                cells.append(cell)
-        lines.append(_row(cells))
-    return "\n".join(lines) + "\n"
+    return _grid(entries, head, [(s, g, metric) for g in groups for s in subsets], baseline, digits)

@@ -72,7 +72,8 @@ def net_predictor(net, cfg) -> Callable[[dict], np.ndarray]:
     from r4dyn.predict import run_depth_net
 
     def predict(item: dict) -> np.ndarray:
-        radar = item[S.RADAR_IMAGE].unsqueeze(0) if cfg.radar_input else None
+        radar = item.get(S.RADAR_IMAGE)
+        radar = None if radar is None else radar.unsqueeze(0)
         return run_depth_net(net, cfg, item[S.IMAGE].unsqueeze(0), radar)[0, 0].numpy()
 
     return predict

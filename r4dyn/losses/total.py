@@ -81,7 +81,7 @@ def total_loss(
     alpha: float = 0.85,
     generator: torch.Generator | None = None,
     maps: dict[str, Tensor] | None = None,
-) -> tuple[Tensor, dict[str, float]]:
+) -> tuple[Tensor, dict[str, Tensor]]:
     """Full R4Dyn loss for one batch.
 
     Args:
@@ -108,7 +108,7 @@ def total_loss(
             ``(B, 1, H, W)`` metres and ``automask`` ``(B, 1, H, W)`` float (1 = pixel kept by the automask).
 
     Returns:
-        ``(loss, components)``: ``loss`` is a 0-d tensor with gradients; ``components`` holds detached floats
+        ``(loss, components)``: ``loss`` is a 0-d tensor with gradients; ``components`` holds detached 0-d tensors
         ``loss``, ``photometric`` (``L_p``), ``smoothness`` (``mean_s L_s^(s) / 2^s``, before
         ``lambda_1``), ``velocity`` (``L_v``), ``radar`` (``L_r``) and ``automask_fraction`` (share of pixels
         kept by the automask, averaged over scales), such that ``loss == combine_losses(photometric,
@@ -164,12 +164,7 @@ def total_loss(
         l_v = sum((velocity_loss(T[:, :3, 3], t) for T, t in zip(poses, t_gt, strict=True)), zero) / len(poses)
 
     loss = combine_losses(l_p, l_s, l_v, l_r, w)
-    components = {
-        "loss": float(loss.detach()),
-        "photometric": float(l_p.detach()),
-        "smoothness": float(l_s.detach()),
-        "velocity": float(l_v.detach()),
-        "radar": float(l_r.detach()),
-        "automask_fraction": float(mask_frac.detach()),
-    }
+    # detached 0-d tensors: turning them into numbers costs a device sync, so that waits for the logger
+    components = {"loss": loss.detach(), "photometric": l_p.detach(), "smoothness": l_s.detach(),
+                  "velocity": l_v.detach(), "radar": l_r.detach(), "automask_fraction": mask_frac.detach()}
     return loss, components

@@ -55,16 +55,17 @@ latter with a GradScaler; a no-op with a warning on the CPU), ``tensorboard`` / 
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-__all__ = ["CONFIG_DIR", "PRESETS", "TrainConfig", "load_preset", "paper_schedule", "preset_names"]
+__all__ = ["PRESET_DIR", "PRESETS", "TrainConfig", "load_preset", "paper_schedule", "preset_names"]
 
-#: Directory of the preset YAML files (repository ``configs/``).
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
+#: The preset YAML files, package data of r4dyn (``r4dyn/presets/``).
+PRESET_DIR = importlib.resources.files("r4dyn") / "presets"
 PRESETS = ("monodepth2", "baseline", "r4dyn-l", "r4dyn-li", "lidar-supervised",
            "l1", "l2", "l3", "l4", "l5", "l6", "l7", "i1", "i2", "i3", "i4", "i5", "i6")
 #: Mirrors r4dyn.radar.SUPERVISION_MODES (kept here so the config does not import the radar stack).
@@ -276,9 +277,54 @@ def preset_names() -> tuple[str, ...]:
     return PRESETS
 
 
-def load_preset(name: str, config_dir: str | Path | None = None) -> TrainConfig:
-    """Read ``configs/<name>.yaml``; ValueError for an unknown preset name."""
-    if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r} (choose from {', '.join(PRESETS)})")
-    path = Path(config_dir) if config_dir is not None else CONFIG_DIR
-    return TrainConfig.load(path / f"{name}.yaml")
+def _preset_text(ref: str | Path) -> tuple[str, str, Path | None]:
+    """(YAML text, default preset name, folder of the file for relative bases) of a preset name or YAML path."""
+    p = Path(ref)
+    if str(ref).endswith((".yaml", ".yml")) or p.is_file():
+        if not p.is_file():
+            raise ValueError(f"preset file not found: {p}")
+        return p.read_text(), p.stem, p.parent
+    if ref not in PRESETS:
+        raise ValueError(f"unknown preset {ref!r} (choose from {', '.join(PRESETS)}, or give a YAML file)")
+    return (PRESET_DIR / f"{ref}.yaml").read_text(), str(ref), None
+
+
+def _base_ref(base: str, folder: Path | None) -> str | Path:
+    """A ``base`` entry: a YAML file next to the preset file (with or without ``.yaml``), else a packaged name."""
+    if folder is not None:
+        for cand in (folder / base, folder / f"{base}.yaml"):
+            if cand.is_file():
+                return cand
+    return base
+
+
+def _preset_fields(ref: str | Path, chain: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The fields of a preset with its ``base`` chain resolved (the child's fields win; ``preset`` defaults to the
+    file's name)."""
+    text, name, folder = _preset_text(ref)
+    if str(ref) in chain:
+        raise ValueError(f"preset {ref!r}: its base chain loops ({' -> '.join((*chain, str(ref)))})")
+    try:
+        data = yaml.safe_load(text) or {}
+    except yaml.YAMLError as exc:
+        raise ValueError(f"preset {ref}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"preset {ref}: the YAML must be a mapping")
+    base = data.pop("base", None)
+    fields_ = {}
+    if base is not None:
+        fields_ = _preset_fields(_base_ref(str(base), folder), (*chain, str(ref)))
+    fields_.update(data)
+    if "preset" not in data:
+        fields_["preset"] = name
+    return fields_
+
+
+def load_preset(ref: str | Path) -> TrainConfig:
+    """The :class:`TrainConfig` of a preset name (``r4dyn/presets/<name>.yaml``, package data) or of a YAML file.
+
+    A preset gives only the fields that differ from its ``base`` (another preset name, or a YAML file next to it);
+    the chain ends at :class:`TrainConfig`'s defaults, which are the paper's. ValueError (one line) for an unknown
+    name, a missing or malformed file, a base loop or an unknown field.
+    """
+    return TrainConfig.from_dict(_preset_fields(ref))

@@ -49,16 +49,15 @@ class Validator:
     Args:
         items: dataset items (:mod:`r4dyn.data.sample` keys; ``radar_image`` for radar-input configs).
         gts: the native-resolution :class:`GroundTruth` of each item.
-        radar_input, min_depth, max_depth: from the run's config.
+        min_depth, max_depth: from the run's config (items with ``radar_image`` feed radar-input nets).
     """
 
-    def __init__(self, items: Sequence[dict], gts: Sequence[GroundTruth], radar_input: bool = False,
-                 min_depth: float = 0.1, max_depth: float = 100.0, batch_size: int = 8) -> None:
+    def __init__(self, items: Sequence[dict], gts: Sequence[GroundTruth], min_depth: float = 0.1,
+                 max_depth: float = 100.0, batch_size: int = 8) -> None:
         if len(items) != len(gts) or not items:
             raise ValueError("a validator needs at least one item with its ground truth")
         self.items = list(items)
         self.gts = list(gts)
-        self.radar_input = radar_input
         self.min_depth, self.max_depth = min_depth, max_depth
         self.batch_size = batch_size
 
@@ -81,7 +80,7 @@ class Validator:
                 gts.append(gt)
         if not items:
             return None
-        return cls(items, gts, cfg.radar_input, cfg.min_depth, cfg.max_depth)
+        return cls(items, gts, cfg.min_depth, cfg.max_depth)
 
     @torch.no_grad()
     def __call__(self, depth_net: torch.nn.Module, pose_net: torch.nn.Module | None = None) -> dict[str, float]:
@@ -97,10 +96,9 @@ class Validator:
             for b in range(0, len(self.items), self.batch_size):
                 chunk = self.items[b:b + self.batch_size]
                 image = torch.stack([it[S.IMAGE] for it in chunk]).to(device)
-                if self.radar_input:
-                    out = depth_net(image, torch.stack([it[S.RADAR_IMAGE] for it in chunk]).to(device))
-                else:
-                    out = depth_net(image)
+                radar = (torch.stack([it[S.RADAR_IMAGE] for it in chunk]).to(device)
+                         if all(S.RADAR_IMAGE in it for it in chunk) else None)
+                out = depth_net(image, radar)  # an image-only net ignores the radar
                 _, depth = disp_to_depth(out[("disp", 0)].float(), self.min_depth, self.max_depth)
                 depth = depth[:, 0].cpu().numpy()
                 for d, gt in zip(depth, self.gts[b:b + self.batch_size], strict=True):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -168,25 +169,135 @@ def nuscenes_times(duration_s: float) -> dict[str, np.ndarray]:
     return {ch: np.arange(offsets[ch], duration_s, 1.0 / hz) for ch, hz in NUSCENES_RATES_HZ.items()}
 
 
-def render_nuscenes_scene(scene: Scene, scene_index: int, root: Path, preset: SynthPreset) -> SceneRecording:
-    """Render and write every sensor file of one scene under the dataroot; return its recording."""
+@dataclass
+class Capture:
+    """What one sensor sample leaves for the tables: lidarseg labels (LiDAR key frames), per-instance point counts
+    (LiDAR and radar key frames, for the boxes' num_lidar_pts / num_radar_pts) or visibility levels (camera)."""
+
+    lidarseg: np.ndarray | None = None
+    counts: dict[int, int] | None = None
+    visibility: dict[int, int] | None = None
+
+
+class NuscenesSensor(Protocol):
+    """A sensor of the synthetic nuScenes rig: ``channel``, file extension and ``capture``, which writes one sample
+    at time ``t`` (world frame ``fg``, sensor pose ``T_world_from_sensor``) to ``root / rel`` and returns its
+    :class:`Capture` (``key``: the sample is a key frame)."""
+
+    channel: str
+    ext: str
+
+    def capture(self, root: Path, rel: str, fg: FrameGeometry, T_world_from_sensor: np.ndarray, scene: Scene,
+                t: float, index: int, rng: np.random.Generator, key: bool) -> Capture: ...
+
+
+@dataclass
+class LidarTop:
+    """HDL-32E-like LiDAR: ``.pcd.bin`` (x, y, z, intensity 0-255, ring), lidarseg labels on key frames."""
+
+    pattern: object
+    seg_of: np.ndarray  # lidarseg index per body
+    channel: str = "LIDAR_TOP"
+    ext: str = "pcd.bin"
+
+    def capture(self, root, rel, fg, T_world_from_sensor, scene, t, index, rng, key) -> Capture:
+        scan = sensors.cast_lidar(fg, T_world_from_sensor, self.pattern, "y", rng)
+        data = np.column_stack([scan.points_sensor_m, scan.intensity * 255.0, scan.ring]).astype("<f4")
+        atomic_write_bytes(root / rel, data.tobytes())
+        if not key:
+            return Capture()
+        seg = np.where(scan.body >= 0, self.seg_of[np.maximum(scan.body, 0)], 0).astype(np.uint8)
+        ids, cnt = np.unique(scan.instance[scan.instance > 0], return_counts=True)
+        return Capture(lidarseg=seg, counts=dict(zip(ids.tolist(), cnt.tolist(), strict=True)))
+
+
+@dataclass
+class CamFront:
+    """Ray-cast camera: the JPEG, and dense depth and instance ground truth under ``gt/CAM_FRONT/``."""
+
+    K: np.ndarray
+    size_wh: tuple[int, int]
+    channel: str = "CAM_FRONT"
+    ext: str = "jpg"
+
+    def capture(self, root, rel, fg, T_world_from_sensor, scene, t, index, rng, key) -> Capture:
+        from simradar.synth.camera import render_camera
+
+        frame = render_camera(fg, T_world_from_sensor, self.K, self.size_wh, seed=scene.seed * 1000 + index)
+        atomic_write_bytes(root / rel, _jpg(frame.rgb))
+        d_png, i_png = depth_instance_pngs(frame)
+        stem = Path(rel).name[: -len(".jpg")]
+        atomic_write_bytes(root / "gt" / self.channel / "depth" / f"{stem}.png", d_png)
+        atomic_write_bytes(root / "gt" / self.channel / "instance" / f"{stem}.png", i_png)
+        if not key:
+            return Capture()
+        return Capture(visibility=visibility_levels(frame, scene, T_world_from_sensor, self.K, t))
+
+
+@dataclass
+class RadarFront:
+    """The mesh radar (:func:`simradar.synth.radar_mesh.simulate_radar_mesh`) with the simulator's config ``cfg``;
+    the density target refers to ``reference_view``."""
+
+    T_ego_from_sensor: np.ndarray
+    reference_view: object
+    cfg: object
+    channel: str = "RADAR_FRONT"
+    ext: str = "pcd"
+
+    def capture(self, root, rel, fg, T_world_from_sensor, scene, t, index, rng, key) -> Capture:
+        from simradar.io.pcd import write_radar_pcd
+        from simradar.synth.radar_mesh import simulate_radar_mesh
+
+        ego = ego_motion_in_sensor(scene, t, self.T_ego_from_sensor)
+        res = simulate_radar_mesh(fg, T_world_from_sensor, ego, self.reference_view, self.cfg, rng)
+        write_radar_pcd(root / rel, res.records)
+        if not key:
+            return Capture()
+        # direct returns only: a ghost carries its target's instance but lies elsewhere
+        inst = res.provenance["instance"][res.provenance["provenance"] == 0]
+        ids, cnt = np.unique(inst[inst > 0], return_counts=True)
+        return Capture(counts=dict(zip(ids.tolist(), cnt.tolist(), strict=True)))
+
+
+def nuscenes_rig(scene: Scene, preset: SynthPreset, radar_cfg=None) -> tuple[list[SensorCalibration],
+                                                                            list[NuscenesSensor]]:
+    """The calibrations and sensors of the synthetic nuScenes rig (CAM_FRONT, LIDAR_TOP, RADAR_FRONT) at a preset's
+    resolution; ``radar_cfg`` (a :class:`simradar.config.SimConfig`, default the simulator's defaults) drives the
+    mesh radar."""
     from simradar.config import SimConfig
-    from simradar.io.pcd import write_radar_pcd
-    from simradar.pipeline import sweep_rng
     from simradar.sweep import CameraView
-    from simradar.synth.camera import render_camera
-    from simradar.synth.radar_mesh import simulate_radar_mesh
     from simradar.synth.write_nuscenes import LIDARSEG_INDEX
 
-    log = f"nsynth-{scene.seed:06d}"
-    t0_us = BASE_TIMESTAMP_US + scene_index * 3_600_000_000
+    cfg = radar_cfg or SimConfig()
     K, size = scaled_camera(sensors.NUSCENES_K_CAM_FRONT, sensors.NUSCENES_CAM_WH, preset.camera_scale)
-    pattern = sensors.reduced(sensors.hdl32e(), preset.lidar_beam_stride, preset.lidar_azimuth_factor)
-    calibs = (
+    calibs = [
         SensorCalibration("CAM_FRONT", "camera", sensors.NUSCENES_T_EGO_FROM_CAM_FRONT, K, size),
         SensorCalibration("LIDAR_TOP", "lidar", sensors.NUSCENES_T_EGO_FROM_LIDAR_TOP),
         SensorCalibration("RADAR_FRONT", "radar", sensors.NUSCENES_T_EGO_FROM_RADAR_FRONT),
-    )
+    ]
+    T_es = {c.channel: c.T_ego_from_sensor for c in calibs}
+    view = CameraView(K=K, size_wh=size, T_cam_from_radar=invert_transform(T_es["CAM_FRONT"]) @ T_es["RADAR_FRONT"])
+    ref_K, ref_wh = scaled_camera(sensors.NUSCENES_K_CAM_FRONT, sensors.NUSCENES_CAM_WH, 1.0)
+    ref_K = np.diag([cfg.density.reference_wh[0] / ref_wh[0], cfg.density.reference_wh[1] / ref_wh[1], 1.0]) @ ref_K
+    seg_of = np.array([LIDARSEG_INDEX.get(b.category, LIDARSEG_INDEX["static.other"]) for b in scene.bodies], np.uint8)
+    rig: list[NuscenesSensor] = [
+        LidarTop(sensors.reduced(sensors.hdl32e(), preset.lidar_beam_stride, preset.lidar_azimuth_factor), seg_of),
+        CamFront(K, size),
+        RadarFront(T_es["RADAR_FRONT"], replace(view, K=ref_K, size_wh=cfg.density.reference_wh), cfg),
+    ]
+    return calibs, rig
+
+
+def render_nuscenes_scene(scene: Scene, scene_index: int, root: Path, preset: SynthPreset,
+                          radar_cfg=None) -> SceneRecording:
+    """Render and write every sensor sample of one scene under the dataroot (each at its own time, sensor by
+    sensor); return its recording."""
+    from simradar.pipeline import sweep_rng
+
+    log = f"nsynth-{scene.seed:06d}"
+    t0_us = BASE_TIMESTAMP_US + scene_index * 3_600_000_000
+    calibs, rig = nuscenes_rig(scene, preset, radar_cfg)
     T_es = {c.channel: c.T_ego_from_sensor for c in calibs}
     times = nuscenes_times(scene.duration_s)
     lidar_key = np.arange(0, len(times["LIDAR_TOP"]), int(round(NUSCENES_RATES_HZ["LIDAR_TOP"] / KEY_FRAME_HZ)))
@@ -195,61 +306,32 @@ def render_nuscenes_scene(scene: Scene, scene_index: int, root: Path, preset: Sy
     for ch, ts in times.items():
         for k, tk in enumerate(key_times):
             key_index[(ch, int(np.argmin(np.abs(ts - tk))))] = k
-    seg_of = np.array([LIDARSEG_INDEX.get(b.category, LIDARSEG_INDEX["static.other"]) for b in scene.bodies], np.uint8)
-    cfg = SimConfig()
     samples: list[SensorSample] = []
-    lidar_counts: dict[int, dict[int, int]] = {}
-    radar_counts: dict[int, dict[int, int]] = {}
-    vis: dict[int, dict[int, int]] = {}
-    view = CameraView(K=K, size_wh=size, T_cam_from_radar=invert_transform(T_es["CAM_FRONT"]) @ T_es["RADAR_FRONT"])
-    ref_K, ref_wh = scaled_camera(sensors.NUSCENES_K_CAM_FRONT, sensors.NUSCENES_CAM_WH, 1.0)
-    ref_K = np.diag([cfg.density.reference_wh[0] / ref_wh[0], cfg.density.reference_wh[1] / ref_wh[1], 1.0]) @ ref_K
-    ref_view = replace(view, K=ref_K, size_wh=cfg.density.reference_wh)
-    for ch in ("LIDAR_TOP", "CAM_FRONT", "RADAR_FRONT"):
+    captured: dict[str, dict[int, Capture]] = {s.channel: {} for s in rig}
+    for sensor in rig:
+        ch = sensor.channel
         for i, t in enumerate(times[ch]):
             ts_us = t0_us + int(round(t * 1e6))
             k = key_index.get((ch, i), -1)
-            folder = "samples" if k >= 0 else "sweeps"
-            ext = {"CAM_FRONT": "jpg", "LIDAR_TOP": "pcd.bin", "RADAR_FRONT": "pcd"}[ch]
-            rel = f"{folder}/{ch}/{log}__{ch}__{ts_us}.{ext}"
+            rel = f"{'samples' if k >= 0 else 'sweeps'}/{ch}/{log}__{ch}__{ts_us}.{sensor.ext}"
             T_we = scene.ego.pose_at(t)
-            T_ws = T_we @ T_es[ch]
-            fg = FrameGeometry(scene, t)
-            rng = sweep_rng(scene.seed, rel)
-            seg = None
-            if ch == "LIDAR_TOP":
-                scan = sensors.cast_lidar(fg, T_ws, pattern, "y", rng)
-                data = np.column_stack([scan.points_sensor_m, scan.intensity * 255.0, scan.ring]).astype("<f4")
-                atomic_write_bytes(root / rel, data.tobytes())
-                if k >= 0:
-                    seg = np.where(scan.body >= 0, seg_of[np.maximum(scan.body, 0)], 0).astype(np.uint8)
-                    ids, cnt = np.unique(scan.instance[scan.instance > 0], return_counts=True)
-                    lidar_counts[k] = dict(zip(ids.tolist(), cnt.tolist(), strict=True))
-            elif ch == "CAM_FRONT":
-                frame = render_camera(fg, T_ws, K, size, seed=scene.seed * 1000 + i)
-                atomic_write_bytes(root / rel, _jpg(frame.rgb))
-                d_png, i_png = depth_instance_pngs(frame)
-                stem = Path(rel).name[: -len(".jpg")]
-                atomic_write_bytes(root / "gt" / ch / "depth" / f"{stem}.png", d_png)
-                atomic_write_bytes(root / "gt" / ch / "instance" / f"{stem}.png", i_png)
-                if k >= 0:
-                    vis[k] = visibility_levels(frame, scene, T_ws, K, t)
-            else:
-                ego = ego_motion_in_sensor(scene, t, T_es[ch])
-                res = simulate_radar_mesh(fg, T_ws, ego, ref_view, cfg, rng)
-                write_radar_pcd(root / rel, res.records)
-                if k >= 0:
-                    # direct returns only: a ghost carries its target's instance but lies elsewhere
-                    inst = res.provenance["instance"][res.provenance["provenance"] == 0]
-                    ids, cnt = np.unique(inst[inst > 0], return_counts=True)
-                    radar_counts[k] = dict(zip(ids.tolist(), cnt.tolist(), strict=True))
-            samples.append(SensorSample(ch, ts_us, T_we, rel, k, seg))
+            cap = sensor.capture(root, rel, FrameGeometry(scene, t), T_we @ T_es[ch], scene, t, i,
+                                 sweep_rng(scene.seed, rel), k >= 0)
+            if k >= 0:
+                captured[ch][k] = cap
+            samples.append(SensorSample(ch, ts_us, T_we, rel, k, cap.lidarseg))
+
+    def stat(ch: str, k: int, field_name: str) -> dict[int, int]:
+        cap = captured.get(ch, {}).get(k)
+        return (getattr(cap, field_name) if cap is not None else None) or {}
+
     key_frames = tuple(
         KeyFrame(timestamp_us=t0_us + int(round(tk * 1e6)),
-                 boxes=boxes_at(scene, float(tk), lidar_counts.get(k, {}), radar_counts.get(k, {}), vis.get(k, {})))
+                 boxes=boxes_at(scene, float(tk), stat("LIDAR_TOP", k, "counts"), stat("RADAR_FRONT", k, "counts"),
+                                stat("CAM_FRONT", k, "visibility")))
         for k, tk in enumerate(key_times))
     return SceneRecording(name=scene.name, description=scene.description, condition=scene.condition,
-                          log_location="synthetic-town", date_captured="2025-12-13", calibrations=calibs,
+                          log_location="synthetic-town", date_captured="2025-12-13", calibrations=tuple(calibs),
                           key_frames=key_frames, samples=tuple(samples))
 
 

@@ -47,13 +47,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from simradar.config import SimConfig
-from simradar.pipeline import SimResult, cap_detections, in_view_mask, measure_and_encode, stopwatch
+from simradar.pipeline import SimResult, report_detections, stopwatch
 from simradar.spec import PRESETS, RadarSpec
-from simradar.stages.clutter import make_clutter
-from simradar.stages.density import real_detection_targets, subsample_to_targets
 from simradar.stages.detect import decide_detections, resolution_cells
 from simradar.stages.fov import beam_range_limit_m
-from simradar.stages.seethrough import reported_xyz
 from simradar.sweep import (
     PROV_GHOST_DOUBLE,
     PROV_GHOST_MIRROR,
@@ -316,21 +313,7 @@ def simulate_radar_mesh(fg: FrameGeometry, T_world_from_radar: np.ndarray, ego: 
     returns = trace_returns(fg, T_world_from_radar, ego, spec, config, rng, times)
     lap = stopwatch(times)
 
-    meas = cfg.measurement
-    collapse = meas.collapse_elevation
     cands, detected, p_detect = cells_from_returns(returns, spec, cfg, rng)
     lap("detect")
-    clutter = make_clutter(spec, cfg.artefacts.clutter_per_sweep, rng)
-    clutter_in = in_view_mask(view, clutter.xyz_m)
-    target_in = cfg.density.target_in_view()
-    # Ghosts and see-through returns are already among the candidates: no shares to reserve.
-    r_in, r_out = real_detection_targets(target_in, cfg.density.out_of_view_ratio, 0.0, 0.0,
-                                         float(clutter_in.sum()), float((~clutter_in).sum()))
-    dets = subsample_to_targets(cands, in_view_mask(view, reported_xyz(cands, collapse)), r_in, r_out, rng,
-                                detected=detected, p_detect=p_detect,
-                                range_weight_exponent=cfg.density.range_weight_exponent)
-    pts = cap_detections(RadarPoints.concat([dets, clutter]), spec, target_in, cfg.density.out_of_view_ratio)
-    lap("density")
-    records, prov, in_view = measure_and_encode(pts, spec, cfg, ego, view, rng)
-    lap("measure+fields")
-    return SimResult(records=records, provenance=prov, in_view=in_view, stage_ms=times)
+    # Ghosts and see-through returns are already among the candidates: no shares to reserve, nothing to add.
+    return report_detections(cands, detected, p_detect, spec, cfg, ego, view, rng, lap, times=times)

@@ -264,7 +264,7 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
 
     def run(model: str, seed: int, **kw) -> dict:
         cfg = study_config(plan, model, seed, forward_m)
-        validator = Validator(val_items.items, val_items.gts, cfg.radar_input, cfg.min_depth, cfg.max_depth)
+        validator = Validator(val_items.items, val_items.gts, cfg.min_depth, cfg.max_depth)
         out = runs / run_name(model, seed)
         resume = out / "checkpoints" / "last.ckpt"
         if resume.is_file() and "fork_from" not in kw:

@@ -1,0 +1,2 @@
+base: baseline
+notes: {summary: 'table 2 L1: the baseline'}

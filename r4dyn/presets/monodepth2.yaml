@@ -1,0 +1,4 @@
+base: baseline
+velocity_loss: false
+median_scaling: true
+notes: {summary: 'Monodepth2 protocol: photometric + smoothness, no velocity loss, median-scaled evaluation (M*)'}
