@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from r4dyn import __version__
-from simradar.errors import UserError
+from simradar.errors import UserError, os_error_line
 
 
 def _parse_data(spec: str) -> tuple[str, Path]:
@@ -42,6 +42,11 @@ def _pick_version(root: Path, version: str | None) -> str:
     raise UserError(f"cannot choose a version in {root} (found {found or 'none'}): pass --version")
 
 
+#: Config fields a resumed run may change (how long and how it logs, not what it trains).
+RESUME_FIELDS = frozenset({"epochs", "num_workers", "checkpoint_every", "log_every", "image_every", "val_every",
+                           "val_samples", "tensorboard", "notes"})
+
+
 def _parse_overrides(items: list[str]) -> dict:
     import yaml
 
@@ -50,7 +55,10 @@ def _parse_overrides(items: list[str]) -> dict:
         key, sep, value = item.partition("=")
         if not sep or not key:
             raise UserError(f"bad --set {item!r}: expected KEY=VALUE")
-        out[key.strip()] = yaml.safe_load(value)
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise UserError(f"bad --set {item!r}: the value is not YAML ({str(exc).splitlines()[0]})") from None
     return out
 
 
@@ -60,12 +68,9 @@ def _train(args: argparse.Namespace) -> int:
 
     kind, root = _parse_data(args.data)
     version = _pick_version(root, args.version) if kind == "nuscenes" else None
-    ckpt = None
-    if args.resume is not None:
-        try:
-            ckpt = load_checkpoint(args.resume)
-        except (FileNotFoundError, OSError, RuntimeError) as exc:
-            raise UserError(f"cannot read checkpoint {args.resume}: {exc}") from None
+    if args.max_steps is not None and args.max_steps < 1:
+        raise UserError(f"--max-steps must be >= 1, got {args.max_steps}")
+    ckpt = load_checkpoint(args.resume) if args.resume is not None else None
     try:
         if ckpt is not None:
             cfg = TrainConfig.from_dict(ckpt["config"])
@@ -79,6 +84,12 @@ def _train(args: argparse.Namespace) -> int:
         for name in ("epochs", "batch_size", "num_workers"):
             if getattr(args, name) is not None:
                 changes[name] = getattr(args, name)
+        if ckpt is not None:
+            fixed = sorted(k for k in changes if k not in RESUME_FIELDS and changes[k] != getattr(cfg, k, None))
+            if fixed:
+                raise UserError(f"--resume continues the checkpoint's run: {', '.join(fixed)} cannot change (the "
+                                f"networks and the data were built for the stored values); start a new run, or fork "
+                                f"with --fork-from")
         cfg = cfg.replace(**changes)
         if cfg.pretrained == "imagenet":  # fetch (or find cached) before any data is read; offline: one line
             from r4dyn.models.resnet import imagenet_weights_path
@@ -239,7 +250,7 @@ def _eval_compare(args: argparse.Namespace) -> int:
 
         def evaluate_fn(path: Path, name: str):
             if "nusc" not in shared:
-                shared["nusc"] = open_nuscenes(root, version, UserError)
+                shared["nusc"] = open_nuscenes(root, version)
             res = evaluate(path, root, version, split=args.split, max_samples=args.max_samples,
                            median_scaling=_median_flag(args.median_scaling), nusc=shared["nusc"], name=name)
             print(f"r4dyn: {path}: {res.info['images']} images evaluated", file=sys.stderr)
@@ -320,6 +331,12 @@ def main(argv: list[str] | None = None) -> int:
         return handlers[args.command](args)
     except UserError as exc:
         print(f"r4dyn: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        line = os_error_line(exc)
+        if line is None:
+            raise
+        print(f"r4dyn: error: {line}", file=sys.stderr)
         return 2
 
 

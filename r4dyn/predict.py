@@ -117,13 +117,7 @@ def read_image(path: str | Path, size_wh: tuple[int, int]) -> tuple[Any, tuple[i
     """((3, H, W) float32 tensor in [0, 1], original (W, H)); UserError when missing or unreadable."""
     from r4dyn.data.transforms import load_image
 
-    p = Path(path)
-    if not p.is_file():
-        raise UserError(f"image not found: {p}")
-    try:
-        return load_image(str(p), size_wh)
-    except FileNotFoundError:
-        raise UserError(f"cannot read image {p}") from None
+    return load_image(str(path), size_wh)
 
 
 def radar_image_from_pcds(pcds: list[str | Path], K_orig: np.ndarray, T_cam_from_radar: np.ndarray,
@@ -186,6 +180,10 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
         if radar:
             if K_T is None:
                 raise UserError("--radar needs --calib JSON with K and T_cam_from_radar")
+            cx, cy = K_T[0][0, 2], K_T[0][1, 2]
+            if not (0.0 <= cx < orig_wh[0] and 0.0 <= cy < orig_wh[1]):
+                raise UserError(f"bad calib {calib}: its principal point ({cx:g}, {cy:g}) lies outside the "
+                                f"{orig_wh[0]}x{orig_wh[1]} image {image}; K must be at the image's own size")
             rimg = radar_image_from_pcds(radar, K_T[0], K_T[1], orig_wh, cfg.size_wh)
         else:
             warn(f"r4dyn: warning: preset {cfg.preset} takes radar input but no --radar given; "

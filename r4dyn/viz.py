@@ -350,7 +350,7 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
     if nusc is None:
         from r4dyn.eval.run import open_nuscenes
 
-        nusc = open_nuscenes(dataroot, version, UserError)
+        nusc = open_nuscenes(dataroot, version)
     ds = NuScenesDepth(dataroot, version, split=split, size_wh=cfg.size_wh, day_clear_only=False, augment=False,
                        radar_supervision=True, radar_input=True, nusc=nusc)
     n = len(ds) if max_samples is None else min(len(ds), max(0, int(max_samples)))

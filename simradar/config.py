@@ -23,6 +23,11 @@ DEFAULT_CLASS_RCS_DBSM: dict[str, float] = {
 }
 
 
+#: Densities above this are refused: a real ARS 408 reports ~0.03 %, and the simulated sensor's resolution cells
+#: run out near 0.35 % of the reference view.
+MAX_DENSITY_PERCENT = 1.0
+
+
 @dataclass(frozen=True)
 class DensityConfig:
     """Target density of radar points that project into the reference camera view.
@@ -40,6 +45,19 @@ class DensityConfig:
     # Subsampling weight (r / 10 m)^a: calibrated on the real RADAR_FRONT of scene-0523, whose
     # range median (47 m) is far beyond that of LiDAR-supported resolution cells (~15 m).
     range_weight_exponent: float = 2.0
+
+    def __post_init__(self) -> None:
+        d, n = self.density_percent, self.points_in_view
+        if d is not None and not (isinstance(d, int | float) and 0.0 < d <= MAX_DENSITY_PERCENT):
+            raise ValueError(f"density_percent must be in (0, {MAX_DENSITY_PERCENT}] %, got {d!r} (the sensor's "
+                             f"resolution cells run out near 0.35 %)")
+        if n is not None and not (isinstance(n, int) and 0 <= n <= 100_000):
+            raise ValueError(f"points_in_view must be an integer in [0, 100000], got {n!r}")
+        w, h = self.reference_wh
+        if not (isinstance(w, int) and isinstance(h, int) and 0 < w <= 20000 and 0 < h <= 20000):
+            raise ValueError(f"reference_wh must be two positive pixel counts, got {self.reference_wh!r}")
+        if not (math.isfinite(self.out_of_view_ratio) and self.out_of_view_ratio >= 0.0):
+            raise ValueError(f"out_of_view_ratio must be >= 0, got {self.out_of_view_ratio!r}")
 
     def target_in_view(self) -> float:
         if self.points_in_view is not None:
@@ -85,6 +103,14 @@ class ArtefactConfig:
     see_through_margin_m: float = 1.5
     camera_zbuffer_dilate_px: int = 2
     clutter_per_sweep: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name, top in (("ghost_fraction", 1.0), ("see_through_fraction", 1.0), ("ghost_mirror_share", 1.5)):
+            v = getattr(self, name)  # the two fractions in [0, 1), the mirror share in [0, 1]
+            if not (isinstance(v, int | float) and 0.0 <= v < top and v <= 1.0):
+                raise ValueError(f"{name} must be in [0, 1{')' if top == 1.0 else ']'}, got {v!r}")
+        if not (math.isfinite(self.clutter_per_sweep) and 0.0 <= self.clutter_per_sweep <= 1000.0):
+            raise ValueError(f"clutter_per_sweep must be in [0, 1000], got {self.clutter_per_sweep!r}")
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from simradar.errors import UserError
 from simradar.runner import (
     FrameJob,
     Timer,
+    check_fingerprint,
     frame_summary,
     meta_name,
     run_jobs,
@@ -29,8 +30,11 @@ from simradar.runner import (
     write_meta,
 )
 
-__all__ = ["Summary", "T_velo_from_radar_for", "calib_radar_to_velo_text", "convert_kitti", "convert_nuscenes",
-           "depth_png_bytes", "reference_view_for"]
+#: The per-folder record of the settings a conversion ran with (:func:`simradar.runner.check_fingerprint`).
+RUN_FILE = ".simradar-run.json"
+
+__all__ = ["RUN_FILE", "Summary", "T_velo_from_radar_for", "calib_radar_to_velo_text", "convert_kitti",
+           "convert_nuscenes", "depth_png_bytes", "reference_view_for"]
 
 
 @dataclass(frozen=True)
@@ -123,7 +127,7 @@ def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | 
     inside the tree or under ``out`` mirroring it. Frames already written are skipped unless ``overwrite``.
     """
     from simradar.geometry import invert_transform
-    from simradar.io.atomic import atomic_write_text
+    from simradar.io.atomic import atomic_write_text, remove_stale_temps
     from simradar.pipeline import simulate, sweep_rng
     from simradar.sources import kitti as src
     from simradar.sweep import EgoMotion
@@ -185,8 +189,13 @@ def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | 
         write_frame(job, res, png)
         return frame_summary(res.provenance)
 
+    settings = {"version": __version__, "layout": layout, "config": cfg.to_dict(), "depth_png": bool(depth_png),
+                "T_velo_from_radar": np.round(T_velo_from_radar, 12).tolist()}
     for out_dir, keys in groups.items():
         if selected.intersection(keys):
+            check_fingerprint(out_dir, RUN_FILE, settings, overwrite, "simradar kitti")
+            for sub in ("", "data", "provenance", "depth_02"):
+                remove_stale_temps(out_dir / sub)
             atomic_write_text(out_dir / "calib_radar_to_velo.txt", calib_radar_to_velo_text(T_velo_from_radar))
     with Timer() as t:
         summaries, skipped = run_jobs(jobs, work, workers, overwrite, "kitti", progress=progress)
@@ -217,6 +226,7 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
     the same sample: ``OUT/samples|sweeps/RADAR_FRONT_SIM/<LIDAR_TOP stem>.pcd``, the provenance sidecars in
     ``RADAR_FRONT_SIM_PROVENANCE/`` and ``OUT/RADAR_FRONT_SIM_meta.json`` (``OUT`` = ``out`` or the dataroot).
     The dataset's own tables and files are never modified."""
+    from simradar.io.atomic import remove_stale_temps
     from simradar.io.nuscenes import open_nuscenes
     from simradar.pipeline import simulate, sweep_rng
     from simradar.sources import nuscenes as src
@@ -240,6 +250,11 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
         ))
     jobs = select_shard(jobs, shard)
     ref_wh = cfg.density.reference_wh
+    settings = {"version": __version__, "table_version": version, "config": cfg.to_dict()}
+    check_fingerprint(out_root, f"RADAR_FRONT_SIM_{RUN_FILE.lstrip('.')}", settings, overwrite, "simradar nuscenes")
+    for split in ("samples", "sweeps"):
+        for sub in ("RADAR_FRONT_SIM", "RADAR_FRONT_SIM_PROVENANCE"):
+            remove_stale_temps(out_root / split / sub)
 
     def work(job: FrameJob) -> dict:
         frame = src.load_frame(nusc, job.payload, ref_wh)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno as _errno
+
 
 class UserError(Exception):
     """Bad input the user can fix (missing path, malformed file, wrong layout)."""
@@ -9,3 +11,19 @@ class UserError(Exception):
     def __init__(self, message: str, path: object | None = None):
         self.path = path
         super().__init__(f"{path}: {message}" if path is not None else message)
+
+
+#: errno values of OSError that mean "fix your disk or path", not "bug": a command reports them in one line.
+USER_ERRNOS = frozenset({_errno.EACCES, _errno.EPERM, _errno.ENOTDIR, _errno.EISDIR, _errno.ENOSPC, _errno.EROFS,
+                         _errno.EDQUOT, _errno.ENAMETOOLONG, _errno.ENOENT, _errno.EEXIST, _errno.ELOOP})
+
+
+def os_error_line(exc: BaseException) -> str | None:
+    """One line for an OSError a user can fix (permission, not a directory, no space, read-only file system,
+    missing folder, ...), naming the file; None for anything else, which is a bug and keeps its traceback."""
+    if not isinstance(exc, OSError) or exc.errno not in USER_ERRNOS:
+        return None
+    where = exc.filename if exc.filename is not None else ""
+    if exc.filename2 is not None:
+        where = f"{where} -> {exc.filename2}"
+    return f"{where}: {exc.strerror or exc}" if where else str(exc.strerror or exc)

@@ -18,7 +18,7 @@ import numpy as np
 
 from simradar.errors import UserError
 from simradar.io.atomic import atomic_save_npy, atomic_write_bytes, atomic_write_text
-from simradar.io.pcd import write_radar_pcd
+from simradar.io.pcd import radar_pcd_size, write_radar_pcd
 from simradar.pipeline import SimResult
 from simradar.sweep import PROV_CLUTTER, PROV_GHOST_DOUBLE, PROV_GHOST_MIRROR, PROV_SEE_THROUGH
 
@@ -75,14 +75,48 @@ def frame_summary(provenance: np.ndarray) -> dict[str, int]:
 
 
 def finished_summary(job: FrameJob) -> dict[str, int] | None:
-    """The frame summary of a finished job, or None when it must be (re)done: PCD or sidecar
-    missing, or a sidecar that does not load (then the frame is simply converted again)."""
+    """The frame summary of a finished job, or None when it must be (re)done: PCD, sidecar or depth PNG missing, a
+    sidecar that does not load, or a PCD whose size is not the one its sidecar's point count gives (truncated after
+    it was written); then the frame is simply converted again."""
     if not (job.pcd_path.is_file() and job.provenance_path.is_file()):
         return None
+    if job.depth_png_path is not None and not job.depth_png_path.is_file():
+        return None
     try:
-        return frame_summary(np.load(job.provenance_path, allow_pickle=False))
+        prov = np.load(job.provenance_path, allow_pickle=False)
+        if job.pcd_path.stat().st_size != radar_pcd_size(len(prov)):
+            return None
+        return frame_summary(prov)
     except (OSError, ValueError, EOFError, KeyError):
         return None
+
+
+def check_fingerprint(folder: Path, name: str, settings: dict, overwrite: bool, tool: str) -> None:
+    """Refuse to mix outputs of different runs in one folder: ``folder/name`` records the settings that determine
+    the output bytes (written at the start of a run). A rerun with other settings stops with one line naming the
+    differences, unless ``overwrite``; the first run, or a rerun with the same settings (a resume), writes it."""
+    path = Path(folder) / name
+    if path.is_file() and not overwrite:
+        try:
+            old = json.loads(path.read_text()).get("settings", {})
+        except (OSError, ValueError, AttributeError):
+            old = None
+        if old is not None and old != settings:
+            diff = _differences(old, settings)
+            shown = "; ".join(diff[:4]) + ("; ..." if len(diff) > 4 else "")
+            raise UserError(f"{folder} holds output of a run with other settings ({shown}); pass --overwrite to "
+                            "redo it, or choose another --out")
+    atomic_write_text(path, json.dumps({"tool": tool, "settings": settings}, indent=1, sort_keys=True) + "\n")
+
+
+def _differences(a, b, prefix: str = "") -> list[str]:
+    """'key: old -> new' for every leaf that differs between two JSON-like values."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b)):
+            out += _differences(a.get(k), b.get(k), f"{prefix}{k}.")
+        return out
+    return [] if a == b else [f"{prefix.rstrip('.')}: {a} -> {b}"]
 
 
 _WORK: Callable[[FrameJob], dict] | None = None

@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from simradar.errors import UserError
+from simradar.errors import UserError, os_error_line
 
 EPILOG = """examples:
   python transfer/eval_kitti.py --kitti-root /data/kitti_raw --checkpoints md2.ckpt r4dyn_li.ckpt
@@ -101,6 +101,12 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as exc:
         lines = str(exc).strip().splitlines() or [type(exc).__name__]
         print(f"eval_kitti: error: {lines[0]}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        line = os_error_line(exc)
+        if line is None:
+            raise
+        print(f"eval_kitti: error: {line}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("eval_kitti: interrupted; pseudo-radar already written is kept, rerun to resume", file=sys.stderr)

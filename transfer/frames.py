@@ -83,10 +83,11 @@ def split_file(split: str, split_dir: str | Path | None) -> Path:
 
 def usable_frames(root: str | Path) -> list[Frame]:
     """Every usable frame under a KITTI raw root, in drive then frame order (see the module docstring)."""
-    from r4dyn.data.kitti import KittiDepth
+    from r4dyn.data.kitti import usable_items
+    from simradar.sources.kitti import drive_world_poses, find_raw_drives
 
-    ds = KittiDepth(root, size_wh=(2, 1), radar_input=False, augment=False)
-    return [Frame(ds.drives[d_i], f) for d_i, f in ds.items]
+    drives = find_raw_drives(root)
+    return [Frame(drives[d_i], f) for d_i, f in usable_items(drives, [drive_world_poses(d) or {} for d in drives])]
 
 
 def select_frames(usable: Sequence[Frame], wanted: Sequence[tuple[str, int]] | None) -> tuple[list[Frame], int]:

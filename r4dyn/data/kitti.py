@@ -22,7 +22,7 @@ from torch import Tensor
 from r4dyn.data import sample as S
 from r4dyn.data.base import DepthDataset
 from r4dyn.data.spec import DataSpec
-from r4dyn.data.transforms import resize_intrinsics
+from r4dyn.data.transforms import read_bgr, resize_intrinsics
 from simradar.geometry import aspect_crop_window, invert_transform
 
 RADAR_DIR = "radar_sim"
@@ -43,6 +43,17 @@ def radar_dir_for(root: str | Path, drive_path: Path, radar_root: str | Path | N
     return Path(radar_root) / rel / RADAR_DIR
 
 
+def usable_items(drives, poses: list[dict[int, np.ndarray]]) -> list[tuple[int, int]]:
+    """``(drive index, frame)`` of every frame whose t-1 and t+1 exist with OXTS poses, in drive then frame order."""
+    out = []
+    for d_i, d in enumerate(drives):
+        have = {int(n) for n in d.frame_names}
+        for f in sorted(have):
+            if {f - 1, f, f + 1} <= have and {f - 1, f, f + 1} <= poses[d_i].keys():
+                out.append((d_i, f))
+    return out
+
+
 class KittiDepth(DepthDataset):
     """Items are (drive, frame) pairs that have frames t-1 and t+1 and an OXTS pose for each.
 
@@ -60,20 +71,13 @@ class KittiDepth(DepthDataset):
             raise ValueError("KITTI raw has no radar or LiDAR supervision keys (radar input only)")
         self.epoch = 0
         self.drives = find_raw_drives(root, date=date, drive=drive)
-        self.items: list[tuple[int, int]] = []
-        self.T_world_from_velo: list[dict[int, np.ndarray]] = []
-        self.T_velo_from_radar: list[np.ndarray | None] = []
+        self.T_world_from_velo = [drive_world_poses(d) or {} for d in self.drives]
+        self.items = usable_items(self.drives, self.T_world_from_velo)
         self.radar_dirs = [radar_dir_for(root, d.path, radar_root) for d in self.drives]
-        for d_i, d in enumerate(self.drives):
-            poses = drive_world_poses(d) or {}
-            self.T_world_from_velo.append(poses)
+        self.T_velo_from_radar: list[np.ndarray | None] = []
+        for d_i in range(len(self.drives)):
             calib_path = self.radar_dirs[d_i] / "calib_radar_to_velo.txt"
             self.T_velo_from_radar.append(_read_calib_radar_to_velo(calib_path) if calib_path.is_file() else None)
-            frames = [int(n) for n in d.frame_names]
-            have = set(frames)
-            for f in frames:
-                if {f - 1, f, f + 1} <= have and {f - 1, f, f + 1} <= poses.keys():
-                    self.items.append((d_i, f))
         if self.spec.radar_input and any(t is None for t in self.T_velo_from_radar):
             missing = [str(r.parent) for r, t in zip(self.radar_dirs, self.T_velo_from_radar, strict=True) if t is None]
             raise FileNotFoundError(f"no {RADAR_DIR}/ (run `simradar kitti` first) in {missing[0]}")
@@ -87,9 +91,7 @@ class KittiDepth(DepthDataset):
     def _image(self, d_i: int, frame: int) -> tuple[Tensor, tuple[int, int, int, int]]:
         d = self.drives[d_i]
         path = d.path / "image_02" / "data" / f"{frame:010d}.png"
-        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise FileNotFoundError(f"cannot read image {path}")
+        bgr = read_bgr(path)
         h0, w0 = bgr.shape[:2]
         x0, y0, w, h = aspect_crop_window((w0, h0), self.size_wh[0] / self.size_wh[1])
         crop = cv2.resize(bgr[y0:y0 + h, x0:x0 + w], self.size_wh, interpolation=cv2.INTER_AREA)

@@ -124,9 +124,9 @@ class NuScenesDepth(DepthDataset):
         if self.spec.boxes_file is not None:
             self.detector_boxes = _read_boxes_file(self.spec.boxes_file)
         if nusc is None:
-            from nuscenes.nuscenes import NuScenes
+            from simradar.io.nuscenes import open_nuscenes
 
-            nusc = NuScenes(version=version, dataroot=self.dataroot, verbose=verbose)
+            nusc = open_nuscenes(self.dataroot, version)
         self.nusc = nusc
 
         names = [s["name"] for s in nusc.scene]

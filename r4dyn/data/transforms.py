@@ -6,6 +6,9 @@ All randomness comes from an explicit ``torch.Generator`` so a sample is a pure 
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import cv2
 import numpy as np
 import torch
@@ -39,14 +42,38 @@ def item_generator(seed: int, epoch: int, index: int) -> torch.Generator:
     return g
 
 
+#: Smallest camera image a dataset or predict takes (a 1x1 "image" is a broken file, not a camera frame).
+MIN_IMAGE_SIDE_PX = 16
+
+
+def read_bgr(path: str | os.PathLike) -> np.ndarray:
+    """A camera image as BGR uint8 (H, W, 3); :class:`simradar.errors.UserError` naming the file when it is
+    missing, not an image, a truncated JPEG (no end-of-image marker) or smaller than ``MIN_IMAGE_SIDE_PX``."""
+    from simradar.errors import UserError
+
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except FileNotFoundError:
+        raise UserError("image not found", p) from None
+    except OSError as exc:
+        raise UserError(f"cannot read image ({exc.strerror})", p) from None
+    if data[:2] == b"\xff\xd8" and not data.rstrip(b"\x00").endswith(b"\xff\xd9"):
+        raise UserError("truncated JPEG (no end-of-image marker)", p)
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if data else None
+    if bgr is None:
+        raise UserError("not a readable image", p)
+    if min(bgr.shape[:2]) < MIN_IMAGE_SIDE_PX:
+        raise UserError(f"image of {bgr.shape[1]}x{bgr.shape[0]} pixels is too small to be a camera frame", p)
+    return bgr
+
+
 def load_image(path: str, size_wh: tuple[int, int]) -> tuple[Tensor, tuple[int, int]]:
     """Read an image file as RGB, resize to ``size_wh = (W, H)`` with ``cv2.INTER_AREA`` (no crop).
 
-    Returns ``((3, H, W) float32 in [0, 1], (W_orig, H_orig))``.
+    Returns ``((3, H, W) float32 in [0, 1], (W_orig, H_orig))``; bad files: :func:`read_bgr`.
     """
-    bgr = cv2.imread(path, cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise FileNotFoundError(f"cannot read image {path}")
+    bgr = read_bgr(path)
     h0, w0 = bgr.shape[:2]
     w, h = size_wh
     if (w0, h0) != (w, h):

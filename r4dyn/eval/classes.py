@@ -28,7 +28,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from simradar.synth.write_nuscenes import LIDARSEG_NAMES
+from simradar.io.nuscenes import LIDARSEG_NAMES
 
 GROUPS: tuple[str, ...] = (
     "Cars",

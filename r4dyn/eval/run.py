@@ -100,14 +100,11 @@ def results_from_accumulator(name: str, acc: MetricAccumulator, info: dict | Non
     return Results(name, dict(sorted(metrics.items())), counts, dict(info or {}))
 
 
-def open_nuscenes(dataroot: str | Path, version: str, error: type[Exception] = UserError):
-    """The devkit's ``NuScenes`` of ``dataroot``; a table it cannot load raises ``error`` with one line."""
-    from nuscenes.nuscenes import NuScenes
+def open_nuscenes(dataroot: str | Path, version: str):
+    """The devkit's ``NuScenes`` of ``dataroot`` (:func:`simradar.io.nuscenes.open_nuscenes`: one-line UserError)."""
+    from simradar.io.nuscenes import open_nuscenes as open_tables
 
-    try:
-        return NuScenes(version=version, dataroot=str(dataroot), verbose=False)
-    except (AssertionError, FileNotFoundError, OSError, ValueError) as exc:
-        raise error(f"cannot load nuScenes {version} from {dataroot}: {exc}") from None
+    return open_tables(dataroot, version)
 
 
 def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: str = "val",

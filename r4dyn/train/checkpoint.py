@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from simradar.errors import UserError
+
 __all__ = ["capture_rng_state", "checkpoint_path", "load_checkpoint", "restore_rng_state", "save_checkpoint"]
 
 CHECKPOINT_DIR = "checkpoints"
@@ -38,24 +40,58 @@ def restore_rng_state(state: dict[str, Any]) -> None:
     random.setstate(state["python"])
 
 
+def _save_durable(obj: Any, path: Path) -> None:
+    """torch.save to a temporary name, fsync, rename, fsync the folder: a crash leaves the old file or the new one."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            torch.save(obj, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def save_checkpoint(out_dir: str | Path, state: dict[str, Any]) -> Path:
-    """Write ``state`` (must contain ``step``) as ``step_XXXXXXX.ckpt`` and refresh ``last.ckpt``; returns the path."""
+    """Write ``state`` (must contain ``step``) as ``step_XXXXXXX.ckpt`` and refresh ``last.ckpt``; returns the path.
+
+    Both are written durably (:func:`_save_durable`); stale temporaries of killed saves are removed first."""
     path = checkpoint_path(out_dir, int(state["step"]))
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
-    last_tmp = path.parent / (LAST + ".tmp")
-    shutil.copyfile(path, last_tmp)
-    os.replace(last_tmp, path.parent / LAST)
+    for stale in path.parent.glob(".*.tmp"):
+        stale.unlink(missing_ok=True)
+    _save_durable(state, path)
+    tmp_last = path.parent / f".{LAST}.{os.getpid()}.tmp"
+    shutil.copyfile(path, tmp_last)
+    with open(tmp_last, "rb+") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp_last, path.parent / LAST)
     return path
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Load a checkpoint written by :func:`save_checkpoint` (a run directory means its ``last.ckpt``)."""
+    """Load a checkpoint written by :func:`save_checkpoint` (a run directory means its ``last.ckpt``).
+
+    :class:`simradar.errors.UserError` (one line naming the file) when it is missing, not a torch file (random
+    bytes, empty, text, truncated) or not an r4dyn training checkpoint (no ``config`` / ``depth_net``).
+    """
     p = Path(path)
     if p.is_dir():
         p = p / CHECKPOINT_DIR / LAST if (p / CHECKPOINT_DIR).is_dir() else p / LAST
     if not p.is_file():
-        raise FileNotFoundError(f"no checkpoint at {p}")
-    return torch.load(p, map_location="cpu", weights_only=False)
+        raise UserError(f"no checkpoint at {p}")
+    try:
+        ckpt = torch.load(p, map_location="cpu", weights_only=False)
+    except Exception as exc:  # UnpicklingError, EOFError, RuntimeError (zip), ...: any means "not a checkpoint"
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise UserError(f"cannot read checkpoint {p}: {first[:200]}") from None
+    if not isinstance(ckpt, dict) or "config" not in ckpt or "depth_net" not in ckpt:
+        raise UserError(f"not an r4dyn training checkpoint (no config / depth_net): {p}")
+    return ckpt

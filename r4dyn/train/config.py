@@ -163,13 +163,22 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         self._coerce_scalars()
+        for name in ("betas", "size_wh"):
+            v = getattr(self, name)
+            if not isinstance(v, list | tuple) or len(v) != 2 or not all(
+                    isinstance(x, int | float) and not isinstance(x, bool) for x in v):
+                raise ValueError(f"{name} must be two numbers, e.g. {name}=[576,320], got {v!r}")
         object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
+        if any(float(x) != int(x) for x in self.size_wh):
+            raise ValueError(f"size_wh must be whole pixels, got {self.size_wh!r}")
         object.__setattr__(self, "size_wh", tuple(int(s) for s in self.size_wh))
+        if not isinstance(self.notes, dict):
+            raise ValueError(f"notes must be a mapping, got {self.notes!r}")
         object.__setattr__(self, "notes", dict(self.notes))
-        if len(self.betas) != 2 or len(self.size_wh) != 2:
-            raise ValueError("betas and size_wh need two values")
-        if self.size_wh[0] % 32 or self.size_wh[1] % 32 or min(self.size_wh) <= 0:
-            raise ValueError(f"size_wh must be positive multiples of 32, got {self.size_wh}")
+        w, h = self.size_wh
+        if w % 32 or h % 32 or min(w, h) < 64 or max(w, h) > 4096:
+            raise ValueError(f"size_wh must be multiples of 32 between 64 and 4096 (the 1/32 encoder map needs two "
+                             f"pixels a side), got {self.size_wh}")
         for name in ("batch_size", "epochs", "lr_step_epochs", "checkpoint_every", "radar_input_sweeps", "log_every",
                      "image_every", "target_stride"):
             if getattr(self, name) < 1:

@@ -15,8 +15,11 @@ def parse_density(text: str) -> float:
         v = float(t)
     except ValueError:
         raise argparse.ArgumentTypeError(f"density must look like 0.03%, got '{text}'") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError("density must be > 0")
+    from simradar.config import MAX_DENSITY_PERCENT
+
+    if not 0 < v <= MAX_DENSITY_PERCENT:  # nan and inf fail too
+        raise argparse.ArgumentTypeError(f"density must be in (0, {MAX_DENSITY_PERCENT:g}]%, got '{text}' (a real ARS "
+                                         "408 gives about 0.03%)")
     return v
 
 
@@ -31,7 +34,10 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def fraction(text: str) -> float:
-    v = float(text)
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"fraction must be a number in [0, 1), got '{text}'") from None
     if not 0.0 <= v < 1.0:
         raise argparse.ArgumentTypeError(f"fraction must be in [0, 1), got {text}")
     return v
@@ -94,7 +100,10 @@ def sim_config_from_args(args: argparse.Namespace) -> SimConfig:
     if args.see_through is not None:
         art["see_through_fraction"] = args.see_through
     if args.clutter is not None:
-        art["clutter_per_sweep"] = max(0.0, args.clutter)
+        art["clutter_per_sweep"] = args.clutter
     meas = {"collapse_elevation": not args.keep_elevation} if args.keep_elevation else {}
     seed = cfg.seed if args.seed is None else args.seed
-    return with_changes(cfg, seed=seed, density=density, artefacts=art, measurement=meas)
+    try:
+        return with_changes(cfg, seed=seed, density=density, artefacts=art, measurement=meas)
+    except ValueError as e:
+        raise UserError(f"bad radar model option: {e}") from None

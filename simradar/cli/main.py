@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from simradar import __version__
-from simradar.errors import UserError
+from simradar.errors import UserError, os_error_line
 
 # Each module defines register(subparsers) that adds its parser with set_defaults(run=...).
 _COMMANDS = ("demo", "kitti", "nuscenes", "stats", "synth")
@@ -34,9 +34,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def join_negative_values(argv: list[str]) -> list[str]:
+    """``--density -1%`` -> ``--density=-1%``: argparse reads a value starting with '-' that is not a plain number as
+    an option and says "expected one argument"; joined, the option's own check explains what is wrong."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a.startswith("--") and "=" not in a and i + 1 < len(argv) and len(argv[i + 1]) > 1 \
+                and argv[i + 1][0] == "-" and (argv[i + 1][1].isdigit() or argv[i + 1][1] == "."):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_negative_values(list(sys.argv[1:] if argv is None else argv)))
     if not getattr(args, "run", None):
         parser.print_help()
         return 2
@@ -44,6 +61,12 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.run(args) or 0)
     except UserError as e:
         print(f"simradar {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        line = os_error_line(e)
+        if line is None:
+            raise
+        print(f"simradar {args.command}: error: {line}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("simradar: interrupted; finished frames are kept, rerun to resume", file=sys.stderr)

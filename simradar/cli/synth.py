@@ -60,8 +60,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if not args.out:
         raise UserError("give an output folder (or --preview PNG)")
-    if args.scenes < 1 or args.seconds < 1.0 or args.workers < 1:
-        raise UserError("--scenes and --workers must be >= 1 and --seconds >= 1")
+    if args.scenes < 1 or args.workers < 1 or not 1.0 <= args.seconds <= 3600.0:  # nan fails the comparison
+        raise UserError(f"--scenes and --workers must be >= 1 and --seconds in [1, 3600], got --scenes "
+                        f"{args.scenes} --workers {args.workers} --seconds {args.seconds}")
     from tqdm import tqdm
 
     from simradar.synth.dataset import synthesize

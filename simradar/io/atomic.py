@@ -46,3 +46,23 @@ def atomic_save_npy(path: Path, array: np.ndarray) -> None:
     buf = io.BytesIO()
     np.save(buf, array, allow_pickle=False)
     atomic_write_bytes(path, buf.getvalue())
+
+
+def remove_stale_temps(folder: Path, older_than_s: float = 600.0) -> int:
+    """Delete the temporaries of atomic writes that a killed process left in ``folder`` (names ``.NAME.*.tmp*``);
+    only those older than ``older_than_s``, so the in-flight writes of a concurrent run (a shard) stay. Returns the
+    count removed."""
+    import time
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        return 0
+    now, n = time.time(), 0
+    for p in folder.glob(".*.tmp*"):
+        try:
+            if p.is_file() and now - p.stat().st_mtime > older_than_s:
+                p.unlink()
+                n += 1
+        except FileNotFoundError:
+            pass
+    return n

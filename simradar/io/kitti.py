@@ -51,6 +51,10 @@ def read_ascii(path: Path, what: str) -> str:
         raise UserError(f"cannot read {what} ({type(e).__name__})", path) from None
 
 
+#: A LiDAR return farther than this is not a measurement (the HDL-64E reaches 120 m).
+MAX_LIDAR_RANGE_M = 1000.0
+
+
 def read_velodyne_bin(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     """Read a KITTI velodyne .bin (little-endian float32 records x y z reflectance).
 
@@ -74,11 +78,39 @@ def read_velodyne_bin(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
         bad = ~np.isfinite(scan).all(axis=1)
         raise UserError(f"{int(bad.sum())} of {len(scan)} points hold NaN or inf (first: point "
                         f"{int(np.argmax(bad))})", path)
+    far = np.abs(scan[:, :3]).max(axis=1) > MAX_LIDAR_RANGE_M
+    if far.any():
+        raise UserError(f"{int(far.sum())} of {len(scan)} points lie beyond {MAX_LIDAR_RANGE_M:g} m (first: point "
+                        f"{int(np.argmax(far))}): not a LiDAR scan in metres", path)
     return scan[:, :3].copy(), scan[:, 3].copy()
 
 
 # ----------------------------------------------------------------------------------------------
 # Calibration
+
+
+#: Calibration keys that hold numbers (a non-number there is an error, not a skipped text line).
+NUMERIC_KEYS = frozenset({"P_rect_00", "P_rect_01", "P_rect_02", "P_rect_03", "R_rect_00", "S_rect_02", "R", "T",
+                          "P2", "R0_rect", "R_rect", "Tr_velo_to_cam", "Tr_velo_cam", "Tr_imu_to_velo",
+                          "Tr_imu_velo"})
+#: Largest image side a calibration may claim (a guard against absurd S_rect values, not a sensor limit).
+MAX_IMAGE_SIDE_PX = 20000
+
+
+def check_rotation(R: np.ndarray, what: str, path: object) -> np.ndarray:
+    """UserError unless R (3,3) is a rotation (orthonormal within 1e-3, determinant +1)."""
+    R = np.asarray(R, dtype=np.float64).reshape(3, 3)
+    if not (np.abs(R @ R.T - np.eye(3)).max() < 1e-3 and abs(np.linalg.det(R) - 1.0) < 1e-3):
+        raise UserError(f"{what} is not a rotation (R R^T != I or det != 1)", path)
+    return R
+
+
+def check_projection(P: np.ndarray, what: str, path: object) -> np.ndarray:
+    """UserError unless P (3,4) is a camera projection with positive focal lengths and a last row (0, 0, 1, *)."""
+    P = np.asarray(P, dtype=np.float64).reshape(3, 4)
+    if not (P[0, 0] > 0 and P[1, 1] > 0 and np.allclose(P[2, :3], (0.0, 0.0, 1.0), atol=1e-6)):
+        raise UserError(f"{what} is not a camera projection (need fx, fy > 0 and last row 0 0 1)", path)
+    return P
 
 
 def read_calib_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
@@ -90,6 +122,7 @@ def read_calib_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
     path = Path(path)
     text = read_ascii(path, "calibration file")
     calib: dict[str, np.ndarray] = {}
+    bad: dict[str, str] = {}
     for line in text.splitlines():
         key, sep, value = line.partition(":")
         if not sep or not key.strip():
@@ -97,7 +130,10 @@ def read_calib_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
         try:
             calib[key.strip()] = np.array([float(v) for v in value.split()], dtype=np.float64)
         except ValueError:
-            continue
+            bad[key.strip()] = value.strip()
+    for key, value in bad.items():  # calib_time and other text lines are skipped; a known key must be numbers
+        if key in NUMERIC_KEYS:
+            raise UserError(f"calib key '{key}' holds a non-number ({value[:30]!r})", path)
     if not calib:
         raise UserError("no 'key: numbers' lines (not a KITTI calibration file?)", path)
     return calib
@@ -123,8 +159,10 @@ def require(calib: Mapping[str, np.ndarray], key: str | Sequence[str], path: obj
 def rigid_from_calib(calib: Mapping[str, np.ndarray], path: object, rot_key: str = "R",
                      trans_key: str = "T") -> np.ndarray:
     """4x4 transform from a 9-value rotation key and a 3-value translation key (calib_*_to_*.txt)."""
-    R = require(calib, rot_key, path, 9).reshape(3, 3)
+    R = check_rotation(require(calib, rot_key, path, 9), f"calib key '{rot_key}'", path)
     t = require(calib, trans_key, path, 3)
+    if np.abs(t).max() > 100.0:
+        raise UserError(f"calib key '{trans_key}' is {np.abs(t).max():g} m away: not a sensor mount", path)
     return make_transform(R, t)
 
 
@@ -184,11 +222,11 @@ def load_raw_calib(date_dir: str | os.PathLike) -> KittiCameraCalib:
     velo_path = date_dir / "calib_velo_to_cam.txt"
     imu_path = date_dir / "calib_imu_to_velo.txt"
     cam = read_calib_file(cam_path)
-    P_rect_02 = require(cam, "P_rect_02", cam_path, 12).reshape(3, 4)
-    R_rect_00 = require(cam, "R_rect_00", cam_path, 9).reshape(3, 3)
+    P_rect_02 = check_projection(require(cam, "P_rect_02", cam_path, 12), "calib key 'P_rect_02'", cam_path)
+    R_rect_00 = check_rotation(require(cam, "R_rect_00", cam_path, 9), "calib key 'R_rect_00'", cam_path)
     w, h = require(cam, "S_rect_02", cam_path, 2)
-    if w < 1 or h < 1:
-        raise UserError(f"S_rect_02 image size {w} x {h} is not positive", cam_path)
+    if not (1 <= w <= MAX_IMAGE_SIDE_PX and 1 <= h <= MAX_IMAGE_SIDE_PX):
+        raise UserError(f"S_rect_02 image size {w:g} x {h:g} is outside 1..{MAX_IMAGE_SIDE_PX} pixels", cam_path)
     T_cam0_from_velo = rigid_from_calib(read_calib_file(velo_path), velo_path)
     T_velo_from_imu = rigid_from_calib(read_calib_file(imu_path), imu_path)
     return KittiCameraCalib(
@@ -222,8 +260,8 @@ def load_object_calib(calib_txt: str | os.PathLike, image_path: str | os.PathLik
     """
     calib_txt = Path(calib_txt)
     c = read_calib_file(calib_txt)
-    P2 = require(c, "P2", calib_txt, 12).reshape(3, 4)
-    R0 = require(c, ("R0_rect", "R_rect"), calib_txt, 9).reshape(3, 3)
+    P2 = check_projection(require(c, "P2", calib_txt, 12), "calib key 'P2'", calib_txt)
+    R0 = check_rotation(require(c, ("R0_rect", "R_rect"), calib_txt, 9), "calib key 'R0_rect'", calib_txt)
     T_cam0_from_velo = rigid_from_3x4(require(c, ("Tr_velo_to_cam", "Tr_velo_cam"), calib_txt, 12))
     if "Tr_imu_to_velo" in c or "Tr_imu_velo" in c:
         T_velo_from_imu = rigid_from_3x4(require(c, ("Tr_imu_to_velo", "Tr_imu_velo"), calib_txt, 12))

@@ -16,7 +16,46 @@ import numpy as np
 from simradar.errors import UserError
 from simradar.geometry import transform_from_quaternion
 
-__all__ = ["T_ego_from_sensor", "T_from_pose_record", "T_global_from_ego", "T_global_from_sensor", "open_nuscenes"]
+__all__ = ["LIDARSEG_INDEX", "LIDARSEG_NAMES", "T_ego_from_sensor", "T_from_pose_record", "T_global_from_ego",
+           "T_global_from_sensor", "open_nuscenes"]
+
+
+# The official nuScenes-lidarseg class indices (category.json `index`).
+LIDARSEG_INDEX: dict[str, int] = {
+    "noise": 0,
+    "animal": 1,
+    "human.pedestrian.adult": 2,
+    "human.pedestrian.child": 3,
+    "human.pedestrian.construction_worker": 4,
+    "human.pedestrian.personal_mobility": 5,
+    "human.pedestrian.police_officer": 6,
+    "human.pedestrian.stroller": 7,
+    "human.pedestrian.wheelchair": 8,
+    "movable_object.barrier": 9,
+    "movable_object.debris": 10,
+    "movable_object.pushable_pullable": 11,
+    "movable_object.trafficcone": 12,
+    "static_object.bicycle_rack": 13,
+    "vehicle.bicycle": 14,
+    "vehicle.bus.bendy": 15,
+    "vehicle.bus.rigid": 16,
+    "vehicle.car": 17,
+    "vehicle.construction": 18,
+    "vehicle.emergency.ambulance": 19,
+    "vehicle.emergency.police": 20,
+    "vehicle.motorcycle": 21,
+    "vehicle.trailer": 22,
+    "vehicle.truck": 23,
+    "flat.driveable_surface": 24,
+    "flat.other": 25,
+    "flat.sidewalk": 26,
+    "flat.terrain": 27,
+    "static.manmade": 28,
+    "static.other": 29,
+    "static.vegetation": 30,
+    "vehicle.ego": 31,
+}
+LIDARSEG_NAMES: tuple[str, ...] = tuple(sorted(LIDARSEG_INDEX, key=LIDARSEG_INDEX.__getitem__))
 
 
 def open_nuscenes(dataroot: str | Path, version: str):
@@ -32,9 +71,26 @@ def open_nuscenes(dataroot: str | Path, version: str):
 
     try:
         return NuScenes(version=version, dataroot=str(root), verbose=False)
-    except (AssertionError, FileNotFoundError, KeyError, ValueError, TypeError, AttributeError) as e:
+    except (AssertionError, FileNotFoundError, KeyError, ValueError, TypeError, AttributeError, IndexError) as e:
+        bad = _bad_table(root / version)
+        if bad is not None:
+            raise UserError(bad[1], bad[0]) from None
         raise UserError(f"devkit could not load the tables: {str(e).splitlines()[0] if str(e) else type(e).__name__}",
                         root / version) from None
+
+
+def _bad_table(folder: Path) -> tuple[Path, str] | None:
+    """(file, problem) of the first table JSON that does not parse or is not a list of records, else None."""
+    import json
+
+    for path in sorted(folder.glob("*.json")):
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            return path, f"not a readable JSON table ({str(e).splitlines()[0]})"
+        if path.name != "splits.json" and not (isinstance(data, list) and all(isinstance(r, dict) for r in data)):
+            return path, f"a nuScenes table must be a JSON list of records, got {type(data).__name__}"
+    return None
 
 
 def T_from_pose_record(rec: dict[str, Any]) -> np.ndarray:

@@ -49,6 +49,13 @@ def _header(n: int) -> bytes:
     ).encode("ascii")
 
 
+def radar_pcd_size(n_records: int) -> int:
+    """Bytes of the PCD :func:`encode_radar_pcd` writes for ``n_records`` records (an empty sweep holds one NaN
+    point), so a finished file can be told from a truncated one without reading it."""
+    n = max(int(n_records), 1)
+    return len(_header(n)) + n * RADAR_DTYPE.itemsize
+
+
 def encode_radar_pcd(records: np.ndarray) -> bytes:
     """Serialise a RADAR_DTYPE array to PCD bytes (an empty sweep becomes one NaN point)."""
     records = np.asarray(records)
@@ -71,7 +78,8 @@ def write_radar_pcd(path: str | os.PathLike, records: np.ndarray) -> None:
 def decode_radar_pcd(data: bytes, path: str | os.PathLike = "<bytes>") -> np.ndarray:
     """Parse PCD bytes into a RADAR_DTYPE array; trailing bytes (real files' padding) are ignored.
 
-    The empty-sweep convention (a single NaN point) decodes to an empty array.
+    The empty-sweep convention (a single NaN point) decodes to an empty array; any other NaN or inf position is a
+    :class:`UserError` naming the file.
     """
     lines_end = 0
     header: list[str] = []
@@ -102,6 +110,11 @@ def decode_radar_pcd(data: bytes, path: str | os.PathLike = "<bytes>") -> np.nda
     records = np.frombuffer(data, dtype=RADAR_DTYPE, count=n, offset=lines_end).copy()
     if n == 1 and np.isnan(records["x"][0]):
         return empty_records(0)
+    xyz = np.column_stack([records["x"], records["y"], records["z"]])
+    if not np.isfinite(xyz).all():
+        bad = ~np.isfinite(xyz).all(axis=1)
+        raise UserError(f"{int(bad.sum())} of {n} radar points hold NaN or inf positions (first: point "
+                        f"{int(np.argmax(bad))})", path)
     return records
 
 

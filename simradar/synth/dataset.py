@@ -13,6 +13,7 @@ import pickle
 from dataclasses import dataclass
 from pathlib import Path
 
+from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_bytes
 from simradar.synth.generate import PRESETS, SynthPreset, render_kitti_scene, render_nuscenes_scene
 from simradar.synth.world import generate_scene
@@ -51,23 +52,66 @@ def make_jobs(out: Path, fmt: str, n_scenes: int, seconds: float, seed: int, pre
             for f in formats for i in range(n_scenes)]
 
 
+def job_params(job: SceneJob) -> dict:
+    """Everything that changes a scene's files: the options of its job and the simulator version."""
+    from dataclasses import asdict
+
+    from simradar import __version__
+
+    return {"version": __version__, "seed": job.seed, "index": job.index, "seconds": job.seconds,
+            "condition": job.condition, "format": job.fmt, "preset": asdict(job.preset)}
+
+
+def remove_scene_files(job: SceneJob) -> None:
+    """Delete what an interrupted render of this scene may have left (a rerun then writes a clean scene)."""
+    import shutil
+
+    from simradar.synth.generate import KITTI_DATE
+
+    if job.fmt == "kitti":
+        shutil.rmtree(job.out / "kitti" / KITTI_DATE / f"{KITTI_DATE}_drive_{job.index + 1:04d}_sync",
+                      ignore_errors=True)
+        return
+    prefix = f"nsynth-{job.seed:06d}__"
+    root = job.out / "nuscenes"
+    for pattern in ("samples/*/", "sweeps/*/", "gt/*/*/"):
+        for folder in root.glob(pattern):
+            for f in folder.glob(f"{prefix}*"):
+                f.unlink(missing_ok=True)
+
+
 def run_scene(job: SceneJob):
-    """Render one scene in one format; returns its SceneRecording (nuScenes) or drive path."""
+    """Render one scene in one format (its leftovers removed first); returns its SceneRecording (nuScenes) or drive
+    path. The manifest, written last, records the job's parameters with the result."""
+    remove_scene_files(job)
     scene = generate_scene(job.seed, job.seconds, job.condition, name=job.name, density=job.preset.scene_density)
     if job.fmt == "nuscenes":
         result = render_nuscenes_scene(scene, job.index, job.out / "nuscenes", job.preset)
     else:
         result = render_kitti_scene(scene, job.index, job.out / "kitti", job.preset)
-    atomic_write_bytes(job.manifest, pickle.dumps(result, protocol=4))
+    atomic_write_bytes(job.manifest, pickle.dumps({"params": job_params(job), "result": result}, protocol=4))
     return result
 
 
 def load_or_run(job: SceneJob, overwrite: bool):
+    """(result, was done): a finished scene made with the same parameters is loaded; one made with other
+    parameters stops the run with a :class:`UserError` (unless ``overwrite``); anything else is rendered."""
     if not overwrite and job.manifest.is_file():
         try:
-            return pickle.loads(job.manifest.read_bytes()), True
-        except (pickle.UnpicklingError, EOFError, AttributeError, ValueError):
-            pass
+            doc = pickle.loads(job.manifest.read_bytes())
+        except (pickle.UnpicklingError, EOFError, AttributeError, ValueError, ImportError):
+            doc = None
+        if isinstance(doc, dict) and "params" in doc:
+            if doc["params"] == job_params(job):
+                return doc["result"], True
+            old, new = doc["params"], job_params(job)
+            diff = [f"{k}: {old.get(k)} -> {new.get(k)}" for k in sorted(set(old) | set(new))
+                    if old.get(k) != new.get(k)]
+            raise UserError(f"{job.out} holds scene {job.name} ({job.fmt}) made with other options "
+                            f"({'; '.join(diff)}); pass --overwrite to re-render it, or choose another OUT")
+        if doc is not None:  # a manifest of an older simradar without parameters
+            raise UserError(f"{job.out} holds scene {job.name} ({job.fmt}) of an older simradar; pass --overwrite "
+                            "to re-render it, or choose another OUT")
     return run_scene(job), False
 
 

@@ -266,8 +266,8 @@ def nuscenes_rig(scene: Scene, preset: SynthPreset, radar_cfg=None) -> tuple[lis
     resolution; ``radar_cfg`` (a :class:`simradar.config.SimConfig`, default the simulator's defaults) drives the
     mesh radar."""
     from simradar.config import SimConfig
+    from simradar.io.nuscenes import LIDARSEG_INDEX
     from simradar.sweep import CameraView
-    from simradar.synth.write_nuscenes import LIDARSEG_INDEX
 
     cfg = radar_cfg or SimConfig()
     K, size = scaled_camera(sensors.NUSCENES_K_CAM_FRONT, sensors.NUSCENES_CAM_WH, preset.camera_scale)

@@ -39,44 +39,8 @@ from pathlib import Path
 import numpy as np
 
 from simradar.io.atomic import atomic_write_bytes, atomic_write_text
+from simradar.io.nuscenes import LIDARSEG_INDEX, LIDARSEG_NAMES
 from simradar.synth.record import Box, SceneRecording, SensorCalibration, SensorSample
-
-# The official nuScenes-lidarseg class indices (category.json `index`).
-LIDARSEG_INDEX: dict[str, int] = {
-    "noise": 0,
-    "animal": 1,
-    "human.pedestrian.adult": 2,
-    "human.pedestrian.child": 3,
-    "human.pedestrian.construction_worker": 4,
-    "human.pedestrian.personal_mobility": 5,
-    "human.pedestrian.police_officer": 6,
-    "human.pedestrian.stroller": 7,
-    "human.pedestrian.wheelchair": 8,
-    "movable_object.barrier": 9,
-    "movable_object.debris": 10,
-    "movable_object.pushable_pullable": 11,
-    "movable_object.trafficcone": 12,
-    "static_object.bicycle_rack": 13,
-    "vehicle.bicycle": 14,
-    "vehicle.bus.bendy": 15,
-    "vehicle.bus.rigid": 16,
-    "vehicle.car": 17,
-    "vehicle.construction": 18,
-    "vehicle.emergency.ambulance": 19,
-    "vehicle.emergency.police": 20,
-    "vehicle.motorcycle": 21,
-    "vehicle.trailer": 22,
-    "vehicle.truck": 23,
-    "flat.driveable_surface": 24,
-    "flat.other": 25,
-    "flat.sidewalk": 26,
-    "flat.terrain": 27,
-    "static.manmade": 28,
-    "static.other": 29,
-    "static.vegetation": 30,
-    "vehicle.ego": 31,
-}
-LIDARSEG_NAMES: tuple[str, ...] = tuple(sorted(LIDARSEG_INDEX, key=LIDARSEG_INDEX.__getitem__))
 
 # The 8 official attributes and their nuScenes descriptions.
 ATTRIBUTES: dict[str, str] = {

@@ -1,0 +1,360 @@
+"""The reliability table of the issue "Reliability": every numbered case of bad input, interruption and output
+fault, each run the way a user would and held to one answer: exit code 2, one line naming the file or option, no
+traceback, and no mixed or partial output (or, for the cases that must work, the right output)."""
+
+from __future__ import annotations
+
+import errno
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from kitti_fixtures import DATE, DRIVE_DIR, make_raw_tree
+
+from r4dyn.cli import main as r4dyn_main
+from simradar.cli.main import main as simradar_main
+
+PCD_GLOB = "**/radar_sim/data/*.pcd"
+
+
+def one_error(capsys, tool: str) -> str:
+    """The one error line of a failed command (exactly one, from ``tool``; no traceback; progress lines such as a
+    dataset summary may precede it)."""
+    err = capsys.readouterr().err
+    assert "Traceback" not in err, err
+    lines = [ln for ln in err.strip().splitlines() if "error:" in ln]
+    assert len(lines) == 1 and lines[0].startswith(tool), err
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def tree(tmp_path_factory) -> Path:
+    return make_raw_tree(tmp_path_factory.mktemp("rel_kitti") / "kitti", n_frames=3)
+
+
+def _copy(tree: Path, tmp_path: Path) -> Path:
+    return Path(shutil.copytree(tree, tmp_path / "kitti"))
+
+
+@pytest.fixture(scope="module")
+def ckpt(synth_root, tmp_path_factory) -> Path:
+    run = tmp_path_factory.mktemp("rel_run") / "run"
+    assert r4dyn_main(["train", "--preset", "r4dyn-li", "--data", f"nuscenes:{synth_root}", "--out", str(run),
+                       "--max-steps", "1", "--batch-size", "1", "--set", "size_wh=[64,64]", "--quiet",
+                       "--split", "all"]) == 0
+    return run / "checkpoints" / "last.ckpt"
+
+
+# ---------------------------------------------------------------------------------- 1-3: no silent mixing
+
+
+def test_1_rerun_with_other_options_is_refused(tree, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert simradar_main(["kitti", str(tree), "--out", str(out), "--density", "0.03%", "--seed", "0"]) == 0
+    pcds = sorted(out.glob(PCD_GLOB))
+    pcds[0].unlink()  # half a run: a frame missing
+    before = {p: p.read_bytes() for p in out.glob(PCD_GLOB)}
+    capsys.readouterr()
+    assert simradar_main(["kitti", str(tree), "--out", str(out), "--density", "0.12%", "--seed", "7"]) == 2
+    line = one_error(capsys, "simradar kitti")
+    assert "density_percent: 0.03 -> 0.12" in line and "seed: 0 -> 7" in line and "--overwrite" in line
+    assert {p: p.read_bytes() for p in out.glob(PCD_GLOB)} == before  # nothing mixed in
+    assert simradar_main(["kitti", str(tree), "--out", str(out), "--density", "0.03%", "--seed", "0"]) == 0  # resume
+    assert sorted(out.glob(PCD_GLOB)) == pcds
+    assert simradar_main(["kitti", str(tree), "--out", str(out), "--density", "0.12%", "--seed", "7",
+                          "--overwrite"]) == 0
+    meta = json.loads(next(out.glob("**/radar_sim/meta.json")).read_text())
+    assert meta["seed"] == 7 and meta["summary"]["skipped"] == 0
+
+
+def test_2_synth_rerun_with_other_options_is_refused(tmp_path, capsys):
+    args = ["synth", str(tmp_path / "s"), "--format", "kitti", "--scenes", "1", "--seconds", "1", "--preset", "tiny",
+            "--conditions", "clear"]
+    assert simradar_main(args) == 0
+    capsys.readouterr()
+    assert simradar_main([*args[:-1], "night"]) == 2
+    line = one_error(capsys, "simradar synth")
+    assert "condition: clear -> night" in line and "--overwrite" in line
+    assert simradar_main([*args[:7], "2", *args[8:]]) == 2  # --seconds 2
+    assert "seconds: 1.0 -> 2.0" in one_error(capsys, "simradar synth")
+
+
+def test_3_an_interrupted_scene_leaves_nothing_behind(tmp_path):
+    from simradar.synth.dataset import make_jobs
+
+    out = tmp_path / "s"
+    args = ["synth", str(out), "--format", "kitti", "--scenes", "1", "--seconds", "1", "--preset", "tiny",
+            "--conditions", "clear"]
+    assert simradar_main(args) == 0
+    drive = next((out / "kitti").glob("*/*_sync"))
+    frames = sorted(p.name for p in (drive / "velodyne_points" / "data").iterdir())
+    # a killed longer render: frames past the end, and no manifest
+    for k in range(len(frames), len(frames) + 8):
+        (drive / "velodyne_points" / "data" / f"{k:010d}.bin").write_bytes(b"\0" * 16)
+    make_jobs(out, "kitti", 1, 1.0, 0, "tiny", ("clear",))[0].manifest.unlink()
+    assert simradar_main(args) == 0
+    assert sorted(p.name for p in (drive / "velodyne_points" / "data").iterdir()) == frames
+
+
+# ------------------------------------------------------------------------- 4: degenerate input accepted
+
+
+def _edit(path: Path, key: str, value: str) -> None:
+    lines = [f"{key}: {value}" if ln.startswith(f"{key}:") else ln for ln in path.read_text().splitlines()]
+    path.write_text("\n".join(lines) + "\n")
+
+
+@pytest.mark.parametrize("case, edit, args, expect", [
+    ("zero_P_rect_02", ("calib_cam_to_cam.txt", "P_rect_02", " ".join(["0"] * 12)), [], "P_rect_02"),
+    ("R_1e30", ("calib_velo_to_cam.txt", "R", " ".join(["1e30"] * 9)), [], "calib_velo_to_cam.txt"),
+    ("S_rect_1e12", ("calib_cam_to_cam.txt", "S_rect_02", "1e12 375"), ["--depth-png"], "S_rect_02"),
+    ("P_rect_abc", ("calib_cam_to_cam.txt", "P_rect_02", "abc"), [], "non-number"),
+    ("mount_nan", None, ["--mount", "nan,0,0"], "mount"),
+    ("density_inf", None, ["--density", "inf"], "density"),
+    ("density_200", None, ["--density", "200%"], "density"),
+    ("density_negative", None, ["--density", "-1%"], "density must be in"),
+])
+def test_4_12_bad_calibration_and_options(tree, tmp_path, capsys, case, edit, args, expect):
+    root = _copy(tree, tmp_path)
+    if edit is not None:
+        _edit(root / DATE / edit[0], edit[1], edit[2])
+    try:
+        rc = simradar_main(["kitti", str(root), "--out", str(tmp_path / "o"), *args])
+    except SystemExit as exc:  # argparse rejects a bad option value itself (usage line + one error line)
+        rc = exc.code
+    assert rc == 2
+    assert expect in one_error(capsys, "simradar kitti")  # argparse puts its usage lines before the error line
+    assert not list((tmp_path / "o").glob("**/*.pcd"))
+
+
+def test_4_bad_config_file_and_absurd_lidar(tree, tmp_path, capsys):
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text("density:\n  density_percent: -5\n")
+    assert simradar_main(["kitti", str(tree), "--out", str(tmp_path / "o"), "--config", str(cfg)]) == 2
+    assert "density_percent" in one_error(capsys, "simradar kitti")
+    root = _copy(tree, tmp_path)
+    scan = root / DATE / DRIVE_DIR / "velodyne_points" / "data" / "0000000001.bin"
+    a = np.fromfile(scan, "<f4")
+    a[0] = 1e30
+    a.tofile(scan)
+    assert simradar_main(["kitti", str(root), "--out", str(tmp_path / "o2")]) == 2
+    line = one_error(capsys, "simradar kitti")
+    assert "0000000001.bin" in line and "beyond" in line
+
+
+def test_4_max_steps_0(synth_root, tmp_path, capsys):
+    assert r4dyn_main(["train", "--data", f"nuscenes:{synth_root}", "--out", str(tmp_path / "r"), "--max-steps",
+                       "0"]) == 2
+    assert "--max-steps" in one_error(capsys, "r4dyn") and not (tmp_path / "r").exists()
+
+
+# ------------------------------------------------------------------------------- 5-6: NaN and truncation
+
+
+def _nan_pcd(src: Path, dst: Path) -> Path:
+    from simradar.io.pcd import read_radar_pcd, write_radar_pcd
+
+    rec = read_radar_pcd(src)
+    rec["x"][0] = np.nan
+    write_radar_pcd(dst, rec)
+    return dst
+
+
+def test_5_nan_radar_points(synth_root, ckpt, tmp_path, capsys):
+    pcd = _nan_pcd(next((synth_root / "samples" / "RADAR_FRONT").glob("*.pcd")), tmp_path / "nan.pcd")
+    assert simradar_main(["stats", str(pcd), str(pcd)]) == 2
+    assert "nan.pcd" in one_error(capsys, "simradar stats")
+    image = next((synth_root / "samples" / "CAM_FRONT").glob("*.jpg"))
+    calib = tmp_path / "calib.json"
+    calib.write_text(json.dumps({"K": [[100, 0, 50], [0, 100, 28], [0, 0, 1]], "T_cam_from_radar": np.eye(4).tolist()}))
+    assert r4dyn_main(["predict", str(ckpt), str(image), "--radar", str(pcd), "--calib", str(calib), "--out",
+                       str(tmp_path / "p")]) == 2
+    assert "nan.pcd" in one_error(capsys, "r4dyn") and not (tmp_path / "p").exists()
+
+
+def test_6_truncated_pcd_is_redone(tree, tmp_path):
+    out = tmp_path / "out"
+    assert simradar_main(["kitti", str(tree), "--out", str(out)]) == 0
+    pcd = sorted(out.glob(PCD_GLOB))[1]
+    good = pcd.read_bytes()
+    pcd.write_bytes(good[: len(good) // 2])
+    assert simradar_main(["kitti", str(tree), "--out", str(out)]) == 0
+    assert pcd.read_bytes() == good
+
+
+def test_6_truncated_jpeg_and_tiny_image(synth_root, ckpt, tmp_path, capsys):
+    jpg = next((synth_root / "samples" / "CAM_FRONT").glob("*.jpg")).read_bytes()
+    cut = tmp_path / "cut.jpg"
+    cut.write_bytes(jpg[: len(jpg) // 2])
+    assert r4dyn_main(["predict", str(ckpt), str(cut), "--out", str(tmp_path / "p")]) == 2
+    assert "truncated JPEG" in one_error(capsys, "r4dyn")
+    import cv2
+
+    tiny = tmp_path / "tiny.png"
+    cv2.imwrite(str(tiny), np.zeros((1, 1, 3), np.uint8))
+    assert r4dyn_main(["predict", str(ckpt), str(tiny), "--out", str(tmp_path / "p")]) == 2
+    assert "too small" in one_error(capsys, "r4dyn") and not (tmp_path / "p").exists()
+
+
+# ------------------------------------------------------------------------------ 7: output problems
+
+
+def _fail_writes(monkeypatch, code: int) -> None:
+    """Every atomic write raises the OSError of ``code`` (a full disk, a read-only folder) naming its file."""
+    import sys
+
+    import simradar.cli.main  # noqa: F401 (load the command modules before patching their imports)
+    import simradar.io.atomic as atomic
+
+    original = atomic.atomic_write_bytes
+
+    def refuse(path, data):
+        raise OSError(code, f"{errno.errorcode[code]} (injected)", str(path))
+
+    for m in list(sys.modules.values()):
+        if getattr(m, "atomic_write_bytes", None) is original:
+            monkeypatch.setattr(m, "atomic_write_bytes", refuse)
+
+
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EACCES])
+@pytest.mark.parametrize("command", ["kitti", "stats", "synth", "predict", "eval"])
+def test_7_output_faults_are_one_line(tree, synth_root, ckpt, tmp_path, capsys, monkeypatch, command, code):
+    _fail_writes(monkeypatch, code)
+    pcd = next((synth_root / "samples" / "RADAR_FRONT").glob("*.pcd"))
+    image = next((synth_root / "samples" / "CAM_FRONT").glob("*.jpg"))
+    run = {
+        "kitti": lambda: simradar_main(["kitti", str(tree), "--out", str(tmp_path / "o")]),
+        "stats": lambda: simradar_main(["stats", str(pcd), str(pcd), "--json", str(tmp_path / "s.json"), "--plot",
+                                        str(tmp_path / "s.png")]),
+        "synth": lambda: simradar_main(["synth", str(tmp_path / "s"), "--format", "kitti", "--scenes", "1",
+                                        "--seconds", "1"]),
+        "predict": lambda: r4dyn_main(["predict", str(ckpt), str(image), "--out", str(tmp_path / "p")]),
+        "eval": lambda: r4dyn_main(["eval", str(ckpt), "--data", f"nuscenes:{synth_root}", "--split", "all",
+                                    "--max-samples", "1", "--out", str(tmp_path / "e")]),
+    }[command]
+    assert run() == 2
+    tool = "r4dyn" if command in ("predict", "eval") else f"simradar {command}"
+    line = one_error(capsys, tool)
+    assert "(injected)" in line and str(tmp_path) in line
+
+
+def test_7_output_path_inside_a_file(tree, tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert simradar_main(["kitti", str(tree), "--out", str(blocker / "sub")]) == 2
+    assert "file" in one_error(capsys, "simradar kitti")
+
+
+# ---------------------------------------------------------------------------------- 8-10: checkpoints
+
+
+@pytest.mark.parametrize("kind", ["random", "empty", "text", "no_config"])
+@pytest.mark.parametrize("command", ["resume", "predict", "eval", "viz"])
+def test_8_corrupt_checkpoints(synth_root, tmp_path, capsys, kind, command):
+    bad = tmp_path / "bad.ckpt"
+    if kind == "random":
+        bad.write_bytes(np.random.default_rng(0).bytes(4096))
+    elif kind == "empty":
+        bad.write_bytes(b"")
+    elif kind == "text":
+        bad.write_text("not a checkpoint\n")
+    else:
+        torch.save({"step": 3, "depth_net": {}}, bad)
+    image = next((synth_root / "samples" / "CAM_FRONT").glob("*.jpg"))
+    args = {"resume": ["train", "--data", f"nuscenes:{synth_root}", "--resume", str(bad), "--out", str(tmp_path / "r")],
+            "predict": ["predict", str(bad), str(image), "--out", str(tmp_path / "p")],
+            "eval": ["eval", str(bad), "--data", f"nuscenes:{synth_root}", "--out", str(tmp_path / "e")],
+            "viz": ["viz", str(bad), "--data", f"nuscenes:{synth_root}", "--out", str(tmp_path / "v")]}[command]
+    assert r4dyn_main(args) == 2
+    assert "bad.ckpt" in one_error(capsys, "r4dyn")
+
+
+def test_9_corrupt_radar_pcd_in_a_nuscenes_root(synth_root, ckpt, tmp_path, capsys):
+    root = Path(shutil.copytree(synth_root, tmp_path / "nusc"))
+    for pcd in (root / "samples" / "RADAR_FRONT").glob("*.pcd"):
+        pcd.write_bytes(b"# .PCD v0.7 garbage\n")
+    for args in (["eval", str(ckpt), "--data", f"nuscenes:{root}", "--split", "all", "--out", str(tmp_path / "e")],
+                 ["viz", str(ckpt), "--data", f"nuscenes:{root}", "--split", "all", "--out", str(tmp_path / "v")],
+                 ["train", "--preset", "r4dyn-l", "--data", f"nuscenes:{root}", "--split", "all", "--out",
+                  str(tmp_path / "t"), "--max-steps", "1", "--set", "size_wh=[64,64]", "--quiet"]):
+        assert r4dyn_main(args) == 2
+        assert "RADAR_FRONT" in one_error(capsys, "r4dyn")
+
+
+def test_10_torn_log_line_and_architecture_change_on_resume(synth_root, tmp_path, capsys):
+    run = tmp_path / "run"
+    base = ["train", "--data", f"nuscenes:{synth_root}", "--out", str(run), "--quiet", "--split", "all"]
+    assert r4dyn_main([*base, "--max-steps", "1", "--batch-size", "1", "--set", "size_wh=[64,64]"]) == 0
+    log = run / "train_log.jsonl"
+    log.write_text(log.read_text() + '{"step": 2, "lo')  # killed mid-write
+    assert r4dyn_main([*base, "--max-steps", "2", "--resume", str(run)]) == 0
+    assert [json.loads(x)["step"] for x in log.read_text().splitlines()] == [1, 2]
+    capsys.readouterr()
+    assert r4dyn_main([*base, "--max-steps", "3", "--resume", str(run), "--set", "radar_input=true"]) == 2
+    assert "radar_input cannot change" in one_error(capsys, "r4dyn")
+
+
+# --------------------------------------------------------------------------------- 11-12: bad values
+
+
+@pytest.mark.parametrize("item, expect", [("size_wh=[1,", "not YAML"), ("size_wh=[64,32]", "between 64"),
+                                          ("size_wh=5", "two numbers")])
+def test_11_12_bad_set_values(synth_root, tmp_path, capsys, item, expect):
+    assert r4dyn_main(["train", "--data", f"nuscenes:{synth_root}", "--out", str(tmp_path / "r"), "--set",
+                       item]) == 2
+    assert expect in one_error(capsys, "r4dyn")
+
+
+@pytest.mark.parametrize("seconds", ["nan", "inf"])
+def test_11_synth_seconds_not_finite(tmp_path, capsys, seconds):
+    assert simradar_main(["synth", str(tmp_path / "s"), "--seconds", seconds]) == 2
+    assert "--seconds" in one_error(capsys, "simradar synth") and not (tmp_path / "s").exists()
+
+
+@pytest.mark.parametrize("damage, expect", [("type", "JSON list"), ("truncate", "not a readable JSON")])
+def test_11_12_broken_nuscenes_table_names_the_file(synth_root, tmp_path, capsys, damage, expect):
+    root = Path(shutil.copytree(synth_root, tmp_path / "nusc"))
+    table = root / "v1.0-synth" / "sample_data.json"
+    text = table.read_text()
+    table.write_text('{"not": "a list"}' if damage == "type" else text[: len(text) // 2])
+    assert simradar_main(["nuscenes", str(root), "--version", "v1.0-synth", "--out", str(tmp_path / "o")]) == 2
+    line = one_error(capsys, "simradar nuscenes")
+    assert "sample_data.json" in line and expect in line
+
+
+@pytest.fixture(scope="module")
+def kitti_world(tmp_path_factory) -> Path:
+    from simradar.synth.dataset import synthesize
+
+    out = tmp_path_factory.mktemp("rel_world")
+    synthesize(out, "kitti", 1, 1.0, 0, "tiny", ("clear",))
+    return out / "kitti"
+
+
+@pytest.mark.parametrize("damage", ["missing", "unreadable", "tiny"])
+def test_11_transfer_on_bad_images(kitti_world, ckpt, tmp_path, capsys, damage):
+    import cv2
+
+    from transfer.eval_kitti import main as transfer_main
+
+    root = Path(shutil.copytree(kitti_world, tmp_path / "kitti"))
+    img = next(root.glob("*/*_sync")) / "image_02" / "data" / "0000000001.png"
+    if damage == "missing":
+        img.unlink()
+    elif damage == "unreadable":
+        img.write_bytes(b"not an image")
+    else:
+        cv2.imwrite(str(img), np.zeros((1, 1, 3), np.uint8))
+    base_ckpt = tmp_path / "base.ckpt"
+    c = torch.load(ckpt, weights_only=False)
+    c["config"] = {**c["config"], "radar_input": False, "preset": "baseline", "radar_supervision": False}
+    from r4dyn.models import DepthNet
+
+    c["depth_net"] = DepthNet().state_dict()
+    torch.save(c, base_ckpt)
+    assert transfer_main(["--kitti-root", str(root), "--checkpoints", str(base_ckpt), "--out", str(tmp_path / "t"),
+                          "--figure", "0"]) == 2
+    assert "0000000001.png" in one_error(capsys, "eval_kitti")
