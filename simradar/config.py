@@ -105,10 +105,10 @@ class ArtefactConfig:
     clutter_per_sweep: float = 1.0
 
     def __post_init__(self) -> None:
-        for name, top in (("ghost_fraction", 1.0), ("see_through_fraction", 1.0), ("ghost_mirror_share", 1.5)):
-            v = getattr(self, name)  # the two fractions in [0, 1), the mirror share in [0, 1]
-            if not (isinstance(v, int | float) and 0.0 <= v < top and v <= 1.0):
-                raise ValueError(f"{name} must be in [0, 1{')' if top == 1.0 else ']'}, got {v!r}")
+        for name, closed in (("ghost_fraction", True), ("ghost_mirror_share", True), ("see_through_fraction", False)):
+            v = getattr(self, name)  # see-through is a share of the output (s / (1 - s) of the detections)
+            if not (isinstance(v, int | float) and 0.0 <= v and (v <= 1.0 if closed else v < 1.0)):
+                raise ValueError(f"{name} must be in [0, 1{']' if closed else ')'}, got {v!r}")
         if not (math.isfinite(self.clutter_per_sweep) and 0.0 <= self.clutter_per_sweep <= 1000.0):
             raise ValueError(f"clutter_per_sweep must be in [0, 1000], got {self.clutter_per_sweep!r}")
 

@@ -31,7 +31,7 @@ from simradar.runner import (
 )
 
 #: The per-folder record of the settings a conversion ran with (:func:`simradar.runner.check_fingerprint`).
-RUN_FILE = ".simradar-run.json"
+RUN_FILE = "run.json"
 
 __all__ = ["RUN_FILE", "Summary", "T_velo_from_radar_for", "calib_radar_to_velo_text", "convert_kitti",
            "convert_nuscenes", "depth_png_bytes", "reference_view_for"]
@@ -251,7 +251,7 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
     jobs = select_shard(jobs, shard)
     ref_wh = cfg.density.reference_wh
     settings = {"version": __version__, "table_version": version, "config": cfg.to_dict()}
-    check_fingerprint(out_root, f"RADAR_FRONT_SIM_{RUN_FILE.lstrip('.')}", settings, overwrite, "simradar nuscenes")
+    check_fingerprint(out_root, f"RADAR_FRONT_SIM_{RUN_FILE}", settings, overwrite, "simradar nuscenes")
     for split in ("samples", "sweeps"):
         for sub in ("RADAR_FRONT_SIM", "RADAR_FRONT_SIM_PROVENANCE"):
             remove_stale_temps(out_root / split / sub)

@@ -103,3 +103,11 @@ def test_reads_the_real_radar_sweeps_like_the_devkit(real_data):
         theirs = RadarPointCloud.from_file(str(f)).points
         np.testing.assert_array_equal(ours, theirs)
         assert 124 <= ours.shape[1] <= 125
+
+
+def test_radar_pcd_size_is_the_encoded_size():
+    from simradar.io.pcd import encode_radar_pcd, radar_pcd_size
+
+    for n in (0, 1, 7, 300):
+        rec = empty_records(n)
+        assert len(encode_radar_pcd(rec)) == radar_pcd_size(n)

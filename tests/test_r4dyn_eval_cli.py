@@ -177,7 +177,7 @@ def test_gt_and_scores_do_not_depend_on_the_network_size(scene, tmp_path, monkey
     root, run, nusc = scene
     ckpt = torch.load(run / "checkpoints" / "last.ckpt", weights_only=False)
     small = tmp_path / "small.ckpt"
-    ckpt["config"] = {**ckpt["config"], "size_wh": [64, 32]}
+    ckpt["config"] = {**ckpt["config"], "size_wh": [64, 64]}
     torch.save(ckpt, small)
 
     def wall(*args, **kwargs):
@@ -194,9 +194,9 @@ def test_gt_and_scores_do_not_depend_on_the_network_size(scene, tmp_path, monkey
 
     big = evaluate(run, root, VERSION, split="all", predict_fn=predict, nusc=nusc)
     little = evaluate(small, root, VERSION, split="all", predict_fn=predict, nusc=nusc)
-    assert set(seen) == {SIZE, (64, 32)}
-    assert len(seen[SIZE]) == len(seen[(64, 32)]) > 0
-    for a, b in zip(seen[SIZE], seen[(64, 32)], strict=True):
+    assert set(seen) == {SIZE, (64, 64)}
+    assert len(seen[SIZE]) == len(seen[(64, 64)]) > 0
+    for a, b in zip(seen[SIZE], seen[(64, 64)], strict=True):
         np.testing.assert_array_equal(a, b)
     assert big.counts == little.counts and big.info["images"] == little.info["images"] > 0
     for res in (big, little):

@@ -109,9 +109,9 @@ def test_predict_radar_input_uses_radar(scene, tmp_path, capsys):
 @pytest.mark.parametrize(
     "case, needle",
     [
-        ("no_ckpt", "cannot read checkpoint"),
+        ("no_ckpt", "no checkpoint at"),
         ("no_image", "image not found"),
-        ("bad_image", "cannot read image"),
+        ("bad_image", "not a readable image"),
         ("no_calib", "calib file not found"),
         ("bad_json", "bad calib"),
         ("bad_K", "K must be a finite 3x3"),

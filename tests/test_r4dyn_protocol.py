@@ -139,7 +139,7 @@ class _ConstantDepth(torch.nn.Module):
         super().__init__()
         self.s = torch.nn.Parameter(torch.tensor(depth_to_sigmoid(depth_m)), requires_grad=False)
 
-    def forward(self, image):
+    def forward(self, image, radar=None):
         b, _, h, w = image.shape
         return {("disp", 0): self.s.expand(b, 1, h, w)}
 
@@ -251,3 +251,42 @@ def test_true_warp_explains_every_band(synth_root):
     for band in BANDS:
         assert res.pixels[band] == len(range(*band_rows(32)[band].indices(32))) * 46  # 2 columns leave the image
         assert res.warped[band] < 0.05 * res.unwarped[band] and res.ratio(band) < 0.05
+
+
+def test_radar_loss_readings_known_answers():
+    from r4dyn.losses import radar_loss, total_loss
+
+    pred = torch.full((1, 1, 4, 5), 10.0)
+    target = torch.full((1, 1, 4, 5), 8.0)
+    mask = torch.zeros(1, 1, 4, 5, dtype=torch.bool)
+    mask[0, 0, 1, 1:3] = True  # 2 of 20 pixels, each 2 m off
+    assert float(radar_loss(pred, target, mask)) == pytest.approx(2.0)
+    assert float(radar_loss(pred, target, mask, normalisation="image")) == pytest.approx(2.0 * 2 / 20)
+    with pytest.raises(ValueError):
+        radar_loss(pred, target, mask, normalisation="bogus")
+    # scales: the full-resolution one only, against the mean over every decoder scale
+    img = torch.rand(1, 3, 32, 64)
+    K = torch.tensor([[[40.0, 0, 31.5], [0, 40.0, 15.5], [0, 0, 1]]])
+    eye = torch.eye(4)[None]
+    disps = [torch.full((1, 1, 32 >> s, 64 >> s), 0.05 * (s + 1)) for s in range(4)]
+    tgt = torch.full((1, 1, 32, 64), 5.0)
+    m = torch.ones(1, 1, 32, 64, dtype=torch.bool)
+    depths = [float(disp_to_depth(torch.tensor(0.05 * (s + 1)))[1]) for s in range(4)]
+    _, every = total_loss(img, [img], [eye], disps, K, radar_depth=tgt, radar_mask=m, automask=False)
+    _, full = total_loss(img, [img], [eye], disps, K, radar_depth=tgt, radar_mask=m, automask=False,
+                         radar_scales="full")
+    assert float(every["radar"]) == pytest.approx(np.mean([abs(d - 5.0) for d in depths]), rel=1e-5)
+    assert float(full["radar"]) == pytest.approx(abs(depths[0] - 5.0), rel=1e-5)
+
+
+def test_radar_reset_optimizer_starts_a_fresh_adam(synth_root, tmp_path):
+    from r4dyn.data import NuScenesDepth
+
+    cfg = _radar_cfg(radar_reset_optimizer=True)
+    ds = NuScenesDepth(synth_root, VERSION, spec=data_spec(cfg))
+    out = train(cfg, ds, tmp_path / "r", progress=False)
+    spe = out["steps_per_epoch"]
+    state = load_checkpoint(tmp_path / "r")["optimizer"]["state"]
+    assert {float(s["step"]) for s in state.values()} == {float(spe)}  # counted from the radar start, not step 0
+    plain = load_checkpoint(train(_radar_cfg(), ds, tmp_path / "p", progress=False)["checkpoint"])
+    assert {float(s["step"]) for s in plain["optimizer"]["state"].values()} == {float(2 * spe)}

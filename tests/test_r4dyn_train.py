@@ -29,7 +29,7 @@ def test_presets_and_yaml_round_trip():
     assert not load_preset("monodepth2").velocity_loss and load_preset("baseline").velocity_loss
     assert load_preset("r4dyn-l").radar_supervision and not load_preset("r4dyn-l").radar_input
     li = load_preset("r4dyn-li")
-    assert li.radar_input and "all-zero" in li.notes["radar_input"]
+    assert li.radar_input and "radar input" in li.notes["summary"]
     with pytest.raises(ValueError):
         load_preset("nope")
     with pytest.raises(ValueError):

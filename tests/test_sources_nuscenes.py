@@ -2,13 +2,14 @@ import numpy as np
 import pytest
 
 from simradar.geometry import apply_transform, invert_transform, points_in_oriented_boxes
+from simradar.io.nuscenes import open_nuscenes
 from simradar.sources import nuscenes as src
 from simradar.sweep import CLASS_ID
 
 
 @pytest.fixture(scope="module")
 def nusc(real_data):
-    return src.open_nuscenes(real_data / "nuscenes-scene-0523", "v1.0-mini")
+    return open_nuscenes(real_data / "nuscenes-scene-0523", "v1.0-mini")
 
 
 def test_box_labels_match_the_devkit_points_in_box(nusc):

@@ -28,6 +28,9 @@ class DepthDataset(Dataset):
     def base_item(self, index: int) -> dict[str, Tensor | str]:
         raise NotImplementedError
 
+    def summary(self) -> str:
+        return f"{type(self).__name__}: {len(self)} items"
+
     def set_epoch(self, epoch: int) -> None:
         """Select the augmentation draw of this epoch (items are a function of ``(seed, epoch, index)``)."""
         self.epoch = int(epoch)

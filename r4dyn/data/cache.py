@@ -28,11 +28,13 @@ class CachedItems(Dataset):
 
     def __init__(self, dataset: Any, indices: Sequence[int] | None = None, seed: int | None = None,
                  store: dict[int, dict] | None = None) -> None:
-        if not (hasattr(dataset, "base_item") and hasattr(dataset, "augment_item")):
-            raise TypeError(f"{type(dataset).__name__} has no base_item / augment_item to cache")
+        from r4dyn.data.base import DepthDataset
+
+        if not isinstance(dataset, DepthDataset):
+            raise TypeError(f"{type(dataset).__name__} is not a DepthDataset (no base_item / augment_item to cache)")
         self.dataset = dataset
         self.indices = list(range(len(dataset))) if indices is None else [int(i) for i in indices]
-        self.seed = int(dataset.seed if seed is None else seed)
+        self.seed = int(dataset.spec.seed if seed is None else seed)
         self.epoch = 0
         self.store: dict[int, dict] = {} if store is None else store
 
@@ -67,5 +69,4 @@ class CachedItems(Dataset):
         return self.dataset.augment_item(self.base(i), self.indices[i], seed=self.seed, epoch=self.epoch)
 
     def summary(self) -> str:
-        inner = self.dataset.summary() if hasattr(self.dataset, "summary") else type(self.dataset).__name__
-        return f"{inner}; {len(self)} of them used, cached in memory"
+        return f"{self.dataset.summary()}; {len(self)} of them used, cached in memory"

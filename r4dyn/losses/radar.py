@@ -8,7 +8,8 @@ from torch import Tensor
 __all__ = ["radar_loss"]
 
 
-def radar_loss(depth_pred: Tensor, radar_depth_target: Tensor, mask: Tensor, weight: Tensor | None = None) -> Tensor:
+def radar_loss(depth_pred: Tensor, radar_depth_target: Tensor, mask: Tensor, weight: Tensor | None = None,
+               normalisation: str = "supervised") -> Tensor:
     """``L_r = 1/N sum_p |D_hat_p - D_p| W(p)``, N = number of pixels with ``W(p) = 1``.
 
     With ``weight`` (ablation L4, no binary map) the binary ``W`` is replaced by the association value
@@ -18,7 +19,9 @@ def radar_loss(depth_pred: Tensor, radar_depth_target: Tensor, mask: Tensor, wei
     counting the supervised pixels; the literal sum over all image pixels would instead scale the loss
     by the share of the image that W covers.
 
-    The mean is pooled over all masked pixels of the batch. The target is treated as a constant (detached):
+    The mean is pooled over all masked pixels of the batch. ``normalisation='image'`` divides by every pixel of the
+    batch instead (the other reading of the paper's ``1/N sum_{p in I}``, weaker by the share of the image W covers).
+    The target is treated as a constant (detached):
     R4Dyn's gradient-preserving pseudo ground truth ``D = D_hat + Delta_j`` must be built by the caller from
     a detached prediction, so gradients flow only through ``depth_pred``.
 
@@ -37,4 +40,8 @@ def radar_loss(depth_pred: Tensor, radar_depth_target: Tensor, mask: Tensor, wei
     diff = torch.where(mask, (depth_pred - target).abs(), torch.zeros_like(depth_pred))
     if weight is not None:
         diff = diff * torch.where(mask, weight.detach().to(depth_pred.dtype), torch.zeros_like(depth_pred))
+    if normalisation == "image":
+        return diff.sum() / mask.numel()
+    if normalisation != "supervised":
+        raise ValueError(f"normalisation must be 'supervised' or 'image', got {normalisation!r}")
     return diff.sum() / mask.sum().clamp(min=1).to(depth_pred.dtype)

@@ -74,6 +74,8 @@ def total_loss(
     radar_depth: Tensor | None = None,
     radar_mask: Tensor | None = None,
     radar_weight: Tensor | None = None,
+    radar_normalisation: str = "supervised",
+    radar_scales: str = "all",
     weights: LossWeights | None = None,
     min_depth: float = 0.1,
     max_depth: float = 100.0,
@@ -99,6 +101,9 @@ def total_loss(
         radar_mask: ``(B, 1, H, W)`` bool association map ``W``; required with ``radar_depth``.
         radar_weight: optional ``(B, 1, H, W)`` association value ``w`` weighting ``L_r`` on ``radar_mask``
             (ablation without the binary map, see :func:`r4dyn.losses.radar_loss`).
+        radar_normalisation: ``supervised`` (mean over W, default) or ``image`` (:func:`r4dyn.losses.radar_loss`).
+        radar_scales: ``all`` (every decoder scale, upsampled, averaged; default) or ``full`` (the full-resolution
+            scale only): the paper states the multi-scale scheme for ``L_p`` and ``L_s``, not for ``L_r``.
         weights: :class:`LossWeights` (paper defaults).
         min_depth, max_depth: depth range of the disparity decoding, metres.
         automask: Monodepth2 automasking with identity reprojection errors.
@@ -152,10 +157,11 @@ def total_loss(
             img_s = F.interpolate(target, size=disp.shape[-2:], mode="area")
         l_s = l_s + smoothness(scaled_disp, img_s) / (2**scale)
 
-        if radar_depth is not None and radar_mask is not None:
-            l_r = l_r + radar_loss(depth_full, radar_depth, radar_mask, radar_weight)
+        if radar_depth is not None and radar_mask is not None and (radar_scales == "all" or scale == 0):
+            l_r = l_r + radar_loss(depth_full, radar_depth, radar_mask, radar_weight, radar_normalisation)
     n = len(disps)
-    l_p, l_s, l_r, mask_frac = l_p / n, l_s / n, l_r / n, mask_frac / n
+    l_p, l_s, mask_frac = l_p / n, l_s / n, mask_frac / n
+    l_r = l_r / (n if radar_scales == "all" else 1)
 
     l_v = zero
     if t_gt is not None:

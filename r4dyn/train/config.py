@@ -32,6 +32,12 @@ Ablations (paper tables 2-4; defaults are the full method, so the four main pres
   with the L1 loss :func:`r4dyn.losses.lidar_l1_loss` on the projected LiDAR sweep of the key frame only
   (no photometric, smoothness, velocity or radar term; needs ``use_sweeps: false``).
 
+Readings the paper leaves open (defaults: this implementation's first choice; the synthetic study reports both):
+``radar_loss_normalisation`` (``supervised``: ``L_r`` is the mean over the supervised pixels W, as the text's "each
+of the N image pixels p where W is positive" reads; ``image``: over every pixel, as the equation's sum over I
+reads), ``radar_loss_scales`` (``all`` decoder scales like ``L_p``, or the ``full``-resolution one only) and
+``radar_reset_optimizer`` (a fresh Adam at the radar start instead of the moments of the earlier epochs).
+
 Initialisation (:mod:`r4dyn.models.init`; defaults = Monodepth2's, the paper's setting):
 
 * ``init_depth_m``: the depth decoder's disparity biases start every scale near this depth (metres);
@@ -102,6 +108,10 @@ class TrainConfig:
     radar_start_epoch: int = 30
     radar_lr: float = 1e-5
     radar_lr_step_epochs: int = 8
+    # readings of the paper's text it leaves open (defaults: the ones this implementation chose first)
+    radar_loss_normalisation: str = "supervised"
+    radar_loss_scales: str = "all"
+    radar_reset_optimizer: bool = False
     # ablations (module docstring; defaults = the full method)
     radar_supervision_mode: str = "gradient"
     box_source: str = "annotations"
@@ -193,6 +203,10 @@ class TrainConfig:
             raise ValueError("need radar_lr > 0, radar_lr_step_epochs >= 1 and radar_start_epoch >= 0")
         if self.radar_loss_weight < 0:
             raise ValueError("radar_loss_weight must be >= 0")
+        if (self.radar_loss_normalisation not in ("supervised", "image")
+                or self.radar_loss_scales not in ("all", "full")):
+            raise ValueError(f"radar_loss_normalisation must be supervised|image and radar_loss_scales all|full, got "
+                             f"{self.radar_loss_normalisation!r}, {self.radar_loss_scales!r}")
         if self.radar_supervision_mode not in SUPERVISION_MODES:
             raise ValueError(f"radar_supervision_mode must be one of {', '.join(SUPERVISION_MODES)}, "
                              f"got {self.radar_supervision_mode!r}")

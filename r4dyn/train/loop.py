@@ -190,6 +190,7 @@ def _autocast(cfg: TrainConfig, device: torch.device):
 
 #: Config fields a fork (:func:`train` ``fork_from``) may change: the radar supervision and logging switches.
 FORK_FIELDS = frozenset({"preset", "radar_supervision", "radar_loss_weight", "radar_lr", "radar_lr_step_epochs",
+                         "radar_loss_normalisation", "radar_loss_scales", "radar_reset_optimizer", "epochs",
                          "radar_supervision_mode", "box_source", "boxes_file", "boxes_min_score", "notes",
                          "checkpoint_every", "log_every", "image_every", "val_every", "val_samples", "tensorboard",
                          "num_workers"})
@@ -202,6 +203,9 @@ def check_fork(parent: TrainConfig, child: TrainConfig, step: int, steps_per_epo
     differ = sorted(k for k in a if a[k] != b[k] and k not in FORK_FIELDS)
     if differ:
         raise ValueError(f"cannot fork: the configs differ in {', '.join(differ)}")
+    trained = -(-step // steps_per_epoch_)  # epochs the parent trained in, the current partial one included
+    if any(lr_factor(parent, e) != lr_factor(child, e) for e in range(trained)):
+        raise ValueError(f"cannot fork at step {step}: the learning-rate schedules differ before it")
     if child.radar_supervision and step > child.radar_start_epoch * steps_per_epoch_:
         raise ValueError(f"cannot fork at step {step}: radar supervision starts at step "
                          f"{child.radar_start_epoch * steps_per_epoch_}")
@@ -326,6 +330,7 @@ def _after_step(run: _Run, out, epoch: int, lr: float, batch_size: int, dt: floa
     """Log, validate and checkpoint after a step; True when a validation ran (its time is not step time)."""
     run.times.append(dt)
     run.record = step_record(run.step, epoch, lr, out.components, batch_size * run.world / dt)
+    run.record["radar_weight"] = out.radar_weight
     run.losses.append(run.record["loss"])
     validated = False
     if run.log is not None:
@@ -374,6 +379,8 @@ def train(cfg: TrainConfig | None, dataset: Dataset, out_dir: str | Path, max_st
             epoch, first = divmod(run.step, run.spe)
             dataset.set_epoch(epoch)
             use_radar = radar_active(run.cfg, epoch)
+            if use_radar and run.cfg.radar_reset_optimizer and epoch == run.cfg.radar_start_epoch and first == 0:
+                run.opt.state.clear()  # a fresh Adam for the radar phase: no moments of the photometric-only phase
             batches = rank_batches(len(dataset), run.cfg.batch_size, run.cfg.seed, epoch, run.world, run.rank)
             loader = DataLoader(dataset, batch_sampler=batches[first: first + (run.total - run.step)],
                                 num_workers=run.cfg.num_workers, collate_fn=default_collate,

@@ -37,13 +37,15 @@ __all__ = ["R4DynModel", "StepOutput", "train_step"]
 @dataclass
 class StepOutput:
     """The loss of one batch (with gradients), its components (detached 0-d tensors: ``loss``, ``photometric``,
-    ``smoothness``, ``velocity``, ``radar``, ``automask_fraction``, ``lidar``, ``radar_weight``) and, when asked,
+    ``smoothness``, ``velocity``, ``radar``, ``automask_fraction``; ``lidar`` with LiDAR supervision), the weight of
+    ``L_r`` in the step (``radar_weight``) and, when asked,
     detached (B, 1, H, W) logging maps: ``depth`` (metres, scale 0), ``automask`` and, when used, ``radar_mask`` /
     ``lidar_depth``."""
 
     loss: Tensor
     components: dict[str, Tensor]
     maps: dict[str, Tensor] = field(default_factory=dict)
+    radar_weight: float = 0.0  # the weight L_r had in this step (a config value: no tensor, no sync)
 
 
 class R4DynModel(nn.Module):
@@ -76,11 +78,10 @@ class R4DynModel(nn.Module):
                               radar=cfg.radar_loss_weight if use_radar else 0.0)
         loss, components = total_loss(
             target, [prev, nxt], poses, disps, batch[S.K], t_gt=t_gt, weights=weights, **radar_kw,
+            radar_normalisation=cfg.radar_loss_normalisation, radar_scales=cfg.radar_loss_scales,
             min_depth=cfg.min_depth, max_depth=cfg.max_depth, automask=cfg.automask, generator=generator, maps=maps,
         )
-        zero = loss.detach().new_zeros(())
-        components["radar_weight"] = zero + weights.radar
-        return StepOutput(loss, components, maps or {})
+        return StepOutput(loss, components, maps or {}, weights.radar)
 
     def _radar_targets(self, disp0: Tensor, batch: dict[str, Any], maps: dict[str, Tensor] | None
                        ) -> dict[str, Tensor]:
@@ -124,7 +125,7 @@ class R4DynModel(nn.Module):
         loss = loss / len(disps)
         zero = loss.detach().new_zeros(())
         components = {"loss": loss.detach(), "photometric": zero, "smoothness": zero, "velocity": zero,
-                      "radar": zero, "automask_fraction": zero, "lidar": loss.detach(), "radar_weight": zero}
+                      "radar": zero, "automask_fraction": zero, "lidar": loss.detach()}
         return StepOutput(loss, components, maps or {})
 
 
@@ -137,4 +138,4 @@ def train_step(cfg, depth_net: nn.Module, pose_net: nn.Module, batch: dict[str, 
                                                want_maps=maps is not None)
     if maps is not None:
         maps.update(out.maps)
-    return out.loss, {k: float(v) for k, v in out.components.items()}
+    return out.loss, {**{k: float(v) for k, v in out.components.items()}, "radar_weight": out.radar_weight}

@@ -37,6 +37,9 @@ def run(args: argparse.Namespace) -> int:
 
     if args.frames < 1:
         raise UserError("--frames must be >= 1")
+    from simradar.synth.deps import require_synth_extra
+
+    require_synth_extra("simradar demo")
     root = Path(args.out) / "kitti_raw"
     print(f"simradar demo: writing a {args.frames}-frame synthetic KITTI raw drive to {root}", file=sys.stderr)
     write_demo_drive(root, n_frames=args.frames, seed=args.seed or 0)

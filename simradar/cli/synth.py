@@ -52,6 +52,9 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from simradar.synth.deps import require_synth_extra
+
+    require_synth_extra("simradar synth")
     if args.preview:
         from simradar.synth.preview import write_preview
 

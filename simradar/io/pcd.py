@@ -53,7 +53,7 @@ def radar_pcd_size(n_records: int) -> int:
     """Bytes of the PCD :func:`encode_radar_pcd` writes for ``n_records`` records (an empty sweep holds one NaN
     point), so a finished file can be told from a truncated one without reading it."""
     n = max(int(n_records), 1)
-    return len(_header(n)) + n * RADAR_DTYPE.itemsize
+    return len(_header(n)) + n * RADAR_DTYPE.itemsize + 1  # + the trailing newline byte
 
 
 def encode_radar_pcd(records: np.ndarray) -> bytes:

@@ -1,0 +1,45 @@
+"""The built wheel, installed into a fresh venv outside the source tree, works: presets load as package data, the
+console scripts run, `simradar demo` converts its drive, and `r4dyn train` takes two steps on a synthetic KITTI
+drive."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _run(args, cwd, timeout=600):
+    res = subprocess.run([str(a) for a in args], cwd=cwd, capture_output=True, text=True, timeout=timeout)
+    assert res.returncode == 0, f"{args}: {res.stdout[-2000:]}\n{res.stderr[-2000:]}"
+    return res
+
+
+def test_wheel_in_a_fresh_venv(tmp_path):
+    wheels = tmp_path / "wheels"
+    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index", "-q", "-w", wheels,
+          REPO], cwd=tmp_path)
+    (wheel,) = wheels.glob("r4dyn_toolkit-*.whl")
+    venv = tmp_path / "venv"
+    _run([sys.executable, "-m", "venv", "--without-pip", venv], cwd=tmp_path)
+    py = venv / "bin" / "python"
+    site = Path(_run([py, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], tmp_path).stdout.strip())
+    # the dependencies come from this environment (a plain path line: its editable install is not activated)
+    (site / "deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    _run([sys.executable, "-m", "pip", "--python", py, "install", "--no-deps", "--no-index", "-q", wheel], tmp_path)
+    work = tmp_path / "work"
+    work.mkdir()
+    out = _run([py, "-c", "import r4dyn, simradar; from r4dyn.train import load_preset; "
+                          "c = load_preset('r4dyn-li'); print(r4dyn.__file__, simradar.__file__, c.radar_input)"],
+               work).stdout.split()
+    assert str(site) in out[0] and str(site) in out[1] and out[2] == "True", out  # the wheel's copy, not the repo's
+    _run([venv / "bin" / "simradar", "demo", "--out", work / "demo", "--frames", "4"], work)
+    assert len(list((work / "demo").glob("**/radar_sim/data/*.pcd"))) == 4
+    _run([venv / "bin" / "simradar", "synth", work / "world", "--format", "kitti", "--scenes", "1", "--seconds", "1"],
+         work)
+    _run([venv / "bin" / "r4dyn", "train", "--data", f"kitti:{work / 'world' / 'kitti'}", "--out", work / "run",
+          "--max-steps", "2", "--batch-size", "1", "--set", "size_wh=[64,64]", "--quiet"], work)
+    assert (work / "run" / "checkpoints" / "step_0000002.ckpt").is_file()
