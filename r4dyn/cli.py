@@ -43,8 +43,8 @@ def _pick_version(root: Path, version: str | None) -> str:
 
 
 #: Config fields a resumed run may change (how long and how it logs, not what it trains).
-RESUME_FIELDS = frozenset({"epochs", "num_workers", "checkpoint_every", "log_every", "image_every", "val_every",
-                           "val_samples", "tensorboard", "notes"})
+RESUME_FIELDS = frozenset({"epochs", "num_workers", "checkpoint_every", "keep_last", "log_every", "image_every",
+                           "val_every", "val_samples", "tensorboard", "notes"})
 
 
 def _parse_overrides(items: list[str]) -> dict:
@@ -71,6 +71,8 @@ def _train(args: argparse.Namespace) -> int:
     if args.max_steps is not None and args.max_steps < 1:
         raise UserError(f"--max-steps must be >= 1, got {args.max_steps}")
     ckpt = load_checkpoint(args.resume) if args.resume is not None else None
+    if ckpt is not None and "optimizer" not in ckpt:
+        raise UserError(f"{args.resume} holds exported weights, not a training state: training cannot resume from it")
     try:
         if ckpt is not None:
             cfg = TrainConfig.from_dict(ckpt["config"])
@@ -208,6 +210,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "config's median_scaling field (default auto)")
     e.add_argument("--out", default=None,
                    help="output directory (default: CHECKPOINT's folder / eval, or / compare with --compare)")
+    x = sub.add_parser("export", help="a weights-only copy of a checkpoint (config + depth net) for inference",
+                       description="Write the config and depth network of a checkpoint (no optimiser, scheduler or "
+                                   "RNG state) to one small file that predict, eval and viz read like a checkpoint.",
+                       epilog="example:\n  r4dyn export runs/li --out li.weights.pt",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    x.add_argument("checkpoint", help="checkpoint file or run directory")
+    x.add_argument("--out", required=True, help="output file")
+    x.add_argument("--with-pose", action="store_true", help="also keep the pose network")
     v = sub.add_parser("viz", help="per key frame PNG: image | depth | error | radar | radar mask | automask")
     v.add_argument("checkpoint", help="checkpoint file or run directory")
     v.add_argument("--data", default=None, help="nuscenes:DATAROOT")
@@ -306,6 +316,16 @@ def _viz(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export(args: argparse.Namespace) -> int:
+    from r4dyn.train.checkpoint import export_weights
+
+    src = Path(args.checkpoint)
+    out = export_weights(src, args.out, with_pose=args.with_pose)
+    size = src.stat().st_size if src.is_file() else (src / "checkpoints" / "last.ckpt").stat().st_size
+    print(f"r4dyn: exported {out} ({out.stat().st_size / 1e6:.1f} MB, from {size / 1e6:.1f} MB)")
+    return 0
+
+
 def _predict(args: argparse.Namespace) -> int:
     from r4dyn.predict import predict
 
@@ -324,9 +344,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_usage(sys.stderr)
-        print("r4dyn: error: a command is required (train, predict, eval, viz)", file=sys.stderr)
+        print("r4dyn: error: a command is required (train, predict, eval, viz, export)", file=sys.stderr)
         return 2
-    handlers = {"predict": _predict, "eval": _eval, "train": _train, "viz": _viz}
+    handlers = {"predict": _predict, "eval": _eval, "train": _train, "viz": _viz, "export": _export}
     try:
         return handlers[args.command](args)
     except UserError as exc:

@@ -290,3 +290,53 @@ def test_radar_reset_optimizer_starts_a_fresh_adam(synth_root, tmp_path):
     assert {float(s["step"]) for s in state.values()} == {float(spe)}  # counted from the radar start, not step 0
     plain = load_checkpoint(train(_radar_cfg(), ds, tmp_path / "p", progress=False)["checkpoint"])
     assert {float(s["step"]) for s in plain["optimizer"]["state"].values()} == {float(2 * spe)}
+
+
+def test_init_from_monodepth2_gives_the_same_networks(tmp_path):
+    from r4dyn.models.monodepth2 import FILES, monodepth2_state_dicts
+
+    torch.manual_seed(5)
+    src_depth, src_pose = build_models(TrainConfig(size_wh=(64, 64)))
+    folder = tmp_path / "mono_640x192"
+    folder.mkdir()
+    for name, state in monodepth2_state_dicts(src_depth, src_pose).items():
+        torch.save(state, folder / name)
+    assert sorted(p.name for p in folder.iterdir()) == sorted(FILES)
+    assert "decoder.0.conv.conv.weight" in torch.load(folder / "depth.pth") and "net.3.bias" in torch.load(
+        folder / "pose.pth")
+    torch.manual_seed(6)  # another random start: everything must come from the files
+    depth, pose = build_models(TrainConfig(size_wh=(64, 64), init_from=f"monodepth2:{folder}"))
+    image = torch.rand(1, 3, 64, 64)
+    for net in (src_depth, depth, src_pose, pose):
+        net.eval()
+    with torch.no_grad():
+        assert torch.equal(src_depth(image)[("disp", 0)], depth(image)[("disp", 0)])
+        assert torch.equal(src_pose(image, image)[1], pose(image, image)[1])
+    (folder / "pose.pth").unlink()
+    with pytest.raises(Exception, match="pose.pth"):
+        build_models(TrainConfig(init_from=f"monodepth2:{folder}"))
+    with pytest.raises(ValueError, match="monodepth2:DIR"):
+        TrainConfig(init_from="mono")
+
+
+def test_checkpoints_keep_last_link_and_export(synth_root, tmp_path, capsys):
+    import os
+
+    run = tmp_path / "run"
+    assert main(["train", "--preset", "r4dyn-li", "--data", f"nuscenes:{synth_root}", "--out", str(run),
+                 "--max-steps", "5", "--batch-size", "1", "--set", "size_wh=[64,64]", "--set", "checkpoint_every=1",
+                 "--set", "keep_last=2", "--quiet", "--split", "all"]) == 0
+    ckpts = run / "checkpoints"
+    assert sorted(p.name for p in ckpts.glob("step_*.ckpt")) == ["step_0000004.ckpt", "step_0000005.ckpt"]
+    assert os.path.islink(ckpts / "last.ckpt") and os.readlink(ckpts / "last.ckpt") == "step_0000005.ckpt"
+    out = tmp_path / "li.weights.pt"
+    assert main(["export", str(run), "--out", str(out)]) == 0
+    assert out.stat().st_size < 0.6 * (ckpts / "step_0000005.ckpt").stat().st_size
+    image = next((synth_root / "samples" / "CAM_FRONT").glob("*.jpg"))
+    assert main(["predict", str(run), str(image), "--out", str(tmp_path / "a")]) == 0
+    assert main(["predict", str(out), str(image), "--out", str(tmp_path / "b")]) == 0
+    name = f"{image.stem}_depth.npy"
+    assert np.array_equal(np.load(tmp_path / "a" / name), np.load(tmp_path / "b" / name))
+    capsys.readouterr()
+    assert main(["train", "--data", f"nuscenes:{synth_root}", "--resume", str(out), "--out", str(run)]) == 2
+    assert "exported weights" in capsys.readouterr().err

@@ -19,10 +19,12 @@ import torch
 
 from simradar.errors import UserError
 
-__all__ = ["capture_rng_state", "checkpoint_path", "load_checkpoint", "restore_rng_state", "save_checkpoint"]
+__all__ = ["EXPORT_FORMAT", "capture_rng_state", "checkpoint_path", "export_weights", "load_checkpoint",
+           "restore_rng_state", "save_checkpoint"]
 
 CHECKPOINT_DIR = "checkpoints"
 LAST = "last.ckpt"
+EXPORT_FORMAT = "r4dyn-weights/1"
 
 
 def checkpoint_path(out_dir: str | Path, step: int) -> Path:
@@ -59,21 +61,42 @@ def _save_durable(obj: Any, path: Path) -> None:
         os.close(fd)
 
 
-def save_checkpoint(out_dir: str | Path, state: dict[str, Any]) -> Path:
-    """Write ``state`` (must contain ``step``) as ``step_XXXXXXX.ckpt`` and refresh ``last.ckpt``; returns the path.
+def save_checkpoint(out_dir: str | Path, state: dict[str, Any], keep_last: int = 0) -> Path:
+    """Write ``state`` (must contain ``step``) as ``step_XXXXXXX.ckpt`` and point ``last.ckpt`` at it; returns the path.
 
-    Both are written durably (:func:`_save_durable`); stale temporaries of killed saves are removed first."""
+    The step file is written durably (:func:`_save_durable`); ``last.ckpt`` is a relative symbolic link (a copy where
+    the file system has none), replaced atomically. ``keep_last > 0`` deletes all but the newest ``keep_last`` step
+    files. Stale temporaries of killed saves are removed first."""
     path = checkpoint_path(out_dir, int(state["step"]))
     path.parent.mkdir(parents=True, exist_ok=True)
     for stale in path.parent.glob(".*.tmp"):
         stale.unlink(missing_ok=True)
     _save_durable(state, path)
     tmp_last = path.parent / f".{LAST}.{os.getpid()}.tmp"
-    shutil.copyfile(path, tmp_last)
-    with open(tmp_last, "rb+") as f:
-        os.fsync(f.fileno())
+    try:
+        os.symlink(path.name, tmp_last)
+    except OSError:  # no symbolic links here: a copy
+        shutil.copyfile(path, tmp_last)
     os.replace(tmp_last, path.parent / LAST)
+    if keep_last > 0:
+        for old in sorted(path.parent.glob("step_*.ckpt"))[:-keep_last]:
+            if old != path:
+                old.unlink(missing_ok=True)
     return path
+
+
+def export_weights(checkpoint: str | Path, out: str | Path, with_pose: bool = False) -> Path:
+    """A weights-only copy of a checkpoint for inference: its config and depth network (and with ``with_pose`` the
+    pose network), no optimiser, scheduler or RNG state. :func:`load_checkpoint` reads it (predict, eval, viz);
+    training cannot resume from it."""
+    ckpt = load_checkpoint(checkpoint)
+    doc = {"format": EXPORT_FORMAT, "step": ckpt.get("step"), "config": ckpt["config"], "depth_net": ckpt["depth_net"]}
+    if with_pose and "pose_net" in ckpt:
+        doc["pose_net"] = ckpt["pose_net"]
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    _save_durable(doc, out)
+    return out
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:

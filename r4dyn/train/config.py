@@ -43,6 +43,8 @@ Initialisation (:mod:`r4dyn.models.init`; defaults = Monodepth2's, the paper's s
 * ``init_depth_m``: the depth decoder's disparity biases start every scale near this depth (metres);
 * ``init_forward_m``: the pose head's translation bias starts as this forward motion (metres per frame at the
   camera rate, along the optical axis);
+* ``init_from: monodepth2:DIR`` starts the depth and pose networks from a Monodepth2 model folder
+  (:mod:`r4dyn.models.monodepth2`; a radar branch keeps its random start; the bias options above still apply after);
 * ``pretrained: imagenet`` loads torchvision's ImageNet ResNet-18 into the encoders through ``torch.hub`` (one
   clear line when offline); ``pretrained_path`` loads a local copy. The paper's numbers assume ImageNet weights.
 
@@ -132,12 +134,14 @@ class TrainConfig:
     init_depth_m: float | None = None
     init_forward_m: float | None = None
     pretrained: str | None = None
+    init_from: str | None = None
     # evaluation: median scaling of predictions (the paper's M* rows, e.g. monodepth2)
     median_scaling: bool = False
     # run
     seed: int = 0
     num_workers: int = 0
     checkpoint_every: int = 1000
+    keep_last: int = 3
     pretrained_path: str | None = None
     amp: bool = False
     amp_dtype: str = "bf16"
@@ -193,6 +197,8 @@ class TrainConfig:
                      "image_every", "target_stride"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.keep_last < 0:
+            raise ValueError(f"keep_last must be >= 0 (0 keeps every step checkpoint), got {self.keep_last}")
         if self.num_workers < 0:
             raise ValueError("num_workers must be >= 0")
         if not 0.0 < self.min_depth < self.max_depth:
@@ -226,6 +232,9 @@ class TrainConfig:
             raise ValueError(f"pretrained must be one of {', '.join(map(str, PRETRAINED))}, got {self.pretrained!r}")
         if self.pretrained is not None and self.pretrained_path is not None:
             raise ValueError("set pretrained or pretrained_path, not both")
+        if self.init_from is not None and not (isinstance(self.init_from, str) and self.init_from.startswith(
+                "monodepth2:") and len(self.init_from) > len("monodepth2:")):
+            raise ValueError(f"init_from must be monodepth2:DIR (a Monodepth2 model folder), got {self.init_from!r}")
         if self.val_every < 0 or self.val_samples < 1:
             raise ValueError(f"need val_every >= 0 and val_samples >= 1, got {self.val_every}, {self.val_samples}")
         if self.lidar_supervision and (self.radar_supervision or self.use_sweeps):

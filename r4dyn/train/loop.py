@@ -145,12 +145,17 @@ def check_dataset(dataset: Dataset, cfg: TrainConfig) -> None:
 
 def build_models(cfg: TrainConfig) -> tuple[torch.nn.Module, PoseNet]:
     """Depth and pose networks of a config: encoders from ``pretrained`` / ``pretrained_path`` (ImageNet) or random,
-    then the optional scale-aware head biases (``init_depth_m``, ``init_forward_m``; :mod:`r4dyn.models.init`)."""
+    a Monodepth2 model (``init_from``), then the optional scale-aware head biases (``init_depth_m``,
+    ``init_forward_m``; :mod:`r4dyn.models.init`)."""
     weights = cfg.pretrained_path
     if cfg.pretrained == "imagenet":
         weights = str(imagenet_weights_path())
     depth = DepthNet(weights, radar_input=cfg.radar_input)
     pose = PoseNet(weights)
+    if cfg.init_from is not None:
+        from r4dyn.models.monodepth2 import load_monodepth2
+
+        load_monodepth2(depth, pose, cfg.init_from.split(":", 1)[1])
     if cfg.init_depth_m is not None:
         init_depth_bias(depth.decoder, cfg.init_depth_m, cfg.min_depth, cfg.max_depth)
     if cfg.init_forward_m is not None:
@@ -192,7 +197,8 @@ def _autocast(cfg: TrainConfig, device: torch.device):
 FORK_FIELDS = frozenset({"preset", "radar_supervision", "radar_loss_weight", "radar_lr", "radar_lr_step_epochs",
                          "radar_loss_normalisation", "radar_loss_scales", "radar_reset_optimizer", "epochs",
                          "radar_supervision_mode", "box_source", "boxes_file", "boxes_min_score", "notes",
-                         "checkpoint_every", "log_every", "image_every", "val_every", "val_samples", "tensorboard",
+                         "checkpoint_every", "keep_last", "log_every", "image_every", "val_every", "val_samples",
+                         "tensorboard",
                          "num_workers"})
 
 
@@ -341,7 +347,7 @@ def _after_step(run: _Run, out, epoch: int, lr: float, batch_size: int, dt: floa
             run.log.val(run.vals[-1])
             validated = True
     if run.rank == 0 and (run.step % run.cfg.checkpoint_every == 0 or run.step == run.total):
-        run.last_path = save_checkpoint(run.out, run.state())
+        run.last_path = save_checkpoint(run.out, run.state(), run.cfg.keep_last)
     return validated
 
 
@@ -396,7 +402,7 @@ def train(cfg: TrainConfig | None, dataset: Dataset, out_dir: str | Path, max_st
         if run.log is not None:
             run.log.close()
     if run.rank == 0 and run.last_path is None and resume is None:
-        run.last_path = save_checkpoint(run.out, run.state())
+        run.last_path = save_checkpoint(run.out, run.state(), run.cfg.keep_last)
     timed = run.times[1:] if len(run.times) > 1 else run.times
     components = {k: v for k, v in run.record.items() if k not in ("step", "epoch", "lr", "samples_per_s")}
     return {"step": run.step, "epoch": run.step // run.spe, "loss": run.losses[-1] if run.losses else None,

@@ -11,7 +11,8 @@ the readings the paper leaves open (:mod:`r4dyn.train.config`), then is evaluate
 - ``fresh-adam``: a new optimiser at the radar start (``radar_reset_optimizer``);
 - ``image-normalised``: L_r divided by every pixel (``radar_loss_normalisation: image``);
 - ``full-scale-only``: L_r on the full-resolution depth only (``radar_loss_scales: full``);
-- ``radar-x4``: the radar phase four times as long (the run extended from 4 to 7 epochs, same lr until the fork).
+- ``radar-x4``: the radar phase four times as long at the radar lr (the run extended from 4 to 7 epochs; the
+  schedule before the fork is the same).
 
 Before the variants it measures, on the training frames at the fork, the predicted depth, the radar target of the
 depth-gradient preservation and the dense ground truth at the supervised pixels: is the supervision pointing the
@@ -36,7 +37,7 @@ VARIANTS = {
     "fresh-adam": {"radar_reset_optimizer": True},
     "image-normalised": {"radar_loss_normalisation": "image"},
     "full-scale-only": {"radar_loss_scales": "full"},
-    "radar-x4": {"epochs": 7},
+    "radar-x4": {"epochs": 7, "radar_lr_step_epochs": 4},
 }
 
 
