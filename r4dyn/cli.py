@@ -15,7 +15,8 @@ import sys
 from pathlib import Path
 
 from r4dyn import __version__
-from simradar.errors import UserError, os_error_line
+from simradar.cli.common import HelpFormatter
+from simradar.errors import UserError, run_with_boundary
 
 
 def _parse_data(spec: str) -> tuple[str, Path]:
@@ -156,21 +157,42 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="r4dyn", description="R4Dyn training and single-image depth prediction.")
+    parser = argparse.ArgumentParser(prog="r4dyn", formatter_class=HelpFormatter,
+                                     description="R4Dyn: radar-aided self-supervised monocular depth. Train, predict, "
+                                                 "evaluate, visualise and export.",
+                                     epilog="examples:\n  r4dyn train --preset r4dyn-li --data nuscenes:/data/nuscenes "
+                                            "--out runs/li\n  r4dyn eval runs/li --data nuscenes:/data/nuscenes\n"
+                                            "  r4dyn predict runs/li frame.jpg --out pred/")
     parser.add_argument("--version", action="version", version=f"r4dyn {__version__}")
     sub = parser.add_subparsers(dest="command")
-    t = sub.add_parser("train", help="self-supervised depth training on nuScenes CAM_FRONT")
+    t = sub.add_parser("train", help="self-supervised depth training on nuScenes CAM_FRONT (or KITTI raw)",
+                       formatter_class=HelpFormatter,
+                       description="Train the depth and pose networks with the R4Dyn losses (photometric, smoothness, "
+                                   "velocity, radar) from a preset; checkpoints, config.yaml, logs and TensorBoard "
+                                   "events go to --out. Config fields: r4dyn/train/config.py TrainConfig.",
+                       epilog="examples:\n"
+                              "  simradar synth /tmp/synth --scenes 2 --seconds 10 --preset study\n"
+                              "  r4dyn train --preset baseline --data nuscenes:/tmp/synth/nuscenes --max-steps 1000 "
+                              "--out runs/baseline\n"
+                              "  r4dyn train --preset r4dyn-l --data nuscenes:/tmp/synth/nuscenes --fork-from "
+                              "runs/baseline/checkpoints/step_0000750.ckpt --out runs/l\n"
+                              "  r4dyn train --resume runs/baseline --data nuscenes:/tmp/synth/nuscenes "
+                              "--out runs/baseline\n"
+                              "  r4dyn train --preset my.yaml --data nuscenes:/data/nuscenes --set 'size_wh=[576,320]' "
+                              "--val-every 500 --out runs/mine")
     t.add_argument("--preset", default=None, metavar="NAME|FILE.yaml",
                    help="monodepth2 | baseline | r4dyn-l | r4dyn-li | lidar-supervised | l1..l7 | i1..i6 (paper "
-                        "ablations), or a YAML file with 'base: PRESET' and the fields that differ (default baseline)")
+                        "ablations), or a YAML file with 'base: PRESET' and the fields that differ (default baseline: "
+                        "image-only with velocity supervision; r4dyn-li is the full method)")
     t.add_argument("--data", required=True, help="nuscenes:DATAROOT or kitti:ROOT (KITTI raw)")
     t.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
-    t.add_argument("--epochs", type=int, default=None)
-    t.add_argument("--max-steps", type=int, default=None)
+    t.add_argument("--epochs", type=int, default=None, help="epochs (default: the preset's, 40 as the paper)")
+    t.add_argument("--max-steps", type=int, default=None, help="stop after N optimiser steps (default: all epochs)")
     t.add_argument("--split", choices=("train", "val", "all"), default="train",
                    help="scenes to train on (default train; 'all' e.g. for the single real scene in shared/)")
-    t.add_argument("--batch-size", type=int, default=None)
-    t.add_argument("--num-workers", type=int, default=None)
+    t.add_argument("--batch-size", type=int, default=None, help="images per step (default: the preset's, 16)")
+    t.add_argument("--workers", "--num-workers", dest="num_workers", type=int, default=None,
+                   help="data-loading worker processes (default: the preset's)")
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field, value parsed as YAML (e.g. size_wh=[128,64])")
     t.add_argument("--val-every", type=int, default=None, metavar="N",
@@ -179,7 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "one stderr line each); default: the config's val_every (0 = off)")
     t.add_argument("--val-split", choices=("train", "val", "all"), default="val",
                    help="scenes the validation frames come from (default val)")
-    t.add_argument("--resume", default=None, help="checkpoint file or run directory")
+    t.add_argument("--resume", default=None, help="continue a run exactly: its checkpoint file or run directory")
     t.add_argument("--fork-from", default=None, metavar="CKPT",
                    help="continue another run's checkpoint into --out with this run's config, which may differ "
                         "only in the radar supervision and logging fields (e.g. r4dyn-l from a baseline checkpoint "
@@ -188,42 +210,73 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.add_argument("--device", default=None,
                    help="cpu, cuda, cuda:1, ... (default: CUDA when available; cuda:LOCAL_RANK under torchrun)")
-    p = sub.add_parser("predict", help="depth of one image with a trained checkpoint")
-    p.add_argument("checkpoint", help="checkpoint file or run directory")
-    p.add_argument("image", help="camera image (any size; resized to the checkpoint's size_wh)")
+    p = sub.add_parser("predict", help="depth of images with a trained checkpoint",
+                       description="Depth of camera images, written at each image's own resolution (PNG metres x "
+                                   "256, float32 .npy metres, a colour preview; optionally the disparity).",
+                       epilog="examples:\n  r4dyn predict runs/li frame.jpg --radar sweep.pcd --calib calib.json "
+                              "--out pred/\n"
+                              "  r4dyn predict runs/baseline samples/CAM_FRONT --save-disp npz --out pred/",
+                       formatter_class=HelpFormatter)
+    p.add_argument("checkpoint", help="checkpoint file, run directory or exported weights")
+    p.add_argument("image", nargs="+", help="camera images or folders of .jpg / .png (any size; resized to the "
+                                            "checkpoint's size_wh for the network)")
     p.add_argument("--radar", nargs="+", default=[], metavar="PCD",
-                   help="radar PCD files, the current sweep first (radar-input presets)")
+                   help="radar PCD files, the current sweep first (radar-input presets; one image only)")
     p.add_argument("--calib", default=None, metavar="JSON",
                    help='{"K": 3x3 at the original image size, "T_cam_from_radar": 4x4} (needed with --radar)')
+    p.add_argument("--resolution", choices=("input", "network"), default="input",
+                   help="size of the written depth: the image's own (default) or the network's")
+    p.add_argument("--save-disp", choices=("npz", "npy"), default=None,
+                   help="also write the disparity 1/depth (<stem>_disp.npz with array 'disp', or .npy)")
     p.add_argument("--out", required=True, help="output directory")
-    e = sub.add_parser("eval", help="class-wise and per-condition depth metrics of a checkpoint on nuScenes")
-    e.add_argument("checkpoint", help="checkpoint file or run directory (with --compare also a metrics.json)")
+    e = sub.add_parser("eval", help="class-wise and per-condition depth metrics of a checkpoint on nuScenes",
+                       description="The seven depth metrics on the Monodepth2 protocol (LiDAR GT at the native "
+                                   "CAM_FRONT resolution), per class group and condition, of a checkpoint or of a "
+                                   "folder of predictions made elsewhere.",
+                       epilog="examples:\n  r4dyn eval runs/li --data nuscenes:/data/nuscenes --split val\n"
+                              "  r4dyn eval --pred-dir md2_disps --pred-kind disp --data nuscenes:/data/nuscenes\n"
+                              "  r4dyn eval runs/baseline --compare runs/li --data nuscenes:/data/nuscenes",
+                       formatter_class=HelpFormatter)
+    e.add_argument("checkpoint", nargs="?", default=None,
+                   help="checkpoint file or run directory (with --compare also a metrics.json); not with --pred-dir")
+    e.add_argument("--pred-dir", default=None, metavar="DIR",
+                   help="score the predictions in DIR instead of a checkpoint: one file per key frame named by the "
+                        "CAM_FRONT image stem or sample token (r4dyn predict's outputs are read as they are)")
+    e.add_argument("--pred-kind", choices=("depth", "disp", "png"), default="depth",
+                   help="depth: .npy/.npz metres; disp: .npy/.npz 1/depth (Monodepth2's); png: uint16 metres x 256 "
+                        "(default depth)")
     e.add_argument("--data", default=None,
                    help="nuscenes:DATAROOT (needed unless every entry is a metrics.json)")
     e.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
     e.add_argument("--split", choices=("train", "val", "all"), default="val", help="scenes to evaluate (default val)")
-    e.add_argument("--max-samples", type=int, default=None, help="evaluate at most N samples")
+    e.add_argument("--max-frames", "--max-samples", dest="max_samples", type=int, default=None,
+                   help="evaluate at most N key frames")
     e.add_argument("--compare", nargs="+", default=None, metavar="ENTRY",
                    help="more checkpoints / run dirs / metrics.json files to compare with CHECKPOINT (the baseline)")
     e.add_argument("--median-scaling", choices=("auto", "on", "off"), default="auto",
                    help="per-image median scaling of the predictions (the paper's M* rows); auto = the checkpoint "
-                        "config's median_scaling field (default auto)")
+                        "config's median_scaling field, with --pred-dir on for disp and off otherwise (default auto)")
     e.add_argument("--out", default=None,
                    help="output directory (default: CHECKPOINT's folder / eval, or / compare with --compare)")
     x = sub.add_parser("export", help="a weights-only copy of a checkpoint (config + depth net) for inference",
                        description="Write the config and depth network of a checkpoint (no optimiser, scheduler or "
                                    "RNG state) to one small file that predict, eval and viz read like a checkpoint.",
                        epilog="example:\n  r4dyn export runs/li --out li.weights.pt",
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+                       formatter_class=HelpFormatter)
     x.add_argument("checkpoint", help="checkpoint file or run directory")
     x.add_argument("--out", required=True, help="output file")
     x.add_argument("--with-pose", action="store_true", help="also keep the pose network")
-    v = sub.add_parser("viz", help="per key frame PNG: image | depth | error | radar | radar mask | automask")
+    v = sub.add_parser("viz", help="per key frame PNG: image | depth | error | radar | radar mask | automask",
+                       formatter_class=HelpFormatter,
+                       description="One labelled panel grid per key frame: image, depth, AbsRel error against LiDAR, "
+                                   "radar input and supervision points, the radar supervision mask and the automask.",
+                       epilog="example:\n  r4dyn viz runs/li --data nuscenes:/data/nuscenes --max-frames 8")
     v.add_argument("checkpoint", help="checkpoint file or run directory")
     v.add_argument("--data", default=None, help="nuscenes:DATAROOT")
     v.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
     v.add_argument("--split", choices=("train", "val", "all"), default="val", help="scenes to show (default val)")
-    v.add_argument("--max-samples", type=int, default=None, help="at most N key frames")
+    v.add_argument("--max-frames", "--max-samples", dest="max_samples", type=int, default=None,
+                   help="at most N key frames")
     v.add_argument("--out", default=None, help="output directory (default: CHECKPOINT's folder / viz)")
     return parser
 
@@ -262,7 +315,8 @@ def _eval_compare(args: argparse.Namespace) -> int:
             if "nusc" not in shared:
                 shared["nusc"] = open_nuscenes(root, version)
             res = evaluate(path, root, version, split=args.split, max_samples=args.max_samples,
-                           median_scaling=_median_flag(args.median_scaling), nusc=shared["nusc"], name=name)
+                           median_scaling=_median_flag(args.median_scaling), nusc=shared["nusc"], name=name,
+                           progress=True)
             print(f"r4dyn: {path}: {res.info['images']} images evaluated", file=sys.stderr)
             return res
 
@@ -279,19 +333,41 @@ def _eval(args: argparse.Namespace) -> int:
     from r4dyn.eval.run import evaluate, render_markdown, write_outputs
 
     if args.max_samples is not None and args.max_samples < 1:
-        raise UserError("--max-samples must be >= 1")
+        raise UserError("--max-frames must be >= 1")
     if args.compare:
+        if args.checkpoint is None or args.pred_dir is not None:
+            raise UserError("--compare needs a CHECKPOINT (or metrics.json) first, and takes no --pred-dir")
         return _eval_compare(args)
     root, version = _eval_data(args)
+    if args.pred_dir is not None:
+        return _eval_pred_dir(args, root, version)
+    if args.checkpoint is None:
+        raise UserError("eval needs a CHECKPOINT or --pred-dir DIR")
     ckpt = Path(args.checkpoint)
     if not ckpt.exists():
         raise UserError(f"checkpoint not found: {ckpt}")
     try:
         results = evaluate(ckpt, root, version, split=args.split, max_samples=args.max_samples,
-                           median_scaling=_median_flag(args.median_scaling))
+                           median_scaling=_median_flag(args.median_scaling), progress=True)
     except UserError as exc:
         raise UserError(str(exc)) from None
     out = Path(args.out) if args.out is not None else (ckpt.parent if ckpt.is_file() else ckpt) / "eval"
+    paths = write_outputs(out, results)
+    print(render_markdown(results), end="")
+    print(f"r4dyn: {results.info['images']} images evaluated -> {paths['json']}", file=sys.stderr)
+    return 0
+
+
+def _eval_pred_dir(args: argparse.Namespace, root: Path, version: str) -> int:
+    from r4dyn.eval.external import evaluate_predictions
+    from r4dyn.eval.run import render_markdown, write_outputs
+
+    if args.checkpoint is not None:
+        raise UserError("give a CHECKPOINT or --pred-dir, not both")
+    results = evaluate_predictions(args.pred_dir, args.pred_kind, root, version, split=args.split,
+                                   max_samples=args.max_samples, median_scaling=_median_flag(args.median_scaling),
+                                   progress=True)
+    out = Path(args.out) if args.out is not None else Path(args.pred_dir) / "eval"
     paths = write_outputs(out, results)
     print(render_markdown(results), end="")
     print(f"r4dyn: {results.info['images']} images evaluated -> {paths['json']}", file=sys.stderr)
@@ -302,14 +378,14 @@ def _viz(args: argparse.Namespace) -> int:
     from r4dyn.viz import visualize
 
     if args.max_samples is not None and args.max_samples < 1:
-        raise UserError("--max-samples must be >= 1")
+        raise UserError("--max-frames must be >= 1")
     root, version = _eval_data(args, "viz")
     ckpt = Path(args.checkpoint)
     if not ckpt.exists():
         raise UserError(f"checkpoint not found: {ckpt}")
     try:
         paths = visualize(ckpt, root, version, split=args.split, max_samples=args.max_samples, out_dir=args.out,
-                          warn=lambda msg: print(msg, file=sys.stderr))
+                          warn=lambda msg: print(msg, file=sys.stderr), progress=True)
     except UserError as exc:
         raise UserError(str(exc)) from None
     print(f"r4dyn: {len(paths)} frames -> {paths[0].parent}")
@@ -327,13 +403,23 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _predict(args: argparse.Namespace) -> int:
-    from r4dyn.predict import predict
+    from r4dyn.predict import image_files, predict, predict_many
 
-    try:
-        res = predict(args.checkpoint, args.image, args.out, radar=args.radar, calib=args.calib,
-                      warn=lambda msg: print(msg, file=sys.stderr))
-    except UserError as exc:
-        raise UserError(str(exc)) from None
+    warn = lambda msg: print(msg, file=sys.stderr)  # noqa: E731
+    single = len(args.image) == 1 and not Path(args.image[0]).is_dir()
+    if not single:
+        if args.radar:
+            raise UserError("--radar takes one image; give the images one by one")
+        from simradar.progress import Progress
+
+        files = image_files(args.image)
+        with Progress(len(files), "r4dyn predict", "image") as bar:
+            res = predict_many(args.checkpoint, files, args.out, warn=warn, resolution=args.resolution,
+                               save_disp=args.save_disp, progress=lambda i, n, f: bar.update())
+        print(f"r4dyn: {len(res)} depth maps -> {Path(args.out)}")
+        return 0
+    res = predict(args.checkpoint, args.image[0], args.out, radar=args.radar, calib=args.calib, warn=warn,
+                  resolution=args.resolution, save_disp=args.save_disp)
     d = res.depth
     print(f"r4dyn: depth {d.shape[1]}x{d.shape[0]} {d.min():.2f}..{d.max():.2f} m -> {res.paths['png']}")
     return 0
@@ -347,17 +433,7 @@ def main(argv: list[str] | None = None) -> int:
         print("r4dyn: error: a command is required (train, predict, eval, viz, export)", file=sys.stderr)
         return 2
     handlers = {"predict": _predict, "eval": _eval, "train": _train, "viz": _viz, "export": _export}
-    try:
-        return handlers[args.command](args)
-    except UserError as exc:
-        print(f"r4dyn: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        line = os_error_line(exc)
-        if line is None:
-            raise
-        print(f"r4dyn: error: {line}", file=sys.stderr)
-        return 2
+    return run_with_boundary("r4dyn", lambda: handlers[args.command](args))
 
 
 if __name__ == "__main__":

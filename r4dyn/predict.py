@@ -1,4 +1,4 @@
-"""Single-image depth inference: ``r4dyn predict CHECKPOINT IMAGE [--radar PCD ...] [--calib JSON] --out DIR``.
+"""Depth inference: ``r4dyn predict CHECKPOINT IMAGE|FOLDER [...] [--radar PCD ...] [--calib JSON] --out DIR``.
 
 The checkpoint's config gives the network (``DepthNet``, or ``RadarDepthNet`` for radar-input presets), the
 network size ``size_wh`` and the depth range. The image is read as RGB, resized to ``size_wh`` with
@@ -13,9 +13,15 @@ the training data does (``resize_intrinsics`` with the half-pixel convention, th
 nearest point per pixel). Without ``--radar`` an all-zero radar image is fed and a one-line warning printed.
 ``--radar`` for an image-only checkpoint is ignored with a warning.
 
-Outputs (written atomically): ``DIR/<stem>_depth.png`` uint16 depth in metres x 256 (KITTI convention, 0 never
-occurs since depth >= min_depth), ``DIR/<stem>_depth.npy`` float32 metres (H, W) at the network resolution,
-``DIR/<stem>_preview.png`` colour-mapped inverse depth (``cv2.COLORMAP_MAGMA``, near = bright).
+Several images (files, or folders of ``.jpg`` / ``.png``) are predicted one by one with the model loaded once;
+radar input is for a single image.
+
+Outputs per image (written atomically), at the image's own resolution (the network's depth upsampled as evaluation
+does: the disparity resized bilinearly) or with ``resolution="network"`` at ``size_wh``: ``DIR/<stem>_depth.png``
+uint16 depth in metres x 256 (KITTI convention, 0 never occurs since depth >= min_depth), ``DIR/<stem>_depth.npy``
+float32 metres (H, W), ``DIR/<stem>_preview.png`` colour-mapped inverse depth (``cv2.COLORMAP_MAGMA``, near =
+bright), and with ``save_disp`` the disparity ``1 / depth`` (``<stem>_disp.npz``, array ``disp``, or ``.npy``),
+which ``r4dyn eval --pred-dir DIR --pred-kind disp`` reads back.
 """
 
 from __future__ import annotations
@@ -29,14 +35,15 @@ import numpy as np
 
 from simradar.errors import UserError
 
-__all__ = ["PredictResult", "load_calib", "load_depth_model", "predict", "radar_image_from_pcds"]
+__all__ = ["PredictResult", "image_files", "load_calib", "load_depth_model", "predict", "predict_many",
+           "radar_image_from_pcds"]
 
 
 
 
 @dataclass(frozen=True)
 class PredictResult:
-    depth: np.ndarray  # (H, W) float32 metres at the network resolution
+    depth: np.ndarray  # (H, W) float32 metres at the output resolution (the image's own, or the network's)
     radar_points: int  # non-zero pixels of the radar input image (0 for image-only models)
     paths: dict[str, Path]
 
@@ -160,19 +167,59 @@ def _png_bytes(img: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
+RESOLUTIONS = ("input", "network")
+DISP_FORMATS = ("npz", "npy")
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+
+
+def image_files(inputs: list[str | Path]) -> list[Path]:
+    """The image files of ``inputs``: files as given, folders expanded to their ``.jpg`` / ``.jpeg`` / ``.png``
+    files (sorted, not recursive). UserError for a missing path, an empty folder or two inputs with one stem (their
+    outputs would collide)."""
+    files: list[Path] = []
+    for raw in inputs:
+        p = Path(raw)
+        if p.is_dir():
+            found = sorted(q for q in p.iterdir() if q.suffix.lower() in IMAGE_SUFFIXES and q.is_file())
+            if not found:
+                raise UserError(f"no .jpg / .jpeg / .png images in folder {p}")
+            files += found
+        elif p.is_file():
+            files.append(p)
+        else:
+            raise UserError(f"image not found: {p}")
+    stems: dict[str, Path] = {}
+    for f in files:
+        if f.stem in stems and stems[f.stem] != f:
+            raise UserError(f"two inputs named {f.stem}: {stems[f.stem]} and {f} (their outputs would collide)")
+        stems[f.stem] = f
+    return files
+
+
 def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, radar: list[str | Path] | None = None,
-            calib: str | Path | None = None, warn=print) -> PredictResult:
-    """Run the checkpoint's depth network on one image and write the three outputs (see the module docstring)."""
+            calib: str | Path | None = None, warn=print, resolution: str = "input", save_disp: str | None = None,
+            model=None) -> PredictResult:
+    """Run the checkpoint's depth network on one image and write its outputs (see the module docstring).
+
+    ``resolution``: ``input`` (default) writes the depth at the image's own size, upsampled from the network size
+    as evaluation does (:func:`r4dyn.eval.run.upsample_depth`); ``network`` at ``size_wh``. ``save_disp``: ``npz``
+    or ``npy`` also writes the disparity ``1 / depth`` at that size (``<stem>_disp.npz`` with the array ``disp``,
+    or ``<stem>_disp.npy``), as Monodepth2 saves its predictions. ``model``: an already loaded
+    ``(net, TrainConfig)``."""
     import torch
 
     from simradar.io.atomic import atomic_save_npy, atomic_write_bytes
 
+    if resolution not in RESOLUTIONS:
+        raise UserError(f"--resolution must be one of {', '.join(RESOLUTIONS)}, got {resolution!r}")
+    if save_disp is not None and save_disp not in DISP_FORMATS:
+        raise UserError(f"--save-disp must be one of {', '.join(DISP_FORMATS)}, got {save_disp!r}")
     radar = list(radar or [])
     for pcd in radar:
         if not Path(pcd).is_file():
             raise UserError(f"radar PCD not found: {pcd}")
     K_T = load_calib(calib) if calib is not None else None
-    net, cfg = load_depth_model(checkpoint)
+    net, cfg = model if model is not None else load_depth_model(checkpoint)
     img, orig_wh = read_image(image, cfg.size_wh)
     w, h = cfg.size_wh
     n_radar = 0
@@ -194,6 +241,10 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
         warn(f"r4dyn: warning: preset {cfg.preset} takes no radar input; --radar ignored")
     radar_t = torch.from_numpy(rimg)[None, None] if cfg.radar_input else None
     depth = run_depth_net(net, cfg, img.unsqueeze(0), radar_t)[0, 0].numpy().astype(np.float32)
+    if resolution == "input":
+        from r4dyn.eval.upsample import upsample_depth
+
+        depth = upsample_depth(depth, orig_wh).astype(np.float32)
     out_dir = Path(out_dir)
     stem = Path(image).stem
     paths = {"png": out_dir / f"{stem}_depth.png", "npy": out_dir / f"{stem}_depth.npy",
@@ -202,4 +253,30 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
     atomic_write_bytes(paths["png"], _png_bytes(png16))
     atomic_save_npy(paths["npy"], depth)
     atomic_write_bytes(paths["preview"], _png_bytes(_colorize(depth)))
+    if save_disp is not None:
+        disp = (1.0 / depth.astype(np.float64)).astype(np.float32)
+        paths["disp"] = out_dir / f"{stem}_disp.{save_disp}"
+        if save_disp == "npy":
+            atomic_save_npy(paths["disp"], disp)
+        else:
+            import io
+
+            buf = io.BytesIO()
+            np.savez_compressed(buf, disp=disp)
+            atomic_write_bytes(paths["disp"], buf.getvalue())
     return PredictResult(depth=depth, radar_points=n_radar, paths=paths)
+
+
+def predict_many(checkpoint: str | Path, inputs: list[str | Path], out_dir: str | Path, warn=print,
+                 resolution: str = "input", save_disp: str | None = None, progress=None) -> list[PredictResult]:
+    """:func:`predict` for image files and folders (:func:`image_files`), the model loaded once, no radar.
+    ``progress(done, total, path)`` is called after each image."""
+    files = image_files(inputs)
+    model = load_depth_model(checkpoint)
+    results = []
+    for i, f in enumerate(files):
+        results.append(predict(checkpoint, f, out_dir, warn=warn, resolution=resolution, save_disp=save_disp,
+                               model=model))
+        if progress is not None:
+            progress(i + 1, len(files), f)
+    return results

@@ -325,19 +325,19 @@ def _png_bytes(img: np.ndarray) -> bytes:
 
 def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split: str = "val",
               max_samples: int | None = None, out_dir: str | Path | None = None, nusc=None,
-              warn: Callable[[str], None] | None = None) -> list[Path]:
+              warn: Callable[[str], None] | None = None, progress: bool = False) -> list[Path]:
     """Write one panel grid PNG per key frame (see the module docstring); returns the paths in dataset order.
 
     ``out_dir`` default: the checkpoint's folder (a run directory itself) / ``viz``. ``warn``: called once with a
-    one-line message when the automask panel is ``n/a``.
+    one-line message when the automask panel is ``n/a``. ``progress``: :class:`simradar.progress.Progress`.
     """
-
     from r4dyn.data import NuScenesDepth
     from r4dyn.data import sample as S
     from r4dyn.eval.groundtruth import lidar_ground_truth
     from r4dyn.predict import load_depth_model, run_depth_net
     from r4dyn.train import load_checkpoint
     from simradar.io.atomic import atomic_write_bytes
+    from simradar.progress import Progress
 
     ckpt_path = Path(checkpoint)
     try:
@@ -359,6 +359,7 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
     out = Path(out_dir) if out_dir is not None else (ckpt_path.parent if ckpt_path.is_file() else ckpt_path) / "viz"
     median_scaling = bool(cfg.median_scaling)
     paths: list[Path] = []
+    bar = Progress(n, "r4dyn viz", "frame", enabled=progress)
     for i in range(n):
         item = ds[i]
         target = item[S.IMAGE].unsqueeze(0)
@@ -384,4 +385,6 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
         path = out / f"{item[S.SAMPLE_TOKEN]}.png"
         atomic_write_bytes(path, _png_bytes(grid(panels, PANEL_LABELS)))
         paths.append(path)
+        bar.update()
+    bar.close()
     return paths

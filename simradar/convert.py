@@ -36,6 +36,10 @@ RUN_FILE = "run.json"
 __all__ = ["RUN_FILE", "Summary", "T_velo_from_radar_for", "calib_radar_to_velo_text", "convert_kitti",
            "convert_nuscenes", "depth_png_bytes", "reference_view_for"]
 
+DEPTH_LAYOUTS = ("completion", "legacy")
+COMPLETION_DIR = Path("proj_depth") / "radar_sim" / "image_02"  # under the drive folder
+LEGACY_DIR = "depth_02"  # under radar_sim/
+
 
 @dataclass(frozen=True)
 class Summary:
@@ -117,14 +121,20 @@ def _check_run_options(shard: tuple[int, int], workers: int) -> None:
 def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | Path | None = None,
                   layout: str = "raw", date: str | None = None, drive: str | None = None,
                   mount: tuple[float, float, float, float] | None = None, depth_png: bool = False,
+                  depth_layout: str = "completion",
                   shard: tuple[int, int] = (0, 1), workers: int = 1, overwrite: bool = False,
                   progress: bool = True) -> Summary:
     """Simulate a front radar for every velodyne scan of a KITTI raw tree (``layout='raw'``, optionally one date /
     drive) or object tree (``layout='object'``).
 
     Per drive (or split) it writes ``radar_sim/data/NNNNNNNNNN.pcd`` (radar frame), ``radar_sim/provenance/*.npy``,
-    ``radar_sim/calib_radar_to_velo.txt``, ``radar_sim/meta.json`` and with ``depth_png`` ``radar_sim/depth_02/``,
+    ``radar_sim/calib_radar_to_velo.txt``, ``radar_sim/meta.json`` and with ``depth_png`` the sparse depth PNGs,
     inside the tree or under ``out`` mirroring it. Frames already written are skipped unless ``overwrite``.
+
+    ``depth_layout``: ``completion`` (default) puts a raw drive's depth PNGs where KITTI depth-completion loaders
+    look, ``DRIVE/proj_depth/radar_sim/image_02/NNNNNNNNNN.png`` (beside ``velodyne_raw`` and ``groundtruth``);
+    ``legacy`` keeps ``DRIVE/radar_sim/depth_02/``. The object layout has no depth-completion form and always uses
+    ``radar_sim/depth_02/``.
     """
     from simradar.geometry import invert_transform
     from simradar.io.atomic import atomic_write_text, remove_stale_temps
@@ -136,6 +146,8 @@ def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | 
     _check_run_options(shard, workers)
     if layout not in ("raw", "object"):
         raise UserError(f"layout must be raw or object, got {layout!r}")
+    if depth_layout not in DEPTH_LAYOUTS:
+        raise UserError(f"depth layout must be one of {', '.join(DEPTH_LAYOUTS)}, got {depth_layout!r}")
     root = Path(root)
     T_velo_from_radar = T_velo_from_radar_for(mount)
     T_radar_from_velo = invert_transform(T_velo_from_radar)
@@ -143,6 +155,7 @@ def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | 
 
     jobs: list[FrameJob] = []
     groups: dict[Path, list[str]] = {}  # radar_sim folder -> job keys
+    depth_dirs: dict[Path, Path] = {}  # radar_sim folder -> its depth PNG folder
     if layout == "raw":
         if (date or drive) and not root.is_dir():
             raise UserError("KITTI raw root not found", root)
@@ -150,12 +163,14 @@ def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | 
         for d_i, d in enumerate(containers):
             rel = d.path.relative_to(root) if d.path.is_relative_to(root) else Path(d.path.name)
             out_dir = (Path(out) / rel if out else d.path) / "radar_sim"
+            depth_dir = out_dir.parent / COMPLETION_DIR if depth_layout == "completion" else out_dir / LEGACY_DIR
+            depth_dirs[out_dir] = depth_dir
             for name in d.frame_names:
                 key = f"{d.name}/{name}"
                 jobs.append(FrameJob(key=key, pcd_path=out_dir / "data" / f"{name}.pcd",
                                      provenance_path=out_dir / "provenance" / f"{name}.npy",
                                      payload=_KittiPayload("raw", d_i, int(name)),
-                                     depth_png_path=out_dir / "depth_02" / f"{name}.png" if depth_png else None))
+                                     depth_png_path=depth_dir / f"{name}.png" if depth_png else None))
                 groups.setdefault(out_dir, []).append(key)
     else:
         if date or drive:
@@ -168,7 +183,7 @@ def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | 
             jobs.append(FrameJob(key=ref.key, pcd_path=out_dir / "data" / f"{ref.name}.pcd",
                                  provenance_path=out_dir / "provenance" / f"{ref.name}.npy",
                                  payload=_KittiPayload("object", f_i, 0),
-                                 depth_png_path=out_dir / "depth_02" / f"{ref.name}.png" if depth_png else None))
+                                 depth_png_path=out_dir / LEGACY_DIR / f"{ref.name}.png" if depth_png else None))
             groups.setdefault(out_dir, []).append(ref.key)
     if not jobs:
         raise UserError("no velodyne scans found", root)
@@ -190,15 +205,17 @@ def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | 
         return frame_summary(res.provenance)
 
     settings = {"version": __version__, "layout": layout, "config": cfg.to_dict(), "depth_png": bool(depth_png),
+                **({"depth_layout": depth_layout} if depth_png and layout == "raw" else {}),
                 "T_velo_from_radar": np.round(T_velo_from_radar, 12).tolist()}
     for out_dir, keys in groups.items():
         if selected.intersection(keys):
             check_fingerprint(out_dir, RUN_FILE, settings, overwrite, "simradar kitti")
-            for sub in ("", "data", "provenance", "depth_02"):
-                remove_stale_temps(out_dir / sub)
+            depth_dir = depth_dirs.get(out_dir, out_dir / LEGACY_DIR)
+            for folder in (out_dir, out_dir / "data", out_dir / "provenance", depth_dir):
+                remove_stale_temps(folder)
             atomic_write_text(out_dir / "calib_radar_to_velo.txt", calib_radar_to_velo_text(T_velo_from_radar))
     with Timer() as t:
-        summaries, skipped = run_jobs(jobs, work, workers, overwrite, "kitti", progress=progress)
+        summaries, skipped = run_jobs(jobs, work, workers, overwrite, "simradar kitti", progress=progress)
     metas = []
     for out_dir, keys in groups.items():
         mine = [summaries[k] for k in keys if k in summaries]
@@ -209,7 +226,8 @@ def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | 
             "tool": "simradar kitti", "version": __version__, "root": str(root.resolve()),
             "layout": layout, "shard": list(shard), "frame": "radar (x forward, y left, z up)",
             "T_velo_from_radar": T_velo_from_radar.tolist(), "seed": cfg.seed,
-            "options": {"date": date, "drive": drive, "depth_png": bool(depth_png), "workers": workers},
+            "options": {"date": date, "drive": drive, "depth_png": bool(depth_png), "depth_layout": depth_layout,
+                        "workers": workers},
             "config": cfg.to_dict(),
             "summary": summarise(mine, ref_wh, t.seconds * len(mine) / max(len(summaries), 1), group_skipped),
         }
@@ -264,7 +282,7 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
         return frame_summary(res.provenance)
 
     with Timer() as t:
-        summaries, skipped = run_jobs(jobs, work, workers, overwrite, "nuscenes", progress=progress)
+        summaries, skipped = run_jobs(jobs, work, workers, overwrite, "simradar nuscenes", progress=progress)
     figures = summarise(list(summaries.values()), ref_wh, t.seconds, len(skipped))
     meta = {
         "tool": "simradar nuscenes", "version": __version__, "dataroot": str(Path(dataroot).resolve()),

@@ -27,3 +27,28 @@ def os_error_line(exc: BaseException) -> str | None:
     if exc.filename2 is not None:
         where = f"{where} -> {exc.filename2}"
     return f"{where}: {exc.strerror or exc}" if where else str(exc.strerror or exc)
+
+
+def run_with_boundary(tool: str, fn, interrupted: str | None = None) -> int:
+    """The top-level error boundary of a command line tool: ``fn()`` (its exit code), with a :class:`UserError` or a
+    user-fixable OSError (:func:`os_error_line`) printed as ``TOOL: error: <one line>`` and exit code 2; anything
+    else keeps its traceback (a bug). ``interrupted``: the message for Ctrl-C (exit 130; None lets it raise)."""
+    import sys
+
+    try:
+        return int(fn() or 0)
+    except UserError as exc:
+        lines = str(exc).strip().splitlines() or [type(exc).__name__]
+        print(f"{tool}: error: {lines[0]}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        line = os_error_line(exc)
+        if line is None:
+            raise
+        print(f"{tool}: error: {line}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        if interrupted is None:
+            raise
+        print(f"{tool}: {interrupted}", file=sys.stderr)
+        return 130

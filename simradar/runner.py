@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -138,7 +137,7 @@ def run_jobs(jobs: list[FrameJob], work: Callable[[FrameJob], dict], workers: in
     Workers are forked processes that inherit `work` (and whatever it closes over, e.g. an open
     dataset index), so nothing large is pickled per job.
     """
-    from tqdm import tqdm
+    from simradar.progress import Progress
 
     global _WORK, _STOP
     todo, summaries = [], {}
@@ -149,8 +148,7 @@ def run_jobs(jobs: list[FrameJob], work: Callable[[FrameJob], dict], workers: in
         else:
             todo.append(job)
     skipped = set(summaries)
-    bar = tqdm(total=len(todo), desc=desc, unit="sweep", disable=not (progress and todo and sys.stderr.isatty()),
-               file=sys.stderr, dynamic_ncols=True)
+    bar = Progress(len(todo), desc, "sweep", enabled=progress)
     _WORK = work
     try:
         if workers > 1 and len(todo) > 1:

@@ -296,7 +296,8 @@ def plot_comparison(a: RadarSet, b: RadarSet, names: Sequence[str]) -> bytes:
                             label=f"{label} (n={len(x)})")
             ax.legend(fontsize=8)
         ax.set_title(titles[key])
-        ax.set_ylabel("density")
+        ax.set_xlabel(titles[key])
+        ax.set_ylabel("density (share per unit)")
     ax = axes.flat[5]
     for s, label, color in ((a, names[0], "tab:blue"), (b, names[1], "tab:orange")):
         pts = s.points()
@@ -307,6 +308,9 @@ def plot_comparison(a: RadarSet, b: RadarSet, names: Sequence[str]) -> bytes:
     ax.set_title("bird's-eye view")
     ax.set_aspect("equal", adjustable="datalim")
     ax.legend(fontsize=8, markerscale=4)
+    flt = {True: "the devkit's default filters applied", False: "no filter (every point)"}
+    fig.suptitle(f"{names[0]} ({len(a.raw_counts)} sweeps, {flt[a.filtered]}) vs {names[1]} "
+                 f"({len(b.raw_counts)} sweeps, {flt[b.filtered]})", fontsize=11)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")

@@ -33,11 +33,21 @@ def velodyne_bin(root: Path, frame: int) -> Path:
     return Path(root) / kf.DATE / kf.DRIVE_DIR / "velodyne_points" / "data" / f"{frame:010d}.bin"
 
 
+DEPTH_REL = "proj_depth/radar_sim/image_02"
+
+
+def depth_dir(rdir: Path) -> Path:
+    """The depth PNG folder of a drive's radar_sim folder (the KITTI depth-completion layout)."""
+    return Path(rdir).parent / DEPTH_REL
+
+
 def frame_files(rdir: Path) -> dict[str, bytes]:
-    """{relative path: bytes} of every per-frame output (PCDs, provenance, depth PNGs)."""
+    """{path relative to rdir: bytes} of every per-frame output (PCDs, provenance, depth PNGs)."""
     rdir = Path(rdir)
-    return {str(p.relative_to(rdir)): p.read_bytes()
-            for sub in ("data", "provenance", "depth_02") for p in sorted((rdir / sub).glob("*")) if p.is_file()}
+    out = {str(p.relative_to(rdir)): p.read_bytes()
+           for sub in ("data", "provenance") for p in sorted((rdir / sub).glob("*")) if p.is_file()}
+    out.update({f"../{DEPTH_REL}/{p.name}": p.read_bytes() for p in sorted(depth_dir(rdir).glob("*")) if p.is_file()})
+    return out
 
 
 def temp_files(folder: Path) -> list[Path]:
@@ -72,7 +82,10 @@ def load_devkit(pcd: Path, filtered: bool):
 
 
 def one_error_line(err: str) -> str:
-    lines = [line for line in err.splitlines() if line.strip()]
+    """The one line of a failed run's stderr, progress lines (``DESC: 3/10 sweeps (30 %), ...``) aside."""
+    import re
+
+    lines = [line for line in err.splitlines() if line.strip() and not re.match(r"^.+: \d+/\d+ \w+ \(\d+ %\)", line)]
     assert len(lines) == 1, err
     assert "Traceback" not in err
     return lines[0]
@@ -157,8 +170,8 @@ def test_depth_png(full):
     import cv2
 
     rdir = radar_dir(full)
-    pngs = sorted((rdir / "depth_02").glob("*.png"))
-    assert [p.stem for p in pngs] == FRAME_NAMES
+    pngs = sorted(depth_dir(rdir).glob("*.png"))
+    assert [p.stem for p in pngs] == FRAME_NAMES and not (rdir / "depth_02").exists()
     for png in pngs:
         img = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
         assert img is not None and img.dtype == np.uint16 and img.ndim == 2
@@ -359,7 +372,7 @@ def test_bad_scan_mid_drive_stops_keeps_finished_frames_and_resumes(tree, full, 
         assert data == reference[key]
         if key.startswith("data/"):
             stem = Path(key).stem
-            assert f"provenance/{stem}.npy" in done and f"depth_02/{stem}.png" in done
+            assert f"provenance/{stem}.npy" in done and f"../{DEPTH_REL}/{stem}.png" in done
 
     bad.write_bytes(good_bytes)
     assert run_cli("kitti", root, "--seed", 7, "--out", out, "--depth-png") == 0
@@ -436,4 +449,4 @@ def test_bad_scan_with_workers_leaves_no_temp_or_half_written_frames(tmp_path, c
     pcds = {p.stem for p in (rdir / "data").glob("*.pcd")}
     assert FRAME_NAMES[0] in pcds and "0000000004" not in pcds
     assert {p.stem for p in (rdir / "provenance").glob("*.npy")} == pcds
-    assert {p.stem for p in (rdir / "depth_02").glob("*.png")} == pcds
+    assert {p.stem for p in depth_dir(rdir).glob("*.png")} == pcds

@@ -21,7 +21,10 @@ def run_cli(*args) -> int:
 
 
 def one_error_line(err: str) -> str:
-    lines = [line for line in err.splitlines() if line.strip()]
+    """The one line of a failed run's stderr, progress lines (``DESC: 3/10 sweeps (30 %), ...``) aside."""
+    import re
+
+    lines = [line for line in err.splitlines() if line.strip() and not re.match(r"^.+: \d+/\d+ \w+ \(\d+ %\)", line)]
     assert len(lines) == 1, err
     assert "Traceback" not in err
     return lines[0]

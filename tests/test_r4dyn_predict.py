@@ -60,14 +60,15 @@ def test_predict_baseline_outputs(scene, tmp_path, capsys):
     out = tmp_path / "pred"
     assert main(["predict", str(runs["baseline"]), str(image), "--out", str(out)]) == 0
     png, npy, preview = _outputs(out, image.stem)
-    assert png.dtype == np.uint16 and png.shape == (64, 128)
+    h0, w0 = cv2.imread(str(image)).shape[:2]  # written at the image's own resolution
+    assert png.dtype == np.uint16 and png.shape == (h0, w0)
     assert png.min() >= 0.1 * 256 - 1 and png.max() <= 100 * 256
-    assert npy.dtype == np.float32 and npy.shape == (64, 128)
+    assert npy.dtype == np.float32 and npy.shape == (h0, w0)
     assert np.abs(npy - png / 256.0).max() <= 1 / 256
-    assert preview.shape == (64, 128, 3)
+    assert preview.shape == (h0, w0, 3)
     assert sorted(p.name for p in out.iterdir()) == sorted(
         f"{image.stem}_{s}" for s in ("depth.png", "depth.npy", "preview.png"))  # no temp files left
-    assert "r4dyn: depth 128x64" in capsys.readouterr().out
+    assert f"r4dyn: depth {w0}x{h0}" in capsys.readouterr().out
 
 
 def test_predict_radar_input_uses_radar(scene, tmp_path, capsys):
@@ -77,11 +78,11 @@ def test_predict_radar_input_uses_radar(scene, tmp_path, capsys):
     calib_path.write_text(json.dumps(calib))
     ckpt = str(runs["r4dyn-li"] / "checkpoints" / "last.ckpt")
 
-    assert main(["predict", ckpt, str(image), "--out", str(tmp_path / "zero")]) == 0
+    assert main(["predict", ckpt, str(image), "--out", str(tmp_path / "zero"), "--resolution", "network"]) == 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("r4dyn: warning:") and "all-zero" in err[0]
     assert main(["predict", ckpt, str(image), "--radar", str(pcd), "--calib", str(calib_path),
-                 "--out", str(tmp_path / "radar")]) == 0
+                 "--out", str(tmp_path / "radar"), "--resolution", "network"]) == 0
     assert capsys.readouterr().err == ""
     _, zero, _ = _outputs(tmp_path / "zero", image.stem)
     png, radar, _ = _outputs(tmp_path / "radar", image.stem)
@@ -91,10 +92,10 @@ def test_predict_radar_input_uses_radar(scene, tmp_path, capsys):
     assert not np.array_equal(zero, radar)
     from r4dyn.predict import predict
 
-    again = predict(ckpt, image, tmp_path / "zero2", warn=lambda msg: None)
+    again = predict(ckpt, image, tmp_path / "zero2", warn=lambda msg: None, resolution="network")
     np.testing.assert_array_equal(again.depth, zero)
     assert again.radar_points == 0
-    with_radar = predict(ckpt, image, tmp_path / "radar2", radar=[pcd], calib=calib_path)
+    with_radar = predict(ckpt, image, tmp_path / "radar2", radar=[pcd], calib=calib_path, resolution="network")
     assert with_radar.radar_points > 0
     np.testing.assert_array_equal(with_radar.depth, radar)
 

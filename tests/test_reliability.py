@@ -358,3 +358,88 @@ def test_11_transfer_on_bad_images(kitti_world, ckpt, tmp_path, capsys, damage):
     assert transfer_main(["--kitti-root", str(root), "--checkpoints", str(base_ckpt), "--out", str(tmp_path / "t"),
                           "--figure", "0"]) == 2
     assert "0000000001.png" in one_error(capsys, "eval_kitti")
+
+
+# ------------------------------------------------------------------- not atomic: temps, fsync, partial writes
+
+
+def test_stale_temporaries_are_removed_at_start_and_fresh_ones_kept(tree, tmp_path):
+    import os
+    import time
+
+    out = tmp_path / "out"
+    assert simradar_main(["kitti", str(tree), "--out", str(out)]) == 0
+    data = next(out.glob("**/radar_sim/data"))
+    stale, fresh = data / ".0000000001.pcd.abc.tmp.pcd", data / ".0000000002.pcd.def.tmp.pcd"
+    stale.write_bytes(b"half a file")
+    fresh.write_bytes(b"a concurrent shard's write")
+    old = time.time() - 3600
+    os.utime(stale, (old, old))
+    assert simradar_main(["kitti", str(tree), "--out", str(out)]) == 0
+    assert not stale.exists() and fresh.exists()
+
+
+def test_checkpoints_are_fsynced_and_killed_saves_leave_no_temp(tmp_path, monkeypatch):
+    import os
+
+    from r4dyn.train import checkpoint as C
+
+    ckdir = tmp_path / "checkpoints"
+    ckdir.mkdir()
+    (ckdir / ".step_0000001.ckpt.999.tmp").write_bytes(b"killed save")
+    synced = []
+    real_fsync = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda fd: (synced.append(fd), real_fsync(fd)))
+    C.save_checkpoint(tmp_path, {"step": 1, "w": torch.ones(2)})
+    assert len(synced) >= 2  # the file, then its folder
+    assert sorted(p.name for p in ckdir.iterdir()) == ["last.ckpt", "step_0000001.ckpt"]
+
+    def killed(*_a, **_k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "replace", killed)
+    with pytest.raises(KeyboardInterrupt):
+        C.save_checkpoint(tmp_path, {"step": 2, "w": torch.zeros(2)})
+    assert sorted(p.name for p in ckdir.iterdir()) == ["last.ckpt", "step_0000001.ckpt"]
+    assert torch.equal(torch.load(ckdir / "last.ckpt")["w"], torch.ones(2))
+
+
+def test_a_failed_config_write_keeps_the_old_file(tmp_path, monkeypatch):
+    import os
+
+    from simradar.io.atomic import atomic_write_text
+
+    target = tmp_path / "config.yaml"
+    target.write_text("old: 1\n")
+
+    def disk_full(*_a, **_k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", disk_full)
+    with pytest.raises(OSError):
+        atomic_write_text(target, "new: 2\n")
+    assert target.read_text() == "old: 1\n" and [p.name for p in tmp_path.iterdir()] == ["config.yaml"]
+
+
+def test_every_promise_in_the_readme_names_a_test_that_exists():
+    import re
+
+    repo = Path(__file__).resolve().parents[1]
+    readme = (repo / "README.md").read_text()
+    named = set(re.findall(r"`(test_[a-z0-9_]+\*?)`", readme))
+    defined = set(re.findall(r"^def (test_[a-z0-9_]+)", "\n".join(
+        p.read_text() for p in (repo / "tests").glob("test_*.py")), flags=re.M))
+    assert len(named) >= 10
+    for name in named:
+        if name.endswith("*"):
+            assert any(d.startswith(name[:-1]) for d in defined), f"README names {name}, no such test"
+        else:
+            assert name in defined, f"README names {name}, which no test defines"
+
+
+def test_cuda_on_a_cpu_only_torch_names_the_build(synth_root, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    monkeypatch.setattr(torch.version, "cuda", None)
+    assert r4dyn_main(["train", "--data", f"nuscenes:{synth_root}", "--out", str(tmp_path / "r"), "--quiet",
+                       "--max-steps", "1", "--split", "all", "--device", "cuda"]) == 2
+    assert "CPU-only build" in one_error(capsys, "r4dyn")

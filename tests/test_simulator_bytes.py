@@ -31,10 +31,27 @@ def test_kitti_conversion_bytes(tmp_path):
     tree = make_raw_tree(tmp_path / "kitti", n_frames=3)
     out = tmp_path / "out"
     assert simradar_main(["kitti", str(tree), "--out", str(out), "--seed", "3", "--ghosts", "0.3", "--see-through",
-                          "0.2", "--depth-png"]) == 0
+                          "0.2", "--depth-png", "--depth-layout", "legacy"]) == 0
     got = _tree_sha1(out, ("**/radar_sim/data/*.pcd", "**/radar_sim/provenance/*.npy", "**/radar_sim/depth_02/*.png",
                            "**/radar_sim/calib_radar_to_velo.txt"))
     assert got == KITTI_SHA1
+
+
+def test_depth_completion_layout_holds_the_same_pngs(tmp_path):
+    """The default layout is KITTI depth completion's: a stock path pattern finds every frame, and the PNG bytes
+    are those of the legacy layout."""
+    tree = make_raw_tree(tmp_path / "kitti", n_frames=3)
+    args = ["kitti", str(tree), "--seed", "3", "--depth-png"]
+    assert simradar_main([*args, "--out", str(tmp_path / "new")]) == 0
+    assert simradar_main([*args, "--out", str(tmp_path / "old"), "--depth-layout", "legacy"]) == 0
+    old = sorted((tmp_path / "old").glob("**/radar_sim/depth_02/*.png"))
+    assert len(old) == 3
+    for png in old:
+        drive = png.parents[2].relative_to(tmp_path / "old")
+        # the depth-completion devkit's pattern: {drive}/proj_depth/{source}/image_02/{frame:010d}.png
+        new = tmp_path / "new" / "{}/proj_depth/{}/image_02/{:010d}.png".format(drive, "radar_sim", int(png.stem))
+        assert new.read_bytes() == png.read_bytes()
+    assert not list((tmp_path / "new").glob("**/depth_02"))
 
 
 def test_nuscenes_conversion_bytes(synth_root, tmp_path):

@@ -186,7 +186,10 @@ def test_cli_synth_and_preview(tmp_path, capsys):
     assert main(["synth", "--preview", str(tmp_path / "p.png"), "--preset", "tiny"]) == 0
     import cv2
 
-    assert cv2.imread(str(tmp_path / "p.png")).shape == (225, 400, 3)
+    from simradar.synth.preview import legend_band
+
+    # the 400x225 camera frame with the legend band under it
+    assert cv2.imread(str(tmp_path / "p.png")).shape == (225 + legend_band(400, 60.0).shape[0], 400, 3)
     assert main(["synth", str(tmp_path / "x"), "--scenes", "0"]) == 2
     with pytest.raises(SystemExit) as e:
         main(["synth", str(tmp_path / "x"), "--conditions", "fog"])
@@ -200,3 +203,51 @@ def test_simradar_kitti_converts_the_synthetic_drive(out, tmp_path, capsys):
     pcds = sorted((tmp_path / "radar").rglob("*.pcd"))
     assert len(pcds) == int(SECONDS * 10)
     assert RadarPointCloud.from_file(str(pcds[0])).points.shape[1] > 10
+
+
+def test_kitti_world_splits_and_gt_depths(tmp_path):
+    """The synthetic KITTI world carries Monodepth2-style split files and gt_depths.npz that match its scans,
+    and its dense GT in the depth-completion layout."""
+    import cv2
+
+    from simradar.sources.kitti import find_raw_drives, load_raw_frame
+    from simradar.synth.dataset import synthesize
+
+    synthesize(tmp_path, "kitti", 2, 1.0, 0, "tiny", ("clear",))
+    root = tmp_path / "kitti"
+    folder = root / "splits" / "synth"
+    train = (folder / "train_files.txt").read_text().splitlines()
+    val = (folder / "val_files.txt").read_text().splitlines()
+    test = (folder / "test_files.txt").read_text().splitlines()
+    assert train and val and test == val and not set(train) & set(val)
+    drives = {d.name: d for d in find_raw_drives(root)}
+    for line in train + val:
+        folder_name, frame, side = line.split()
+        date, drive = folder_name.split("/")
+        assert side == "l" and date == drives[drive].date
+        d = drives[drive]
+        assert 0 < int(frame) < len(d.frame_names) - 1  # neighbours exist
+        assert (d.path / "image_02" / "data" / f"{int(frame):010d}.png").is_file()
+    with np.load(folder / "gt_depths.npz") as z:
+        gt = z["data"]
+    assert gt.dtype == np.float32 and gt.shape[0] == len(test)
+    # one frame by hand: every GT pixel is the camera z of a velodyne point that projects there
+    date_drive, frame, _ = test[0].split()
+    d = drives[date_drive.split("/")[1]]
+    kf = load_raw_frame(d, int(frame))
+    w, h = kf.calib.image_wh
+    assert gt.shape[1:] == (h, w)
+    pts = kf.lidar.points_m @ kf.calib.T_cam2_from_velo[:3, :3].T + kf.calib.T_cam2_from_velo[:3, 3]
+    pts = pts[pts[:, 2] > 1e-3]
+    uv = pts @ kf.calib.K_cam2.T
+    col, row = np.floor(uv[:, 0] / pts[:, 2] + 0.5).astype(int), np.floor(uv[:, 1] / pts[:, 2] + 0.5).astype(int)
+    ok = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    assert np.count_nonzero(gt[0]) == len(set(zip(row[ok], col[ok], strict=True)))
+    for r, c, zval in list(zip(row[ok], col[ok], pts[ok, 2], strict=True))[:200]:
+        assert gt[0][r, c] <= zval + 1e-4 and gt[0][r, c] > 0
+    dense = d.path / "proj_depth" / "groundtruth" / "image_02" / f"{int(frame):010d}.png"
+    img = cv2.imread(str(dense), cv2.IMREAD_UNCHANGED)
+    assert img.dtype == np.uint16 and img.shape == (h, w)
+    # the rendered depth agrees with the LiDAR where both exist (same world, same instant)
+    both = (gt[0] > 0) & (img > 0)
+    np.testing.assert_allclose(np.median(img[both] / 256.0 / gt[0][both]), 1.0, atol=0.02)

@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from simradar.errors import UserError, os_error_line
+from simradar.errors import run_with_boundary
 
 EPILOG = """examples:
   python transfer/eval_kitti.py --kitti-root /data/kitti_raw --checkpoints md2.ckpt r4dyn_li.ckpt
@@ -54,11 +54,10 @@ _count = _int_at_least(0, "an integer >= 0")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from simradar.cli.common import fraction, parse_density
+    from simradar.cli.common import HelpFormatter, fraction, parse_density
     from transfer.frames import SPLITS
 
-    p = _Parser(prog="eval_kitti.py", description=__doc__, epilog=EPILOG,
-                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = _Parser(prog="eval_kitti.py", description=__doc__, epilog=EPILOG, formatter_class=HelpFormatter)
     p.add_argument("--kitti-root", required=True, type=Path, help="KITTI raw root (holding YYYY_MM_DD/)")
     p.add_argument("--checkpoints", required=True, nargs="+", type=Path, metavar="CKPT",
                    help="nuScenes-trained checkpoints or run directories; the first is the baseline")
@@ -81,7 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--workers", type=_positive_int, default=1, help="simradar worker processes (default 1)")
     p.add_argument("--sweep", nargs="+", default=[], metavar="KNOB=V1,V2",
                    help="robustness sweep over density, ghosts, see-through (one knob at a time)")
-    p.add_argument("--figure", type=_count, default=3, metavar="N", help="frames in qualitative.png (0: none)")
+    p.add_argument("--figure", type=_count, default=3, metavar="N",
+                   help="frames in qualitative.png (0: none; default 3)")
     p.add_argument("--out", type=Path, default=Path("kitti_transfer"), help="output folder (default ./kitti_transfer)")
     return p
 
@@ -91,27 +91,17 @@ def main(argv: list[str] | None = None) -> int:
     from transfer.study import StudyOptions, run_study
     from transfer.sweep import parse_sweep
 
-    try:
+    def run() -> int:
         opts = StudyOptions(kitti_root=args.kitti_root, checkpoints=list(args.checkpoints), out=args.out,
                             files=args.files, split=args.split, split_dir=args.split_dir, max_frames=args.max_frames,
                             density=args.density, ghosts=args.ghosts, see_through=args.see_through, seed=args.seed,
                             radar_dir=args.radar_dir, sweep=parse_sweep(args.sweep), figure=args.figure,
-                            workers=args.workers)
+                            workers=args.workers, progress=True)
         run_study(opts)
-    except UserError as exc:
-        lines = str(exc).strip().splitlines() or [type(exc).__name__]
-        print(f"eval_kitti: error: {lines[0]}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        line = os_error_line(exc)
-        if line is None:
-            raise
-        print(f"eval_kitti: error: {line}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("eval_kitti: interrupted; pseudo-radar already written is kept, rerun to resume", file=sys.stderr)
-        return 130
-    return 0
+        return 0
+
+    return run_with_boundary("eval_kitti", run,
+                             interrupted="interrupted; pseudo-radar already written is kept, rerun to resume")
 
 
 if __name__ == "__main__":

@@ -152,15 +152,17 @@ def _datasets(frames: Sequence[Frame], kitti_root: Path, size_wh: tuple[int, int
 
 def evaluate_model(model: Model, frames: Sequence[Frame], kitti_root: str | Path, radar_root: str | Path | None = None,
                    predict_fn: PredictFn | None = None, median_scaling: bool | None = None,
-                   keep: Sequence[str] = (), gt_cache: dict | None = None) -> EvalResult:
+                   keep: Sequence[str] = (), gt_cache: dict | None = None, progress: bool = False) -> EvalResult:
     """Metrics of one model over ``frames`` (see the module docstring).
 
     ``radar_root``: the mirror tree holding the pseudo-radar (None: each drive's own radar_sim/).
     ``predict_fn(item) -> (H, W) depth``: replaces the net (tests); the item is KittiDepth's plus ``item[GT_KEY]``.
     ``keep``: tokens whose depth map and image are returned (the qualitative figure). ``gt_cache``: a dict shared
     between models, keyed by (token, crop aspect) (the GT is at native resolution); None recomputes the GT.
+    ``progress``: :class:`simradar.progress.Progress` over the frames.
     """
     from r4dyn.data import sample as S
+    from simradar.progress import Progress
 
     size_wh = tuple(int(v) for v in model.cfg.size_wh)
     if median_scaling is None:
@@ -174,6 +176,7 @@ def evaluate_model(model: Model, frames: Sequence[Frame], kitti_root: str | Path
     kept: dict[str, np.ndarray] = {}
     kept_images: dict[str, np.ndarray] = {}
     keep = set(keep)
+    bar = Progress(len(frames), f"transfer {model.name}", "frame", enabled=progress)
     for f in frames:
         ds, index = datasets[f.drive.name]
         key = (f.token, round(size_wh[0] / size_wh[1], 6))
@@ -183,6 +186,7 @@ def evaluate_model(model: Model, frames: Sequence[Frame], kitti_root: str | Path
             if gt_cache is not None:
                 gt_cache[key] = gt
         if len(gt) == 0 or f.frame not in index:
+            bar.update()
             continue
         item = dict(ds[index[f.frame]])
         item[GT_KEY] = gt
@@ -191,6 +195,8 @@ def evaluate_model(model: Model, frames: Sequence[Frame], kitti_root: str | Path
         if f.token in keep:
             kept[f.token] = depth.astype(np.float32)
             kept_images[f.token] = item[S.IMAGE].permute(1, 2, 0).numpy().copy()
+        bar.update()
+    bar.close()
     info = {"checkpoint": str(model.checkpoint), "preset": model.preset, "supervision": model.supervision,
             "input": model.input, "median_scaling": bool(median_scaling), "images": len(acc.ratios),
             "size_wh": list(size_wh), "gt_resolution": "native", "structure": structure.result()}

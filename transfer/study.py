@@ -51,6 +51,7 @@ class StudyOptions:
     sweep: dict[str, list[float]] = field(default_factory=dict)
     figure: int = 3
     workers: int = 1
+    progress: bool = False  # a bar on a terminal, a line every 30 s in a log, per model
 
 
 def _log(msg: str) -> None:
@@ -126,7 +127,7 @@ def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None,
         _log(f"{m.name}: {len(frames)} frame(s)")
         fn = predict_factory(m) if predict_factory is not None else None
         res = evaluate_model(m, frames, opts.kitti_root, radar_root if m.radar_input else None, predict_fn=fn,
-                             keep=tokens, gt_cache=gt_cache)
+                             keep=tokens, gt_cache=gt_cache, progress=opts.progress)
         results[m.name] = res
         rows.append(res.results)
         images.update(res.kept_images)

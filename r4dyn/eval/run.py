@@ -37,6 +37,7 @@ from r4dyn.eval.metrics import ALL, MetricAccumulator
 from r4dyn.eval.report import class_bar_chart
 from r4dyn.eval.results import Results, class_table, condition_table, headline_table, write_results
 from r4dyn.eval.structure import StructureTally
+from r4dyn.eval.upsample import upsample_depth
 from simradar.errors import UserError
 
 __all__ = ["GT_KEY", "add_prediction", "evaluate", "net_predictor", "open_nuscenes", "render_markdown",
@@ -49,22 +50,6 @@ GT_KEY = "gt"  # the GroundTruth of the sample, added to the item handed to ``pr
 
 
 
-
-def upsample_depth(depth_m: np.ndarray, size_wh: tuple[int, int]) -> np.ndarray:
-    """(H, W) depth in metres at the network size -> depth at ``size_wh = (W0, H0)``.
-
-    The disparity ``1 / depth`` is resized bilinearly (``cv2.INTER_LINEAR``: pixel centres at half-integers of
-    the continuous image, the same geometry as the area resize that made the network input) and inverted.
-    Returns the input unchanged (as float64) when it already has that size.
-    """
-    import cv2
-
-    d = np.asarray(depth_m, dtype=np.float64)
-    w, h = int(size_wh[0]), int(size_wh[1])
-    if d.shape == (h, w):
-        return d
-    disp = cv2.resize(1.0 / np.maximum(d, 1e-6), (w, h), interpolation=cv2.INTER_LINEAR)
-    return 1.0 / disp
 
 def net_predictor(net, cfg) -> Callable[[dict], np.ndarray]:
     """``item -> (H, W)`` depth in metres of a dataset item from the depth net (radar presets read ``radar_image``)."""
@@ -110,13 +95,14 @@ def open_nuscenes(dataroot: str | Path, version: str):
 def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: str = "val",
              max_samples: int | None = None, predict_fn: Callable[[dict], np.ndarray] | None = None,
              median_scaling: bool | None = None, nusc=None, name: str | None = None, model=None,
-             gt_cache: dict | None = None) -> Results:
+             gt_cache: dict | None = None, progress: bool = False) -> Results:
     """The :class:`Results` of a checkpoint on a nuScenes split (see the module docstring).
 
     ``predict_fn(item) -> (H, W) depth``: replaces the network (tests); ``item`` is the dataset item plus
     ``item[GT_KEY]``, the sample's :class:`GroundTruth`. ``median_scaling``: None = the config's field.
     ``model``: an already loaded ``(depth net, TrainConfig)`` (then ``checkpoint`` only names it). ``gt_cache``: a
-    dict shared between evaluations on the same dataroot (ground truth by camera token). ``info`` of the
+    dict shared between evaluations on the same dataroot (ground truth by camera token). ``progress``: a bar on a
+    terminal, a line every 30 s otherwise (:class:`simradar.progress.Progress`). ``info`` of the
     result: preset, median_scaling, samples, images, split, version, size_wh, gt_resolution, structure.
     """
     from r4dyn.data import NuScenesDepth
@@ -140,8 +126,14 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
     n = len(ds) if max_samples is None else min(len(ds), max(0, int(max_samples)))
     if n == 0:
         raise UserError(f"no samples to evaluate in {dataroot} ({version}, split {split})")
+    from simradar.progress import Progress
+
     acc = MetricAccumulator(median_scaling=median_scaling)
     structure = StructureTally()
+    if name is None:
+        p = Path(checkpoint)
+        name = p.stem if p.is_file() else p.name
+    bar = Progress(n, f"r4dyn eval {name}", "image", enabled=progress)
     for i in range(n):
         item = dict(ds[i])
         token = item[S.SAMPLE_TOKEN]
@@ -150,13 +142,11 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
             gt = native_ground_truth(nusc, token)
             if gt_cache is not None:
                 gt_cache[token] = gt
-        if len(gt) == 0:
-            continue
-        item[GT_KEY] = gt
-        add_prediction(acc, gt, predict_fn(item), subsets=("all", item[S.CONDITION]), structure=structure)
-    if name is None:
-        p = Path(checkpoint)
-        name = p.stem if p.is_file() else p.name
+        if len(gt) > 0:
+            item[GT_KEY] = gt
+            add_prediction(acc, gt, predict_fn(item), subsets=("all", item[S.CONDITION]), structure=structure)
+        bar.update()
+    bar.close()
     info = {"preset": cfg.preset, "median_scaling": bool(median_scaling), "samples": n, "images": len(acc.ratios),
             "split": split, "version": version, "size_wh": list(cfg.size_wh), "gt_resolution": "native",
             "structure": structure.result()}
@@ -168,10 +158,11 @@ def render_markdown(results: Results) -> str:
     info = results.info
     present = [s for s in SUBSETS if any(k[0] == s for k in results.metrics)]
     st = info.get("structure") or {}
+    source = (f"{info['pred_kind']} predictions read from {info['predictions']}" if info.get("predictions")
+              else f"prediction upsampled from {info.get('size_wh', '?')}")
     lines = [f"# Depth metrics: {results.name}", "",
              f"{info.get('images', '?')} images of split {info.get('split', '?')}; ground truth at the native "
-             f"camera resolution, prediction upsampled from {info.get('size_wh', '?')}; median scaling "
-             f"{'on' if info.get('median_scaling') else 'off'}."]
+             f"camera resolution, {source}; median scaling {'on' if info.get('median_scaling') else 'off'}."]
     if st.get("images"):
         lines.append(f"Structure: top third farther than the bottom quarter on {100 * st['top_farther_share']:.0f} % "
                      f"of {st['images']} images (median ratio {st['top_over_road_median']:.2f}).")

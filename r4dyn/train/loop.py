@@ -209,12 +209,12 @@ def check_fork(parent: TrainConfig, child: TrainConfig, step: int, steps_per_epo
     differ = sorted(k for k in a if a[k] != b[k] and k not in FORK_FIELDS)
     if differ:
         raise ValueError(f"cannot fork: the configs differ in {', '.join(differ)}")
-    trained = -(-step // steps_per_epoch_)  # epochs the parent trained in, the current partial one included
-    if any(lr_factor(parent, e) != lr_factor(child, e) for e in range(trained)):
-        raise ValueError(f"cannot fork at step {step}: the learning-rate schedules differ before it")
     if child.radar_supervision and step > child.radar_start_epoch * steps_per_epoch_:
         raise ValueError(f"cannot fork at step {step}: radar supervision starts at step "
                          f"{child.radar_start_epoch * steps_per_epoch_}")
+    trained = -(-step // steps_per_epoch_)  # epochs the parent trained in, the current partial one included
+    if any(lr_factor(parent, e) != lr_factor(child, e) for e in range(trained)):
+        raise ValueError(f"cannot fork at step {step}: the learning-rate schedules differ before it")
 
 
 def _optimiser(cfg: TrainConfig, params) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LambdaLR]:

@@ -89,11 +89,10 @@ class RunLog:
             from torch.utils.tensorboard import SummaryWriter
 
             self.writer = SummaryWriter(str(out / TENSORBOARD_DIR), purge_step=step + 1 if resumed else None)
-        self.bar = None
-        if progress:
-            from tqdm import tqdm
+        from simradar.progress import Progress
 
-            self.bar = tqdm(total=total, initial=step, desc=f"train {cfg.preset}", unit="step", dynamic_ncols=True)
+        # a bar on a terminal, a line every 30 s in a log
+        self.bar = Progress(total, f"r4dyn train {cfg.preset}", "step", initial=step, enabled=progress)
 
     def wants_images(self, step: int) -> bool:
         return self.writer is not None and ((step + 1) % self.cfg.image_every == 0 or step == 0)
@@ -112,15 +111,13 @@ class RunLog:
                 self.writer.add_scalar("samples_per_s", rec["samples_per_s"], step)
             if maps:
                 _log_images(self.writer, maps, step)
-        if self.bar is not None:
-            self.bar.update(1)
-            post = {"loss": f"{rec['loss']:.4f}", "photo": f"{rec['photometric']:.4f}"}
-            if radar:
-                post["radar"] = f"{rec['radar']:.3f}"
-            if self.cfg.lidar_supervision:
-                post["lidar"] = f"{rec['lidar']:.3f}"
-            post["samples/s"] = f"{rec['samples_per_s']:.2f}"
-            self.bar.set_postfix(post)
+        post = {"loss": f"{rec['loss']:.4f}", "photo": f"{rec['photometric']:.4f}"}
+        if radar:
+            post["radar"] = f"{rec['radar']:.3f}"
+        if self.cfg.lidar_supervision:
+            post["lidar"] = f"{rec['lidar']:.3f}"
+        post["samples/s"] = f"{rec['samples_per_s']:.2f}"
+        self.bar.update(1, **post)
 
     def val(self, rec: dict[str, Any]) -> None:
         self.files[VAL_LOG_NAME].write(json.dumps(rec) + "\n")

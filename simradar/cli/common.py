@@ -8,6 +8,19 @@ from simradar.config import SimConfig, with_changes
 from simradar.errors import UserError
 
 
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Descriptions and epilogs as written (examples keep their lines); every option's help ends with its default
+    when it has one worth showing and the text does not already name it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if default in (None, False, argparse.SUPPRESS, [], ()) or "default" in text or not action.option_strings:
+            return text
+        shown = ",".join(map(str, default)) if isinstance(default, (list, tuple)) else default
+        return f"{text} (default {shown})" if text else f"(default {shown})"
+
+
 def parse_density(text: str) -> float:
     """'0.03%' or '0.03' -> 0.03 (percent)."""
     t = text.strip().rstrip("%")

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from simradar.cli.common import add_sim_options
+from simradar.cli.common import HelpFormatter, add_sim_options
 
 EPILOG = """Writes OUT/kitti_raw/2011_09_26/2011_09_26_drive_0001_sync/ (velodyne scans ray cast from a
 synthetic street with a leading car, oncoming cars, a crossing pedestrian; OXTS; tracklets) and
@@ -20,7 +20,7 @@ examples:
 
 def register(sub) -> None:
     p = sub.add_parser("demo", help="convert a built-in synthetic KITTI drive (no data needed)",
-                       description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=__doc__, epilog=EPILOG, formatter_class=HelpFormatter)
     p.add_argument("--out", default="simradar-demo", help="output folder (default ./simradar-demo)")
     p.add_argument("--frames", type=int, default=10, help="frames of the drive, 10 Hz (default 10)")
     p.add_argument("--depth-png", action="store_true", help="also write sparse depth PNGs")

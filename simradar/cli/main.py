@@ -6,7 +6,8 @@ import argparse
 import sys
 
 from simradar import __version__
-from simradar.errors import UserError, os_error_line
+from simradar.cli.common import HelpFormatter
+from simradar.errors import run_with_boundary
 
 # Each module defines register(subparsers) that adds its parser with set_defaults(run=...).
 _COMMANDS = ("demo", "kitti", "nuscenes", "stats", "synth")
@@ -25,7 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="simradar",
         description="Simulate automotive radar (nuScenes RADAR_FRONT format) from LiDAR.",
         epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"simradar {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -57,20 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "run", None):
         parser.print_help()
         return 2
-    try:
-        return int(args.run(args) or 0)
-    except UserError as e:
-        print(f"simradar {args.command}: error: {e}", file=sys.stderr)
-        return 2
-    except OSError as e:
-        line = os_error_line(e)
-        if line is None:
-            raise
-        print(f"simradar {args.command}: error: {line}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("simradar: interrupted; finished frames are kept, rerun to resume", file=sys.stderr)
-        return 130
+    return run_with_boundary(f"simradar {args.command}", lambda: args.run(args),
+                             interrupted="interrupted; finished frames are kept, rerun to resume")
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from simradar.cli.common import add_sim_options, sim_config_from_args
+from simradar.cli.common import HelpFormatter, add_sim_options, sim_config_from_args
 from simradar.runner import format_summary, parse_shard
 
 EPILOG = """Writes OUT/samples/RADAR_FRONT_SIM/<LIDAR_TOP file stem>.pcd (sweeps/ for non-key frames), in
@@ -21,7 +21,7 @@ examples:
 
 def register(sub) -> None:
     p = sub.add_parser("nuscenes", help="simulate RADAR_FRONT from nuScenes LIDAR_TOP sweeps",
-                       description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=__doc__, epilog=EPILOG, formatter_class=HelpFormatter)
     p.add_argument("dataroot", help="nuScenes dataroot (holds samples/, sweeps/ and the table folder)")
     p.add_argument("--version", default="v1.0-mini", help="table folder, e.g. v1.0-trainval (default v1.0-mini)")
     p.add_argument("--out", default=None, help="output root (default: the dataroot itself)")

@@ -8,6 +8,7 @@ import math
 import sys
 from pathlib import Path
 
+from simradar.cli.common import HelpFormatter
 from simradar.io.atomic import atomic_write_bytes, atomic_write_text
 
 EPILOG = """examples:
@@ -30,7 +31,7 @@ def register(subparsers) -> argparse.ArgumentParser:
         description="Compare two sets of nuScenes radar PCDs: per-set figures, their difference, "
                     "distribution distances and a PNG of histograms.",
         epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     p.add_argument("a", metavar="A", help="folder of *.pcd radar sweeps (or one .pcd file)")
     p.add_argument("b", metavar="B", help="second folder of *.pcd radar sweeps (or one .pcd file)")

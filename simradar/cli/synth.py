@@ -7,14 +7,16 @@ import sys
 import time
 from pathlib import Path
 
+from simradar.cli.common import HelpFormatter
 from simradar.errors import UserError
 
 EPILOG = """Writes OUT/nuscenes/ (dataroot, version folder v1.0-synth, NuScenes(version='v1.0-synth',
 dataroot=OUT/nuscenes) loads it; splits in v1.0-synth/splits.json) and/or OUT/kitti/ (KITTI raw
-root, one drive per scene; pykitti.raw loads it). Dense depth and instance maps per camera frame in
-OUT/nuscenes/gt/ and in each KITTI drive's gt/. Presets: tiny (CI-sized: quarter resolution
-images, thinned LiDAR), study (576x324 images, full LiDAR), full (real resolutions).
-A rerun skips finished scenes.
+root, one drive per scene; pykitti.raw loads it; Monodepth2-style split files and gt_depths.npz in
+OUT/kitti/splits/synth/). Dense depth and instance maps per camera frame in OUT/nuscenes/gt/ and,
+for KITTI, in DRIVE/proj_depth/groundtruth/image_02/ and DRIVE/gt/instance_02/. Presets: tiny
+(CI-sized: quarter resolution images, thinned LiDAR), study (576x324 images, full LiDAR), full
+(real resolutions). A rerun skips finished scenes; one made with other options stops the run.
 
 examples:
   simradar synth /tmp/synth --format nuscenes --scenes 2 --seconds 4 --preset tiny
@@ -35,16 +37,19 @@ def _conditions(text: str) -> tuple[str, ...]:
 
 def register(sub) -> None:
     p = sub.add_parser("synth", help="generate synthetic dynamic scenes in nuScenes / KITTI-raw format",
-                       description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=__doc__, epilog=EPILOG, formatter_class=HelpFormatter)
     p.add_argument("out", nargs="?", help="output folder")
-    p.add_argument("--format", choices=("nuscenes", "kitti", "both"), default="nuscenes")
-    p.add_argument("--scenes", type=int, default=2, help="number of scenes (default 2)")
-    p.add_argument("--seconds", type=float, default=20.0, help="seconds per scene (default 20)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--preset", choices=("tiny", "study", "full"), default="tiny")
+    p.add_argument("--format", choices=("nuscenes", "kitti", "both"), default="nuscenes",
+                   help="dataset format(s) to write; 'both' renders every scene in each")
+    p.add_argument("--scenes", type=int, default=2, help="number of scenes")
+    p.add_argument("--seconds", type=float, default=20.0, help="seconds per scene, 1 to 3600")
+    p.add_argument("--seed", type=int, default=0,
+                   help="world seed: scene i uses a seed derived from it, so the same seed gives the same bytes")
+    p.add_argument("--preset", choices=("tiny", "study", "full"), default="tiny",
+                   help="image size and LiDAR density (see below)")
     p.add_argument("--conditions", type=_conditions, default=("clear", "rain", "night"),
                    help="comma list cycled over the scenes (default clear,rain,night)")
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--workers", type=int, default=1, help="scenes rendered in parallel processes")
     p.add_argument("--overwrite", action="store_true", help="re-render finished scenes")
     p.add_argument("--preview", metavar="PNG", default=None,
                    help="render one frame with LiDAR, radar and boxes overlaid to PNG instead")
@@ -66,14 +71,13 @@ def run(args: argparse.Namespace) -> int:
     if args.scenes < 1 or args.workers < 1 or not 1.0 <= args.seconds <= 3600.0:  # nan fails the comparison
         raise UserError(f"--scenes and --workers must be >= 1 and --seconds in [1, 3600], got --scenes "
                         f"{args.scenes} --workers {args.workers} --seconds {args.seconds}")
-    from tqdm import tqdm
-
+    from simradar.progress import Progress
     from simradar.synth.dataset import synthesize
 
     out = Path(args.out)
     n_jobs = args.scenes * (2 if args.format == "both" else 1)
     t0 = time.perf_counter()
-    with tqdm(total=n_jobs, desc="synth", unit="scene", file=sys.stderr, disable=not sys.stderr.isatty()) as bar:
+    with Progress(n_jobs, "simradar synth", "scene", every_s=10.0) as bar:
         summary = synthesize(out, args.format, args.scenes, args.seconds, args.seed, args.preset, args.conditions,
                              args.workers, args.overwrite, progress=bar.update)
     dt = time.perf_counter() - t0

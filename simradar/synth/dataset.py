@@ -160,6 +160,10 @@ def synthesize(out: Path, fmt: str, n_scenes: int, seconds: float, seed: int, pr
         summary["nuscenes_boxes"] = sum(len(k.boxes) for r in recs for k in r.key_frames)
     drives = [results[k] for k in sorted(results) if k[0] == "kitti"]
     if drives:
+        from simradar.synth.kitti_splits import write_kitti_splits
+
+        counts = write_kitti_splits(out / "kitti", split_of([Path(d).name for d in drives]))
+        summary["kitti_split_files"] = ", ".join(f"{k} {v}" for k, v in counts.items())
         summary["kitti_drives"] = len(drives)
         summary["kitti_frames"] = sum(len(list((d / "velodyne_points" / "data").glob("*.bin"))) for d in drives)
     return summary

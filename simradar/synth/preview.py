@@ -63,7 +63,39 @@ def render_preview(seed: int = 0, preset: str = "full", condition: str = "clear"
         u0, v0 = np.clip(cuv.min(axis=0), 0, [size[0] - 1, size[1] - 1]).astype(int)
         u1, v1 = np.clip(cuv.max(axis=0), 0, [size[0] - 1, size[1] - 1]).astype(int)
         cv2.rectangle(img, (u0, v0), (u1, v1), (0, 255, 0), max(1, scale))
-    return img
+    return np.concatenate([img, legend_band(size[0], MAX_DEPTH_M)], axis=0)
+
+
+MAX_DEPTH_M = 60.0  # preview_overlay's colour range
+
+
+def legend_band(width: int, max_depth_m: float) -> np.ndarray:
+    """(h, width, 3) uint8 strip under the preview: the LiDAR depth colour bar with metres, and the radar and box
+    keys (so the figure reads without the code)."""
+    import cv2
+
+    from simradar.synth.camera import depth_colormap
+
+    scale = max(1.0, width / 800)
+    h = int(round(46 * scale))
+    band = np.full((h, width, 3), 255, np.uint8)
+    font, fs, th = cv2.FONT_HERSHEY_SIMPLEX, 0.4 * scale, max(1, int(scale))
+    x0, x1 = int(10 * scale), int(width * 0.45)
+    ramp = depth_colormap(1.0 - np.linspace(0.0, 1.0, x1 - x0))  # near (left) to far (right)
+    band[int(6 * scale):int(18 * scale), x0:x1] = ramp[None, :, :]
+    for d in range(0, int(max_depth_m) + 1, 20):
+        x = x0 + int((x1 - x0 - 1) * d / max_depth_m)
+        cv2.putText(band, f"{d}", (x, int(30 * scale)), font, fs, (0, 0, 0), th, cv2.LINE_AA)
+    cv2.putText(band, "LiDAR depth (m)", (x0, int(42 * scale)), font, fs, (0, 0, 0), th, cv2.LINE_AA)
+    xr = x1 + int(30 * scale)
+    cv2.circle(band, (xr, int(12 * scale)), int(3 * scale), (255, 0, 255), -1)
+    cv2.putText(band, "radar detection", (xr + int(8 * scale), int(16 * scale)), font, fs, (0, 0, 0), th,
+                cv2.LINE_AA)
+    cv2.rectangle(band, (xr - int(4 * scale), int(26 * scale)), (xr + int(4 * scale), int(36 * scale)), (0, 255, 0),
+                  th)
+    cv2.putText(band, "2-D box of an annotated object", (xr + int(8 * scale), int(35 * scale)), font, fs, (0, 0, 0),
+                th, cv2.LINE_AA)
+    return band
 
 
 def write_preview(path: Path, seed: int = 0, preset: str = "full", condition: str = "clear") -> None:

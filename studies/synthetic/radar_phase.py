@@ -147,6 +147,9 @@ def main(argv: list[str] | None = None) -> int:
         change = ", ".join(f"{k}={v}" for k, v in r["changes"].items()) or "-"
         lines.append(f"| {name} | {change} | {r['radar_steps']} | {r['median_ratio']:.3f} | {r['abs_rel']:.3f} | "
                      f"{r['cars_abs_rel']:.3f} | {r['d1']:.3f} |")
+    notes = Path(__file__).with_name("interpretation-radar-phase.md")
+    if notes.is_file():  # written by a person after reading the numbers
+        lines += ["", "## Reading", "", notes.read_text().strip()]
     atomic_write_text(Path(args.report), "\n".join(lines) + "\n")
     print(f"[radar_phase] report: {args.report}", file=sys.stderr)
     return 0
