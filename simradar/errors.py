@@ -29,6 +29,19 @@ def os_error_line(exc: BaseException) -> str | None:
     return f"{where}: {exc.strerror or exc}" if where else str(exc.strerror or exc)
 
 
+def read_input_bytes(path, what: str) -> bytes:
+    """The bytes of an input file; missing or unreadable is a :class:`UserError` naming ``path`` and ``what``."""
+    from pathlib import Path
+
+    p = Path(path)
+    try:
+        return p.read_bytes()
+    except FileNotFoundError:
+        raise UserError(f"{what} not found", p) from None
+    except OSError as exc:
+        raise UserError(f"cannot read {what} ({exc.strerror or type(exc).__name__})", p) from None
+
+
 def run_with_boundary(tool: str, fn, interrupted: str | None = None) -> int:
     """The top-level error boundary of a command line tool: ``fn()`` (its exit code), with a :class:`UserError` or a
     user-fixable OSError (:func:`os_error_line`) printed as ``TOOL: error: <one line>`` and exit code 2; anything

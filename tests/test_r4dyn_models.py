@@ -20,6 +20,7 @@ from r4dyn.models import (
     resnet18,
     transformation_from_parameters,
 )
+from simradar.errors import UserError
 
 # R4Dyn section 4.1: "The pose network comprised 13.0M parameters, while the depth network 14.8M. With the
 # radar as input, an additional ResNet-18 encoder branch was used, increasing the depth parameters by 1.1M."
@@ -143,20 +144,20 @@ def test_load_imagenet_weights_pose_encoder_averages_conv1(tmp_path: Path) -> No
 
 def test_load_imagenet_weights_errors(tmp_path: Path) -> None:
     missing = tmp_path / "nope.pth"
-    with pytest.raises(ValueError, match="nope.pth"):
+    with pytest.raises(UserError, match="nope.pth"):
         load_imagenet_weights(ResnetEncoder(), missing)
     path, state = fake_torchvision_checkpoint(tmp_path)
     del state["layer3.1.conv2.weight"]
     state["extra.weight"] = torch.zeros(1)
     broken = tmp_path / "broken.pth"
     torch.save(state, broken)
-    with pytest.raises(ValueError, match=r"broken\.pth.*layer3\.1\.conv2\.weight"):
+    with pytest.raises(UserError, match=r"broken\.pth.*layer3\.1\.conv2\.weight"):
         load_imagenet_weights(ResnetEncoder(), broken)
-    with pytest.raises(ValueError, match="resnet18-imagenet.pth"):  # quarter width: shapes differ
+    with pytest.raises(UserError, match="resnet18-imagenet.pth"):  # quarter width: shapes differ
         load_imagenet_weights(ResnetEncoder(width=16), path)
     garbage = tmp_path / "garbage.pth"
     garbage.write_bytes(b"not a checkpoint")
-    with pytest.raises(ValueError, match="garbage.pth"):
+    with pytest.raises(UserError, match="garbage.pth"):
         load_imagenet_weights(ResnetEncoder(), garbage)
 
 

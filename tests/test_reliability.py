@@ -272,6 +272,28 @@ def test_8_corrupt_checkpoints(synth_root, tmp_path, capsys, kind, command):
     assert "bad.ckpt" in one_error(capsys, "r4dyn")
 
 
+@pytest.mark.parametrize("field", ["pretrained_path", "init_from"])
+@pytest.mark.parametrize("kind", ["random", "text", "not_a_dict"])
+def test_8_corrupt_weight_files(synth_root, tmp_path, capsys, field, kind):
+    """A bad ImageNet .pth (pretrained_path) or Monodepth2 folder (init_from) is one line naming the file."""
+    folder = tmp_path / "md2"
+    folder.mkdir()
+    bad = folder / "encoder.pth"
+    if kind == "random":
+        bad.write_bytes(np.random.default_rng(0).bytes(4096))
+    elif kind == "text":
+        bad.write_text("not weights\n")
+    else:
+        torch.save([torch.zeros(1)], bad)
+    for name in ("depth.pth", "pose_encoder.pth", "pose.pth"):
+        shutil.copy(bad, folder / name)
+    value = str(bad) if field == "pretrained_path" else f"monodepth2:{folder}"
+    assert r4dyn_main(["train", "--data", f"nuscenes:{synth_root}", "--out", str(tmp_path / "r"), "--quiet",
+                       "--max-steps", "1", "--set", "size_wh=[64,64]", "--set", f"{field}={value}"]) == 2
+    assert "encoder.pth" in one_error(capsys, "r4dyn")
+    assert not (tmp_path / "r" / "checkpoints").exists() or not any((tmp_path / "r" / "checkpoints").iterdir())
+
+
 def test_9_corrupt_radar_pcd_in_a_nuscenes_root(synth_root, ckpt, tmp_path, capsys):
     root = Path(shutil.copytree(synth_root, tmp_path / "nusc"))
     for pcd in (root / "samples" / "RADAR_FRONT").glob("*.pcd"):

@@ -49,15 +49,10 @@ MIN_IMAGE_SIDE_PX = 16
 def read_bgr(path: str | os.PathLike) -> np.ndarray:
     """A camera image as BGR uint8 (H, W, 3); :class:`simradar.errors.UserError` naming the file when it is
     missing, not an image, a truncated JPEG (no end-of-image marker) or smaller than ``MIN_IMAGE_SIDE_PX``."""
-    from simradar.errors import UserError
+    from simradar.errors import UserError, read_input_bytes
 
     p = Path(path)
-    try:
-        data = p.read_bytes()
-    except FileNotFoundError:
-        raise UserError("image not found", p) from None
-    except OSError as exc:
-        raise UserError(f"cannot read image ({exc.strerror})", p) from None
+    data = read_input_bytes(p, "image")
     if data[:2] == b"\xff\xd8" and not data.rstrip(b"\x00").endswith(b"\xff\xd9"):
         raise UserError("truncated JPEG (no end-of-image marker)", p)
     bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if data else None

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import torch
 from torch import nn
 
+from r4dyn.models.state_file import read_state_dict
 from simradar.errors import UserError
 
 __all__ = ["FILES", "load_monodepth2", "monodepth2_state_dicts"]
@@ -58,16 +58,9 @@ def monodepth2_state_dicts(depth_net: nn.Module, pose_net: nn.Module) -> dict[st
 
 
 def _read(folder: Path, name: str) -> dict:
-    path = folder / name
-    if not path.is_file():
+    if not (folder / name).is_file():
         raise UserError(f"no {name} in the Monodepth2 model folder {folder} (needs {', '.join(FILES)})")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # any unpickling failure is reported against the file
-        raise UserError(f"cannot read Monodepth2 weights {path}: {str(exc).splitlines()[0][:160]}") from None
-    if not isinstance(state, dict):
-        raise UserError(f"{path} does not hold a state_dict")
-    return state
+    return read_state_dict(folder / name, "Monodepth2 weights")
 
 
 def _load(module: nn.Module, state: dict, path: Path) -> None:

@@ -13,6 +13,9 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
+from r4dyn.models.state_file import read_state_dict
+from simradar.errors import UserError
+
 __all__ = [
     "BasicBlock",
     "ResNet",
@@ -194,20 +197,12 @@ def load_imagenet_weights(model: ResNet, path: str | Path) -> ResNet:
     response to ``n`` identical frames equals the single-frame response.
 
     Raises:
-        ValueError: naming ``path`` if the file is missing or unreadable, or its keys or shapes do not match.
+        UserError: naming ``path`` if the file is missing or unreadable, or its keys or shapes do not match.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"ImageNet checkpoint not found: {path}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # any unpickling failure is reported against the file
-        raise ValueError(f"cannot read ImageNet checkpoint {path}: {exc}") from exc
-    if isinstance(state, dict) and "state_dict" in state and isinstance(state["state_dict"], dict):
-        state = state["state_dict"]
-    if not isinstance(state, dict) or not all(isinstance(v, Tensor) for v in state.values()):
-        raise ValueError(f"{path} does not hold a state_dict of tensors")
-    state = dict(state)
+    state = read_state_dict(path, "ImageNet checkpoint")
+    if not all(isinstance(v, Tensor) for v in state.values()):
+        raise UserError("ImageNet checkpoint does not hold a state_dict of tensors", path)
     if model.fc is None:
         state = {k: v for k, v in state.items() if not k.startswith("fc.")}
 
@@ -215,7 +210,7 @@ def load_imagenet_weights(model: ResNet, path: str | Path) -> ResNet:
     missing = sorted(set(own) - set(state))
     unexpected = sorted(set(state) - set(own))
     if missing or unexpected:
-        raise ValueError(
+        raise UserError(
             f"{path} does not match the ResNet-18 layout: missing {missing[:5]}{'...' if len(missing) > 5 else ''}"
             f" ({len(missing)}), unexpected {unexpected[:5]}{'...' if len(unexpected) > 5 else ''} ({len(unexpected)})"
         )
@@ -229,7 +224,7 @@ def load_imagenet_weights(model: ResNet, path: str | Path) -> ResNet:
 
     bad = [f"{k}: {tuple(v.shape)} vs {tuple(own[k].shape)}" for k, v in state.items() if v.shape != own[k].shape]
     if bad:
-        raise ValueError(f"{path} has mismatched shapes for {len(bad)} tensors, e.g. {bad[:3]}")
+        raise UserError(f"{path} has mismatched shapes for {len(bad)} tensors, e.g. {bad[:3]}")
     model.load_state_dict(state, strict=True)
     return model
 
@@ -243,7 +238,7 @@ def imagenet_weights_path(url: str = IMAGENET_URL) -> Path:
     """Local path of torchvision's ImageNet ResNet-18 weights, downloaded once into the torch hub cache.
 
     Raises:
-        ValueError: one line when the file is not cached and cannot be downloaded (e.g. no network), saying how to
+        UserError: one line when the file is not cached and cannot be downloaded (e.g. no network), saying how to
             pass a local copy instead (``pretrained_path``).
     """
     name = url.rsplit("/", 1)[-1]
@@ -255,6 +250,6 @@ def imagenet_weights_path(url: str = IMAGENET_URL) -> Path:
         torch.hub.download_url_to_file(url, str(path), hash_prefix=IMAGENET_HASH_PREFIX, progress=False)
     except Exception as exc:  # URLError, HTTPError, timeouts, hash mismatch: all mean "no usable download"
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ValueError(f"cannot download the ImageNet ResNet-18 weights from {url} ({first}); download "
+        raise UserError(f"cannot download the ImageNet ResNet-18 weights from {url} ({first}); download "
                          f"{name} elsewhere and pass --set pretrained_path=FILE") from None
     return path

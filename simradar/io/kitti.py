@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from simradar.errors import UserError
+from simradar.errors import UserError, read_input_bytes
 from simradar.geometry import invert_transform, make_transform
 from simradar.sweep import class_id_from_name
 
@@ -43,12 +43,11 @@ _OXTS = {name: i for i, name in enumerate(OXTS_FIELDS)}
 
 def read_ascii(path: Path, what: str) -> str:
     """Text of a small ASCII file; a missing or unreadable file is a one-line UserError."""
+    data = read_input_bytes(path, what)
     try:
-        return path.read_text(encoding="ascii")
-    except FileNotFoundError:
-        raise UserError(f"{what} not found", path) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise UserError(f"cannot read {what} ({type(e).__name__})", path) from None
+        return data.decode("ascii")
+    except UnicodeDecodeError:
+        raise UserError(f"cannot read {what} (not ASCII text)", path) from None
 
 
 #: A LiDAR return farther than this is not a measurement (the HDL-64E reaches 120 m).
@@ -63,12 +62,7 @@ def read_velodyne_bin(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     than float64 on (N,3) arrays here).
     """
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise UserError("velodyne scan not found", path) from None
-    except OSError as e:
-        raise UserError(f"cannot read velodyne scan ({e.strerror})", path) from None
+    data = read_input_bytes(path, "velodyne scan")
     if len(data) % 16:
         raise UserError(f"size {len(data)} bytes is not a multiple of 16 (float32 x y z r records)", path)
     if not data:
