@@ -15,10 +15,8 @@ import sys
 from pathlib import Path
 
 from r4dyn import __version__
-
-
-class UserError(Exception):
-    """A mistake in the command line or the inputs (exit status 2)."""
+from simradar.cli.common import HelpFormatter
+from simradar.errors import UserError, run_with_boundary
 
 
 def _parse_data(spec: str) -> tuple[str, Path]:
@@ -45,6 +43,11 @@ def _pick_version(root: Path, version: str | None) -> str:
     raise UserError(f"cannot choose a version in {root} (found {found or 'none'}): pass --version")
 
 
+#: Config fields a resumed run may change (how long and how it logs, not what it trains).
+RESUME_FIELDS = frozenset({"epochs", "num_workers", "checkpoint_every", "keep_last", "log_every", "image_every",
+                           "val_every", "val_samples", "tensorboard", "notes"})
+
+
 def _parse_overrides(items: list[str]) -> dict:
     import yaml
 
@@ -53,7 +56,10 @@ def _parse_overrides(items: list[str]) -> dict:
         key, sep, value = item.partition("=")
         if not sep or not key:
             raise UserError(f"bad --set {item!r}: expected KEY=VALUE")
-        out[key.strip()] = yaml.safe_load(value)
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise UserError(f"bad --set {item!r}: the value is not YAML ({str(exc).splitlines()[0]})") from None
     return out
 
 
@@ -63,12 +69,11 @@ def _train(args: argparse.Namespace) -> int:
 
     kind, root = _parse_data(args.data)
     version = _pick_version(root, args.version) if kind == "nuscenes" else None
-    ckpt = None
-    if args.resume is not None:
-        try:
-            ckpt = load_checkpoint(args.resume)
-        except (FileNotFoundError, OSError, RuntimeError) as exc:
-            raise UserError(f"cannot read checkpoint {args.resume}: {exc}") from None
+    if args.max_steps is not None and args.max_steps < 1:
+        raise UserError(f"--max-steps must be >= 1, got {args.max_steps}")
+    ckpt = load_checkpoint(args.resume) if args.resume is not None else None
+    if ckpt is not None and "optimizer" not in ckpt:
+        raise UserError(f"{args.resume} holds exported weights, not a training state: training cannot resume from it")
     try:
         if ckpt is not None:
             cfg = TrainConfig.from_dict(ckpt["config"])
@@ -82,6 +87,12 @@ def _train(args: argparse.Namespace) -> int:
         for name in ("epochs", "batch_size", "num_workers"):
             if getattr(args, name) is not None:
                 changes[name] = getattr(args, name)
+        if ckpt is not None:
+            fixed = sorted(k for k in changes if k not in RESUME_FIELDS and changes[k] != getattr(cfg, k, None))
+            if fixed:
+                raise UserError(f"--resume continues the checkpoint's run: {', '.join(fixed)} cannot change (the "
+                                f"networks and the data were built for the stored values); start a new run, or fork "
+                                f"with --fork-from")
         cfg = cfg.replace(**changes)
         if cfg.pretrained == "imagenet":  # fetch (or find cached) before any data is read; offline: one line
             from r4dyn.models.resnet import imagenet_weights_path
@@ -89,34 +100,30 @@ def _train(args: argparse.Namespace) -> int:
             imagenet_weights_path()
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from None
-    if kind == "kitti":
-        from r4dyn.data import KittiDepth
-        from simradar.errors import UserError as SimUserError
+    from r4dyn.data.spec import data_spec
+    from r4dyn.train.loop import check_dataset
 
-        if cfg.radar_supervision:
-            raise UserError("KITTI has no radar: radar supervision presets need nuscenes data")
-        try:
-            dataset = KittiDepth(root, size_wh=cfg.size_wh, radar_input=cfg.radar_input, augment=cfg.augment,
-                                 seed=cfg.seed)
-        except (SimUserError, FileNotFoundError) as exc:
-            raise UserError(str(exc)) from None
-    else:
-        dataset = NuScenesDepth(
-            root, version, split=args.split, size_wh=cfg.size_wh, day_clear_only=cfg.day_clear_only,
-            augment=cfg.augment, seed=cfg.seed, use_sweeps=cfg.use_sweeps, target_stride=cfg.target_stride,
-        )
-    print(f"r4dyn: {dataset.summary()}", file=sys.stderr)
-    if len(dataset) == 0:
-        raise UserError(f"no training items in {root} ({version or kind}, split {args.split})")
-    from r4dyn.train.loop import configure_dataset
+    try:  # config, detector boxes file, device: fail here with one line, not inside the loop
+        cfg.check_runnable()
+        if kind == "kitti":
+            from r4dyn.data import KittiDepth
 
-    try:  # ablation switches, detector boxes file, device: fail here with one line, not inside the loop
-        configure_dataset(dataset, cfg)
+            if cfg.radar_supervision or cfg.lidar_supervision:
+                raise UserError("KITTI has no radar or LiDAR supervision: those presets need nuscenes data")
+            dataset = KittiDepth(root, data_spec(cfg))
+        else:
+            dataset = NuScenesDepth(root, version, split=args.split, spec=data_spec(cfg))
+        print(f"r4dyn: {dataset.summary()}", file=sys.stderr)
+        if len(dataset) == 0:
+            raise UserError(f"no training items in {root} ({version or kind}, split {args.split})")
+        check_dataset(dataset, cfg)
         if args.device is not None:
             import torch
 
             if torch.device(args.device).type == "cuda" and not torch.cuda.is_available():
-                raise ValueError(f"--device {args.device}: CUDA is not available")
+                cuda = torch.version.cuda
+                raise ValueError(f"--device {args.device}: CUDA is not available"
+                                 + ("" if cuda else f" (this torch {torch.__version__} is a CPU-only build)"))
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
         raise UserError(str(exc)) from None
     validator = None
@@ -150,20 +157,42 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="r4dyn", description="R4Dyn training and single-image depth prediction.")
+    parser = argparse.ArgumentParser(prog="r4dyn", formatter_class=HelpFormatter,
+                                     description="R4Dyn: radar-aided self-supervised monocular depth. Train, predict, "
+                                                 "evaluate, visualise and export.",
+                                     epilog="examples:\n  r4dyn train --preset r4dyn-li --data nuscenes:/data/nuscenes "
+                                            "--out runs/li\n  r4dyn eval runs/li --data nuscenes:/data/nuscenes\n"
+                                            "  r4dyn predict runs/li frame.jpg --out pred/")
     parser.add_argument("--version", action="version", version=f"r4dyn {__version__}")
     sub = parser.add_subparsers(dest="command")
-    t = sub.add_parser("train", help="self-supervised depth training on nuScenes CAM_FRONT")
-    t.add_argument("--preset", default=None, help="monodepth2 | baseline | r4dyn-l | r4dyn-li | lidar-supervised | "
-                   "l1..l7 | i1..i6 (paper ablations; default baseline)")
+    t = sub.add_parser("train", help="self-supervised depth training on nuScenes CAM_FRONT (or KITTI raw)",
+                       formatter_class=HelpFormatter,
+                       description="Train the depth and pose networks with the R4Dyn losses (photometric, smoothness, "
+                                   "velocity, radar) from a preset; checkpoints, config.yaml, logs and TensorBoard "
+                                   "events go to --out. Config fields: r4dyn/train/config.py TrainConfig.",
+                       epilog="examples:\n"
+                              "  simradar synth /tmp/synth --scenes 2 --seconds 10 --preset study\n"
+                              "  r4dyn train --preset baseline --data nuscenes:/tmp/synth/nuscenes --max-steps 1000 "
+                              "--out runs/baseline\n"
+                              "  r4dyn train --preset r4dyn-l --data nuscenes:/tmp/synth/nuscenes --fork-from "
+                              "runs/baseline/checkpoints/step_0000750.ckpt --out runs/l\n"
+                              "  r4dyn train --resume runs/baseline --data nuscenes:/tmp/synth/nuscenes "
+                              "--out runs/baseline\n"
+                              "  r4dyn train --preset my.yaml --data nuscenes:/data/nuscenes --set 'size_wh=[576,320]' "
+                              "--val-every 500 --out runs/mine")
+    t.add_argument("--preset", default=None, metavar="NAME|FILE.yaml",
+                   help="monodepth2 | baseline | r4dyn-l | r4dyn-li | lidar-supervised | l1..l7 | i1..i6 (paper "
+                        "ablations), or a YAML file with 'base: PRESET' and the fields that differ (default baseline: "
+                        "image-only with velocity supervision; r4dyn-li is the full method)")
     t.add_argument("--data", required=True, help="nuscenes:DATAROOT or kitti:ROOT (KITTI raw)")
     t.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
-    t.add_argument("--epochs", type=int, default=None)
-    t.add_argument("--max-steps", type=int, default=None)
+    t.add_argument("--epochs", type=int, default=None, help="epochs (default: the preset's, 40 as the paper)")
+    t.add_argument("--max-steps", type=int, default=None, help="stop after N optimiser steps (default: all epochs)")
     t.add_argument("--split", choices=("train", "val", "all"), default="train",
                    help="scenes to train on (default train; 'all' e.g. for the single real scene in shared/)")
-    t.add_argument("--batch-size", type=int, default=None)
-    t.add_argument("--num-workers", type=int, default=None)
+    t.add_argument("--batch-size", type=int, default=None, help="images per step (default: the preset's, 16)")
+    t.add_argument("--workers", "--num-workers", dest="num_workers", type=int, default=None,
+                   help="data-loading worker processes (default: the preset's)")
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field, value parsed as YAML (e.g. size_wh=[128,64])")
     t.add_argument("--val-every", type=int, default=None, metavar="N",
@@ -172,7 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "one stderr line each); default: the config's val_every (0 = off)")
     t.add_argument("--val-split", choices=("train", "val", "all"), default="val",
                    help="scenes the validation frames come from (default val)")
-    t.add_argument("--resume", default=None, help="checkpoint file or run directory")
+    t.add_argument("--resume", default=None, help="continue a run exactly: its checkpoint file or run directory")
     t.add_argument("--fork-from", default=None, metavar="CKPT",
                    help="continue another run's checkpoint into --out with this run's config, which may differ "
                         "only in the radar supervision and logging fields (e.g. r4dyn-l from a baseline checkpoint "
@@ -181,34 +210,73 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.add_argument("--device", default=None,
                    help="cpu, cuda, cuda:1, ... (default: CUDA when available; cuda:LOCAL_RANK under torchrun)")
-    p = sub.add_parser("predict", help="depth of one image with a trained checkpoint")
-    p.add_argument("checkpoint", help="checkpoint file or run directory")
-    p.add_argument("image", help="camera image (any size; resized to the checkpoint's size_wh)")
+    p = sub.add_parser("predict", help="depth of images with a trained checkpoint",
+                       description="Depth of camera images, written at each image's own resolution (PNG metres x "
+                                   "256, float32 .npy metres, a colour preview; optionally the disparity).",
+                       epilog="examples:\n  r4dyn predict runs/li frame.jpg --radar sweep.pcd --calib calib.json "
+                              "--out pred/\n"
+                              "  r4dyn predict runs/baseline samples/CAM_FRONT --save-disp npz --out pred/",
+                       formatter_class=HelpFormatter)
+    p.add_argument("checkpoint", help="checkpoint file, run directory or exported weights")
+    p.add_argument("image", nargs="+", help="camera images or folders of .jpg / .png (any size; resized to the "
+                                            "checkpoint's size_wh for the network)")
     p.add_argument("--radar", nargs="+", default=[], metavar="PCD",
-                   help="radar PCD files, the current sweep first (radar-input presets)")
+                   help="radar PCD files, the current sweep first (radar-input presets; one image only)")
     p.add_argument("--calib", default=None, metavar="JSON",
                    help='{"K": 3x3 at the original image size, "T_cam_from_radar": 4x4} (needed with --radar)')
+    p.add_argument("--resolution", choices=("input", "network"), default="input",
+                   help="size of the written depth: the image's own (default) or the network's")
+    p.add_argument("--save-disp", choices=("npz", "npy"), default=None,
+                   help="also write the disparity 1/depth (<stem>_disp.npz with array 'disp', or .npy)")
     p.add_argument("--out", required=True, help="output directory")
-    e = sub.add_parser("eval", help="class-wise and per-condition depth metrics of a checkpoint on nuScenes")
-    e.add_argument("checkpoint", help="checkpoint file or run directory (with --compare also a metrics.json)")
+    e = sub.add_parser("eval", help="class-wise and per-condition depth metrics of a checkpoint on nuScenes",
+                       description="The seven depth metrics on the Monodepth2 protocol (LiDAR GT at the native "
+                                   "CAM_FRONT resolution), per class group and condition, of a checkpoint or of a "
+                                   "folder of predictions made elsewhere.",
+                       epilog="examples:\n  r4dyn eval runs/li --data nuscenes:/data/nuscenes --split val\n"
+                              "  r4dyn eval --pred-dir md2_disps --pred-kind disp --data nuscenes:/data/nuscenes\n"
+                              "  r4dyn eval runs/baseline --compare runs/li --data nuscenes:/data/nuscenes",
+                       formatter_class=HelpFormatter)
+    e.add_argument("checkpoint", nargs="?", default=None,
+                   help="checkpoint file or run directory (with --compare also a metrics.json); not with --pred-dir")
+    e.add_argument("--pred-dir", default=None, metavar="DIR",
+                   help="score the predictions in DIR instead of a checkpoint: one file per key frame named by the "
+                        "CAM_FRONT image stem or sample token (r4dyn predict's outputs are read as they are)")
+    e.add_argument("--pred-kind", choices=("depth", "disp", "png"), default="depth",
+                   help="depth: .npy/.npz metres; disp: .npy/.npz 1/depth (Monodepth2's); png: uint16 metres x 256 "
+                        "(default depth)")
     e.add_argument("--data", default=None,
                    help="nuscenes:DATAROOT (needed unless every entry is a metrics.json)")
     e.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
     e.add_argument("--split", choices=("train", "val", "all"), default="val", help="scenes to evaluate (default val)")
-    e.add_argument("--max-samples", type=int, default=None, help="evaluate at most N samples")
+    e.add_argument("--max-frames", "--max-samples", dest="max_samples", type=int, default=None,
+                   help="evaluate at most N key frames")
     e.add_argument("--compare", nargs="+", default=None, metavar="ENTRY",
                    help="more checkpoints / run dirs / metrics.json files to compare with CHECKPOINT (the baseline)")
     e.add_argument("--median-scaling", choices=("auto", "on", "off"), default="auto",
                    help="per-image median scaling of the predictions (the paper's M* rows); auto = the checkpoint "
-                        "config's median_scaling field (default auto)")
+                        "config's median_scaling field, with --pred-dir on for disp and off otherwise (default auto)")
     e.add_argument("--out", default=None,
                    help="output directory (default: CHECKPOINT's folder / eval, or / compare with --compare)")
-    v = sub.add_parser("viz", help="per key frame PNG: image | depth | error | radar | radar mask | automask")
+    x = sub.add_parser("export", help="a weights-only copy of a checkpoint (config + depth net) for inference",
+                       description="Write the config and depth network of a checkpoint (no optimiser, scheduler or "
+                                   "RNG state) to one small file that predict, eval and viz read like a checkpoint.",
+                       epilog="example:\n  r4dyn export runs/li --out li.weights.pt",
+                       formatter_class=HelpFormatter)
+    x.add_argument("checkpoint", help="checkpoint file or run directory")
+    x.add_argument("--out", required=True, help="output file")
+    x.add_argument("--with-pose", action="store_true", help="also keep the pose network")
+    v = sub.add_parser("viz", help="per key frame PNG: image | depth | error | radar | radar mask | automask",
+                       formatter_class=HelpFormatter,
+                       description="One labelled panel grid per key frame: image, depth, AbsRel error against LiDAR, "
+                                   "radar input and supervision points, the radar supervision mask and the automask.",
+                       epilog="example:\n  r4dyn viz runs/li --data nuscenes:/data/nuscenes --max-frames 8")
     v.add_argument("checkpoint", help="checkpoint file or run directory")
     v.add_argument("--data", default=None, help="nuscenes:DATAROOT")
     v.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
     v.add_argument("--split", choices=("train", "val", "all"), default="val", help="scenes to show (default val)")
-    v.add_argument("--max-samples", type=int, default=None, help="at most N key frames")
+    v.add_argument("--max-frames", "--max-samples", dest="max_samples", type=int, default=None,
+                   help="at most N key frames")
     v.add_argument("--out", default=None, help="output directory (default: CHECKPOINT's folder / viz)")
     return parser
 
@@ -228,8 +296,8 @@ def _median_flag(value: str) -> bool | None:
 
 
 def _eval_compare(args: argparse.Namespace) -> int:
-    from r4dyn.eval.compare import CompareError, is_metrics_json, run_compare
-    from r4dyn.eval.run import EvalError, evaluate, open_nuscenes
+    from r4dyn.eval.compare import is_metrics_json, run_compare
+    from r4dyn.eval.run import evaluate, open_nuscenes
 
     sources = [Path(args.checkpoint), *(Path(p) for p in args.compare)]
     for p in sources:
@@ -245,15 +313,16 @@ def _eval_compare(args: argparse.Namespace) -> int:
 
         def evaluate_fn(path: Path, name: str):
             if "nusc" not in shared:
-                shared["nusc"] = open_nuscenes(root, version, UserError)
+                shared["nusc"] = open_nuscenes(root, version)
             res = evaluate(path, root, version, split=args.split, max_samples=args.max_samples,
-                           median_scaling=_median_flag(args.median_scaling), nusc=shared["nusc"], name=name)
+                           median_scaling=_median_flag(args.median_scaling), nusc=shared["nusc"], name=name,
+                           progress=True)
             print(f"r4dyn: {path}: {res.info['images']} images evaluated", file=sys.stderr)
             return res
 
     try:
         entries, paths = run_compare(sources, args.out, evaluate_fn)
-    except (CompareError, EvalError) as exc:
+    except UserError as exc:
         raise UserError(str(exc)) from None
     print(paths["md"].read_text(), end="")
     print(f"r4dyn: {len(entries)} entries compared (baseline {entries[0].name}) -> {paths['md']}", file=sys.stderr)
@@ -261,20 +330,26 @@ def _eval_compare(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from r4dyn.eval.run import EvalError, evaluate, render_markdown, write_outputs
+    from r4dyn.eval.run import evaluate, render_markdown, write_outputs
 
     if args.max_samples is not None and args.max_samples < 1:
-        raise UserError("--max-samples must be >= 1")
+        raise UserError("--max-frames must be >= 1")
     if args.compare:
+        if args.checkpoint is None or args.pred_dir is not None:
+            raise UserError("--compare needs a CHECKPOINT (or metrics.json) first, and takes no --pred-dir")
         return _eval_compare(args)
     root, version = _eval_data(args)
+    if args.pred_dir is not None:
+        return _eval_pred_dir(args, root, version)
+    if args.checkpoint is None:
+        raise UserError("eval needs a CHECKPOINT or --pred-dir DIR")
     ckpt = Path(args.checkpoint)
     if not ckpt.exists():
         raise UserError(f"checkpoint not found: {ckpt}")
     try:
         results = evaluate(ckpt, root, version, split=args.split, max_samples=args.max_samples,
-                           median_scaling=_median_flag(args.median_scaling))
-    except EvalError as exc:
+                           median_scaling=_median_flag(args.median_scaling), progress=True)
+    except UserError as exc:
         raise UserError(str(exc)) from None
     out = Path(args.out) if args.out is not None else (ckpt.parent if ckpt.is_file() else ckpt) / "eval"
     paths = write_outputs(out, results)
@@ -283,32 +358,68 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval_pred_dir(args: argparse.Namespace, root: Path, version: str) -> int:
+    from r4dyn.eval.external import evaluate_predictions
+    from r4dyn.eval.run import render_markdown, write_outputs
+
+    if args.checkpoint is not None:
+        raise UserError("give a CHECKPOINT or --pred-dir, not both")
+    results = evaluate_predictions(args.pred_dir, args.pred_kind, root, version, split=args.split,
+                                   max_samples=args.max_samples, median_scaling=_median_flag(args.median_scaling),
+                                   progress=True)
+    out = Path(args.out) if args.out is not None else Path(args.pred_dir) / "eval"
+    paths = write_outputs(out, results)
+    print(render_markdown(results), end="")
+    print(f"r4dyn: {results.info['images']} images evaluated -> {paths['json']}", file=sys.stderr)
+    return 0
+
+
 def _viz(args: argparse.Namespace) -> int:
-    from r4dyn.viz import VizError, visualize
+    from r4dyn.viz import visualize
 
     if args.max_samples is not None and args.max_samples < 1:
-        raise UserError("--max-samples must be >= 1")
+        raise UserError("--max-frames must be >= 1")
     root, version = _eval_data(args, "viz")
     ckpt = Path(args.checkpoint)
     if not ckpt.exists():
         raise UserError(f"checkpoint not found: {ckpt}")
     try:
         paths = visualize(ckpt, root, version, split=args.split, max_samples=args.max_samples, out_dir=args.out,
-                          warn=lambda msg: print(msg, file=sys.stderr))
-    except VizError as exc:
+                          warn=lambda msg: print(msg, file=sys.stderr), progress=True)
+    except UserError as exc:
         raise UserError(str(exc)) from None
     print(f"r4dyn: {len(paths)} frames -> {paths[0].parent}")
     return 0
 
 
-def _predict(args: argparse.Namespace) -> int:
-    from r4dyn.predict import PredictError, predict
+def _export(args: argparse.Namespace) -> int:
+    from r4dyn.train.checkpoint import export_weights
 
-    try:
-        res = predict(args.checkpoint, args.image, args.out, radar=args.radar, calib=args.calib,
-                      warn=lambda msg: print(msg, file=sys.stderr))
-    except PredictError as exc:
-        raise UserError(str(exc)) from None
+    src = Path(args.checkpoint)
+    out = export_weights(src, args.out, with_pose=args.with_pose)
+    size = src.stat().st_size if src.is_file() else (src / "checkpoints" / "last.ckpt").stat().st_size
+    print(f"r4dyn: exported {out} ({out.stat().st_size / 1e6:.1f} MB, from {size / 1e6:.1f} MB)")
+    return 0
+
+
+def _predict(args: argparse.Namespace) -> int:
+    from r4dyn.predict import image_files, predict, predict_many
+
+    warn = lambda msg: print(msg, file=sys.stderr)  # noqa: E731
+    single = len(args.image) == 1 and not Path(args.image[0]).is_dir()
+    if not single:
+        if args.radar:
+            raise UserError("--radar takes one image; give the images one by one")
+        from simradar.progress import Progress
+
+        files = image_files(args.image)
+        with Progress(len(files), "r4dyn predict", "image") as bar:
+            res = predict_many(args.checkpoint, files, args.out, warn=warn, resolution=args.resolution,
+                               save_disp=args.save_disp, progress=lambda i, n, f: bar.update())
+        print(f"r4dyn: {len(res)} depth maps -> {Path(args.out)}")
+        return 0
+    res = predict(args.checkpoint, args.image[0], args.out, radar=args.radar, calib=args.calib, warn=warn,
+                  resolution=args.resolution, save_disp=args.save_disp)
     d = res.depth
     print(f"r4dyn: depth {d.shape[1]}x{d.shape[0]} {d.min():.2f}..{d.max():.2f} m -> {res.paths['png']}")
     return 0
@@ -319,14 +430,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_usage(sys.stderr)
-        print("r4dyn: error: a command is required (train, predict, eval, viz)", file=sys.stderr)
+        print("r4dyn: error: a command is required (train, predict, eval, viz, export)", file=sys.stderr)
         return 2
-    handlers = {"predict": _predict, "eval": _eval, "train": _train, "viz": _viz}
-    try:
-        return handlers[args.command](args)
-    except UserError as exc:
-        print(f"r4dyn: error: {exc}", file=sys.stderr)
-        return 2
+    handlers = {"predict": _predict, "eval": _eval, "train": _train, "viz": _viz, "export": _export}
+    return run_with_boundary("r4dyn", lambda: handlers[args.command](args))
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Single-image depth inference: ``r4dyn predict CHECKPOINT IMAGE [--radar PCD ...] [--calib JSON] --out DIR``.
+"""Depth inference: ``r4dyn predict CHECKPOINT IMAGE|FOLDER [...] [--radar PCD ...] [--calib JSON] --out DIR``.
 
 The checkpoint's config gives the network (``DepthNet``, or ``RadarDepthNet`` for radar-input presets), the
 network size ``size_wh`` and the depth range. The image is read as RGB, resized to ``size_wh`` with
@@ -13,9 +13,15 @@ the training data does (``resize_intrinsics`` with the half-pixel convention, th
 nearest point per pixel). Without ``--radar`` an all-zero radar image is fed and a one-line warning printed.
 ``--radar`` for an image-only checkpoint is ignored with a warning.
 
-Outputs (written atomically): ``DIR/<stem>_depth.png`` uint16 depth in metres x 256 (KITTI convention, 0 never
-occurs since depth >= min_depth), ``DIR/<stem>_depth.npy`` float32 metres (H, W) at the network resolution,
-``DIR/<stem>_preview.png`` colour-mapped inverse depth (``cv2.COLORMAP_MAGMA``, near = bright).
+Several images (files, or folders of ``.jpg`` / ``.png``) are predicted one by one with the model loaded once;
+radar input is for a single image.
+
+Outputs per image (written atomically), at the image's own resolution (the network's depth upsampled as evaluation
+does: the disparity resized bilinearly) or with ``resolution="network"`` at ``size_wh``: ``DIR/<stem>_depth.png``
+uint16 depth in metres x 256 (KITTI convention, 0 never occurs since depth >= min_depth), ``DIR/<stem>_depth.npy``
+float32 metres (H, W), ``DIR/<stem>_preview.png`` colour-mapped inverse depth (``cv2.COLORMAP_MAGMA``, near =
+bright), and with ``save_disp`` the disparity ``1 / depth`` (``<stem>_disp.npz``, array ``disp``, or ``.npy``),
+which ``r4dyn eval --pred-dir DIR --pred-kind disp`` reads back.
 """
 
 from __future__ import annotations
@@ -27,40 +33,41 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PredictError", "PredictResult", "load_calib", "load_depth_model", "predict", "radar_image_from_pcds"]
+from simradar.errors import UserError
+
+__all__ = ["PredictResult", "image_files", "load_calib", "load_depth_model", "predict", "predict_many",
+           "radar_image_from_pcds"]
 
 
-class PredictError(Exception):
-    """A user mistake (missing or unreadable checkpoint, image, radar file or calibration)."""
 
 
 @dataclass(frozen=True)
 class PredictResult:
-    depth: np.ndarray  # (H, W) float32 metres at the network resolution
+    depth: np.ndarray  # (H, W) float32 metres at the output resolution (the image's own, or the network's)
     radar_points: int  # non-zero pixels of the radar input image (0 for image-only models)
     paths: dict[str, Path]
 
 
 def load_depth_model(checkpoint: str | Path) -> tuple[Any, Any]:
     """(depth network in eval mode, TrainConfig) from a checkpoint file or run directory."""
-    from r4dyn.models import DepthNet, RadarDepthNet
+    from r4dyn.models import DepthNet
     from r4dyn.train import TrainConfig, load_checkpoint
 
     try:
         ckpt = load_checkpoint(checkpoint)
     except (FileNotFoundError, OSError, RuntimeError, EOFError, ValueError) as exc:
-        raise PredictError(f"cannot read checkpoint {checkpoint}: {exc}") from None
+        raise UserError(f"cannot read checkpoint {checkpoint}: {exc}") from None
     if not isinstance(ckpt, dict) or "config" not in ckpt or "depth_net" not in ckpt:
-        raise PredictError(f"not an r4dyn training checkpoint: {checkpoint}")
+        raise UserError(f"not an r4dyn training checkpoint: {checkpoint}")
     try:
         cfg = TrainConfig.from_dict(ckpt["config"])
     except (ValueError, TypeError) as exc:
-        raise PredictError(f"bad config in checkpoint {checkpoint}: {exc}") from None
-    net = RadarDepthNet() if cfg.radar_input else DepthNet()
+        raise UserError(f"bad config in checkpoint {checkpoint}: {exc}") from None
+    net = DepthNet(radar_input=cfg.radar_input)
     try:
         net.load_state_dict(ckpt["depth_net"])
     except RuntimeError as exc:
-        raise PredictError(f"checkpoint {checkpoint} does not match its preset {cfg.preset}: {exc}") from None
+        raise UserError(f"checkpoint {checkpoint} does not match its preset {cfg.preset}: {exc}") from None
     net.eval()
     return net, cfg
 
@@ -76,7 +83,7 @@ def run_depth_net(net, cfg, image, radar_image=None):
     from r4dyn.models.depth_decoder import disp_to_depth
 
     with torch.no_grad():
-        out = net(image, radar_image) if cfg.radar_input else net(image)
+        out = net(image, radar_image)
         _, depth = disp_to_depth(out[("disp", 0)], cfg.min_depth, cfg.max_depth)
     return depth
 
@@ -85,9 +92,9 @@ def _matrix(value: Any, shape: tuple[int, int], name: str, path: Path) -> np.nda
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise PredictError(f"bad calib {path}: {name} is not a numeric matrix") from None
+        raise UserError(f"bad calib {path}: {name} is not a numeric matrix") from None
     if arr.shape != shape or not np.isfinite(arr).all():
-        raise PredictError(f"bad calib {path}: {name} must be a finite {shape[0]}x{shape[1]} matrix")
+        raise UserError(f"bad calib {path}: {name} must be a finite {shape[0]}x{shape[1]} matrix")
     return arr
 
 
@@ -97,33 +104,27 @@ def load_calib(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     try:
         data = json.loads(p.read_text())
     except FileNotFoundError:
-        raise PredictError(f"calib file not found: {p}") from None
+        raise UserError(f"calib file not found: {p}") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise PredictError(f"bad calib {p}: {exc}") from None
+        raise UserError(f"bad calib {p}: {exc}") from None
     if not isinstance(data, dict) or "K" not in data or "T_cam_from_radar" not in data:
-        raise PredictError(f"bad calib {p}: expected a JSON object with K and T_cam_from_radar")
+        raise UserError(f"bad calib {p}: expected a JSON object with K and T_cam_from_radar")
     K = _matrix(data["K"], (3, 3), "K", p)
     T = _matrix(data["T_cam_from_radar"], (4, 4), "T_cam_from_radar", p)
     if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], (0, 0, 1)):
-        raise PredictError(f"bad calib {p}: K needs positive focal lengths and last row 0 0 1")
+        raise UserError(f"bad calib {p}: K needs positive focal lengths and last row 0 0 1")
     R = T[:3, :3]
     if not np.allclose(T[3], (0, 0, 0, 1)) or not np.allclose(R @ R.T, np.eye(3), atol=1e-4) \
             or np.linalg.det(R) <= 0:
-        raise PredictError(f"bad calib {p}: T_cam_from_radar must be a rigid transform (last row 0 0 0 1)")
+        raise UserError(f"bad calib {p}: T_cam_from_radar must be a rigid transform (last row 0 0 0 1)")
     return K, T
 
 
 def read_image(path: str | Path, size_wh: tuple[int, int]) -> tuple[Any, tuple[int, int]]:
-    """((3, H, W) float32 tensor in [0, 1], original (W, H)); PredictError when missing or unreadable."""
+    """((3, H, W) float32 tensor in [0, 1], original (W, H)); UserError when missing or unreadable."""
     from r4dyn.data.transforms import load_image
 
-    p = Path(path)
-    if not p.is_file():
-        raise PredictError(f"image not found: {p}")
-    try:
-        return load_image(str(p), size_wh)
-    except FileNotFoundError:
-        raise PredictError(f"cannot read image {p}") from None
+    return load_image(str(path), size_wh)
 
 
 def radar_image_from_pcds(pcds: list[str | Path], K_orig: np.ndarray, T_cam_from_radar: np.ndarray,
@@ -133,7 +134,6 @@ def radar_image_from_pcds(pcds: list[str | Path], K_orig: np.ndarray, T_cam_from
 
     from r4dyn.data.transforms import resize_intrinsics
     from r4dyn.radar.image import radar_input_depth
-    from simradar.errors import UserError
     from simradar.io.pcd import read_radar_pcd
 
     sweeps = []
@@ -141,7 +141,7 @@ def radar_image_from_pcds(pcds: list[str | Path], K_orig: np.ndarray, T_cam_from
         try:
             records = read_radar_pcd(pcd)
         except UserError as exc:
-            raise PredictError(f"cannot read radar PCD: {exc}") from None
+            raise UserError(f"cannot read radar PCD: {exc}") from None
         sweeps.append((records, np.eye(4), 0.0))
     K = resize_intrinsics(torch.as_tensor(K_orig, dtype=torch.float64), orig_wh, size_wh).numpy().copy()
     K[0, 2] += 0.5  # radar pixel convention: pixel (i, j) covers [i, i+1) x [j, j+1)
@@ -167,26 +167,70 @@ def _png_bytes(img: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
+RESOLUTIONS = ("input", "network")
+DISP_FORMATS = ("npz", "npy")
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+
+
+def image_files(inputs: list[str | Path]) -> list[Path]:
+    """The image files of ``inputs``: files as given, folders expanded to their ``.jpg`` / ``.jpeg`` / ``.png``
+    files (sorted, not recursive). UserError for a missing path, an empty folder or two inputs with one stem (their
+    outputs would collide)."""
+    files: list[Path] = []
+    for raw in inputs:
+        p = Path(raw)
+        if p.is_dir():
+            found = sorted(q for q in p.iterdir() if q.suffix.lower() in IMAGE_SUFFIXES and q.is_file())
+            if not found:
+                raise UserError(f"no .jpg / .jpeg / .png images in folder {p}")
+            files += found
+        elif p.is_file():
+            files.append(p)
+        else:
+            raise UserError(f"image not found: {p}")
+    stems: dict[str, Path] = {}
+    for f in files:
+        if f.stem in stems and stems[f.stem] != f:
+            raise UserError(f"two inputs named {f.stem}: {stems[f.stem]} and {f} (their outputs would collide)")
+        stems[f.stem] = f
+    return files
+
+
 def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, radar: list[str | Path] | None = None,
-            calib: str | Path | None = None, warn=print) -> PredictResult:
-    """Run the checkpoint's depth network on one image and write the three outputs (see the module docstring)."""
+            calib: str | Path | None = None, warn=print, resolution: str = "input", save_disp: str | None = None,
+            model=None) -> PredictResult:
+    """Run the checkpoint's depth network on one image and write its outputs (see the module docstring).
+
+    ``resolution``: ``input`` (default) writes the depth at the image's own size, upsampled from the network size
+    as evaluation does (:func:`r4dyn.eval.run.upsample_depth`); ``network`` at ``size_wh``. ``save_disp``: ``npz``
+    or ``npy`` also writes the disparity ``1 / depth`` at that size (``<stem>_disp.npz`` with the array ``disp``,
+    or ``<stem>_disp.npy``), as Monodepth2 saves its predictions. ``model``: an already loaded
+    ``(net, TrainConfig)``."""
     import torch
 
     from simradar.io.atomic import atomic_save_npy, atomic_write_bytes
 
+    if resolution not in RESOLUTIONS:
+        raise UserError(f"--resolution must be one of {', '.join(RESOLUTIONS)}, got {resolution!r}")
+    if save_disp is not None and save_disp not in DISP_FORMATS:
+        raise UserError(f"--save-disp must be one of {', '.join(DISP_FORMATS)}, got {save_disp!r}")
     radar = list(radar or [])
     for pcd in radar:
         if not Path(pcd).is_file():
-            raise PredictError(f"radar PCD not found: {pcd}")
+            raise UserError(f"radar PCD not found: {pcd}")
     K_T = load_calib(calib) if calib is not None else None
-    net, cfg = load_depth_model(checkpoint)
+    net, cfg = model if model is not None else load_depth_model(checkpoint)
     img, orig_wh = read_image(image, cfg.size_wh)
     w, h = cfg.size_wh
     n_radar = 0
     if cfg.radar_input:
         if radar:
             if K_T is None:
-                raise PredictError("--radar needs --calib JSON with K and T_cam_from_radar")
+                raise UserError("--radar needs --calib JSON with K and T_cam_from_radar")
+            cx, cy = K_T[0][0, 2], K_T[0][1, 2]
+            if not (0.0 <= cx < orig_wh[0] and 0.0 <= cy < orig_wh[1]):
+                raise UserError(f"bad calib {calib}: its principal point ({cx:g}, {cy:g}) lies outside the "
+                                f"{orig_wh[0]}x{orig_wh[1]} image {image}; K must be at the image's own size")
             rimg = radar_image_from_pcds(radar, K_T[0], K_T[1], orig_wh, cfg.size_wh)
         else:
             warn(f"r4dyn: warning: preset {cfg.preset} takes radar input but no --radar given; "
@@ -197,6 +241,10 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
         warn(f"r4dyn: warning: preset {cfg.preset} takes no radar input; --radar ignored")
     radar_t = torch.from_numpy(rimg)[None, None] if cfg.radar_input else None
     depth = run_depth_net(net, cfg, img.unsqueeze(0), radar_t)[0, 0].numpy().astype(np.float32)
+    if resolution == "input":
+        from r4dyn.eval.upsample import upsample_depth
+
+        depth = upsample_depth(depth, orig_wh).astype(np.float32)
     out_dir = Path(out_dir)
     stem = Path(image).stem
     paths = {"png": out_dir / f"{stem}_depth.png", "npy": out_dir / f"{stem}_depth.npy",
@@ -205,4 +253,30 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
     atomic_write_bytes(paths["png"], _png_bytes(png16))
     atomic_save_npy(paths["npy"], depth)
     atomic_write_bytes(paths["preview"], _png_bytes(_colorize(depth)))
+    if save_disp is not None:
+        disp = (1.0 / depth.astype(np.float64)).astype(np.float32)
+        paths["disp"] = out_dir / f"{stem}_disp.{save_disp}"
+        if save_disp == "npy":
+            atomic_save_npy(paths["disp"], disp)
+        else:
+            import io
+
+            buf = io.BytesIO()
+            np.savez_compressed(buf, disp=disp)
+            atomic_write_bytes(paths["disp"], buf.getvalue())
     return PredictResult(depth=depth, radar_points=n_radar, paths=paths)
+
+
+def predict_many(checkpoint: str | Path, inputs: list[str | Path], out_dir: str | Path, warn=print,
+                 resolution: str = "input", save_disp: str | None = None, progress=None) -> list[PredictResult]:
+    """:func:`predict` for image files and folders (:func:`image_files`), the model loaded once, no radar.
+    ``progress(done, total, path)`` is called after each image."""
+    files = image_files(inputs)
+    model = load_depth_model(checkpoint)
+    results = []
+    for i, f in enumerate(files):
+        results.append(predict(checkpoint, f, out_dir, warn=warn, resolution=resolution, save_disp=save_disp,
+                               model=model))
+        if progress is not None:
+            progress(i + 1, len(files), f)
+    return results

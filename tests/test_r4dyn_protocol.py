@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from r4dyn.cli import main
+from r4dyn.data.spec import data_spec
 from r4dyn.models import DepthNet, PoseNet, disp_to_depth, neighbour_poses
 from r4dyn.models.init import depth_to_sigmoid, init_depth_bias, init_forward_translation
 from r4dyn.train import TrainConfig, load_checkpoint, load_preset, train
@@ -107,8 +108,8 @@ def test_fork_continues_exactly_like_a_run_from_scratch(synth_root, tmp_path):
     """baseline until the radar start, then forked into r4dyn-l == r4dyn-l trained from step 0."""
     from r4dyn.data import NuScenesDepth
 
-    def data():
-        return NuScenesDepth(synth_root, VERSION, size_wh=(64, 64), augment=True)
+    def data():  # one spec for both runs: the radar keys are there from step 1 in each
+        return NuScenesDepth(synth_root, VERSION, spec=data_spec(_radar_cfg()))
 
     whole = train(_radar_cfg(), data(), tmp_path / "whole", progress=False)
     spe = whole["steps_per_epoch"]
@@ -138,7 +139,7 @@ class _ConstantDepth(torch.nn.Module):
         super().__init__()
         self.s = torch.nn.Parameter(torch.tensor(depth_to_sigmoid(depth_m)), requires_grad=False)
 
-    def forward(self, image):
+    def forward(self, image, radar=None):
         b, _, h, w = image.shape
         return {("disp", 0): self.s.expand(b, 1, h, w)}
 
@@ -250,3 +251,92 @@ def test_true_warp_explains_every_band(synth_root):
     for band in BANDS:
         assert res.pixels[band] == len(range(*band_rows(32)[band].indices(32))) * 46  # 2 columns leave the image
         assert res.warped[band] < 0.05 * res.unwarped[band] and res.ratio(band) < 0.05
+
+
+def test_radar_loss_readings_known_answers():
+    from r4dyn.losses import radar_loss, total_loss
+
+    pred = torch.full((1, 1, 4, 5), 10.0)
+    target = torch.full((1, 1, 4, 5), 8.0)
+    mask = torch.zeros(1, 1, 4, 5, dtype=torch.bool)
+    mask[0, 0, 1, 1:3] = True  # 2 of 20 pixels, each 2 m off
+    assert float(radar_loss(pred, target, mask)) == pytest.approx(2.0)
+    assert float(radar_loss(pred, target, mask, normalisation="image")) == pytest.approx(2.0 * 2 / 20)
+    with pytest.raises(ValueError):
+        radar_loss(pred, target, mask, normalisation="bogus")
+    # scales: the full-resolution one only, against the mean over every decoder scale
+    img = torch.rand(1, 3, 32, 64)
+    K = torch.tensor([[[40.0, 0, 31.5], [0, 40.0, 15.5], [0, 0, 1]]])
+    eye = torch.eye(4)[None]
+    disps = [torch.full((1, 1, 32 >> s, 64 >> s), 0.05 * (s + 1)) for s in range(4)]
+    tgt = torch.full((1, 1, 32, 64), 5.0)
+    m = torch.ones(1, 1, 32, 64, dtype=torch.bool)
+    depths = [float(disp_to_depth(torch.tensor(0.05 * (s + 1)))[1]) for s in range(4)]
+    _, every = total_loss(img, [img], [eye], disps, K, radar_depth=tgt, radar_mask=m, automask=False)
+    _, full = total_loss(img, [img], [eye], disps, K, radar_depth=tgt, radar_mask=m, automask=False,
+                         radar_scales="full")
+    assert float(every["radar"]) == pytest.approx(np.mean([abs(d - 5.0) for d in depths]), rel=1e-5)
+    assert float(full["radar"]) == pytest.approx(abs(depths[0] - 5.0), rel=1e-5)
+
+
+def test_radar_reset_optimizer_starts_a_fresh_adam(synth_root, tmp_path):
+    from r4dyn.data import NuScenesDepth
+
+    cfg = _radar_cfg(radar_reset_optimizer=True)
+    ds = NuScenesDepth(synth_root, VERSION, spec=data_spec(cfg))
+    out = train(cfg, ds, tmp_path / "r", progress=False)
+    spe = out["steps_per_epoch"]
+    state = load_checkpoint(tmp_path / "r")["optimizer"]["state"]
+    assert {float(s["step"]) for s in state.values()} == {float(spe)}  # counted from the radar start, not step 0
+    plain = load_checkpoint(train(_radar_cfg(), ds, tmp_path / "p", progress=False)["checkpoint"])
+    assert {float(s["step"]) for s in plain["optimizer"]["state"].values()} == {float(2 * spe)}
+
+
+def test_init_from_monodepth2_gives_the_same_networks(tmp_path):
+    from r4dyn.models.monodepth2 import FILES, monodepth2_state_dicts
+
+    torch.manual_seed(5)
+    src_depth, src_pose = build_models(TrainConfig(size_wh=(64, 64)))
+    folder = tmp_path / "mono_640x192"
+    folder.mkdir()
+    for name, state in monodepth2_state_dicts(src_depth, src_pose).items():
+        torch.save(state, folder / name)
+    assert sorted(p.name for p in folder.iterdir()) == sorted(FILES)
+    assert "decoder.0.conv.conv.weight" in torch.load(folder / "depth.pth") and "net.3.bias" in torch.load(
+        folder / "pose.pth")
+    torch.manual_seed(6)  # another random start: everything must come from the files
+    depth, pose = build_models(TrainConfig(size_wh=(64, 64), init_from=f"monodepth2:{folder}"))
+    image = torch.rand(1, 3, 64, 64)
+    for net in (src_depth, depth, src_pose, pose):
+        net.eval()
+    with torch.no_grad():
+        assert torch.equal(src_depth(image)[("disp", 0)], depth(image)[("disp", 0)])
+        assert torch.equal(src_pose(image, image)[1], pose(image, image)[1])
+    (folder / "pose.pth").unlink()
+    with pytest.raises(Exception, match="pose.pth"):
+        build_models(TrainConfig(init_from=f"monodepth2:{folder}"))
+    with pytest.raises(ValueError, match="monodepth2:DIR"):
+        TrainConfig(init_from="mono")
+
+
+def test_checkpoints_keep_last_link_and_export(synth_root, tmp_path, capsys):
+    import os
+
+    run = tmp_path / "run"
+    assert main(["train", "--preset", "r4dyn-li", "--data", f"nuscenes:{synth_root}", "--out", str(run),
+                 "--max-steps", "5", "--batch-size", "1", "--set", "size_wh=[64,64]", "--set", "checkpoint_every=1",
+                 "--set", "keep_last=2", "--quiet", "--split", "all"]) == 0
+    ckpts = run / "checkpoints"
+    assert sorted(p.name for p in ckpts.glob("step_*.ckpt")) == ["step_0000004.ckpt", "step_0000005.ckpt"]
+    assert os.path.islink(ckpts / "last.ckpt") and os.readlink(ckpts / "last.ckpt") == "step_0000005.ckpt"
+    out = tmp_path / "li.weights.pt"
+    assert main(["export", str(run), "--out", str(out)]) == 0
+    assert out.stat().st_size < 0.6 * (ckpts / "step_0000005.ckpt").stat().st_size
+    image = next((synth_root / "samples" / "CAM_FRONT").glob("*.jpg"))
+    assert main(["predict", str(run), str(image), "--out", str(tmp_path / "a")]) == 0
+    assert main(["predict", str(out), str(image), "--out", str(tmp_path / "b")]) == 0
+    name = f"{image.stem}_depth.npy"
+    assert np.array_equal(np.load(tmp_path / "a" / name), np.load(tmp_path / "b" / name))
+    capsys.readouterr()
+    assert main(["train", "--data", f"nuscenes:{synth_root}", "--resume", str(out), "--out", str(run)]) == 2
+    assert "exported weights" in capsys.readouterr().err

@@ -32,10 +32,11 @@ from r4dyn.eval.metrics import MetricAccumulator
 from r4dyn.eval.results import Results, headline_table, results_set_document
 from r4dyn.eval.run import add_prediction, results_from_accumulator
 from r4dyn.eval.structure import StructureTally
+from simradar.errors import UserError
 from transfer.frames import Frame
 from transfer.groundtruth import kitti_ground_truth
 
-__all__ = ["GT_KEY", "Model", "TransferError", "evaluate_model", "load_models", "markdown_rows", "metrics_document",
+__all__ = ["GT_KEY", "Model", "evaluate_model", "load_models", "markdown_rows", "metrics_document",
            "supervision_label"]
 
 GT_KEY = "gt"  # the frame's GroundTruth, added to the item handed to a predict function
@@ -45,8 +46,6 @@ INFO_COLUMNS = (("Supervision", "supervision"), ("Input", "input"))
 PredictFn = Callable[[dict], np.ndarray]
 
 
-class TransferError(Exception):
-    """A user mistake (unreadable checkpoint, missing radar, nothing to evaluate)."""
 
 
 @dataclass
@@ -97,17 +96,17 @@ def _names(checkpoints: Sequence[Path], presets: Sequence[str]) -> list[str]:
 
 
 def load_models(checkpoints: Sequence[str | Path]) -> list[Model]:
-    """Load every checkpoint (TransferError naming the first unreadable one)."""
-    from r4dyn.predict import PredictError, load_depth_model
+    """Load every checkpoint (UserError naming the first unreadable one)."""
+    from r4dyn.predict import load_depth_model
 
     loaded = []
     for c in checkpoints:
         try:
             loaded.append((Path(c), *load_depth_model(c)))
-        except PredictError as exc:
-            raise TransferError(str(exc)) from None
+        except UserError as exc:
+            raise UserError(str(exc)) from None
         except Exception as exc:  # e.g. UnpicklingError / KeyError from a file that is no torch checkpoint
-            raise TransferError(f"cannot read checkpoint {c}: {type(exc).__name__}: {exc}") from None
+            raise UserError(f"cannot read checkpoint {c}: {type(exc).__name__}: {exc}") from None
     names = _names([c for c, _, _ in loaded], [str(cfg.preset) for _, _, cfg in loaded])
     return [Model(c, n, net, cfg) for (c, net, cfg), n in zip(loaded, names, strict=True)]
 
@@ -146,22 +145,24 @@ def _datasets(frames: Sequence[Frame], kitti_root: Path, size_wh: tuple[int, int
             ds = KittiDepth(kitti_root, size_wh=size_wh, date=d.date, drive=d.drive, radar_input=radar_input,
                             augment=False, radar_root=radar_root)
         except FileNotFoundError as exc:
-            raise TransferError(str(exc)) from None
+            raise UserError(str(exc)) from None
         out[d.name] = (ds, {frame: i for i, (_, frame) in enumerate(ds.items)})
     return out
 
 
 def evaluate_model(model: Model, frames: Sequence[Frame], kitti_root: str | Path, radar_root: str | Path | None = None,
                    predict_fn: PredictFn | None = None, median_scaling: bool | None = None,
-                   keep: Sequence[str] = (), gt_cache: dict | None = None) -> EvalResult:
+                   keep: Sequence[str] = (), gt_cache: dict | None = None, progress: bool = False) -> EvalResult:
     """Metrics of one model over ``frames`` (see the module docstring).
 
     ``radar_root``: the mirror tree holding the pseudo-radar (None: each drive's own radar_sim/).
     ``predict_fn(item) -> (H, W) depth``: replaces the net (tests); the item is KittiDepth's plus ``item[GT_KEY]``.
     ``keep``: tokens whose depth map and image are returned (the qualitative figure). ``gt_cache``: a dict shared
     between models, keyed by (token, crop aspect) (the GT is at native resolution); None recomputes the GT.
+    ``progress``: :class:`simradar.progress.Progress` over the frames.
     """
     from r4dyn.data import sample as S
+    from simradar.progress import Progress
 
     size_wh = tuple(int(v) for v in model.cfg.size_wh)
     if median_scaling is None:
@@ -175,6 +176,7 @@ def evaluate_model(model: Model, frames: Sequence[Frame], kitti_root: str | Path
     kept: dict[str, np.ndarray] = {}
     kept_images: dict[str, np.ndarray] = {}
     keep = set(keep)
+    bar = Progress(len(frames), f"transfer {model.name}", "frame", enabled=progress)
     for f in frames:
         ds, index = datasets[f.drive.name]
         key = (f.token, round(size_wh[0] / size_wh[1], 6))
@@ -184,6 +186,7 @@ def evaluate_model(model: Model, frames: Sequence[Frame], kitti_root: str | Path
             if gt_cache is not None:
                 gt_cache[key] = gt
         if len(gt) == 0 or f.frame not in index:
+            bar.update()
             continue
         item = dict(ds[index[f.frame]])
         item[GT_KEY] = gt
@@ -192,6 +195,8 @@ def evaluate_model(model: Model, frames: Sequence[Frame], kitti_root: str | Path
         if f.token in keep:
             kept[f.token] = depth.astype(np.float32)
             kept_images[f.token] = item[S.IMAGE].permute(1, 2, 0).numpy().copy()
+        bar.update()
+    bar.close()
     info = {"checkpoint": str(model.checkpoint), "preset": model.preset, "supervision": model.supervision,
             "input": model.input, "median_scaling": bool(median_scaling), "images": len(acc.ratios),
             "size_wh": list(size_wh), "gt_resolution": "native", "structure": structure.result()}

@@ -4,9 +4,9 @@ A dataset whose items split into a deterministic :meth:`base_item` (images at ne
 radar maps) and :meth:`augment_item` (flip and colour jitter drawn from ``(seed, epoch, index)``), such as
 :class:`r4dyn.data.NuScenesDepth`, gives exactly the same training items through :class:`CachedItems`, but reads,
 resizes and prepares radar for each index only once: several models, seeds and epochs then share that work (the
-synthetic study trains 13 runs on one cache; a GPU run is no longer bound by JPEG decoding). The base dataset must
-have all the keys its users need switched on before the cache fills (e.g. radar supervision and input), since
-:func:`r4dyn.train.loop.configure_dataset` does not reach through the cache.
+synthetic study trains 13 runs on one cache; a GPU run is no longer bound by JPEG decoding). Build the base dataset
+with every key its users need (e.g. radar supervision and input): :func:`r4dyn.train.loop.check_dataset` accepts a
+dataset with more keys than a run uses.
 """
 
 from __future__ import annotations
@@ -28,13 +28,20 @@ class CachedItems(Dataset):
 
     def __init__(self, dataset: Any, indices: Sequence[int] | None = None, seed: int | None = None,
                  store: dict[int, dict] | None = None) -> None:
-        if not (hasattr(dataset, "base_item") and hasattr(dataset, "augment_item")):
-            raise TypeError(f"{type(dataset).__name__} has no base_item / augment_item to cache")
+        from r4dyn.data.base import DepthDataset
+
+        if not isinstance(dataset, DepthDataset):
+            raise TypeError(f"{type(dataset).__name__} is not a DepthDataset (no base_item / augment_item to cache)")
         self.dataset = dataset
         self.indices = list(range(len(dataset))) if indices is None else [int(i) for i in indices]
-        self.seed = int(dataset.seed if seed is None else seed)
+        self.seed = int(dataset.spec.seed if seed is None else seed)
         self.epoch = 0
         self.store: dict[int, dict] = {} if store is None else store
+
+    @property
+    def spec(self):
+        """The base dataset's :class:`r4dyn.data.spec.DataSpec`, with this view's augmentation seed."""
+        return self.dataset.spec.replace(seed=self.seed)
 
     def with_seed(self, seed: int) -> CachedItems:
         return CachedItems(self.dataset, self.indices, seed, self.store)
@@ -62,5 +69,4 @@ class CachedItems(Dataset):
         return self.dataset.augment_item(self.base(i), self.indices[i], seed=self.seed, epoch=self.epoch)
 
     def summary(self) -> str:
-        inner = self.dataset.summary() if hasattr(self.dataset, "summary") else type(self.dataset).__name__
-        return f"{inner}; {len(self)} of them used, cached in memory"
+        return f"{self.dataset.summary()}; {len(self)} of them used, cached in memory"

@@ -6,12 +6,15 @@ All randomness comes from an explicit ``torch.Generator`` so a sample is a pure 
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import cv2
 import numpy as np
 import torch
 from torch import Tensor
 
-from r4dyn.geometry import scale_intrinsics
+from r4dyn.geometry import resize_intrinsics
 
 __all__ = [
     "ColorJitterParams",
@@ -21,6 +24,7 @@ __all__ = [
     "adjust_saturation",
     "color_jitter",
     "flip_intrinsics",
+    "flip_item",
     "hsv_to_rgb",
     "item_generator",
     "load_image",
@@ -38,32 +42,39 @@ def item_generator(seed: int, epoch: int, index: int) -> torch.Generator:
     return g
 
 
+#: Smallest camera image a dataset or predict takes (a 1x1 "image" is a broken file, not a camera frame).
+MIN_IMAGE_SIDE_PX = 16
+
+
+def read_bgr(path: str | os.PathLike) -> np.ndarray:
+    """A camera image as BGR uint8 (H, W, 3); :class:`simradar.errors.UserError` naming the file when it is
+    missing, not an image, a truncated JPEG (no end-of-image marker) or smaller than ``MIN_IMAGE_SIDE_PX``."""
+    from simradar.errors import UserError, read_input_bytes
+
+    p = Path(path)
+    data = read_input_bytes(p, "image")
+    if data[:2] == b"\xff\xd8" and not data.rstrip(b"\x00").endswith(b"\xff\xd9"):
+        raise UserError("truncated JPEG (no end-of-image marker)", p)
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if data else None
+    if bgr is None:
+        raise UserError("not a readable image", p)
+    if min(bgr.shape[:2]) < MIN_IMAGE_SIDE_PX:
+        raise UserError(f"image of {bgr.shape[1]}x{bgr.shape[0]} pixels is too small to be a camera frame", p)
+    return bgr
+
+
 def load_image(path: str, size_wh: tuple[int, int]) -> tuple[Tensor, tuple[int, int]]:
     """Read an image file as RGB, resize to ``size_wh = (W, H)`` with ``cv2.INTER_AREA`` (no crop).
 
-    Returns ``((3, H, W) float32 in [0, 1], (W_orig, H_orig))``.
+    Returns ``((3, H, W) float32 in [0, 1], (W_orig, H_orig))``; bad files: :func:`read_bgr`.
     """
-    bgr = cv2.imread(path, cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise FileNotFoundError(f"cannot read image {path}")
+    bgr = read_bgr(path)
     h0, w0 = bgr.shape[:2]
     w, h = size_wh
     if (w0, h0) != (w, h):
         bgr = cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA)
     rgb = np.ascontiguousarray(bgr[:, :, ::-1])
     return torch.from_numpy(rgb).permute(2, 0, 1).float().div_(255.0), (w0, h0)
-
-
-def resize_intrinsics(K: Tensor, orig_wh: tuple[int, int], size_wh: tuple[int, int], half_pixel: bool = True) -> Tensor:
-    """Intrinsics after resizing ``orig_wh`` to ``size_wh`` (no crop), ``s_x = W/W0``, ``s_y = H/H0``.
-
-    ``half_pixel=True`` (default, exact for area resizing with pixel centres at integer coordinates, the
-    ``r4dyn.geometry`` convention): ``f' = s f``, ``c' = s (c + 0.5) - 0.5``. ``half_pixel=False``: the plain
-    ``K' = diag(s_x, s_y, 1) K`` (pixel-corner convention, differs by ``0.5 (1 - s)`` px in the principal point).
-    """
-    sx = size_wh[0] / orig_wh[0]
-    sy = size_wh[1] / orig_wh[1]
-    return scale_intrinsics(K, (sx, sy), half_pixel=half_pixel)
 
 
 def flip_intrinsics(K: Tensor, width: int) -> Tensor:
@@ -164,4 +175,31 @@ def color_jitter(img: Tensor, params: ColorJitterParams) -> Tensor:
     out = img
     for k in order:
         out = ops[k](out)
+    return out
+
+
+def flip_item(item: dict, width: int) -> dict:
+    """A sample mirrored horizontally, every key by its rule in :data:`r4dyn.data.sample.FLIP_RULES` (a new dict)."""
+    from r4dyn.data import sample as S
+
+    out = dict(item)
+    for key, rule in S.FLIP_RULES.items():
+        if key not in item:
+            continue
+        v = item[key]
+        if rule == "mirror":
+            out[key] = v.flip(-1)
+        elif rule == "intrinsics":
+            out[key] = flip_intrinsics(v, width)
+        elif rule == "translation":
+            out[key] = v * torch.tensor([-1.0, 1.0, 1.0], dtype=v.dtype)
+        elif rule == "source_pixel":
+            src = v.flip(-1)
+            row, col = src.div(width, rounding_mode="floor"), src.remainder(width)
+            out[key] = torch.where(src >= 0, row * width + (width - 1 - col), torch.full_like(src, -1))
+        elif rule == "boxes":
+            valid = item[S.BOXES_VALID].bool()
+            b = v.clone()
+            b[valid, 0], b[valid, 2] = width - v[valid, 2], width - v[valid, 0]
+            out[key] = b
     return out

@@ -39,8 +39,9 @@ from typing import Any
 import numpy as np
 
 from r4dyn.eval.metrics import ALL, LOWER_IS_BETTER, METRICS
+from simradar.errors import UserError
 
-__all__ = ["FORMAT", "METRIC_LABELS", "SET_FORMAT", "Results", "ResultsError", "class_table", "condition_table",
+__all__ = ["FORMAT", "METRIC_LABELS", "SET_FORMAT", "Results", "class_table", "condition_table",
            "fmt_value", "headline_table", "improvements", "mean_over_seeds", "read_results", "read_results_set",
            "relative_improvement", "results_set_document", "write_results", "write_results_set"]
 
@@ -51,8 +52,6 @@ METRIC_LABELS: dict[str, str] = {"abs_rel": "AbsRel", "sq_rel": "SqRel", "rmse":
 Key = tuple[str, str]
 
 
-class ResultsError(ValueError):
-    """An unreadable or malformed results document (the message names the file)."""
 
 
 def relative_improvement(value: float, baseline: float, metric: str) -> float:
@@ -179,19 +178,19 @@ def _load_json(path: str | Path) -> Any:
     try:
         return json.loads(p.read_text())
     except FileNotFoundError:
-        raise ResultsError(f"results file not found: {p}") from None
+        raise UserError(f"results file not found: {p}") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ResultsError(f"cannot read results file {p}: {exc}".replace("\n", " ")) from None
+        raise UserError(f"cannot read results file {p}: {exc}".replace("\n", " ")) from None
 
 
 def read_results(path: str | Path) -> Results:
-    """One results document (``metrics.json`` of ``r4dyn eval``); ResultsError naming the file."""
+    """One results document (``metrics.json`` of ``r4dyn eval``); UserError naming the file."""
     try:
         return Results.from_document(_load_json(path))
-    except ResultsError:
+    except UserError:
         raise
     except (ValueError, TypeError, AttributeError) as exc:
-        raise ResultsError(f"{path}: {exc}") from None
+        raise UserError(f"{path}: {exc}") from None
 
 
 def improvements(entries: Sequence[Results], baseline: str) -> dict[str, dict[Key, dict[str, float]]]:
@@ -230,7 +229,7 @@ def write_results_set(path: str | Path, entries: Sequence[Results], baseline: st
 
 
 def read_results_set(path: str | Path) -> tuple[list[Results], str, dict[str, Any]]:
-    """(entries, baseline name, settings) of a results-set document; ResultsError naming the file."""
+    """(entries, baseline name, settings) of a results-set document; UserError naming the file."""
     doc = _load_json(path)
     try:
         if not isinstance(doc, dict) or doc.get("format") != SET_FORMAT:
@@ -238,7 +237,7 @@ def read_results_set(path: str | Path) -> tuple[list[Results], str, dict[str, An
         entries = [Results.from_document(e) for e in doc.get("entries", [])]
         return entries, str(doc.get("baseline", entries[0].name if entries else "")), dict(doc.get("settings") or {})
     except (ValueError, TypeError, AttributeError) as exc:
-        raise ResultsError(f"{path}: {exc}") from None
+        raise UserError(f"{path}: {exc}") from None
 
 
 def mean_over_seeds(runs: Sequence[Results], name: str | None = None) -> Results:
@@ -323,47 +322,37 @@ def headline_table(entries: Sequence[Results], subset: str = "all", baseline: st
     return "\n".join(lines) + "\n"
 
 
-def class_table(entries: Sequence[Results], groups: Sequence[str], metrics: Sequence[str] = ("abs_rel",),
-                subset: str = "all", baseline: str | None = None, digits: int = 3) -> str:
-    """Rows = entries, columns = groups x metrics (``'<group> <label>'``); with ``baseline`` every other cell
-    also shows its improvement, e.g. ``0.120 (+20.0 %)``."""
+def _grid(entries: Sequence[Results], head: list[str], columns: list[tuple[str, str, str]], baseline: str | None,
+          digits: int) -> str:
+    """One row per entry, one cell per ``(subset, group, metric)`` column; with a baseline every other cell also
+    shows its improvement, e.g. ``0.120 (+20.0 %)``."""
     base = _base(entries, baseline)
-    multi = len(metrics) > 1
-    head = ["Method"] + [f"{g} {METRIC_LABELS[m]}" if multi else g for g in groups for m in metrics]
     lines = [_row(head), "|" + "|".join([":---"] + ["---:"] * (len(head) - 1)) + "|"]
     for e in entries:
         cells = [e.name]
-        for g in groups:
-            for m in metrics:
-                v = e.value(subset, g, m)
-                cell = fmt_value(v, e.std(subset, g, m), digits)
-                if base is not None and e is not base and math.isfinite(v):
-                    imp = relative_improvement(v, base.value(subset, g, m), m)
-                    if math.isfinite(imp):
-                        cell += f" ({imp:+.1f} %)"
-                cells.append(cell)
+        for subset, group, metric in columns:
+            v = e.value(subset, group, metric)
+            cell = fmt_value(v, e.std(subset, group, metric), digits)
+            if base is not None and e is not base and math.isfinite(v):
+                imp = relative_improvement(v, base.value(subset, group, metric), metric)
+                if math.isfinite(imp):
+                    cell += f" ({imp:+.1f} %)"
+            cells.append(cell)
         lines.append(_row(cells))
     return "\n".join(lines) + "\n"
+
+
+def class_table(entries: Sequence[Results], groups: Sequence[str], metrics: Sequence[str] = ("abs_rel",),
+                subset: str = "all", baseline: str | None = None, digits: int = 3) -> str:
+    """Rows = entries, columns = groups x metrics (``'<group> <label>'``), improvements over ``baseline``."""
+    multi = len(metrics) > 1
+    head = ["Method"] + [f"{g} {METRIC_LABELS[m]}" if multi else g for g in groups for m in metrics]
+    return _grid(entries, head, [(subset, g, m) for g in groups for m in metrics], baseline, digits)
 
 
 def condition_table(entries: Sequence[Results], subsets: Sequence[str], groups: Sequence[str] = (ALL,),
                     metric: str = "abs_rel", baseline: str | None = None, digits: int = 3) -> str:
-    """Rows = entries, columns = subsets (conditions) x groups of one metric, improvements as in
-    :func:`class_table`."""
-    base = _base(entries, baseline)
+    """Rows = entries, columns = subsets (conditions) x groups of one metric, improvements over ``baseline``."""
     head = ["Method"] + [f"{s} {METRIC_LABELS[metric]}" + ("" if g == ALL else f" {g}") for g in groups
                          for s in subsets]
-    lines = [_row(head), "|" + "|".join([":---"] + ["---:"] * (len(head) - 1)) + "|"]
-    for e in entries:
-        cells = [e.name]
-        for g in groups:
-            for s in subsets:
-                v = e.value(s, g, metric)
-                cell = fmt_value(v, e.std(s, g, metric), digits)
-                if base is not None and e is not base and math.isfinite(v):
-                    imp = relative_improvement(v, base.value(s, g, metric), metric)
-                    if math.isfinite(imp):
-                        cell += f" ({imp:+.1f} %)"
-                cells.append(cell)
-        lines.append(_row(cells))
-    return "\n".join(lines) + "\n"
+    return _grid(entries, head, [(s, g, metric) for g in groups for s in subsets], baseline, digits)

@@ -17,10 +17,14 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["capture_rng_state", "checkpoint_path", "load_checkpoint", "restore_rng_state", "save_checkpoint"]
+from simradar.errors import UserError
+
+__all__ = ["EXPORT_FORMAT", "capture_rng_state", "checkpoint_path", "export_weights", "load_checkpoint",
+           "restore_rng_state", "save_checkpoint"]
 
 CHECKPOINT_DIR = "checkpoints"
 LAST = "last.ckpt"
+EXPORT_FORMAT = "r4dyn-weights/1"
 
 
 def checkpoint_path(out_dir: str | Path, step: int) -> Path:
@@ -38,24 +42,79 @@ def restore_rng_state(state: dict[str, Any]) -> None:
     random.setstate(state["python"])
 
 
-def save_checkpoint(out_dir: str | Path, state: dict[str, Any]) -> Path:
-    """Write ``state`` (must contain ``step``) as ``step_XXXXXXX.ckpt`` and refresh ``last.ckpt``; returns the path."""
+def _save_durable(obj: Any, path: Path) -> None:
+    """torch.save to a temporary name, fsync, rename, fsync the folder: a crash leaves the old file or the new one."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            torch.save(obj, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def save_checkpoint(out_dir: str | Path, state: dict[str, Any], keep_last: int = 0) -> Path:
+    """Write ``state`` (must contain ``step``) as ``step_XXXXXXX.ckpt`` and point ``last.ckpt`` at it; returns the path.
+
+    The step file is written durably (:func:`_save_durable`); ``last.ckpt`` is a relative symbolic link (a copy where
+    the file system has none), replaced atomically. ``keep_last > 0`` deletes all but the newest ``keep_last`` step
+    files. Stale temporaries of killed saves are removed first."""
     path = checkpoint_path(out_dir, int(state["step"]))
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
-    last_tmp = path.parent / (LAST + ".tmp")
-    shutil.copyfile(path, last_tmp)
-    os.replace(last_tmp, path.parent / LAST)
+    for stale in path.parent.glob(".*.tmp"):
+        stale.unlink(missing_ok=True)
+    _save_durable(state, path)
+    tmp_last = path.parent / f".{LAST}.{os.getpid()}.tmp"
+    try:
+        os.symlink(path.name, tmp_last)
+    except OSError:  # no symbolic links here: a copy
+        shutil.copyfile(path, tmp_last)
+    os.replace(tmp_last, path.parent / LAST)
+    if keep_last > 0:
+        for old in sorted(path.parent.glob("step_*.ckpt"))[:-keep_last]:
+            if old != path:
+                old.unlink(missing_ok=True)
     return path
 
 
+def export_weights(checkpoint: str | Path, out: str | Path, with_pose: bool = False) -> Path:
+    """A weights-only copy of a checkpoint for inference: its config and depth network (and with ``with_pose`` the
+    pose network), no optimiser, scheduler or RNG state. :func:`load_checkpoint` reads it (predict, eval, viz);
+    training cannot resume from it."""
+    ckpt = load_checkpoint(checkpoint)
+    doc = {"format": EXPORT_FORMAT, "step": ckpt.get("step"), "config": ckpt["config"], "depth_net": ckpt["depth_net"]}
+    if with_pose and "pose_net" in ckpt:
+        doc["pose_net"] = ckpt["pose_net"]
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    _save_durable(doc, out)
+    return out
+
+
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Load a checkpoint written by :func:`save_checkpoint` (a run directory means its ``last.ckpt``)."""
+    """Load a checkpoint written by :func:`save_checkpoint` (a run directory means its ``last.ckpt``).
+
+    :class:`simradar.errors.UserError` (one line naming the file) when it is missing, not a torch file (random
+    bytes, empty, text, truncated) or not an r4dyn training checkpoint (no ``config`` / ``depth_net``).
+    """
     p = Path(path)
     if p.is_dir():
         p = p / CHECKPOINT_DIR / LAST if (p / CHECKPOINT_DIR).is_dir() else p / LAST
     if not p.is_file():
-        raise FileNotFoundError(f"no checkpoint at {p}")
-    return torch.load(p, map_location="cpu", weights_only=False)
+        raise UserError(f"no checkpoint at {p}")
+    try:
+        ckpt = torch.load(p, map_location="cpu", weights_only=False)
+    except Exception as exc:  # UnpicklingError, EOFError, RuntimeError (zip), ...: any means "not a checkpoint"
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise UserError(f"cannot read checkpoint {p}: {first[:200]}") from None
+    if not isinstance(ckpt, dict) or "config" not in ckpt or "depth_net" not in ckpt:
+        raise UserError(f"not an r4dyn training checkpoint (no config / depth_net): {p}")
+    return ckpt

@@ -32,11 +32,19 @@ Ablations (paper tables 2-4; defaults are the full method, so the four main pres
   with the L1 loss :func:`r4dyn.losses.lidar_l1_loss` on the projected LiDAR sweep of the key frame only
   (no photometric, smoothness, velocity or radar term; needs ``use_sweeps: false``).
 
+Readings the paper leaves open (defaults: this implementation's first choice; the synthetic study reports both):
+``radar_loss_normalisation`` (``supervised``: ``L_r`` is the mean over the supervised pixels W, as the text's "each
+of the N image pixels p where W is positive" reads; ``image``: over every pixel, as the equation's sum over I
+reads), ``radar_loss_scales`` (``all`` decoder scales like ``L_p``, or the ``full``-resolution one only) and
+``radar_reset_optimizer`` (a fresh Adam at the radar start instead of the moments of the earlier epochs).
+
 Initialisation (:mod:`r4dyn.models.init`; defaults = Monodepth2's, the paper's setting):
 
 * ``init_depth_m``: the depth decoder's disparity biases start every scale near this depth (metres);
 * ``init_forward_m``: the pose head's translation bias starts as this forward motion (metres per frame at the
   camera rate, along the optical axis);
+* ``init_from: monodepth2:DIR`` starts the depth and pose networks from a Monodepth2 model folder
+  (:mod:`r4dyn.models.monodepth2`; a radar branch keeps its random start; the bias options above still apply after);
 * ``pretrained: imagenet`` loads torchvision's ImageNet ResNet-18 into the encoders through ``torch.hub`` (one
   clear line when offline); ``pretrained_path`` loads a local copy. The paper's numbers assume ImageNet weights.
 
@@ -55,16 +63,17 @@ latter with a GradScaler; a no-op with a warning on the CPU), ``tensorboard`` / 
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-__all__ = ["CONFIG_DIR", "PRESETS", "TrainConfig", "load_preset", "paper_schedule", "preset_names"]
+__all__ = ["PRESET_DIR", "PRESETS", "TrainConfig", "load_preset", "paper_schedule", "preset_names"]
 
-#: Directory of the preset YAML files (repository ``configs/``).
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
+#: The preset YAML files, package data of r4dyn (``r4dyn/presets/``).
+PRESET_DIR = importlib.resources.files("r4dyn") / "presets"
 PRESETS = ("monodepth2", "baseline", "r4dyn-l", "r4dyn-li", "lidar-supervised",
            "l1", "l2", "l3", "l4", "l5", "l6", "l7", "i1", "i2", "i3", "i4", "i5", "i6")
 #: Mirrors r4dyn.radar.SUPERVISION_MODES (kept here so the config does not import the radar stack).
@@ -101,6 +110,10 @@ class TrainConfig:
     radar_start_epoch: int = 30
     radar_lr: float = 1e-5
     radar_lr_step_epochs: int = 8
+    # readings of the paper's text it leaves open (defaults: the ones this implementation chose first)
+    radar_loss_normalisation: str = "supervised"
+    radar_loss_scales: str = "all"
+    radar_reset_optimizer: bool = False
     # ablations (module docstring; defaults = the full method)
     radar_supervision_mode: str = "gradient"
     box_source: str = "annotations"
@@ -121,12 +134,14 @@ class TrainConfig:
     init_depth_m: float | None = None
     init_forward_m: float | None = None
     pretrained: str | None = None
+    init_from: str | None = None
     # evaluation: median scaling of predictions (the paper's M* rows, e.g. monodepth2)
     median_scaling: bool = False
     # run
     seed: int = 0
     num_workers: int = 0
     checkpoint_every: int = 1000
+    keep_last: int = 3
     pretrained_path: str | None = None
     amp: bool = False
     amp_dtype: str = "bf16"
@@ -162,17 +177,28 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         self._coerce_scalars()
+        for name in ("betas", "size_wh"):
+            v = getattr(self, name)
+            if not isinstance(v, list | tuple) or len(v) != 2 or not all(
+                    isinstance(x, int | float) and not isinstance(x, bool) for x in v):
+                raise ValueError(f"{name} must be two numbers, e.g. {name}=[576,320], got {v!r}")
         object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
+        if any(float(x) != int(x) for x in self.size_wh):
+            raise ValueError(f"size_wh must be whole pixels, got {self.size_wh!r}")
         object.__setattr__(self, "size_wh", tuple(int(s) for s in self.size_wh))
+        if not isinstance(self.notes, dict):
+            raise ValueError(f"notes must be a mapping, got {self.notes!r}")
         object.__setattr__(self, "notes", dict(self.notes))
-        if len(self.betas) != 2 or len(self.size_wh) != 2:
-            raise ValueError("betas and size_wh need two values")
-        if self.size_wh[0] % 32 or self.size_wh[1] % 32 or min(self.size_wh) <= 0:
-            raise ValueError(f"size_wh must be positive multiples of 32, got {self.size_wh}")
+        w, h = self.size_wh
+        if w % 32 or h % 32 or min(w, h) < 64 or max(w, h) > 4096:
+            raise ValueError(f"size_wh must be multiples of 32 between 64 and 4096 (the 1/32 encoder map needs two "
+                             f"pixels a side), got {self.size_wh}")
         for name in ("batch_size", "epochs", "lr_step_epochs", "checkpoint_every", "radar_input_sweeps", "log_every",
                      "image_every", "target_stride"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.keep_last < 0:
+            raise ValueError(f"keep_last must be >= 0 (0 keeps every step checkpoint), got {self.keep_last}")
         if self.num_workers < 0:
             raise ValueError("num_workers must be >= 0")
         if not 0.0 < self.min_depth < self.max_depth:
@@ -183,6 +209,10 @@ class TrainConfig:
             raise ValueError("need radar_lr > 0, radar_lr_step_epochs >= 1 and radar_start_epoch >= 0")
         if self.radar_loss_weight < 0:
             raise ValueError("radar_loss_weight must be >= 0")
+        if (self.radar_loss_normalisation not in ("supervised", "image")
+                or self.radar_loss_scales not in ("all", "full")):
+            raise ValueError(f"radar_loss_normalisation must be supervised|image and radar_loss_scales all|full, got "
+                             f"{self.radar_loss_normalisation!r}, {self.radar_loss_scales!r}")
         if self.radar_supervision_mode not in SUPERVISION_MODES:
             raise ValueError(f"radar_supervision_mode must be one of {', '.join(SUPERVISION_MODES)}, "
                              f"got {self.radar_supervision_mode!r}")
@@ -202,6 +232,9 @@ class TrainConfig:
             raise ValueError(f"pretrained must be one of {', '.join(map(str, PRETRAINED))}, got {self.pretrained!r}")
         if self.pretrained is not None and self.pretrained_path is not None:
             raise ValueError("set pretrained or pretrained_path, not both")
+        if self.init_from is not None and not (isinstance(self.init_from, str) and self.init_from.startswith(
+                "monodepth2:") and len(self.init_from) > len("monodepth2:")):
+            raise ValueError(f"init_from must be monodepth2:DIR (a Monodepth2 model folder), got {self.init_from!r}")
         if self.val_every < 0 or self.val_samples < 1:
             raise ValueError(f"need val_every >= 0 and val_samples >= 1, got {self.val_every}, {self.val_samples}")
         if self.lidar_supervision and (self.radar_supervision or self.use_sweeps):
@@ -276,9 +309,54 @@ def preset_names() -> tuple[str, ...]:
     return PRESETS
 
 
-def load_preset(name: str, config_dir: str | Path | None = None) -> TrainConfig:
-    """Read ``configs/<name>.yaml``; ValueError for an unknown preset name."""
-    if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r} (choose from {', '.join(PRESETS)})")
-    path = Path(config_dir) if config_dir is not None else CONFIG_DIR
-    return TrainConfig.load(path / f"{name}.yaml")
+def _preset_text(ref: str | Path) -> tuple[str, str, Path | None]:
+    """(YAML text, default preset name, folder of the file for relative bases) of a preset name or YAML path."""
+    p = Path(ref)
+    if str(ref).endswith((".yaml", ".yml")) or p.is_file():
+        if not p.is_file():
+            raise ValueError(f"preset file not found: {p}")
+        return p.read_text(), p.stem, p.parent
+    if ref not in PRESETS:
+        raise ValueError(f"unknown preset {ref!r} (choose from {', '.join(PRESETS)}, or give a YAML file)")
+    return (PRESET_DIR / f"{ref}.yaml").read_text(), str(ref), None
+
+
+def _base_ref(base: str, folder: Path | None) -> str | Path:
+    """A ``base`` entry: a YAML file next to the preset file (with or without ``.yaml``), else a packaged name."""
+    if folder is not None:
+        for cand in (folder / base, folder / f"{base}.yaml"):
+            if cand.is_file():
+                return cand
+    return base
+
+
+def _preset_fields(ref: str | Path, chain: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The fields of a preset with its ``base`` chain resolved (the child's fields win; ``preset`` defaults to the
+    file's name)."""
+    text, name, folder = _preset_text(ref)
+    if str(ref) in chain:
+        raise ValueError(f"preset {ref!r}: its base chain loops ({' -> '.join((*chain, str(ref)))})")
+    try:
+        data = yaml.safe_load(text) or {}
+    except yaml.YAMLError as exc:
+        raise ValueError(f"preset {ref}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"preset {ref}: the YAML must be a mapping")
+    base = data.pop("base", None)
+    fields_ = {}
+    if base is not None:
+        fields_ = _preset_fields(_base_ref(str(base), folder), (*chain, str(ref)))
+    fields_.update(data)
+    if "preset" not in data:
+        fields_["preset"] = name
+    return fields_
+
+
+def load_preset(ref: str | Path) -> TrainConfig:
+    """The :class:`TrainConfig` of a preset name (``r4dyn/presets/<name>.yaml``, package data) or of a YAML file.
+
+    A preset gives only the fields that differ from its ``base`` (another preset name, or a YAML file next to it);
+    the chain ends at :class:`TrainConfig`'s defaults, which are the paper's. ValueError (one line) for an unknown
+    name, a missing or malformed file, a base loop or an unknown field.
+    """
+    return TrainConfig.from_dict(_preset_fields(ref))

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from simradar.cli.common import add_sim_options
+from simradar.cli.common import HelpFormatter, add_sim_options
 
 EPILOG = """Writes OUT/kitti_raw/2011_09_26/2011_09_26_drive_0001_sync/ (velodyne scans ray cast from a
 synthetic street with a leading car, oncoming cars, a crossing pedestrian; OXTS; tracklets) and
@@ -20,7 +20,7 @@ examples:
 
 def register(sub) -> None:
     p = sub.add_parser("demo", help="convert a built-in synthetic KITTI drive (no data needed)",
-                       description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=__doc__, epilog=EPILOG, formatter_class=HelpFormatter)
     p.add_argument("--out", default="simradar-demo", help="output folder (default ./simradar-demo)")
     p.add_argument("--frames", type=int, default=10, help="frames of the drive, 10 Hz (default 10)")
     p.add_argument("--depth-png", action="store_true", help="also write sparse depth PNGs")
@@ -29,17 +29,23 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from simradar.cli import kitti
+    from simradar.cli.common import sim_config_from_args
+    from simradar.convert import convert_kitti
     from simradar.demo import write_demo_drive
     from simradar.errors import UserError
+    from simradar.runner import format_summary, parse_shard
 
     if args.frames < 1:
         raise UserError("--frames must be >= 1")
+    from simradar.synth.deps import require_synth_extra
+
+    require_synth_extra("simradar demo")
     root = Path(args.out) / "kitti_raw"
     print(f"simradar demo: writing a {args.frames}-frame synthetic KITTI raw drive to {root}", file=sys.stderr)
     write_demo_drive(root, n_frames=args.frames, seed=args.seed or 0)
-    for name, value in (("root", str(root)), ("layout", "raw"), ("date", None), ("drive", None),
-                        ("mount", None)):
-        setattr(args, name, value)
-    args.out = None  # radar sweeps go inside the demo tree
-    return kitti.run(args)
+    cfg = sim_config_from_args(args)
+    summary = convert_kitti(root, cfg, depth_png=args.depth_png, shard=parse_shard(args.shard),
+                            workers=args.workers, overwrite=args.overwrite)  # radar sweeps inside the demo tree
+    print(f"simradar kitti: {summary.jobs} scans in {len(summary.folders)} folder(s) under {root}", file=sys.stderr)
+    print(format_summary(summary.figures, cfg.density.density_percent))
+    return 0
