@@ -31,11 +31,13 @@ def _parse_data(spec: str) -> tuple[str, Path]:
 
 
 def _pick_version(root: Path, version: str | None) -> str:
+    from simradar.io.nuscenes import missing_version_message, table_versions
+
     if version is not None:
         if not (root / version).is_dir():
-            raise UserError(f"version folder not found: {root / version}")
+            raise UserError(missing_version_message(root, version), root)
         return version
-    found = sorted(p.name for p in root.glob("v1.0-*") if p.is_dir())
+    found = table_versions(root)
     if len(found) == 1:
         return found[0]
     if "v1.0-trainval" in found:

@@ -336,6 +336,19 @@ def test_11_synth_seconds_not_finite(tmp_path, capsys, seconds):
     assert "--seconds" in one_error(capsys, "simradar synth") and not (tmp_path / "s").exists()
 
 
+@pytest.mark.parametrize("tool", ["simradar", "r4dyn"])
+def test_11_wrong_nuscenes_version_lists_the_versions_found(synth_root, ckpt, tmp_path, capsys, tool):
+    if tool == "simradar":
+        code = simradar_main(["nuscenes", str(synth_root), "--version", "v1.0-mini", "--out", str(tmp_path / "o")])
+    else:
+        code = r4dyn_main(["eval", str(ckpt), "--data", f"nuscenes:{synth_root}", "--version", "v1.0-mini",
+                           "--out", str(tmp_path / "e")])
+    assert code == 2
+    line = one_error(capsys, tool)
+    assert "'v1.0-mini'" in line and "found: v1.0-synth" in line
+    assert not (tmp_path / "o").exists() and not (tmp_path / "e").exists()
+
+
 @pytest.mark.parametrize("damage, expect", [("type", "JSON list"), ("truncate", "not a readable JSON")])
 def test_11_12_broken_nuscenes_table_names_the_file(synth_root, tmp_path, capsys, damage, expect):
     root = Path(shutil.copytree(synth_root, tmp_path / "nusc"))
@@ -354,6 +367,17 @@ def kitti_world(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("rel_world")
     synthesize(out, "kitti", 1, 1.0, 0, "tiny", ("clear",))
     return out / "kitti"
+
+
+def test_11_transfer_on_a_drive_without_camera_images(tree, ckpt, tmp_path, capsys):
+    """A LiDAR-only KITTI tree (what `simradar demo` writes) is one line saying that images are needed."""
+    from transfer.eval_kitti import main as transfer_main
+
+    assert not list(tree.glob("**/image_02"))
+    assert transfer_main(["--kitti-root", str(tree), "--checkpoints", str(ckpt), "--out", str(tmp_path / "t"),
+                          "--figure", "0"]) == 2
+    assert "image_02/data" in one_error(capsys, "eval_kitti")
+    assert not (tmp_path / "t").exists() or not any((tmp_path / "t").rglob("*.json"))
 
 
 @pytest.mark.parametrize("damage", ["missing", "unreadable", "tiny"])

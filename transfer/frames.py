@@ -87,6 +87,11 @@ def usable_frames(root: str | Path) -> list[Frame]:
     from simradar.sources.kitti import drive_world_poses, find_raw_drives
 
     drives = find_raw_drives(root)
+    with_images = [d for d in drives if (Path(d.path) / "image_02" / "data").is_dir()]
+    if drives and not with_images:  # e.g. `simradar demo`: LiDAR, OXTS and calibration, no camera
+        raise UserError(f"no drive under {root} has camera images (image_02/data); the transfer study needs them "
+                        "(`simradar synth OUT --format kitti` writes a KITTI-raw world with images)")
+    drives = with_images
     return [Frame(drives[d_i], f) for d_i, f in usable_items(drives, [drive_world_poses(d) or {} for d in drives])]
 
 

@@ -17,7 +17,7 @@ from simradar.errors import UserError
 from simradar.geometry import transform_from_quaternion
 
 __all__ = ["LIDARSEG_INDEX", "LIDARSEG_NAMES", "T_ego_from_sensor", "T_from_pose_record", "T_global_from_ego",
-           "T_global_from_sensor", "open_nuscenes"]
+           "T_global_from_sensor", "missing_version_message", "open_nuscenes", "table_versions"]
 
 
 # The official nuScenes-lidarseg class indices (category.json `index`).
@@ -58,6 +58,16 @@ LIDARSEG_INDEX: dict[str, int] = {
 LIDARSEG_NAMES: tuple[str, ...] = tuple(sorted(LIDARSEG_INDEX, key=LIDARSEG_INDEX.__getitem__))
 
 
+def table_versions(root: Path) -> list[str]:
+    """The nuScenes versions under a dataroot: its sub-folders holding a ``sample_data.json`` table, sorted."""
+    return sorted(p.name for p in Path(root).iterdir() if p.is_dir() and (p / "sample_data.json").is_file())
+
+
+def missing_version_message(root: Path, version: str) -> str:
+    """The one line for a ``--version`` whose table folder is not under ``root``, naming the versions that are."""
+    return f"no table folder '{version}' (found: {', '.join(table_versions(root)) or 'none'}; wrong --version?)"
+
+
 def open_nuscenes(dataroot: str | Path, version: str):
     """``NuScenes(version, dataroot)`` with one-line :class:`UserError` for a missing root, a missing table folder
     (naming the versions that are there) or tables the devkit cannot load."""
@@ -65,8 +75,7 @@ def open_nuscenes(dataroot: str | Path, version: str):
     if not root.is_dir():
         raise UserError("nuScenes dataroot not found", root)
     if not (root / version).is_dir():
-        found = sorted(p.name for p in root.iterdir() if p.is_dir() and (p / "sample_data.json").is_file())
-        raise UserError(f"no table folder '{version}' (found: {', '.join(found) or 'none'}; wrong --version?)", root)
+        raise UserError(missing_version_message(root, version), root)
     from nuscenes.nuscenes import NuScenes
 
     try:
