@@ -280,6 +280,20 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--max-frames", "--max-samples", dest="max_samples", type=int, default=None,
                    help="at most N key frames")
     v.add_argument("--out", default=None, help="output directory (default: CHECKPOINT's folder / viz)")
+    from transfer.eval_kitti import add_arguments as add_transfer_arguments
+
+    tr = sub.add_parser("transfer", help="the nuScenes -> KITTI transfer study (the paper's table 9)",
+                        formatter_class=HelpFormatter,
+                        description="Run nuScenes-trained checkpoints on KITTI raw without fine-tuning (image_02 "
+                                    "cropped to the nuScenes aspect, simradar pseudo-radar for radar-input "
+                                    "checkpoints, velodyne GT <= 80 m); writes OUT/table.md, metrics.json, "
+                                    "qualitative.png. The same as `python transfer/eval_kitti.py`; details there.",
+                        epilog="examples:\n"
+                               "  r4dyn transfer --kitti-root /data/kitti_raw --checkpoints runs/md2 runs/li "
+                               "--max-frames 200 --out runs/kitti_transfer\n"
+                               "  r4dyn transfer --kitti-root /data/kitti_raw --checkpoints runs/md2 runs/li "
+                               "--split eigen_zhou_val --split-dir monodepth2/splits")
+    add_transfer_arguments(tr)
     return parser
 
 
@@ -432,8 +446,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_usage(sys.stderr)
-        print("r4dyn: error: a command is required (train, predict, eval, viz, export)", file=sys.stderr)
+        print("r4dyn: error: a command is required (train, predict, eval, viz, export, transfer)", file=sys.stderr)
         return 2
+    if args.command == "transfer":
+        from transfer.eval_kitti import INTERRUPTED
+        from transfer.eval_kitti import run as run_transfer
+
+        return run_with_boundary("r4dyn transfer", lambda: run_transfer(args), interrupted=INTERRUPTED)
     handlers = {"predict": _predict, "eval": _eval, "train": _train, "viz": _viz, "export": _export}
     return run_with_boundary("r4dyn", lambda: handlers[args.command](args))
 

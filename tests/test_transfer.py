@@ -317,6 +317,23 @@ def test_cli_errors_are_one_line(study, tmp_path, capsys, case, extra, message):
     assert not Path(tmp_path / "o" / "table.md").exists()
 
 
+def test_r4dyn_transfer_subcommand_is_the_script(study, tmp_path, capsys):
+    from r4dyn.cli import main as r4dyn_main
+
+    common = ["--kitti-root", str(study["root"]), "--checkpoints", str(study["base"]), str(study["li"]),
+              "--figure", "0", "--max-frames", "3", "--radar-dir", str(study["root"])]
+    assert main([*common, "--out", str(tmp_path / "script")]) == 0
+    assert r4dyn_main(["transfer", *common, "--out", str(tmp_path / "sub")]) == 0
+    a, b = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("script", "sub"))
+    assert a["entries"] == b["entries"] and a["settings"]["frames"] == 3
+    assert (tmp_path / "script" / "table.md").read_text() == (tmp_path / "sub" / "table.md").read_text()
+    capsys.readouterr()
+    assert r4dyn_main(["transfer", "--kitti-root", "/nonexistent/kitti", "--checkpoints", str(study["base"]),
+                       "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("r4dyn transfer: error:") and "not found" in err[0], err
+
+
 def test_supervision_labels_follow_the_paper():
     import dataclasses
 

@@ -22,7 +22,8 @@ EPILOG = """examples:
   python transfer/eval_kitti.py --kitti-root /data/kitti_raw --checkpoints md2.ckpt r4dyn_li.ckpt --max-frames 200 \\
       --sweep density=0.01%,0.03%,0.06%,0.12% ghosts=0,0.1,0.3 see-through=0,0.1,0.3
 
-The first checkpoint is the baseline of the 'rel. impr.' column. Median scaling applies to preset monodepth2 only.
+The first checkpoint is the baseline of the 'rel. impr.' column. Median scaling follows each checkpoint's config
+field median_scaling (on in the monodepth2 preset). `r4dyn transfer` takes the same options.
 --radar-dir takes a tree written by `simradar kitti ROOT --out DIR` (or ROOT itself for in-tree radar_sim/).
 """
 
@@ -54,10 +55,18 @@ _count = _int_at_least(0, "an integer >= 0")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from simradar.cli.common import HelpFormatter, fraction, parse_density
-    from transfer.frames import SPLITS
+    from simradar.cli.common import HelpFormatter
 
     p = _Parser(prog="eval_kitti.py", description=__doc__, epilog=EPILOG, formatter_class=HelpFormatter)
+    add_arguments(p)
+    return p
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The study's options on ``p`` (this script's parser and the ``r4dyn transfer`` subcommand share them)."""
+    from simradar.cli.common import fraction, parse_density
+    from transfer.frames import SPLITS
+
     p.add_argument("--kitti-root", required=True, type=Path, help="KITTI raw root (holding YYYY_MM_DD/)")
     p.add_argument("--checkpoints", required=True, nargs="+", type=Path, metavar="CKPT",
                    help="nuScenes-trained checkpoints or run directories; the first is the baseline")
@@ -83,25 +92,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--figure", type=_count, default=3, metavar="N",
                    help="frames in qualitative.png (0: none; default 3)")
     p.add_argument("--out", type=Path, default=Path("kitti_transfer"), help="output folder (default ./kitti_transfer)")
-    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the study from parsed options (errors propagate: the caller's error boundary reports them)."""
+    from transfer.study import StudyOptions, run_study
+    from transfer.sweep import parse_sweep
+
+    opts = StudyOptions(kitti_root=args.kitti_root, checkpoints=list(args.checkpoints), out=args.out,
+                        files=args.files, split=args.split, split_dir=args.split_dir, max_frames=args.max_frames,
+                        density=args.density, ghosts=args.ghosts, see_through=args.see_through, seed=args.seed,
+                        radar_dir=args.radar_dir, sweep=parse_sweep(args.sweep), figure=args.figure,
+                        workers=args.workers, progress=True)
+    run_study(opts)
+    return 0
+
+
+#: What Ctrl-C leaves behind, for the error boundary.
+INTERRUPTED = "interrupted; pseudo-radar already written is kept, rerun to resume"
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)  # before the heavy imports: --help and usage errors stay fast
-    from transfer.study import StudyOptions, run_study
-    from transfer.sweep import parse_sweep
-
-    def run() -> int:
-        opts = StudyOptions(kitti_root=args.kitti_root, checkpoints=list(args.checkpoints), out=args.out,
-                            files=args.files, split=args.split, split_dir=args.split_dir, max_frames=args.max_frames,
-                            density=args.density, ghosts=args.ghosts, see_through=args.see_through, seed=args.seed,
-                            radar_dir=args.radar_dir, sweep=parse_sweep(args.sweep), figure=args.figure,
-                            workers=args.workers, progress=True)
-        run_study(opts)
-        return 0
-
-    return run_with_boundary("eval_kitti", run,
-                             interrupted="interrupted; pseudo-radar already written is kept, rerun to resume")
+    return run_with_boundary("eval_kitti", lambda: run(args), interrupted=INTERRUPTED)
 
 
 if __name__ == "__main__":
