@@ -280,6 +280,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--max-frames", "--max-samples", dest="max_samples", type=int, default=None,
                    help="at most N key frames")
     v.add_argument("--out", default=None, help="output directory (default: CHECKPOINT's folder / viz)")
+    v.add_argument("--panel-scale", type=int, default=None, metavar="S",
+                   help="integer upscale of the network-size panels (default: panels at least 384 px wide)")
     from transfer.eval_kitti import add_arguments as add_transfer_arguments
 
     tr = sub.add_parser("transfer", help="the nuScenes -> KITTI transfer study (the paper's table 9)",
@@ -395,13 +397,15 @@ def _viz(args: argparse.Namespace) -> int:
 
     if args.max_samples is not None and args.max_samples < 1:
         raise UserError("--max-frames must be >= 1")
+    if args.panel_scale is not None and args.panel_scale < 1:
+        raise UserError("--panel-scale must be >= 1")
     root, version = _eval_data(args, "viz")
     ckpt = Path(args.checkpoint)
     if not ckpt.exists():
         raise UserError(f"checkpoint not found: {ckpt}")
     try:
         paths = visualize(ckpt, root, version, split=args.split, max_samples=args.max_samples, out_dir=args.out,
-                          warn=lambda msg: print(msg, file=sys.stderr), progress=True)
+                          warn=lambda msg: print(msg, file=sys.stderr), progress=True, scale=args.panel_scale)
     except UserError as exc:
         raise UserError(str(exc)) from None
     print(f"r4dyn: {len(paths)} frames -> {paths[0].parent}")

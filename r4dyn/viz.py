@@ -6,9 +6,11 @@ most ``max_samples``; the dataset is built with ``radar_supervision=True`` and `
 preset, so the radar panels exist even for image-only checkpoints.
 
 Each PNG ``DIR/<sample_token>.png`` (``sample_token``: the CAM_FRONT ``sample_data`` token, as in
-:mod:`r4dyn.data.sample`) is a 2 x 3 grid of panels at the network resolution ``(W, H)`` = the checkpoint's
-``size_wh``, so the image is ``(2 H, 3 W, 3)`` uint8 BGR. Every panel carries a small label drawn inside its
-top-left corner (:func:`label_panel`); the panel makers below return the un-labelled panels.
+:mod:`r4dyn.data.sample`) is a 2 x 3 grid of panels computed at the network resolution ``(W, H)`` = the
+checkpoint's ``size_wh`` and upscaled by the integer ``s`` (pixel repetition; default :func:`panel_scale`, panels
+at least ``MIN_PANEL_WIDTH_PX`` wide), above a colour key (:func:`legend_band`, ``LEGEND_ROWS s`` rows), so the
+image is ``(2 H s + LEGEND_ROWS s, 3 W s, 3)`` uint8 BGR. Every panel carries a label drawn inside its top-left
+corner (:func:`label_panel`); the panel makers below return the un-labelled panels at network size.
 
 ========================  =======================================================================================
 row 1: image              the target frame ``I_t`` (:func:`image_panel`)
@@ -55,6 +57,9 @@ __all__ = [
     "ERROR_MAX",
     "GREEN",
     "GRID_COLS",
+    "LEGEND_BAR_ROW",
+    "LEGEND_ROWS",
+    "MIN_PANEL_WIDTH_PX",
     "PANEL_LABELS",
     "RADAR_MAX_DEPTH_M",
     "RED",
@@ -66,14 +71,18 @@ __all__ = [
     "error_panel",
     "grid",
     "image_panel",
+    "inverse_depth_range_m",
     "jet_colors",
     "label_panel",
+    "legend_band",
     "mask_panel",
     "na_panel",
+    "panel_scale",
     "pose_net_from_checkpoint",
     "predict_poses",
     "radar_overlay_panel",
     "radar_points",
+    "upscale",
     "visualize",
 ]
 
@@ -83,6 +92,9 @@ RADAR_MAX_DEPTH_M = 60.0  # radar depth at the far (blue) end of the overlay col
 GREEN = (0, 255, 0)  # BGR
 RED = (0, 0, 255)  # BGR
 GRID_COLS = 3
+MIN_PANEL_WIDTH_PX = 384  # panels are upscaled (nearest) to at least this width, so that they can be read
+LEGEND_ROWS, LEGEND_BAR_ROW = 36, 12  # height of the colour key under the grid and its bars' first row, scale 1
+LEGEND_MARGIN_PX, LEGEND_GAP_PX = 6, 24  # space before and after each colour bar of the key
 PANEL_LABELS = ("image", "depth", f"abs rel 0-{ERROR_MAX:g}", "radar", "radar W", "automask")
 
 
@@ -245,10 +257,25 @@ def label_panel(panel: np.ndarray, text: str, scale: float = 0.3) -> np.ndarray:
     return out
 
 
-def grid(panels: Sequence[np.ndarray], labels: Sequence[str] | None = None, cols: int = GRID_COLS) -> np.ndarray:
+def panel_scale(size_wh: tuple[int, int], min_width_px: int = MIN_PANEL_WIDTH_PX) -> int:
+    """The integer upscale that makes a network-size panel at least ``min_width_px`` wide (1 when it already is)."""
+    return max(1, -(-int(min_width_px) // int(size_wh[0])))
+
+
+def upscale(panel: np.ndarray, factor: int) -> np.ndarray:
+    """(H, W, 3) -> (factor H, factor W, 3) by pixel repetition (nearest: every GT or radar pixel stays a block of
+    its exact colour, so ``out[::factor, ::factor] == panel``)."""
+    if factor == 1:
+        return panel
+    return np.repeat(np.repeat(panel, factor, axis=0), factor, axis=1)
+
+
+def grid(panels: Sequence[np.ndarray], labels: Sequence[str] | None = None, cols: int = GRID_COLS,
+         scale: int = 1) -> np.ndarray:
     """Panels (all (H, W, 3) uint8) row-major in a ``ceil(n / cols) x cols`` grid, empty cells black.
 
-    Returns ``(rows H, cols W, 3)`` uint8; with ``labels`` each panel is labelled first (:func:`label_panel`).
+    Returns ``(rows H scale, cols W scale, 3)`` uint8: each panel upscaled by ``scale`` (:func:`upscale`), then,
+    with ``labels``, labelled (:func:`label_panel`, text size growing with the scale up to 2x).
     """
     if not panels:
         raise ValueError("grid needs at least one panel")
@@ -257,10 +284,62 @@ def grid(panels: Sequence[np.ndarray], labels: Sequence[str] | None = None, cols
         if p.shape != (h, w, 3):
             raise ValueError(f"panel shape {p.shape} != {(h, w, 3)}")
     rows = -(-len(panels) // cols)
-    out = np.zeros((rows * h, cols * w, 3), dtype=np.uint8)
+    hs, ws = h * scale, w * scale
+    out = np.zeros((rows * hs, cols * ws, 3), dtype=np.uint8)
+    text = 0.3 * min(scale, 2)
     for i, p in enumerate(panels):
         r, c = divmod(i, cols)
-        out[r * h:(r + 1) * h, c * w:(c + 1) * w] = label_panel(p, labels[i]) if labels is not None else p
+        big = upscale(p, scale)
+        out[r * hs:(r + 1) * hs, c * ws:(c + 1) * ws] = label_panel(big, labels[i], text) if labels is not None else big
+    return out
+
+
+def inverse_depth_range_m(depth_m: np.ndarray) -> tuple[float, float]:
+    """(near_m, far_m): the depths at the bright and dark ends of :func:`depth_panel`'s colour scale (the 99th and
+    1st percentiles of inverse depth)."""
+    inv = 1.0 / np.asarray(depth_m, dtype=np.float64)
+    return 1.0 / float(np.percentile(inv, 99)), 1.0 / float(np.percentile(inv, 1))
+
+
+def _bar(width: int, height: int, colours: np.ndarray) -> np.ndarray:
+    """A horizontal colour bar: (256, 3) BGR colours stretched over ``width`` columns."""
+    idx = np.round(np.linspace(0, 255, max(width, 1))).astype(np.int64)
+    return np.repeat(colours[idx][None], height, axis=0)
+
+
+def legend_band(width: int, near_m: float, far_m: float, scale: int = 1) -> np.ndarray:
+    """The colour key under the grid, ``(LEGEND_ROWS scale, width, 3)`` uint8 BGR: three titled bars with their
+    ends labelled: depth (``MAGMA``, far ``far_m`` .. near ``near_m``, this frame's range), abs rel (``JET``, 0 ..
+    ``ERROR_MAX``) and radar depth (``JET``, 0 .. ``RADAR_MAX_DEPTH_M`` m), then what green and red mean. Bars
+    start at row ``LEGEND_BAR_ROW scale``."""
+    import cv2
+
+    rows = LEGEND_ROWS * scale
+    out = np.zeros((rows, width, 3), dtype=np.uint8)
+    magma = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_MAGMA)[:, 0, :]
+    keys = [(magma, "depth (this frame)", f"far {far_m:.0f} m", f"near {near_m:.1f} m"),
+            (_jet_lut(), "abs rel", "0", f"{ERROR_MAX:g}"),
+            (_jet_lut()[::-1], "radar depth", "0 m", f"{RADAR_MAX_DEPTH_M:g} m")]
+    cell = width // 4
+    text = 0.3 * min(scale, 2)
+    y_bar, bar_h = LEGEND_BAR_ROW * scale, 6 * scale
+    bar_w = cell - LEGEND_MARGIN_PX - LEGEND_GAP_PX
+
+    def put(words: str, x: int, y: int) -> None:
+        cv2.putText(out, words, (x, y), cv2.FONT_HERSHEY_SIMPLEX, text, (255, 255, 255), 1, cv2.LINE_AA)
+
+    for k, (lut, title, left, right) in enumerate(keys):
+        x0 = k * cell + LEGEND_MARGIN_PX
+        put(title, x0, y_bar - 3 * scale)
+        out[y_bar:y_bar + bar_h, x0:x0 + bar_w] = _bar(bar_w, bar_h, lut)
+        y = y_bar + bar_h + 10 * scale
+        put(left, x0, y)
+        put(right, x0 + bar_w - cv2.getTextSize(right, cv2.FONT_HERSHEY_SIMPLEX, text, 1)[0][0], y)
+    x0 = 3 * cell + LEGEND_MARGIN_PX
+    for j, (colour, words) in enumerate(((GREEN, "radar W: supervised"), (RED, "automask: in L_p"))):
+        y0 = y_bar + j * 12 * scale
+        out[y0:y0 + bar_h, x0:x0 + bar_h] = colour
+        put(words, x0 + bar_h + 4 * scale, y0 + bar_h)
     return out
 
 
@@ -325,8 +404,11 @@ def _png_bytes(img: np.ndarray) -> bytes:
 
 def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split: str = "val",
               max_samples: int | None = None, out_dir: str | Path | None = None, nusc=None,
-              warn: Callable[[str], None] | None = None, progress: bool = False) -> list[Path]:
+              warn: Callable[[str], None] | None = None, progress: bool = False,
+              scale: int | None = None) -> list[Path]:
     """Write one panel grid PNG per key frame (see the module docstring); returns the paths in dataset order.
+
+    ``scale``: the panels' integer upscale (None: :func:`panel_scale` of the checkpoint's size).
 
     ``out_dir`` default: the checkpoint's folder (a run directory itself) / ``viz``. ``warn``: called once with a
     one-line message when the automask panel is ``n/a``. ``progress``: :class:`simradar.progress.Progress`.
@@ -358,6 +440,9 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
         raise UserError(f"no samples to visualize in {dataroot} ({version}, split {split})")
     out = Path(out_dir) if out_dir is not None else (ckpt_path.parent if ckpt_path.is_file() else ckpt_path) / "viz"
     median_scaling = bool(cfg.median_scaling)
+    scale = panel_scale(cfg.size_wh) if scale is None else int(scale)
+    if scale < 1:
+        raise UserError(f"panel scale must be >= 1, got {scale}")
     paths: list[Path] = []
     bar = Progress(n, "r4dyn viz", "frame", enabled=progress)
     for i in range(n):
@@ -383,7 +468,9 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
             automask_panel(mask, cfg.size_wh),
         ]
         path = out / f"{item[S.SAMPLE_TOKEN]}.png"
-        atomic_write_bytes(path, _png_bytes(grid(panels, PANEL_LABELS)))
+        panel_grid = grid(panels, PANEL_LABELS, scale=scale)
+        key = legend_band(panel_grid.shape[1], *inverse_depth_range_m(depth), scale=scale)
+        atomic_write_bytes(path, _png_bytes(np.concatenate([panel_grid, key], axis=0)))
         paths.append(path)
         bar.update()
     bar.close()

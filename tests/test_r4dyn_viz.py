@@ -9,16 +9,23 @@ import torch
 
 from r4dyn.cli import main
 from r4dyn.viz import (
+    ERROR_MAX,
     GREEN,
+    LEGEND_BAR_ROW,
+    LEGEND_ROWS,
+    RADAR_MAX_DEPTH_M,
     RED,
     abs_rel_map,
     automask_map,
     error_panel,
     grid,
     image_panel,
+    inverse_depth_range_m,
     jet_colors,
+    legend_band,
     mask_panel,
     na_panel,
+    panel_scale,
     pose_net_from_checkpoint,
     predict_poses,
     radar_overlay_panel,
@@ -28,6 +35,7 @@ from r4dyn.viz import (
 SIZE = (128, 64)
 VERSION = "v1.0-synth"
 LABEL_ROWS = 14  # labels are drawn inside the top rows of each panel; panel comparisons skip them
+SCALE = 3  # panel_scale(SIZE): 128 px panels upscaled to >= 384 px
 
 
 @pytest.fixture(scope="module")
@@ -178,10 +186,45 @@ def test_grid_layout():
         grid([a, np.zeros((5, 6, 3), np.uint8)])
 
 
-def _panel(png, index):
+def _panel(png, index, scale=SCALE):
+    """Panel ``index`` of a written grid, back at network size (the upscale repeats pixels)."""
     r, c = divmod(index, 3)
     h, w = SIZE[1], SIZE[0]
-    return png[r * h:(r + 1) * h, c * w:(c + 1) * w]
+    small = png[:2 * h * scale:scale, :3 * w * scale:scale]
+    return small[r * h:(r + 1) * h, c * w:(c + 1) * w]
+
+
+def test_grid_upscale_repeats_pixels_and_the_scale_reaches_the_minimum_width():
+    rng = np.random.default_rng(0)
+    panels = [rng.integers(0, 255, (4, 6, 3), dtype=np.uint8) for _ in range(5)]
+    g1, g3 = grid(panels, cols=3), grid(panels, cols=3, scale=3)
+    assert g3.shape == (24, 54, 3)
+    np.testing.assert_array_equal(g3[::3, ::3], g1)
+    np.testing.assert_array_equal(g3[1::3, 2::3], g1)  # every pixel a 3x3 block
+    assert panel_scale(SIZE) == SCALE and panel_scale((384, 192)) == 1 and panel_scale((100, 50), 384) == 4
+
+
+def test_legend_band_shows_the_colour_scales_and_the_depth_range():
+    import cv2
+
+    assert inverse_depth_range_m(np.full((4, 4), 10.0)) == pytest.approx((10.0, 10.0))
+    d = np.linspace(2.0, 50.0, 10001)
+    near, far = inverse_depth_range_m(d)
+    assert near == pytest.approx(1 / np.percentile(1 / d, 99)) and far == pytest.approx(1 / np.percentile(1 / d, 1))
+    band = legend_band(1152, 2.0, 50.0, scale=3)
+    assert band.shape == (LEGEND_ROWS * 3, 1152, 3)
+    cell, row, a, b = 1152 // 4, LEGEND_BAR_ROW * 3 + 1, 6, 1152 // 4 - 25  # a bar's first and last column
+    magma = cv2.applyColorMap(np.array([[0], [255]], np.uint8), cv2.COLORMAP_MAGMA)[:, 0]
+    jet = jet_colors(np.array([0.0, 1.0]))
+    np.testing.assert_array_equal(band[row, a], magma[0])  # depth bar: far (dark) on the left ...
+    np.testing.assert_array_equal(band[row, b], magma[1])  # ... near (bright) on the right
+    np.testing.assert_array_equal(band[row, cell + a], jet[0])  # abs rel 0: dark blue
+    np.testing.assert_array_equal(band[row, cell + b], jet[1])  # abs rel ERROR_MAX: dark red
+    np.testing.assert_array_equal(band[row, 2 * cell + a], jet[1])  # radar 0 m: red, as the overlay draws it
+    np.testing.assert_array_equal(band[row, 2 * cell + b], jet[0])  # radar RADAR_MAX_DEPTH_M: blue
+    assert (band[row, 3 * cell + a + 1] == GREEN).all()
+    assert (band[row + 12 * 3, 3 * cell + a + 1] == RED).all()
+    assert ERROR_MAX == 0.5 and RADAR_MAX_DEPTH_M == 60.0  # the numbers printed at the bar ends
 
 
 def test_cli_viz_outputs(scene, capsys):
@@ -196,7 +239,7 @@ def test_cli_viz_outputs(scene, capsys):
     assert sorted(p.name for p in out.iterdir()) == sorted(f"{it['sample_token']}.png" for it in items)
     for item in items:
         png = cv2.imread(str(out / f"{item['sample_token']}.png"), cv2.IMREAD_COLOR)
-        assert png.shape == (2 * SIZE[1], 3 * SIZE[0], 3)
+        assert png.shape == (2 * SIZE[1] * SCALE + LEGEND_ROWS * SCALE, 3 * SIZE[0] * SCALE, 3)
         below = slice(LABEL_ROWS, None)
         np.testing.assert_array_equal(_panel(png, 0)[below], image_panel(item["image"].numpy())[below])
         np.testing.assert_array_equal(_panel(png, 4)[below], mask_panel(item["radar_mask"].numpy())[below])
@@ -215,6 +258,13 @@ def test_cli_viz_outputs(scene, capsys):
     assert main(["viz", str(run), "--data", f"nuscenes:{root}", "--split", "all", "--max-samples", "1", "--out",
                  str(other)]) == 0
     assert [p.name for p in other.iterdir()] == [f"{items[0]['sample_token']}.png"]
+    small = run / "viz2"
+    assert main(["viz", str(run), "--data", f"nuscenes:{root}", "--split", "all", "--max-samples", "1", "--out",
+                 str(small), "--panel-scale", "1"]) == 0
+    png1 = cv2.imread(str(small / f"{items[0]['sample_token']}.png"), cv2.IMREAD_COLOR)
+    assert png1.shape == (2 * SIZE[1] + LEGEND_ROWS, 3 * SIZE[0], 3)
+    big = cv2.imread(str(out / f"{items[0]['sample_token']}.png"), cv2.IMREAD_COLOR)
+    np.testing.assert_array_equal(_panel(png1, 4, scale=1)[LABEL_ROWS:], _panel(big, 4)[LABEL_ROWS:])
 
 
 def test_viz_without_pose_net(scene, tmp_path, monkeypatch):
@@ -232,7 +282,8 @@ def test_viz_without_pose_net(scene, tmp_path, monkeypatch):
     np.testing.assert_array_equal(_panel(png, 5)[LABEL_ROWS:], na_panel(SIZE)[LABEL_ROWS:])
 
 
-@pytest.mark.parametrize("case", ["checkpoint", "no-data", "data", "kitti", "samples", "max-samples"])
+@pytest.mark.parametrize("case", ["checkpoint", "no-data", "data", "kitti", "samples", "max-samples",
+                                  "panel-scale"])
 def test_cli_viz_errors(scene, tmp_path, capsys, case):
     root, run, _, _ = scene
     args = {
@@ -242,6 +293,7 @@ def test_cli_viz_errors(scene, tmp_path, capsys, case):
         "kitti": [str(run), "--data", f"kitti:{root}"],
         "samples": [str(run), "--data", f"nuscenes:{root}", "--split", "val"],  # the only scene is in train
         "max-samples": [str(run), "--data", f"nuscenes:{root}", "--max-samples", "0"],
+        "panel-scale": [str(run), "--data", f"nuscenes:{root}", "--panel-scale", "0"],
     }[case]
     assert main(["viz", *args, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
