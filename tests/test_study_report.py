@@ -100,3 +100,29 @@ def test_stamps_refuse_another_plan(study, tmp_path):
     with pytest.raises(SystemExit, match="another plan"):
         study.Stamps(tmp_path, study.PLANS["full"], redo=False)
     assert study.Stamps(tmp_path, study.PLANS["full"], redo=True).done("synth") is None
+
+
+def test_radar_trace_region_ratios_on_a_crafted_frame():
+    """radar_trace.region_ratios: known medians per region of a 12x8 frame (GT 10 m everywhere)."""
+    import numpy as np
+
+    spec = importlib.util.spec_from_file_location("radar_trace", SCRIPT.with_name("radar_trace.py"))
+    trace = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(trace)
+    h, w = 12, 8
+    gt = np.full((h, w), 10.0)
+    gt[0, 0] = 0.0  # no GT: left out everywhere
+    depth = np.full((h, w), 10.0)
+    depth[: h // 3] = 5.0  # top third at half the depth
+    depth[3 * h // 4:] = 20.0  # road band twice as far
+    mask = np.zeros((h, w), bool)
+    mask[5:7, 2:5] = True  # a supervised object, 1.5x too far
+    depth[mask] = 15.0
+    depth[5, 6] = 30.0  # its radar pixel r_j (row 5, col 6), outside W
+    source = np.where(mask, 5 * w + 6, -1)
+    target = np.where(mask, 9.0, 0.0)
+    r = trace.region_ratios(depth, target, mask, source, gt)
+    assert r["supervised"] == pytest.approx(1.5) and r["target"] == pytest.approx(0.9)
+    assert r["radar_px"] == pytest.approx(3.0)
+    assert r["top"] == pytest.approx(0.5) and r["road"] == pytest.approx(2.0)
+    assert r["unsupervised"] == pytest.approx(1.0)  # 31 pixels at 0.5, 34 at 1.0, 24 at 2.0, one at 3.0
