@@ -241,9 +241,12 @@ def build_parser() -> argparse.ArgumentParser:
                        formatter_class=HelpFormatter)
     e.add_argument("checkpoint", nargs="?", default=None,
                    help="checkpoint file or run directory (with --compare also a metrics.json); not with --pred-dir")
-    e.add_argument("--pred-dir", default=None, metavar="DIR",
+    e.add_argument("--pred-dir", default=None, metavar="DIR|FILE",
                    help="score the predictions in DIR instead of a checkpoint: one file per key frame named by the "
                         "CAM_FRONT image stem or sample token (r4dyn predict's outputs are read as they are)")
+    e.add_argument("--pred-order", default=None, metavar="LIST",
+                   help="with --pred-dir FILE.npy|.npz (an (N, H, W) stack, as Monodepth2's --save_pred_disps): "
+                        "the image stem or sample token of each map, one per line")
     e.add_argument("--pred-kind", choices=("depth", "disp", "png"), default="depth",
                    help="depth: .npy/.npz metres; disp: .npy/.npz 1/depth (Monodepth2's); png: uint16 metres x 256 "
                         "(default depth)")
@@ -384,8 +387,10 @@ def _eval_pred_dir(args: argparse.Namespace, root: Path, version: str) -> int:
         raise UserError("give a CHECKPOINT or --pred-dir, not both")
     results = evaluate_predictions(args.pred_dir, args.pred_kind, root, version, split=args.split,
                                    max_samples=args.max_samples, median_scaling=_median_flag(args.median_scaling),
-                                   progress=True)
-    out = Path(args.out) if args.out is not None else Path(args.pred_dir) / "eval"
+                                   progress=True, order=args.pred_order)
+    src = Path(args.pred_dir)
+    out = Path(args.out) if args.out is not None else (src.parent / f"{src.stem}_eval" if src.is_file()
+                                                        else src / "eval")
     paths = write_outputs(out, results)
     print(render_markdown(results), end="")
     print(f"r4dyn: {results.info['images']} images evaluated -> {paths['json']}", file=sys.stderr)

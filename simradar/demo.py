@@ -4,8 +4,10 @@ A straight street (road, facades, poles, parked cars) with the traffic R4Dyn is 
 leading at ego speed, an oncoming car and a crossing pedestrian. An HDL-64E-like LiDAR (64 beams,
 +2 .. -24.8 deg, 0.17 deg azimuth steps, 1.73 m above the road) is ray cast with open3d against
 trimesh boxes at each frame's time. Written in the KITTI raw layout with the real 2011_09_26
-calibration numbers, OXTS packets (ego driving east) and tracklet_labels.xml, so every KITTI
-code path (pykitti, tracklet velocities, ego Doppler) is exercised.
+calibration numbers, OXTS packets (ego driving east), tracklet_labels.xml and camera-2 images
+(image_02, 1242x375, ray cast against the same scene: Lambert-shaded boxes with world-fixed texture
+noise), so every KITTI code path (pykitti, tracklet velocities, ego Doppler, the transfer study) is
+exercised.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from simradar.io.atomic import atomic_write_bytes, atomic_write_text
+from simradar.io.kitti import load_raw_calib
 
 DATE = "2011_09_26"
 DRIVE_NAME = f"{DATE}_drive_0001_sync"
@@ -130,8 +133,8 @@ def _tr(x, y, z_above_road):
     return T
 
 
-def cast_hdl64(actors: list[Actor], t_s: float, seed: int) -> np.ndarray:
-    """(N,4) float32 velodyne-frame x y z reflectance of one revolution at time t_s."""
+def _scene(actors: list[Actor], t_s: float):
+    """(open3d RaycastingScene, (G,) LiDAR reflectance per geometry id) of the street at time t_s."""
     import open3d as o3d
     import trimesh
 
@@ -144,6 +147,14 @@ def cast_hdl64(actors: list[Actor], t_s: float, seed: int) -> np.ndarray:
     for m in meshes:
         scene.add_triangles(o3d.core.Tensor(np.asarray(m.vertices, np.float32)),
                             o3d.core.Tensor(np.asarray(m.faces, np.uint32)))
+    return scene, refl
+
+
+def cast_hdl64(actors: list[Actor], t_s: float, seed: int) -> np.ndarray:
+    """(N,4) float32 velodyne-frame x y z reflectance of one revolution at time t_s."""
+    import open3d as o3d
+
+    scene, refl = _scene(actors, t_s)
     el = np.radians(np.linspace(2.0, -24.8, 64))
     az = np.radians(np.arange(-180.0, 180.0, 0.17))
     E, A = np.meshgrid(el, az, indexing="ij")
@@ -158,6 +169,59 @@ def cast_hdl64(actors: list[Actor], t_s: float, seed: int) -> np.ndarray:
     pts = d[ok] * t[ok, None] + g.normal(0.0, 0.02, (ok.sum(), 3))  # HDL-64E range noise ~2 cm
     r = np.clip(refl[geom[ok]] + g.normal(0.0, 0.05, ok.sum()), 0.0, 1.0)
     return np.column_stack([pts, r]).astype(np.float32)
+
+
+#: Direction towards the sun in the world frame (x east, y north, z up), for the camera's Lambert shading.
+SUN_DIR = np.array([0.35, -0.45, 0.82]) / np.linalg.norm([0.35, -0.45, 0.82])
+
+
+def _geometry_colours(n_static: int, actors: list[Actor]) -> np.ndarray:
+    """(G, 3) RGB albedo in [0, 1] per geometry id: road, facades, poles, then the actors."""
+    facades = n_static - 1 - 2 * len(np.arange(0.0, 200.0, 15.0))
+    cols = [(0.22, 0.22, 0.24)]  # road
+    palette = [(0.72, 0.62, 0.48), (0.55, 0.32, 0.25), (0.66, 0.66, 0.62), (0.48, 0.52, 0.58)]
+    cols += [palette[i % len(palette)] for i in range(facades)]
+    cols += [(0.35, 0.35, 0.35)] * (n_static - 1 - facades)  # poles
+    cars = [(0.75, 0.08, 0.08), (0.12, 0.25, 0.65), (0.85, 0.85, 0.82), (0.15, 0.15, 0.15), (0.25, 0.55, 0.3)]
+    cols += [cars[i % len(cars)] for i in range(len(actors))]
+    return np.asarray(cols, dtype=np.float64)
+
+
+def render_image_02(actors: list[Actor], t_s: float, T_cam2_from_velo: np.ndarray, K_cam2: np.ndarray,
+                    image_wh: tuple[int, int]) -> np.ndarray:
+    """(H, W, 3) uint8 BGR camera-2 image at time t_s: one open3d ray per pixel centre against the same scene
+    the LiDAR sees, Lambert shading under ``SUN_DIR`` with a sky gradient for misses, and a fixed world-space
+    value noise (0.25 m cells) on every surface so that the photometric loss has texture to match. Deterministic:
+    no random draws."""
+    import open3d as o3d
+
+    scene, refl = _scene(actors, t_s)
+    albedo = _geometry_colours(len(refl) - len(actors), actors)
+    w, h = image_wh
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    pix = np.stack([u.ravel(), v.ravel(), np.ones(u.size)])
+    d_cam = np.linalg.solve(np.asarray(K_cam2, dtype=np.float64), pix).T
+    T_world_from_cam = T_world_from_velo(t_s) @ np.linalg.inv(T_cam2_from_velo)
+    d_world = d_cam @ T_world_from_cam[:3, :3].T
+    d_world /= np.linalg.norm(d_world, axis=1, keepdims=True)
+    origin = np.broadcast_to(T_world_from_cam[:3, 3], d_world.shape)
+    hit = scene.cast_rays(o3d.core.Tensor(np.hstack([origin, d_world]).astype(np.float32)))
+    t = hit["t_hit"].numpy().astype(np.float64)
+    geom = hit["geometry_ids"].numpy()
+    normal = hit["primitive_normals"].numpy().astype(np.float64)
+    ok = np.isfinite(t)
+    rgb = np.empty((d_world.shape[0], 3))
+    up = np.clip(d_world[:, 2], 0.0, 1.0)[:, None]
+    rgb[:] = (1 - up) * np.array([0.78, 0.84, 0.92]) + up * np.array([0.35, 0.55, 0.85])  # sky
+    p = origin[ok] + d_world[ok] * t[ok, None]
+    n = normal[ok]
+    n *= np.where(np.sum(n * d_world[ok], axis=1, keepdims=True) > 0, -1.0, 1.0)  # face the camera
+    lambert = 0.35 + 0.65 * np.clip(n @ SUN_DIR, 0.0, 1.0)
+    cell = np.floor(p / 0.25).astype(np.int64)
+    noise = ((cell[:, 0] * 73856093) ^ (cell[:, 1] * 19349663) ^ (cell[:, 2] * 83492791)) % 1009 / 1008.0
+    rgb[ok] = albedo[geom[ok]] * (lambert * (0.8 + 0.4 * noise))[:, None]
+    img = np.clip(rgb.reshape(h, w, 3) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    return np.ascontiguousarray(img[..., ::-1])
 
 
 def _oxts_line(t_s: float) -> str:
@@ -202,6 +266,15 @@ def tracklet_xml(tracks: list[dict]) -> str:
     return "\n".join(out) + "\n"
 
 
+def _png(bgr: np.ndarray) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".png", bgr)
+    if not ok:
+        raise OSError("PNG encoding failed")
+    return buf.tobytes()
+
+
 def write_demo_drive(root: str | Path, n_frames: int = 10, seed: int = 0) -> Path:
     """Write (or complete) the demo KITTI raw tree under root; returns root. Deterministic by seed.
 
@@ -218,11 +291,17 @@ def write_demo_drive(root: str | Path, n_frames: int = 10, seed: int = 0) -> Pat
     stamps = "".join(_timestamp(t) for t in times)
     for sensor in ("velodyne_points", "oxts"):
         atomic_write_text(drive / sensor / "timestamps.txt", stamps)
+    atomic_write_text(drive / "image_02" / "timestamps.txt", stamps)
+    calib = load_raw_calib(date_dir)
     for k, t in enumerate(times):
         atomic_write_text(drive / "oxts" / "data" / f"{k:010d}.txt", _oxts_line(t))
         path = drive / "velodyne_points" / "data" / f"{k:010d}.bin"
         if not path.is_file():
             atomic_write_bytes(path, cast_hdl64(actors, t, seed * 100_003 + k).tobytes())
+        image = drive / "image_02" / "data" / f"{k:010d}.png"
+        if not image.is_file():
+            atomic_write_bytes(image, _png(render_image_02(actors, t, calib.T_cam2_from_velo, calib.K_cam2,
+                                                          calib.image_wh)))
     tracks = []
     for a in actors:
         l, w, h = a.size_lwh

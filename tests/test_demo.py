@@ -3,7 +3,7 @@ import pykitti
 import pytest
 
 from simradar.cli.main import main
-from simradar.demo import DATE, DRIVE_NAME, EGO_SPEED_MPS, VELO_HEIGHT_M, write_demo_drive
+from simradar.demo import DATE, DRIVE_NAME, EGO_SPEED_MPS, VELO_HEIGHT_M, T_world_from_velo, write_demo_drive
 from simradar.io.pcd import read_radar_pcd
 from simradar.sources.kitti import find_raw_drives, load_raw_frame
 
@@ -42,3 +42,30 @@ def test_demo_command_end_to_end(tmp_path, capsys):
     # static world seen from the ego at 10 m/s: relative vx of stationary points is -10 m/s
     static = rec["dyn_prop"] == 1
     assert np.median(rec["vx"][static]) == pytest.approx(-EGO_SPEED_MPS, abs=0.3)
+
+
+def test_demo_camera_sees_the_leading_car_where_the_calibration_projects_it(demo_tree):
+    import cv2
+
+    from simradar.demo import demo_actors, render_image_02
+    from simradar.io.kitti import load_raw_calib
+
+    drive = demo_tree / DATE / DRIVE_NAME
+    images = sorted((drive / "image_02" / "data").glob("*.png"))
+    assert [p.name for p in images] == [f"{k:010d}.png" for k in range(3)]
+    assert len((drive / "image_02" / "timestamps.txt").read_text().splitlines()) == 3
+    img = cv2.imread(str(images[1]), cv2.IMREAD_COLOR)
+    calib = load_raw_calib(demo_tree / DATE)
+    assert img.shape == (calib.image_wh[1], calib.image_wh[0], 3) == (375, 1242, 3)
+    # the leading car (red, 22 m ahead at the ego's speed): the centre of its rear face, velodyne frame
+    lead = demo_actors()[0]
+    rear_world = lead.position(0.1) + [-lead.size_lwh[0] / 2, 0.0, lead.size_lwh[2] / 2]
+    rear = (np.linalg.inv(T_world_from_velo(0.1)) @ np.append(rear_world, 1.0))[None, :3]
+    uv, depth, inside = calib.project_velo(rear)
+    assert inside[0] and depth[0] == pytest.approx(rear[0, 0] + calib.T_cam2_from_velo[2, 3], abs=0.05)
+    b, g, r = img[int(round(uv[0, 1])), int(round(uv[0, 0]))].astype(int)
+    assert r > 2 * g and r > 2 * b  # red paint
+    b, g, r = img[5, 621].astype(int)
+    assert b > r and b > 150  # sky straight ahead at the top
+    again = render_image_02(demo_actors(), 0.1, calib.T_cam2_from_velo, calib.K_cam2, calib.image_wh)
+    np.testing.assert_array_equal(again, img)  # deterministic; the PNG is lossless

@@ -109,7 +109,27 @@ def test_pred_dir_scores_like_the_checkpoint(run, synth_root, tmp_path, capsys):
     assert main(["eval", "--pred-dir", str(pred), "--pred-kind", "disp", *data, "--out", str(tmp_path / "ms")]) == 0
     assert read_results(tmp_path / "ms" / "metrics.json").info["median_scaling"] is True
     assert read_results(tmp_path / "depth" / "metrics.json").info["median_scaling"] is False
+    # one stacked (N, H, W) disparity file in a shuffled order, as Monodepth2's --save_pred_disps writes
+    files = sorted(pred.glob("*_disp.npz"))[::-1]
+    stack = np.stack([np.load(f)["disp"].squeeze() for f in files])
+    np.save(tmp_path / "disps.npy", stack)
+    order = tmp_path / "order.txt"
+    order.write_text("".join(f"samples/CAM_FRONT/{f.name[:-len('_disp.npz')]}.jpg\n" for f in files))
+    assert main(["eval", "--pred-dir", str(tmp_path / "disps.npy"), "--pred-order", str(order), "--pred-kind",
+                 "disp", "--median-scaling", "off", *data]) == 0
+    stacked = read_results(tmp_path / "disps_eval" / "metrics.json")
+    per_file = read_results(tmp_path / "disp" / "metrics.json")
+    assert stacked.counts == per_file.counts
+    for key, m in per_file.metrics.items():
+        for metric, value in m.items():
+            np.testing.assert_allclose(stacked.metrics[key][metric], value, rtol=1e-12, err_msg=f"{key} {metric}")
     capsys.readouterr()
+    order.write_text(order.read_text().split("\n", 1)[1])  # one name short
+    assert main(["eval", "--pred-dir", str(tmp_path / "disps.npy"), "--pred-order", str(order), "--pred-kind",
+                 "disp", *data, "--out", str(tmp_path / "y")]) == 2
+    assert "names for the" in capsys.readouterr().err
+    assert main(["eval", "--pred-dir", str(tmp_path / "disps.npy"), "--pred-kind", "disp", *data]) == 2
+    assert "needs --pred-order" in capsys.readouterr().err
     next(pred.glob("*_depth.npy")).unlink()
     assert main(["eval", "--pred-dir", str(pred), *data, "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err

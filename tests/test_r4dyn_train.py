@@ -88,7 +88,7 @@ def test_radar_input_preset_runs_one_step(synth_root, tmp_path):
         (["--data", "kitti:/nonexistent/root"], "dataroot not found"),
         (["--data", "nuscenes"], "bad --data spec"),
         (["--data", "nuscenes:{root}", "--preset", "nope"], "unknown preset"),
-        (["--data", "nuscenes:{root}", "--version", "v9"], "version folder not found"),
+        (["--data", "nuscenes:{root}", "--version", "v9"], "no table folder 'v9' (found: v1.0-synth"),
         (["--data", "nuscenes:{root}", "--set", "bogus=1"], "unknown config keys"),
     ],
 )

@@ -370,7 +370,7 @@ def kitti_world(tmp_path_factory) -> Path:
 
 
 def test_11_transfer_on_a_drive_without_camera_images(tree, ckpt, tmp_path, capsys):
-    """A LiDAR-only KITTI tree (what `simradar demo` writes) is one line saying that images are needed."""
+    """A LiDAR-only KITTI tree (velodyne, OXTS, calibration) is one line saying that images are needed."""
     from transfer.eval_kitti import main as transfer_main
 
     assert not list(tree.glob("**/image_02"))

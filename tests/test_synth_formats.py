@@ -251,3 +251,27 @@ def test_kitti_world_splits_and_gt_depths(tmp_path):
     # the rendered depth agrees with the LiDAR where both exist (same world, same instant)
     both = (gt[0] > 0) & (img > 0)
     np.testing.assert_allclose(np.median(img[both] / 256.0 / gt[0][both]), 1.0, atol=0.02)
+
+
+def test_synth_progress_counts_every_sensor_sample_across_workers(tmp_path, capsys):
+    """simradar synth reports rendered sensor samples (not only scenes), also from worker processes, and a
+    resumed run counts the scenes already done in full."""
+    import json as _json
+
+    from simradar.cli.main import main as simradar_main
+    from simradar.synth.dataset import synthesize
+    from simradar.synth.generate import samples_per_scene
+
+    seen: list[int] = []
+    out = tmp_path / "n"
+    synthesize(out, "nuscenes", 1, 1.0, 0, "tiny", ("clear",), progress_samples=seen.append)
+    n = len(_json.loads((out / "nuscenes" / "v1.0-synth" / "sample_data.json").read_text()))
+    assert seen[-1] == samples_per_scene("nuscenes", 1.0) == n
+    again: list[int] = []
+    synthesize(out, "nuscenes", 1, 1.0, 0, "tiny", ("clear",), progress_samples=again.append)
+    assert again[-1] == n  # the finished scene is counted, not re-rendered
+    assert simradar_main(["synth", str(tmp_path / "k"), "--format", "kitti", "--scenes", "2", "--seconds", "1",
+                          "--preset", "tiny", "--workers", "2"]) == 0
+    frames = len(list((tmp_path / "k" / "kitti").glob("*/*_sync/image_02/data/*.png")))
+    assert frames == 2 * samples_per_scene("kitti", 1.0) == 20
+    assert f"simradar synth: {frames}/{frames} samples (100 %)" in capsys.readouterr().err

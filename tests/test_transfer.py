@@ -323,7 +323,8 @@ def test_r4dyn_transfer_subcommand_is_the_script(study, tmp_path, capsys):
     common = ["--kitti-root", str(study["root"]), "--checkpoints", str(study["base"]), str(study["li"]),
               "--figure", "0", "--max-frames", "3", "--radar-dir", str(study["root"])]
     assert main([*common, "--out", str(tmp_path / "script")]) == 0
-    assert r4dyn_main(["transfer", *common, "--out", str(tmp_path / "sub")]) == 0
+    data_spelling = ["--data", f"kitti:{study['root']}", *common[2:]]
+    assert r4dyn_main(["transfer", *data_spelling, "--out", str(tmp_path / "sub")]) == 0
     a, b = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("script", "sub"))
     assert a["entries"] == b["entries"] and a["settings"]["frames"] == 3
     assert (tmp_path / "script" / "table.md").read_text() == (tmp_path / "sub" / "table.md").read_text()

@@ -50,6 +50,14 @@ def _int_at_least(minimum: int, what: str):
     return parse
 
 
+def _kitti_data(text: str) -> Path:
+    """``kitti:ROOT`` (r4dyn's --data spelling) -> ROOT."""
+    kind, sep, root = text.partition(":")
+    if kind != "kitti" or not sep or not root:
+        raise argparse.ArgumentTypeError(f"expected kitti:ROOT, got {text!r}")
+    return Path(root)
+
+
 _positive_int = _int_at_least(1, "a positive integer")
 _count = _int_at_least(0, "an integer >= 0")
 
@@ -67,7 +75,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from simradar.cli.common import fraction, parse_density
     from transfer.frames import SPLITS
 
-    p.add_argument("--kitti-root", required=True, type=Path, help="KITTI raw root (holding YYYY_MM_DD/)")
+    root = p.add_mutually_exclusive_group(required=True)
+    root.add_argument("--kitti-root", type=Path, help="KITTI raw root (holding YYYY_MM_DD/)")
+    root.add_argument("--data", type=_kitti_data, dest="kitti_root", metavar="kitti:ROOT",
+                      help="the same, in the --data spelling of r4dyn train / eval / viz")
     p.add_argument("--checkpoints", required=True, nargs="+", type=Path, metavar="CKPT",
                    help="nuScenes-trained checkpoints or run directories; the first is the baseline")
     sel = p.add_mutually_exclusive_group()

@@ -88,9 +88,9 @@ def usable_frames(root: str | Path) -> list[Frame]:
 
     drives = find_raw_drives(root)
     with_images = [d for d in drives if (Path(d.path) / "image_02" / "data").is_dir()]
-    if drives and not with_images:  # e.g. `simradar demo`: LiDAR, OXTS and calibration, no camera
+    if drives and not with_images:  # e.g. a LiDAR-only excerpt: velodyne, OXTS and calibration, no camera
         raise UserError(f"no drive under {root} has camera images (image_02/data); the transfer study needs them "
-                        "(`simradar synth OUT --format kitti` writes a KITTI-raw world with images)")
+                        "(`simradar demo` and `simradar synth OUT --format kitti` write KITTI-raw drives with images)")
     drives = with_images
     return [Frame(drives[d_i], f) for d_i, f in usable_items(drives, [drive_world_poses(d) or {} for d in drives])]
 

@@ -9,6 +9,10 @@ by the sample token, in one of three kinds (``--pred-kind``):
   disparities need median scaling (``--median-scaling auto`` turns it on for this kind);
 - ``png``: uint16 PNG, depth in metres x 256 (the KITTI convention; ``r4dyn predict`` writes ``<stem>_depth.png``).
 
+Or one stacked file (``--pred-dir FILE.npy|.npz`` with ``--pred-order LIST``): an ``(N, H, W)`` array, as
+Monodepth2's ``--save_pred_disps`` writes, whose ``i``-th map belongs to line ``i`` of LIST (a CAM_FRONT image
+stem, an image path or a sample token per line).
+
 A map of any size is brought to the native camera resolution the way the network's output is
 (:func:`r4dyn.eval.run.upsample_depth`); a ``.npz`` holds one array (or several, one of them named ``disp`` or
 ``depth``), a leading axis of length 1 is dropped. A frame without a file, or a file that is not such a map, is a
@@ -24,7 +28,7 @@ import numpy as np
 
 from simradar.errors import UserError
 
-__all__ = ["PRED_KINDS", "candidates", "pred_dir_predictor", "read_prediction"]
+__all__ = ["PRED_KINDS", "candidates", "check_map", "pred_dir_predictor", "read_prediction", "stacked_predictor"]
 
 PRED_KINDS = ("depth", "disp", "png")
 _SUFFIXES = {"depth": ("_depth.npy", "_depth.npz", ".npy", ".npz"), "disp": ("_disp.npz", "_disp.npy", ".npz", ".npy"),
@@ -68,6 +72,12 @@ def read_prediction(path: str | Path, kind: str) -> np.ndarray:
     arr = _array(path, kind)
     while arr.ndim > 2 and arr.shape[0] == 1:
         arr = arr[0]
+    return check_map(arr, kind, str(path))
+
+
+def check_map(arr: np.ndarray, kind: str, where: str) -> np.ndarray:
+    """One (H, W) prediction of ``kind`` as depth in metres; ``where`` names it in the error."""
+    path = where
     if arr.ndim != 2 or min(arr.shape) < 2:
         raise UserError(f"bad prediction {path}: expected an (H, W) map, got shape {arr.shape}")
     if not np.isfinite(arr).all():
@@ -81,15 +91,57 @@ def read_prediction(path: str | Path, kind: str) -> np.ndarray:
     return arr
 
 
-def pred_dir_predictor(folder: str | Path, kind: str, nusc) -> Callable[[dict], np.ndarray]:
-    """``item -> (H, W) depth`` for :func:`r4dyn.eval.run.evaluate`: the prediction file of the item's sample."""
+def stacked_predictor(path: str | Path, order: str | Path, kind: str, nusc) -> Callable[[dict], np.ndarray]:
+    """``item -> (H, W) depth`` from one ``(N, H, W)`` array file and its order list (see the module docstring)."""
+    from r4dyn.data import sample as S
+    from simradar.errors import read_input_bytes
+
+    path, order = Path(path), Path(order)
+    maps = _array(path, kind)
+    if maps.ndim == 4 and maps.shape[1] == 1:  # (N, 1, H, W)
+        maps = maps[:, 0]
+    if maps.ndim != 3:
+        raise UserError(f"bad prediction {path}: a stacked file holds an (N, H, W) array, got shape {maps.shape}")
+    try:
+        names = [ln.strip() for ln in read_input_bytes(order, "prediction order list").decode().splitlines()]
+    except UnicodeDecodeError:
+        raise UserError(f"{order}: prediction order list is not text") from None
+    names = [n for n in names if n]
+    if len(names) != len(maps):
+        raise UserError(f"{order}: {len(names)} names for the {len(maps)} maps of {path}")
+    index: dict[str, int] = {}
+    for i, n in enumerate(names):
+        index.setdefault(Path(n).stem if "/" in n or n.endswith((".jpg", ".png")) else n, i)
+
+    def predict(item: dict) -> np.ndarray:
+        cam = nusc.get("sample_data", item[S.SAMPLE_TOKEN])
+        stem, token = Path(cam["filename"]).stem, cam["sample_token"]
+        i = index.get(stem, index.get(token))
+        if i is None:
+            raise UserError(f"{order}: no line for sample {token} (image {stem})")
+        return check_map(maps[i], kind, f"{path}[{i}]")
+
+    return predict
+
+
+def pred_dir_predictor(folder: str | Path, kind: str, nusc, order: str | Path | None = None
+                       ) -> Callable[[dict], np.ndarray]:
+    """``item -> (H, W) depth`` for :func:`r4dyn.eval.run.evaluate`: the prediction file of the item's sample, or
+    its map in a stacked file (``folder`` a ``.npy`` / ``.npz`` file, ``order`` its list)."""
     from r4dyn.data import sample as S
 
     folder = Path(folder)
-    if not folder.is_dir():
-        raise UserError(f"prediction folder not found: {folder}")
     if kind not in PRED_KINDS:
         raise UserError(f"--pred-kind must be one of {', '.join(PRED_KINDS)}, got {kind!r}")
+    if folder.is_file() and folder.suffix in (".npy", ".npz"):
+        if order is None:
+            raise UserError(f"{folder}: a stacked prediction file needs --pred-order LIST (one image stem or sample "
+                            "token per line, in the array's order)")
+        return stacked_predictor(folder, order, kind, nusc)
+    if order is not None:
+        raise UserError("--pred-order goes with a stacked .npy/.npz file, not a folder")
+    if not folder.is_dir():
+        raise UserError(f"prediction folder not found: {folder}")
 
     def predict(item: dict) -> np.ndarray:
         cam = nusc.get("sample_data", item[S.SAMPLE_TOKEN])  # the item's key is the CAM_FRONT sample_data token
@@ -106,7 +158,7 @@ def pred_dir_predictor(folder: str | Path, kind: str, nusc) -> Callable[[dict], 
 
 def evaluate_predictions(folder: str | Path, kind: str, dataroot: str | Path, version: str, split: str = "val",
                          max_samples: int | None = None, median_scaling: bool | None = None, nusc=None,
-                         name: str | None = None, progress: bool = False):
+                         name: str | None = None, progress: bool = False, order: str | Path | None = None):
     """The :class:`r4dyn.eval.results.Results` of a prediction folder on a nuScenes split: the same frames,
     ground truth and metrics as :func:`r4dyn.eval.run.evaluate` of a checkpoint. ``median_scaling=None`` (auto):
     on for ``disp`` (disparities of a self-supervised method carry no scale), off for ``depth`` and ``png``."""
@@ -115,13 +167,13 @@ def evaluate_predictions(folder: str | Path, kind: str, dataroot: str | Path, ve
 
     if nusc is None:
         nusc = open_nuscenes(dataroot, version)
-    predict = pred_dir_predictor(folder, kind, nusc)
+    predict = pred_dir_predictor(folder, kind, nusc, order=order)
     if median_scaling is None:
         median_scaling = kind == "disp"
     # The items' images are not used; the smallest network size keeps reading them cheap.
     cfg = TrainConfig(size_wh=(64, 64), radar_input=False)
     res = evaluate(folder, dataroot, version, split=split, max_samples=max_samples, predict_fn=predict,
-                   median_scaling=median_scaling, nusc=nusc, name=name or Path(folder).name, model=(None, cfg),
+                   median_scaling=median_scaling, nusc=nusc, name=name or Path(folder).stem, model=(None, cfg),
                    progress=progress)
     res.info.update(preset=None, predictions=str(folder), pred_kind=kind, size_wh=None)
     return res

@@ -73,13 +73,15 @@ def run(args: argparse.Namespace) -> int:
                         f"{args.scenes} --workers {args.workers} --seconds {args.seconds}")
     from simradar.progress import Progress
     from simradar.synth.dataset import synthesize
+    from simradar.synth.generate import samples_per_scene
 
     out = Path(args.out)
-    n_jobs = args.scenes * (2 if args.format == "both" else 1)
     t0 = time.perf_counter()
-    with Progress(n_jobs, "simradar synth", "scene", every_s=10.0) as bar:
+    formats = ("nuscenes", "kitti") if args.format == "both" else (args.format,)
+    total = args.scenes * sum(samples_per_scene(f, args.seconds) for f in formats)
+    with Progress(total, "simradar synth", "sample", every_s=10.0) as bar:
         summary = synthesize(out, args.format, args.scenes, args.seconds, args.seed, args.preset, args.conditions,
-                             args.workers, args.overwrite, progress=bar.update)
+                             args.workers, args.overwrite, progress_samples=lambda n: bar.update(n - bar.done))
     dt = time.perf_counter() - t0
     rows = [(k.replace("_", " "), v) for k, v in summary.items()] + [("time", f"{dt:.1f} s")]
     width = max(len(k) for k, _ in rows)

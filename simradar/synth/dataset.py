@@ -15,7 +15,8 @@ from pathlib import Path
 
 from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_bytes
-from simradar.synth.generate import PRESETS, SynthPreset, render_kitti_scene, render_nuscenes_scene
+from simradar.synth import ticks
+from simradar.synth.generate import PRESETS, SynthPreset, render_kitti_scene, render_nuscenes_scene, samples_per_scene
 from simradar.synth.world import generate_scene
 
 NUSCENES_VERSION = "v1.0-synth"
@@ -120,6 +121,35 @@ def _worker(args):
     return load_or_run(job, overwrite)
 
 
+def _start_sample_counter():
+    counter = mp.get_context("fork").Value("q", 0)
+    ticks.install(counter)
+    return counter
+
+
+def _poll(counter, report, every_s: float = 1.0):
+    """A daemon thread calling ``report(counter.value)`` every ``every_s``; returns its stop function (which waits
+    for the thread, so that no report runs after it), or None without a counter."""
+    if counter is None:
+        return None
+    import threading
+
+    event = threading.Event()
+
+    def run() -> None:
+        while not event.wait(every_s):
+            report(counter.value)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+
+    def stop() -> None:
+        event.set()
+        thread.join()
+
+    return stop
+
+
 def split_of(names: list[str]) -> dict[str, str]:
     """Every fifth scene (and at least one when there are two or more) goes to val."""
     out = {}
@@ -130,26 +160,44 @@ def split_of(names: list[str]) -> dict[str, str]:
 
 def synthesize(out: Path, fmt: str, n_scenes: int, seconds: float, seed: int, preset: str,
                conditions: tuple[str, ...], workers: int = 1, overwrite: bool = False,
-               progress=None) -> dict:
-    """Generate the dataset; returns a summary dict (scenes, skipped, key frames, files)."""
+               progress=None, progress_samples=None) -> dict:
+    """Generate the dataset; returns a summary dict (scenes, skipped, key frames, files).
+
+    ``progress()``: called after every scene. ``progress_samples(n)``: called about every second from a thread of
+    this process with the number of sensor samples rendered so far over all workers (scenes already done count
+    in full, :func:`simradar.synth.generate.samples_per_scene`)."""
     from simradar.synth.write_nuscenes import write_nuscenes_tables
 
     jobs = make_jobs(out, fmt, n_scenes, seconds, seed, preset, conditions)
     results, skipped = {}, 0
-    if workers > 1 and len(jobs) > 1:
-        with mp.get_context("fork").Pool(workers) as pool:
-            for job, (res, was_done) in zip(jobs, pool.imap(_worker, [(j, overwrite) for j in jobs]), strict=True):
-                results[(job.fmt, job.index)] = res
-                skipped += was_done
-                if progress:
-                    progress()
-    else:
-        for job in jobs:
-            res, was_done = load_or_run(job, overwrite)
-            results[(job.fmt, job.index)] = res
-            skipped += was_done
-            if progress:
-                progress()
+    counter = _start_sample_counter() if progress_samples is not None else None
+    poller = None
+
+    def record(job, res, was_done):
+        nonlocal skipped
+        results[(job.fmt, job.index)] = res
+        skipped += was_done
+        if was_done and counter is not None:
+            ticks.tick(samples_per_scene(job.fmt, job.seconds))
+        if progress:
+            progress()
+
+    try:
+        if workers > 1 and len(jobs) > 1:
+            with mp.get_context("fork").Pool(workers) as pool:
+                poller = _poll(counter, progress_samples)  # after the fork: no thread is copied into the workers
+                for job, (res, was_done) in zip(jobs, pool.imap(_worker, [(j, overwrite) for j in jobs]), strict=True):
+                    record(job, res, was_done)
+        else:
+            poller = _poll(counter, progress_samples)
+            for job in jobs:
+                record(job, *load_or_run(job, overwrite))
+    finally:
+        if poller is not None:
+            poller()
+        if counter is not None:
+            ticks.install(None)
+            progress_samples(counter.value)
     summary = {"scenes": n_scenes, "formats": [f for f in ("nuscenes", "kitti") if any(k[0] == f for k in results)],
                "skipped_scene_renders": skipped}
     recs = [results[k] for k in sorted(results) if k[0] == "nuscenes"]

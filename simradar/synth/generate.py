@@ -21,6 +21,7 @@ from simradar.io.atomic import atomic_write_bytes
 from simradar.synth import sensors
 from simradar.synth.record import Box, KeyFrame, SceneRecording, SensorCalibration, SensorSample
 from simradar.synth.scene import FrameGeometry, Scene
+from simradar.synth.ticks import tick
 
 
 @dataclass(frozen=True)
@@ -289,6 +290,16 @@ def nuscenes_rig(scene: Scene, preset: SynthPreset, radar_cfg=None) -> tuple[lis
     return calibs, rig
 
 
+def samples_per_scene(fmt: str, seconds: float) -> int:
+    """How many sensor samples (nuScenes: every channel's samples and sweeps; KITTI: frames) one scene renders,
+    the unit of ``simradar synth``'s progress."""
+    if fmt == "nuscenes":
+        return sum(len(ts) for ts in nuscenes_times(seconds).values())
+    if fmt == "kitti":
+        return len(np.arange(0.0, seconds, 1.0 / KITTI_HZ))
+    raise ValueError(f"fmt must be nuscenes or kitti, got {fmt!r}")
+
+
 def render_nuscenes_scene(scene: Scene, scene_index: int, root: Path, preset: SynthPreset,
                           radar_cfg=None) -> SceneRecording:
     """Render and write every sensor sample of one scene under the dataroot (each at its own time, sensor by
@@ -320,6 +331,7 @@ def render_nuscenes_scene(scene: Scene, scene_index: int, root: Path, preset: Sy
             if k >= 0:
                 captured[ch][k] = cap
             samples.append(SensorSample(ch, ts_us, T_we, rel, k, cap.lidarseg))
+            tick()
 
     def stat(ch: str, k: int, field_name: str) -> dict[int, int]:
         cap = captured.get(ch, {}).get(k)
@@ -436,6 +448,7 @@ def render_kitti_scene(scene: Scene, scene_index: int, root: Path, preset: Synth
         atomic_write_bytes(drive / "velodyne_points" / "data" / f"{k:010d}.bin", data.tobytes())
         frame = render_camera(fg, T_we @ rig.T_ego_from_cam2, calib.K_cam2, calib.image_wh, seed=scene.seed * 1000 + k)
         atomic_write_bytes(drive / "image_02" / "data" / f"{k:010d}.png", _png_rgb(frame.rgb))
+        tick()
         d_png, i_png = depth_instance_pngs(frame)
         # the KITTI depth-completion layout (dense here: the renderer's true depth)
         atomic_write_bytes(drive / "proj_depth" / "groundtruth" / "image_02" / f"{k:010d}.png", d_png)
