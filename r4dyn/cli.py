@@ -68,6 +68,7 @@ def _parse_overrides(items: list[str]) -> dict:
 def _train(args: argparse.Namespace) -> int:
     from r4dyn.data import NuScenesDepth
     from r4dyn.train import TrainConfig, load_checkpoint, load_preset, train
+    from r4dyn.train.config import PRESETS, note_overrides
 
     kind, root = _parse_data(args.data)
     version = _pick_version(root, args.version) if kind == "nuscenes" else None
@@ -96,6 +97,10 @@ def _train(args: argparse.Namespace) -> int:
                                 f"networks and the data were built for the stored values); start a new run, or fork "
                                 f"with --fork-from")
         cfg = cfg.replace(**changes)
+        if args.preset is not None or ckpt is None:  # a file preset's base chain is read again from the file
+            cfg = note_overrides(cfg, load_preset(args.preset or "baseline"))
+        elif cfg.preset in PRESETS:
+            cfg = note_overrides(cfg, load_preset(cfg.preset))
         if cfg.pretrained == "imagenet":  # fetch (or find cached) before any data is read; offline: one line
             from r4dyn.models.resnet import imagenet_weights_path
 

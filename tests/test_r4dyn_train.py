@@ -45,6 +45,8 @@ def test_cli_train_checkpoints_loss_falls_and_resume_is_exact(synth_root, tmp_pa
     assert (a / "config.yaml").is_file()
     cfg = TrainConfig.load(a / "config.yaml")
     assert cfg.batch_size == 2 and cfg.size_wh == (128, 64) and cfg.velocity_loss
+    assert "batch_size: 16 -> 2" in cfg.notes["overrides"] and "size_wh" in cfg.notes["overrides"]
+    assert cfg.notes["summary"] == load_preset("baseline").notes["summary"]
     for step in (3, 6):
         assert (a / "checkpoints" / f"step_{step:07d}.ckpt").is_file()
     ck = load_checkpoint(a / "checkpoints" / "last.ckpt")
@@ -188,3 +190,16 @@ def test_cli_train_takes_a_preset_file(synth_root, tmp_path):
                  "--max-steps", "1", "--quiet"]) == 0
     cfg = TrainConfig.load(run / "config.yaml")
     assert cfg.preset == "tiny" and cfg.batch_size == 2 and cfg.velocity_loss
+
+
+def test_note_overrides_lists_what_differs_from_the_preset():
+    from r4dyn.train.config import note_overrides
+
+    base = load_preset("r4dyn-l")
+    assert "overrides" not in note_overrides(base, base).notes
+    cfg = note_overrides(base.replace(radar_loss_weight=0.5, epochs=8), base)
+    assert cfg.notes["overrides"].startswith("epochs: 40 -> 8; radar_loss_weight: 0.2 -> 0.5")
+    again = note_overrides(cfg.replace(epochs=40), base)  # recomputed, not appended: exact after a change back
+    assert again.notes["overrides"].startswith("radar_loss_weight: 0.2 -> 0.5 (")
+    assert again.notes["summary"] == base.notes["summary"]
+

@@ -70,7 +70,7 @@ from typing import Any
 
 import yaml
 
-__all__ = ["PRESET_DIR", "PRESETS", "TrainConfig", "load_preset", "paper_schedule", "preset_names"]
+__all__ = ["PRESET_DIR", "PRESETS", "TrainConfig", "load_preset", "note_overrides", "paper_schedule", "preset_names"]
 
 #: The preset YAML files, package data of r4dyn (``r4dyn/presets/``).
 PRESET_DIR = importlib.resources.files("r4dyn") / "presets"
@@ -360,3 +360,16 @@ def load_preset(ref: str | Path) -> TrainConfig:
     name, a missing or malformed file, a base loop or an unknown field.
     """
     return TrainConfig.from_dict(_preset_fields(ref))
+
+
+def note_overrides(cfg: TrainConfig, preset: TrainConfig) -> TrainConfig:
+    """``cfg`` with ``notes["overrides"]`` listing every field that differs from its ``preset`` (``key: preset value
+    -> value``), so that the preset's prose ``summary`` in the notes does not go stale after ``--set``; no key when
+    nothing differs. Recomputed from the preset each time, so a resumed run's notes stay exact."""
+    base, mine = preset.to_dict(), cfg.to_dict()
+    diff = [f"{k}: {base[k]} -> {v}" for k, v in mine.items() if k not in ("notes", "preset") and base.get(k) != v]
+    notes = {k: v for k, v in cfg.notes.items() if k != "overrides"}
+    if diff:
+        notes["overrides"] = "; ".join(diff) + " (the summary describes the preset without these)"
+    return cfg.replace(notes=notes)
+
