@@ -158,3 +158,9 @@ def test_bar_chart_png() -> None:
     results = {"A": {"Cars": {"abs_rel": 0.2}, "Other": {"abs_rel": 0.1}}, "B": {"Cars": {"abs_rel": 0.15}}}
     png = class_bar_chart(results, "abs_rel")
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    with_counts = class_bar_chart(results, "abs_rel", points={"Cars": 1200, "Other": 0})
+    assert with_counts[:8] == b"\x89PNG\r\n\x1a\n" and with_counts != png
+    from r4dyn.eval.report import tick_labels
+
+    assert tick_labels(["Cars", "Other"], {"Cars": 1200}) == ["Cars\nn=1200", "Other\nn=0"]
+    assert tick_labels(["Cars"]) == ["Cars"]

@@ -131,7 +131,13 @@ def write_compare(out_dir: str | Path, entries: Sequence[Results]) -> dict[str, 
     write_results_set(paths["json"], entries)
     atomic_write_text(paths["md"], render_compare(entries))
     per_group = {e.name: {g: m for (s, g), m in e.metrics.items() if s == "all" and g != ALL} for e in entries}
-    png = class_bar_chart(per_group, "abs_rel", list(GROUPS), title=f"AbsRel per class (baseline {entries[0].name})")
+    counted = [{g: e.count("all", g) for g in (ALL, *GROUPS)} for e in entries]
+    same = all(c == counted[0] for c in counted)  # the usual case: every entry scored on the same frames
+    where = (f"all {counted[0][ALL][0]} images; n = GT points" if same
+             else "the entries were scored on different frames")
+    png = class_bar_chart(per_group, "abs_rel", list(GROUPS),
+                          points={g: counted[0][g][1] for g in GROUPS} if same else None,
+                          title=f"AbsRel per class group ({where}; baseline {entries[0].name})")
     atomic_write_bytes(paths["png"], png)
     return paths
 

@@ -11,7 +11,7 @@ from r4dyn.eval.results import METRIC_LABELS
 
 Results = Mapping[str, Mapping[str, Mapping[str, float]]]
 
-__all__ = ["class_bar_chart"]
+__all__ = ["class_bar_chart", "tick_labels"]
 
 
 def _get(results: Results, method: str, group: str, metric: str) -> float:
@@ -21,16 +21,23 @@ def _get(results: Results, method: str, group: str, metric: str) -> float:
         return float("nan")
 
 
+def tick_labels(groups: Sequence[str], points: dict[str, int] | None = None) -> list[str]:
+    """The chart's x labels: each group, with its GT point count under it when ``points`` is given."""
+    return [f"{g}\nn={points.get(g, 0)}" if points is not None else str(g) for g in groups]
+
+
 def class_bar_chart(
     results: Results,
     metric: str = "abs_rel",
     groups: Sequence[str] | None = None,
     title: str | None = None,
+    points: dict[str, int] | None = None,
 ) -> bytes:
     """PNG bytes of a grouped bar chart: x = groups, one bar per method, height = ``metric``.
 
     ``results``: ``{method: {group: {metric: value}}}``. ``groups`` default: every group present in any method, in
-    first-seen order. A missing value gets no bar but an "n/a" mark (so it does not read as 0). Uses the Agg
+    first-seen order. A missing value gets no bar but an "n/a" mark (so it does not read as 0). ``points``: GT
+    points per group, shown under its tick label (``n=...``) so a reader sees how much each bar rests on. Uses the Agg
     backend through `matplotlib.figure.Figure` directly (no pyplot global state).
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -57,7 +64,7 @@ def class_bar_chart(
                 ax.text(x, 0.0, "n/a", rotation=90, ha="center", va="bottom", fontsize="x-small",
                         color=bars.patches[0].get_facecolor() if bars.patches else "grey")
     ax.set_xticks(list(range(len(groups))))
-    ax.set_xticklabels(list(groups), rotation=30, ha="right")
+    ax.set_xticklabels(tick_labels(groups, points), rotation=30, ha="right")
     ax.set_xlabel("class group")
     ax.set_ylabel(f"{METRIC_LABELS.get(metric, metric)} (lower is better)" if metric.startswith(("abs", "sq", "rmse"))
                   else METRIC_LABELS.get(metric, metric))

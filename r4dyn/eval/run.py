@@ -182,6 +182,9 @@ def write_outputs(out_dir: str | Path, results: Results) -> dict[str, Path]:
     write_results(paths["json"], results)
     atomic_write_text(paths["md"], render_markdown(results))
     per_group = {results.name: {g: m for (s, g), m in results.metrics.items() if s == "all" and g != ALL}}
-    atomic_write_bytes(paths["png"], class_bar_chart(per_group, "abs_rel", list(GROUPS),
-                                                     title=f"{results.name}: AbsRel per class group"))
+    images = results.count("all", ALL)[0]
+    points = {g: results.count("all", g)[1] for g in GROUPS}
+    atomic_write_bytes(paths["png"], class_bar_chart(
+        per_group, "abs_rel", list(GROUPS), points=points,
+        title=f"{results.name}: AbsRel per class group (all {images} images; n = GT points)"))
     return paths
