@@ -90,6 +90,8 @@ def _train(args: argparse.Namespace) -> int:
         for name in ("epochs", "batch_size", "num_workers"):
             if getattr(args, name) is not None:
                 changes[name] = getattr(args, name)
+        if args.radar_channel is not None:
+            changes.update(radar_supervision_channel=args.radar_channel, radar_input_channel=args.radar_channel)
         if ckpt is not None:
             fixed = sorted(k for k in changes if k not in RESUME_FIELDS and changes[k] != getattr(cfg, k, None))
             if fixed:
@@ -194,6 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--data", required=True, help="nuscenes:DATAROOT or kitti:ROOT (KITTI raw)")
     t.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
     t.add_argument("--epochs", type=int, default=None, help="epochs (default: the preset's, 40 as the paper)")
+    t.add_argument("--radar-channel", default=None, metavar="CHANNEL",
+                   help="radar channel of the supervision and the input, e.g. RADAR_FRONT_SIM with --version "
+                        "V-simradar (sets radar_supervision_channel and radar_input_channel; default RADAR_FRONT)")
     t.add_argument("--max-steps", type=int, default=None, help="stop after N optimiser steps (default: all epochs)")
     t.add_argument("--split", choices=("train", "val", "all"), default="train",
                    help="scenes to train on (default train; 'all' e.g. for the single real scene in shared/)")
@@ -263,6 +268,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="evaluate at most N key frames")
     e.add_argument("--compare", nargs="+", default=None, metavar="ENTRY",
                    help="more checkpoints / run dirs / metrics.json files to compare with CHECKPOINT (the baseline)")
+    e.add_argument("--radar-channel", default=None, metavar="CHANNEL",
+                   help="radar channel of the input, e.g. RADAR_FRONT for a model trained on RADAR_FRONT_SIM "
+                        "(default: the checkpoint's radar_input_channel)")
     e.add_argument("--median-scaling", choices=("auto", "on", "off"), default="auto",
                    help="per-image median scaling of the predictions (the paper's M* rows); auto = the checkpoint "
                         "config's median_scaling field, with --pred-dir on for disp and off otherwise (default auto)")
@@ -288,6 +296,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--max-frames", "--max-samples", dest="max_samples", type=int, default=None,
                    help="at most N key frames")
     v.add_argument("--out", default=None, help="output directory (default: CHECKPOINT's folder / viz)")
+    v.add_argument("--radar-channel", default=None, metavar="CHANNEL",
+                   help="radar channel of the panels and the input (default: the checkpoint's)")
     v.add_argument("--panel-scale", type=int, default=None, metavar="S",
                    help="integer upscale of the network-size panels (default: panels at least 384 px wide)")
     from transfer.eval_kitti import add_arguments as add_transfer_arguments
@@ -342,7 +352,7 @@ def _eval_compare(args: argparse.Namespace) -> int:
                 shared["nusc"] = open_nuscenes(root, version)
             res = evaluate(path, root, version, split=args.split, max_samples=args.max_samples,
                            median_scaling=_median_flag(args.median_scaling), nusc=shared["nusc"], name=name,
-                           progress=True)
+                           progress=True, radar_channel=args.radar_channel)
             print(f"r4dyn: {path}: {res.info['images']} images evaluated", file=sys.stderr)
             return res
 
@@ -374,7 +384,8 @@ def _eval(args: argparse.Namespace) -> int:
         raise UserError(f"checkpoint not found: {ckpt}")
     try:
         results = evaluate(ckpt, root, version, split=args.split, max_samples=args.max_samples,
-                           median_scaling=_median_flag(args.median_scaling), progress=True)
+                           median_scaling=_median_flag(args.median_scaling), progress=True,
+                           radar_channel=args.radar_channel)
     except UserError as exc:
         raise UserError(str(exc)) from None
     out = Path(args.out) if args.out is not None else (ckpt.parent if ckpt.is_file() else ckpt) / "eval"
@@ -415,7 +426,8 @@ def _viz(args: argparse.Namespace) -> int:
         raise UserError(f"checkpoint not found: {ckpt}")
     try:
         paths = visualize(ckpt, root, version, split=args.split, max_samples=args.max_samples, out_dir=args.out,
-                          warn=lambda msg: print(msg, file=sys.stderr), progress=True, scale=args.panel_scale)
+                          warn=lambda msg: print(msg, file=sys.stderr), progress=True, scale=args.panel_scale,
+                          radar_channel=args.radar_channel)
     except UserError as exc:
         raise UserError(str(exc)) from None
     print(f"r4dyn: {len(paths)} frames -> {paths[0].parent}")

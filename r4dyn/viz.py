@@ -405,8 +405,10 @@ def _png_bytes(img: np.ndarray) -> bytes:
 def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split: str = "val",
               max_samples: int | None = None, out_dir: str | Path | None = None, nusc=None,
               warn: Callable[[str], None] | None = None, progress: bool = False,
-              scale: int | None = None) -> list[Path]:
+              scale: int | None = None, radar_channel: str | None = None) -> list[Path]:
     """Write one panel grid PNG per key frame (see the module docstring); returns the paths in dataset order.
+
+    ``radar_channel``: the channel of the radar panels (None: the config's input and supervision channels).
 
     ``scale``: the panels' integer upscale (None: :func:`panel_scale` of the checkpoint's size).
 
@@ -415,6 +417,7 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
     """
     from r4dyn.data import NuScenesDepth
     from r4dyn.data import sample as S
+    from r4dyn.data.spec import eval_spec
     from r4dyn.eval.groundtruth import lidar_ground_truth
     from r4dyn.predict import load_depth_model, run_depth_net
     from r4dyn.train import load_checkpoint
@@ -433,8 +436,10 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
         from r4dyn.eval.run import open_nuscenes
 
         nusc = open_nuscenes(dataroot, version)
-    ds = NuScenesDepth(dataroot, version, split=split, size_wh=cfg.size_wh, day_clear_only=False, augment=False,
-                       radar_supervision=True, radar_input=True, nusc=nusc)
+    spec = eval_spec(cfg, radar_channel, radar_supervision=True).replace(radar_input=True)
+    if radar_channel is not None:
+        spec = spec.replace(radar_supervision_channel=radar_channel)
+    ds = NuScenesDepth(dataroot, version, split=split, spec=spec, nusc=nusc)
     n = len(ds) if max_samples is None else min(len(ds), max(0, int(max_samples)))
     if n == 0:
         raise UserError(f"no samples to visualize in {dataroot} ({version}, split {split})")

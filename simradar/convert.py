@@ -239,11 +239,16 @@ def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | 
 
 def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None = None, *,
                      out: str | Path | None = None, key_frames_only: bool = False, shard: tuple[int, int] = (0, 1),
-                     workers: int = 1, overwrite: bool = False, progress: bool = True) -> Summary:
+                     workers: int = 1, overwrite: bool = False, progress: bool = True,
+                     tables: str | None = "") -> Summary:
     """Simulate RADAR_FRONT from every LIDAR_TOP sweep of a nuScenes dataroot, in the RADAR_FRONT sensor frame of
     the same sample: ``OUT/samples|sweeps/RADAR_FRONT_SIM/<LIDAR_TOP stem>.pcd``, the provenance sidecars in
     ``RADAR_FRONT_SIM_PROVENANCE/`` and ``OUT/RADAR_FRONT_SIM_meta.json`` (``OUT`` = ``out`` or the dataroot).
-    The dataset's own tables and files are never modified."""
+
+    ``tables``: the name of the derived table set with RADAR_FRONT_SIM as a sensor
+    (:func:`simradar.io.derived_tables.write_sim_channel_tables`; ``""`` = ``<version>-simradar``, None = none). It
+    is written when OUT is the dataroot (the devkit reads files relative to it) and every sweep of the run, all
+    shards together, exists. The dataset's own tables and files are never modified."""
     from simradar.io.atomic import remove_stale_temps
     from simradar.io.nuscenes import open_nuscenes
     from simradar.pipeline import simulate, sweep_rng
@@ -266,6 +271,7 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
             provenance_path=out_root / split / "RADAR_FRONT_SIM_PROVENANCE" / (name[: -len(".pcd")] + ".npy"),
             payload=tok,
         ))
+    all_jobs = jobs
     jobs = select_shard(jobs, shard)
     ref_wh = cfg.density.reference_wh
     settings = {"version": __version__, "table_version": version, "config": cfg.to_dict()}
@@ -291,5 +297,13 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
         "config": cfg.to_dict(), "summary": figures,
     }
     meta_path = out_root / f"RADAR_FRONT_SIM_{meta_name(shard)}"
+    folders = [out_root]
+    if tables is not None and out_root.resolve() == Path(dataroot).resolve() and all(
+            j.pcd_path.is_file() for j in all_jobs):
+        from simradar.io.derived_tables import write_sim_channel_tables
+
+        files = {j.payload: str(j.pcd_path.relative_to(out_root)) for j in all_jobs}
+        folders.append(write_sim_channel_tables(dataroot, version, files, derived=tables or None))
+        meta["tables"] = folders[-1].name
     write_meta(meta_path, meta)
-    return Summary(len(jobs), (out_root,), figures, (meta_path,))
+    return Summary(len(jobs), tuple(folders), figures, (meta_path,))

@@ -51,6 +51,7 @@ from r4dyn.data import sample as S
 from r4dyn.data.base import DepthDataset
 from r4dyn.data.spec import DataSpec
 from r4dyn.data.transforms import load_image, resize_intrinsics
+from simradar.errors import UserError
 from simradar.io.nuscenes import T_global_from_sensor
 
 __all__ = ["CHANNEL", "LIDAR_DEPTH", "RADAR_WEIGHT", "NuScenesDepth", "scene_splits"]
@@ -128,6 +129,15 @@ class NuScenesDepth(DepthDataset):
 
             nusc = open_nuscenes(self.dataroot, version)
         self.nusc = nusc
+        channels = sorted({r["channel"] for r in nusc.sensor if r["modality"] == "radar"})
+        wanted = ([self.spec.radar_supervision_channel] if self.spec.radar_supervision else []) + \
+            ([self.spec.radar_input_channel] if self.spec.radar_input else [])
+        for ch in wanted:
+            if ch not in channels:
+                hint = (f"; run `simradar nuscenes {self.dataroot} --version {version}` and pass --version "
+                        f"{version}-simradar" if ch == "RADAR_FRONT_SIM" else "")
+                raise UserError(f"{self.dataroot}: no radar channel {ch} in {version} (radar channels: "
+                                f"{', '.join(channels) or 'none'}){hint}")
 
         names = [s["name"] for s in nusc.scene]
         splits = scene_splits(self.dataroot, version, names)
@@ -195,11 +205,11 @@ class NuScenesDepth(DepthDataset):
     def _image(self, sd: dict) -> tuple[Tensor, tuple[int, int]]:
         return load_image(os.path.join(self.dataroot, sd["filename"]), self.size_wh)
 
-    def radar_reference(self, cam_token: str) -> str | None:
-        """Token of the RADAR_FRONT sample_data nearest in time to a CAM_FRONT record (None without radar)."""
+    def radar_reference(self, cam_token: str, channel: str = RADAR_CHANNEL) -> str | None:
+        """Token of the ``channel`` sample_data nearest in time to a CAM_FRONT record (None without that radar)."""
         sd = self.nusc.get("sample_data", cam_token)
         sample = self.nusc.get("sample", sd["sample_token"])
-        token = sample["data"].get(RADAR_CHANNEL)
+        token = sample["data"].get(channel)
         if not token:
             return None
         if sd["is_key_frame"]:
@@ -255,12 +265,14 @@ class NuScenesDepth(DepthDataset):
         K_radar = K.double().numpy().copy()
         K_radar[0, 2] += 0.5
         K_radar[1, 2] += 0.5
-        ref = self.radar_reference(cam_token)
-        T_cam_from_ref = None
-        if ref is not None:
-            T_global_from_ref = T_global_from_sensor(self.nusc, ref)
-            T_cam_from_ref = np.linalg.inv(self.camera_pose(cam_token)) @ T_global_from_ref
+        def reference(channel: str):
+            ref = self.radar_reference(cam_token, channel)
+            if ref is None:
+                return None, None
+            return ref, np.linalg.inv(self.camera_pose(cam_token)) @ T_global_from_sensor(self.nusc, ref)
+
         out: dict[str, np.ndarray] = {}
+        ref, T_cam_from_ref = reference(self.spec.radar_supervision_channel)
         if self.spec.radar_supervision:
             boxes = self.supervision_boxes(cam_token, K_radar, orig_wh)
             src = np.full((h, w), -1, dtype=np.int64)
@@ -286,6 +298,7 @@ class NuScenesDepth(DepthDataset):
                 out[RADAR_WEIGHT] = weight
         if self.spec.radar_input:
             img = np.zeros((h, w), dtype=np.float32)
+            ref, T_cam_from_ref = reference(self.spec.radar_input_channel)
             if ref is not None:
                 sweeps = self._sweeps(ref, tuple(range(1 - self.spec.input_sweeps, 1)))
                 if sweeps:

@@ -43,6 +43,8 @@ class DataSpec:
     boxes_file: str | None = None
     boxes_min_score: float = 0.0
     lidar_supervision: bool = False
+    radar_supervision_channel: str = "RADAR_FRONT"
+    radar_input_channel: str = "RADAR_FRONT"
     half_pixel: bool = True
     max_boxes: int = 32
 
@@ -72,4 +74,18 @@ def data_spec(cfg, augment: bool | None = None) -> DataSpec:
                     input_doppler=cfg.radar_input_doppler, input_minpool=cfg.radar_input_minpool,
                     radar_percentage=cfg.radar_percentage, radar_seed=cfg.seed,
                     boxes_file=cfg.boxes_file if cfg.box_source == "detector" else None,
-                    boxes_min_score=cfg.boxes_min_score, lidar_supervision=cfg.lidar_supervision)
+                    boxes_min_score=cfg.boxes_min_score, lidar_supervision=cfg.lidar_supervision,
+                    radar_supervision_channel=cfg.radar_supervision_channel,
+                    radar_input_channel=cfg.radar_input_channel)
+
+
+def eval_spec(cfg, radar_input_channel: str | None = None, radar_supervision: bool = False) -> DataSpec:
+    """The spec of evaluation and visualisation items for a checkpoint's config: its network size and radar input
+    settings (sweeps, Doppler, min-pooling, percentage, channel; ``radar_input_channel`` overrides the channel),
+    every condition, key frames only, no augmentation, no LiDAR or box keys; ``radar_supervision`` adds the
+    supervision maps (for the panels of ``r4dyn viz``)."""
+    spec = data_spec(cfg, augment=False).replace(day_clear_only=False, use_sweeps=False, target_stride=1,
+                                                 radar_supervision=radar_supervision, lidar_supervision=False)
+    if not radar_supervision:
+        spec = spec.replace(boxes_file=None)
+    return spec.replace(radar_input_channel=radar_input_channel or cfg.radar_input_channel)

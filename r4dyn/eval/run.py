@@ -95,8 +95,11 @@ def open_nuscenes(dataroot: str | Path, version: str):
 def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: str = "val",
              max_samples: int | None = None, predict_fn: Callable[[dict], np.ndarray] | None = None,
              median_scaling: bool | None = None, nusc=None, name: str | None = None, model=None,
-             gt_cache: dict | None = None, progress: bool = False) -> Results:
+             gt_cache: dict | None = None, progress: bool = False, radar_channel: str | None = None) -> Results:
     """The :class:`Results` of a checkpoint on a nuScenes split (see the module docstring).
+
+    ``radar_channel``: the channel the radar input is read from (None: the config's ``radar_input_channel``), e.g.
+    ``RADAR_FRONT`` for a model trained on ``RADAR_FRONT_SIM``.
 
     ``predict_fn(item) -> (H, W) depth``: replaces the network (tests); ``item`` is the dataset item plus
     ``item[GT_KEY]``, the sample's :class:`GroundTruth`. ``median_scaling``: None = the config's field.
@@ -107,6 +110,7 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
     """
     from r4dyn.data import NuScenesDepth
     from r4dyn.data import sample as S
+    from r4dyn.data.spec import eval_spec
     from r4dyn.predict import load_depth_model
 
     if model is None:
@@ -121,8 +125,7 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
         predict_fn = net_predictor(net, cfg)
     if nusc is None:
         nusc = open_nuscenes(dataroot, version)
-    ds = NuScenesDepth(dataroot, version, split=split, size_wh=cfg.size_wh, day_clear_only=False, augment=False,
-                       radar_input=cfg.radar_input, nusc=nusc)
+    ds = NuScenesDepth(dataroot, version, split=split, spec=eval_spec(cfg, radar_channel), nusc=nusc)
     n = len(ds) if max_samples is None else min(len(ds), max(0, int(max_samples)))
     if n == 0:
         raise UserError(f"no samples to evaluate in {dataroot} ({version}, split {split})")

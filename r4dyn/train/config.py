@@ -26,6 +26,9 @@ Ablations (paper tables 2-4; defaults are the full method, so the four main pres
 * ``radar_input_sweeps`` / ``radar_input_doppler`` / ``radar_input_minpool`` (table 3, I2-I6): sweeps
   t-(n-1)..t0 of the input (I2, I3: 1), Doppler compensation of the accumulation (I4: off), sliding-window
   min-pooling (I2-I5: off).
+* ``radar_supervision_channel`` / ``radar_input_channel``: the nuScenes sample_data channel the radar supervision
+  and the radar input are read from (default ``RADAR_FRONT``; ``RADAR_FRONT_SIM`` is the simulated radar of a
+  ``simradar nuscenes`` derived table set, ``--version V-simradar``); ``r4dyn train --radar-channel`` sets both.
 * ``radar_percentage`` (table 4): percentage of the radar detections kept in the dataset, both for the input
   and the supervision (:func:`r4dyn.radar.detection_keep_mask`, seeded by ``seed``; 0 = no radar at all).
 * ``lidar_supervision`` (the paper's Lin et al. row, preset ``lidar-supervised``): the network is trained
@@ -124,6 +127,9 @@ class TrainConfig:
     radar_input_minpool: bool = True
     radar_percentage: float = 100.0
     lidar_supervision: bool = False
+    # radar channels (e.g. RADAR_FRONT_SIM of a `simradar nuscenes` derived table set)
+    radar_supervision_channel: str = "RADAR_FRONT"
+    radar_input_channel: str = "RADAR_FRONT"
     # data
     size_wh: tuple[int, int] = (576, 320)
     augment: bool = True

@@ -126,10 +126,12 @@ def check_dataset(dataset: Dataset, cfg: TrainConfig) -> None:
     want = data_spec(cfg)
     problems = []
     if cfg.radar_supervision:
-        fields = ["radar_supervision", "supervision_mode", "boxes_file", "boxes_min_score", "radar_percentage"]
+        fields = ["radar_supervision", "supervision_mode", "boxes_file", "boxes_min_score", "radar_percentage",
+                  "radar_supervision_channel"]
         problems += [f for f in fields if getattr(spec, f) != getattr(want, f)]
     if cfg.radar_input:
-        fields = ["radar_input", "input_sweeps", "input_doppler", "input_minpool", "radar_percentage"]
+        fields = ["radar_input", "input_sweeps", "input_doppler", "input_minpool", "radar_percentage",
+                  "radar_input_channel"]
         problems += [f for f in fields if getattr(spec, f) != getattr(want, f)]
     if (cfg.radar_supervision or cfg.radar_input) and spec.radar_percentage < 100.0 and \
             spec.effective_radar_seed != want.effective_radar_seed:

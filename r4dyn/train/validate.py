@@ -68,9 +68,9 @@ class Validator:
     def from_nuscenes(cls, dataroot: str | Path, version: str, cfg, nusc=None, split: str = "val") -> Validator | None:
         """Validator on ``cfg.val_samples`` key frames of ``split`` (None when the split has no key frame with GT)."""
         from r4dyn.data import NuScenesDepth
+        from r4dyn.data.spec import eval_spec
 
-        ds = NuScenesDepth(dataroot, version, split=split, size_wh=cfg.size_wh, day_clear_only=False, augment=False,
-                           radar_input=cfg.radar_input, nusc=nusc)
+        ds = NuScenesDepth(dataroot, version, split=split, spec=eval_spec(cfg), nusc=nusc)
         items, gts = [], []
         for i in val_indices(len(ds), cfg.val_samples):
             item = ds[i]

@@ -11,6 +11,9 @@ from simradar.runner import format_summary, parse_shard
 EPILOG = """Writes OUT/samples/RADAR_FRONT_SIM/<LIDAR_TOP file stem>.pcd (sweeps/ for non-key frames), in
 the RADAR_FRONT sensor frame of the same sample, plus OUT/samples/RADAR_FRONT_SIM_PROVENANCE/*.npy
 (per-point provenance: real / ghost / see-through / clutter) and OUT/RADAR_FRONT_SIM_meta.json.
+When OUT is the dataroot it also writes the derived table set VERSION-simradar (every table of VERSION plus
+a RADAR_FRONT_SIM sensor, its calibrations and one sample_data row per simulated sweep), so that
+NuScenes('VERSION-simradar', DATAROOT) and r4dyn --radar-channel RADAR_FRONT_SIM find the sweeps.
 The dataset's own tables and files are never modified.
 
 examples:
@@ -26,6 +29,11 @@ def register(sub) -> None:
     p.add_argument("--version", default="v1.0-mini", help="table folder, e.g. v1.0-trainval (default v1.0-mini)")
     p.add_argument("--out", default=None, help="output root (default: the dataroot itself)")
     p.add_argument("--key-frames-only", action="store_true", help="skip LIDAR_TOP sweeps between samples")
+    t = p.add_mutually_exclusive_group()
+    t.add_argument("--tables", default="", metavar="NAME",
+                   help="name of the derived table set with RADAR_FRONT_SIM as a sensor, written beside --version "
+                        "when OUT is the dataroot (default VERSION-simradar)")
+    t.add_argument("--no-tables", action="store_true", help="write the sweeps only, no derived table set")
     add_sim_options(p)
     p.set_defaults(run=run)
 
@@ -36,7 +44,11 @@ def run(args: argparse.Namespace) -> int:
     cfg = sim_config_from_args(args)
     summary = convert_nuscenes(args.dataroot, args.version, cfg, out=args.out,
                                key_frames_only=args.key_frames_only, shard=parse_shard(args.shard),
-                               workers=args.workers, overwrite=args.overwrite)
+                               workers=args.workers, overwrite=args.overwrite,
+                               tables=None if args.no_tables else args.tables)
     print(f"simradar nuscenes: {summary.jobs} LIDAR_TOP sweeps -> {summary.folders[0]}", file=sys.stderr)
+    if len(summary.folders) > 1:
+        print(f"simradar nuscenes: derived table set {summary.folders[1].name} (RADAR_FRONT_SIM as a sensor; "
+              f"NuScenes('{summary.folders[1].name}', dataroot) loads it)", file=sys.stderr)
     print(format_summary(summary.figures, cfg.density.density_percent))
     return 0

@@ -1,0 +1,145 @@
+"""A derived nuScenes table set with the simulated radar as a sensor of its own, so the devkit finds it.
+
+``simradar nuscenes`` writes one PCD per LIDAR_TOP sweep under ``samples|sweeps/RADAR_FRONT_SIM/``; these files are
+outside the dataset's tables. :func:`write_sim_channel_tables` writes ``DATAROOT/<version>-simradar/`` (the name is
+settable): every table of ``<version>`` copied unchanged, plus
+
+- ``sensor``: one row ``{channel: RADAR_FRONT_SIM, modality: radar}``;
+- ``calibrated_sensor``: for every RADAR_FRONT calibration of the dataset, a copy for the new sensor (the simulated
+  sweeps are written in the RADAR_FRONT frame of the same sample; a sample without RADAR_FRONT falls back to the
+  rig's default mount, :data:`simradar.sources.nuscenes.NUSCENES_T_EGO_FROM_RADAR_FRONT`);
+- ``sample_data``: one row per simulated sweep, with the LiDAR sweep's sample, ego pose, timestamp and key-frame
+  flag (the sweep is simulated at the LiDAR time, from the LiDAR points), ``fileformat: pcd``, and ``prev`` /
+  ``next`` chaining the channel's sweeps of each scene in time.
+
+``NuScenes('<version>-simradar', DATAROOT)`` then loads, ``sample['data']['RADAR_FRONT_SIM']`` is the key frame's
+sweep and ``RadarPointCloud.from_file_multisweep(..., 'RADAR_FRONT_SIM', ...)`` accumulates them. Tokens are
+derived from the LiDAR tokens (md5), rows keep the original order with the new ones appended, and every file is
+written atomically, so a rerun writes the same bytes. The original table folder is never touched. Where the
+dataset has lidarseg / panoptic labels, ``DATAROOT/lidarseg/<derived>`` is a relative link to ``<version>`` (the
+devkit counts the label files of the loaded version's folder).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from simradar.errors import UserError
+from simradar.io.atomic import atomic_write_text
+
+__all__ = ["SIM_CHANNEL", "derived_token", "write_sim_channel_tables"]
+
+SIM_CHANNEL = "RADAR_FRONT_SIM"
+TABLES = ("attribute", "calibrated_sensor", "category", "ego_pose", "instance", "log", "map", "sample",
+          "sample_annotation", "sample_data", "scene", "sensor", "visibility")
+
+
+def derived_token(*parts: str) -> str:
+    """A 32-hex token (the nuScenes format) derived from ``parts``: the same parts give the same token."""
+    return hashlib.md5("/".join(parts).encode()).hexdigest()
+
+
+def _load(folder: Path, name: str) -> list[dict]:
+    path = folder / f"{name}.json"
+    try:
+        rows = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise UserError("nuScenes table not found", path) from None
+    except (OSError, ValueError) as exc:
+        raise UserError(f"not a readable JSON table ({exc})", path) from None
+    if not isinstance(rows, list):
+        raise UserError("a nuScenes table must be a JSON list", path)
+    return rows
+
+
+def _dump(rows: list[dict]) -> str:
+    return json.dumps(rows, indent=0) + "\n"
+
+
+def write_sim_channel_tables(dataroot: str | Path, version: str, files: dict[str, str], derived: str | None = None,
+                             channel: str = SIM_CHANNEL) -> Path:
+    """Write the derived table set (see the module docstring); returns its folder.
+
+    ``files``: LIDAR_TOP sample_data token -> the simulated sweep's file name relative to the dataroot (e.g.
+    ``samples/RADAR_FRONT_SIM/X.pcd``), for the sweeps that were simulated (all, or the key frames only).
+    """
+    from simradar.sources.nuscenes import NUSCENES_T_EGO_FROM_RADAR_FRONT
+
+    root = Path(dataroot)
+    src = root / version
+    out = root / (derived or f"{version}-simradar")
+    if out.resolve() == src.resolve():
+        raise UserError(f"the derived table set must not replace {version}", out)
+    tables = {name: _load(src, name) for name in TABLES}
+    sensor_channel = {s["token"]: s["channel"] for s in tables["sensor"]}
+    if channel in sensor_channel.values():
+        raise UserError(f"{version} already has a sensor {channel}", src / "sensor.json")
+    calib = {c["token"]: c for c in tables["calibrated_sensor"]}
+    channel_of = {sd["token"]: sensor_channel.get(calib[sd["calibrated_sensor_token"]]["sensor_token"])
+                  for sd in tables["sample_data"]}
+    sd_by_token = {sd["token"]: sd for sd in tables["sample_data"]}
+    radar_of_sample = {sd["sample_token"]: sd for sd in tables["sample_data"]
+                       if channel_of[sd["token"]] == "RADAR_FRONT" and sd["is_key_frame"]}
+
+    sensor_token = derived_token(channel, "sensor")
+    new_sensor = {"token": sensor_token, "channel": channel, "modality": "radar"}
+    new_calibs: dict[str, dict] = {}
+
+    def calibration_for(sample_token: str) -> str:
+        radar = radar_of_sample.get(sample_token)
+        base = calib[radar["calibrated_sensor_token"]] if radar is not None else None
+        key = base["token"] if base is not None else "default"
+        if key not in new_calibs:
+            if base is not None:
+                row = {**base, "sensor_token": sensor_token}
+            else:
+                from scipy.spatial.transform import Rotation
+
+                T = NUSCENES_T_EGO_FROM_RADAR_FRONT
+                x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
+                row = {"sensor_token": sensor_token, "translation": [float(v) for v in T[:3, 3]],
+                       "rotation": [float(w), float(x), float(y), float(z)], "camera_intrinsic": []}
+            row["token"] = derived_token(channel, "calibrated_sensor", key)
+            new_calibs[key] = row
+        return new_calibs[key]["token"]
+
+    sample_scene = {s["token"]: s["scene_token"] for s in tables["sample"]}
+    rows = []
+    for lidar_token, filename in files.items():
+        lidar = sd_by_token.get(lidar_token)
+        if lidar is None or channel_of.get(lidar_token) != "LIDAR_TOP":
+            raise UserError(f"{lidar_token} is not a LIDAR_TOP sample_data token of {version}", src)
+        rows.append({"token": derived_token(channel, lidar_token), "sample_token": lidar["sample_token"],
+                     "ego_pose_token": lidar["ego_pose_token"],
+                     "calibrated_sensor_token": calibration_for(lidar["sample_token"]),
+                     "timestamp": lidar["timestamp"], "fileformat": "pcd", "is_key_frame": lidar["is_key_frame"],
+                     "height": 0, "width": 0, "filename": filename, "prev": "", "next": ""})
+    by_scene: dict[str, list[dict]] = {}
+    for r in rows:
+        by_scene.setdefault(sample_scene[r["sample_token"]], []).append(r)
+    for chain in by_scene.values():
+        chain.sort(key=lambda r: (r["timestamp"], r["token"]))
+        for a, b in zip(chain, chain[1:], strict=False):
+            a["next"], b["prev"] = b["token"], a["token"]
+    rows.sort(key=lambda r: (r["timestamp"], r["token"]))
+    tables["sensor"] = [*tables["sensor"], new_sensor]
+    tables["calibrated_sensor"] = [*tables["calibrated_sensor"], *new_calibs.values()]
+    tables["sample_data"] = [*tables["sample_data"], *rows]
+    for name in TABLES:
+        atomic_write_text(out / f"{name}.json", _dump(tables[name]))
+    for extra in sorted(src.glob("*.json")):  # lidarseg, panoptic, splits ...: carried over unchanged
+        if extra.stem not in TABLES:
+            atomic_write_text(out / extra.name, extra.read_text())
+    for task in ("lidarseg", "panoptic"):  # the devkit lists DATAROOT/<task>/<version>/: point it at the labels
+        labels, link = root / task / version, root / task / out.name
+        if (src / f"{task}.json").is_file() and labels.is_dir() and not link.exists():
+            link.symlink_to(version, target_is_directory=True)
+    n_keys = int(np.sum([r["is_key_frame"] for r in rows]))
+    atomic_write_text(out / f"{channel}_tables.json", json.dumps(
+        {"source_version": version, "channel": channel, "sample_data_rows": len(rows), "key_frames": n_keys,
+         "calibrations": len(new_calibs)}, indent=1) + "\n")
+    return out
