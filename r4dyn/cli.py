@@ -227,10 +227,11 @@ def build_parser() -> argparse.ArgumentParser:
                                    "256, float32 .npy metres, a colour preview; optionally the disparity).",
                        epilog="examples:\n  r4dyn predict runs/li frame.jpg --radar sweep.pcd --calib calib.json "
                               "--out pred/\n"
-                              "  r4dyn predict runs/baseline samples/CAM_FRONT --save-disp npz --out pred/",
+                              "  r4dyn predict runs/baseline samples/CAM_FRONT --save-disp npz --out pred/\n"
+                              "  r4dyn predict runs/li --data nuscenes:/data/nuscenes --sample TOKEN --out pred/",
                        formatter_class=HelpFormatter)
     p.add_argument("checkpoint", help="checkpoint file, run directory or exported weights")
-    p.add_argument("image", nargs="+", help="camera images or folders of .jpg / .png (any size; resized to the "
+    p.add_argument("image", nargs="*", help="camera images or folders of .jpg / .png (any size; resized to the "
                                             "checkpoint's size_wh for the network)")
     p.add_argument("--radar", nargs="+", default=[], metavar="PCD",
                    help="radar PCD files, the current sweep first (radar-input presets; one image only)")
@@ -240,6 +241,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="size of the written depth: the image's own (default) or the network's")
     p.add_argument("--save-disp", choices=("npz", "npy"), default=None,
                    help="also write the disparity 1/depth (<stem>_disp.npz with array 'disp', or .npy)")
+    p.add_argument("--data", default=None, metavar="nuscenes:ROOT",
+                   help="with --sample: predict a key frame of this dataroot, its radar input built as in training")
+    p.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
+    p.add_argument("--sample", default=None, metavar="TOKEN",
+                   help="sample token (or CAM_FRONT sample_data token) of the key frame to predict, instead of images")
+    p.add_argument("--radar-channel", default=None, metavar="CHANNEL",
+                   help="with --sample: radar input channel (default: the checkpoint's)")
     p.add_argument("--out", required=True, help="output directory")
     e = sub.add_parser("eval", help="class-wise and per-condition depth metrics of a checkpoint on nuScenes",
                        description="The seven depth metrics on the Monodepth2 protocol (LiDAR GT at the native "
@@ -448,6 +456,20 @@ def _predict(args: argparse.Namespace) -> int:
     from r4dyn.predict import image_files, predict, predict_many
 
     warn = lambda msg: print(msg, file=sys.stderr)  # noqa: E731
+    if args.sample is not None:
+        from r4dyn.predict import predict_sample
+
+        if args.image or args.radar or args.calib:
+            raise UserError("--sample predicts a dataset key frame: give no images, --radar or --calib")
+        root, version = _eval_data(args, "predict --sample")
+        res = predict_sample(args.checkpoint, root, version, args.sample, args.out, resolution=args.resolution,
+                             save_disp=args.save_disp, radar_channel=args.radar_channel)
+        d = res.depth
+        print(f"r4dyn: depth {d.shape[1]}x{d.shape[0]} {d.min():.2f}..{d.max():.2f} m, {res.radar_points} radar "
+              f"pixels -> {res.paths['png']}")
+        return 0
+    if not args.image:
+        raise UserError("predict needs images (files or folders) or --data nuscenes:ROOT --sample TOKEN")
     single = len(args.image) == 1 and not Path(args.image[0]).is_dir()
     if not single:
         if args.radar:

@@ -196,6 +196,31 @@ def image_files(inputs: list[str | Path]) -> list[Path]:
     return files
 
 
+def _write_outputs(depth: np.ndarray, stem: str, out_dir: Path, save_disp: str | None) -> dict[str, Path]:
+    """``<stem>_depth.png`` (uint16, metres x 256), ``_depth.npy``, ``_preview.png`` and with ``save_disp`` the
+    disparity, each written atomically; returns their paths."""
+    from simradar.io.atomic import atomic_save_npy, atomic_write_bytes
+
+    paths = {"png": out_dir / f"{stem}_depth.png", "npy": out_dir / f"{stem}_depth.npy",
+             "preview": out_dir / f"{stem}_preview.png"}
+    png16 = np.clip(np.round(depth.astype(np.float64) * 256.0), 1, 65535).astype(np.uint16)
+    atomic_write_bytes(paths["png"], _png_bytes(png16))
+    atomic_save_npy(paths["npy"], depth)
+    atomic_write_bytes(paths["preview"], _png_bytes(_colorize(depth)))
+    if save_disp is not None:
+        disp = (1.0 / depth.astype(np.float64)).astype(np.float32)
+        paths["disp"] = out_dir / f"{stem}_disp.{save_disp}"
+        if save_disp == "npy":
+            atomic_save_npy(paths["disp"], disp)
+        else:
+            import io
+
+            buf = io.BytesIO()
+            np.savez_compressed(buf, disp=disp)
+            atomic_write_bytes(paths["disp"], buf.getvalue())
+    return paths
+
+
 def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, radar: list[str | Path] | None = None,
             calib: str | Path | None = None, warn=print, resolution: str = "input", save_disp: str | None = None,
             model=None) -> PredictResult:
@@ -208,7 +233,6 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
     ``(net, TrainConfig)``."""
     import torch
 
-    from simradar.io.atomic import atomic_save_npy, atomic_write_bytes
 
     if resolution not in RESOLUTIONS:
         raise UserError(f"--resolution must be one of {', '.join(RESOLUTIONS)}, got {resolution!r}")
@@ -245,25 +269,7 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
         from r4dyn.eval.upsample import upsample_depth
 
         depth = upsample_depth(depth, orig_wh).astype(np.float32)
-    out_dir = Path(out_dir)
-    stem = Path(image).stem
-    paths = {"png": out_dir / f"{stem}_depth.png", "npy": out_dir / f"{stem}_depth.npy",
-             "preview": out_dir / f"{stem}_preview.png"}
-    png16 = np.clip(np.round(depth.astype(np.float64) * 256.0), 1, 65535).astype(np.uint16)
-    atomic_write_bytes(paths["png"], _png_bytes(png16))
-    atomic_save_npy(paths["npy"], depth)
-    atomic_write_bytes(paths["preview"], _png_bytes(_colorize(depth)))
-    if save_disp is not None:
-        disp = (1.0 / depth.astype(np.float64)).astype(np.float32)
-        paths["disp"] = out_dir / f"{stem}_disp.{save_disp}"
-        if save_disp == "npy":
-            atomic_save_npy(paths["disp"], disp)
-        else:
-            import io
-
-            buf = io.BytesIO()
-            np.savez_compressed(buf, disp=disp)
-            atomic_write_bytes(paths["disp"], buf.getvalue())
+    paths = _write_outputs(depth, Path(image).stem, Path(out_dir), save_disp)
     return PredictResult(depth=depth, radar_points=n_radar, paths=paths)
 
 
@@ -280,3 +286,54 @@ def predict_many(checkpoint: str | Path, inputs: list[str | Path], out_dir: str 
         if progress is not None:
             progress(i + 1, len(files), f)
     return results
+
+
+def predict_sample(checkpoint: str | Path, dataroot: str | Path, version: str, token: str, out_dir: str | Path,
+                   resolution: str = "input", save_disp: str | None = None,
+                   radar_channel: str | None = None) -> PredictResult:
+    """Predict one nuScenes CAM_FRONT key frame (``token``: its sample token or the CAM_FRONT sample_data token)
+    from the dataset itself: the item is built as evaluation builds it (:func:`r4dyn.data.spec.eval_spec`), so a
+    radar-input model gets its multi-sweep input accumulated with the sweeps' poses, timestamps and Doppler exactly
+    as in training. ``radar_channel``: the input channel (None: the checkpoint's). Outputs as :func:`predict`,
+    named by the image's file stem."""
+    import torch
+
+    from r4dyn.data import NuScenesDepth
+    from r4dyn.data import sample as S
+    from r4dyn.data.spec import eval_spec
+    from simradar.io.nuscenes import open_nuscenes
+
+    if resolution not in RESOLUTIONS:
+        raise UserError(f"--resolution must be one of {', '.join(RESOLUTIONS)}, got {resolution!r}")
+    if save_disp is not None and save_disp not in DISP_FORMATS:
+        raise UserError(f"--save-disp must be one of {', '.join(DISP_FORMATS)}, got {save_disp!r}")
+    net, cfg = load_depth_model(checkpoint)
+    nusc = open_nuscenes(dataroot, version)
+    def record(table: str, tok: str):
+        try:
+            return nusc.get(table, tok)
+        except KeyError:
+            return None
+
+    sample = record("sample", token)
+    cam = sample["data"].get("CAM_FRONT", "") if sample is not None else token
+    if record("sample_data", cam) is None:
+        raise UserError(f"{token} is neither a sample nor a sample_data token of {version} in {dataroot}")
+    ds = NuScenesDepth(dataroot, version, split="all", spec=eval_spec(cfg, radar_channel), nusc=nusc)
+    index = {tok: i for i, (tok, _) in enumerate(ds.items)}
+    if cam not in index:
+        raise UserError(f"{token}: not a CAM_FRONT key frame with a previous and a next frame in {version}")
+    item = ds[index[cam]]
+    radar = item.get(S.RADAR_IMAGE)
+    with torch.no_grad():
+        depth = run_depth_net(net, cfg, item[S.IMAGE].unsqueeze(0),
+                              None if radar is None else radar.unsqueeze(0))[0, 0].numpy().astype(np.float32)
+    sd = nusc.get("sample_data", cam)
+    if resolution == "input":
+        from r4dyn.eval.upsample import upsample_depth
+
+        depth = upsample_depth(depth, (int(sd["width"]), int(sd["height"]))).astype(np.float32)
+    paths = _write_outputs(depth, Path(sd["filename"]).stem, Path(out_dir), save_disp)
+    return PredictResult(depth=depth, radar_points=0 if radar is None else int(np.count_nonzero(radar.numpy())),
+                         paths=paths)
+

@@ -105,7 +105,29 @@ def test_train_on_simulated_radar_and_evaluate_on_the_real_channel(sim_root, tmp
         assert r4dyn_main(["eval", str(run), *data, "--radar-channel", channel, "--out", str(out)]) == 0
     real, simulated = (read_results(tmp_path / f"eval_{c}" / "metrics.json") for c in ("RADAR_FRONT", SIM))
     assert real.counts == simulated.counts and real.value("all") != simulated.value("all")  # other input, same GT
+    # predict one key frame from the dataset: the radar input is the training item's, per channel
+    import torch
+
+    from r4dyn.data import NuScenesDepth
+    from r4dyn.data import sample as S
+    from r4dyn.data.spec import eval_spec
+    from r4dyn.predict import load_depth_model, run_depth_net
+
+    net, cfg = load_depth_model(run)
+    ds = NuScenesDepth(sim_root, f"{VERSION}-simradar", split="all", spec=eval_spec(cfg, "RADAR_FRONT"))
+    item = ds[1]
+    token = ds.nusc.get("sample_data", item[S.SAMPLE_TOKEN])["sample_token"]
+    for channel in ("RADAR_FRONT", SIM):
+        assert r4dyn_main(["predict", str(run), *data[:4], "--sample", token, "--radar-channel", channel,
+                           "--resolution", "network", "--out", str(tmp_path / f"p_{channel}")]) == 0
+    got = {c: np.load(next((tmp_path / f"p_{c}").glob("*_depth.npy"))) for c in ("RADAR_FRONT", SIM)}
+    with torch.no_grad():
+        want = run_depth_net(net, cfg, item[S.IMAGE][None], item[S.RADAR_IMAGE][None])[0, 0].numpy()
+    np.testing.assert_allclose(got["RADAR_FRONT"], want, rtol=1e-6)
+    assert not np.array_equal(got["RADAR_FRONT"], got[SIM])  # another radar input (2-step net: tiny effect)
     capsys.readouterr()
+    assert r4dyn_main(["predict", str(run), *data[:4], "--sample", "nope", "--out", str(tmp_path / "q")]) == 2
+    assert "neither a sample nor a sample_data token" in capsys.readouterr().err
     assert r4dyn_main(["train", "--preset", "r4dyn-l", "--data", f"nuscenes:{sim_root}", "--version", VERSION,
                        "--radar-channel", SIM, "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err

@@ -8,6 +8,9 @@ from) and trains the radar phase with the study's r4dyn-l config and one change:
 
 - ``protocol``: none (the study's r4dyn-l);
 - ``no-radar``: ``radar_loss_weight=0``, the control: the same fork, learning rate and data, no L_r;
+- ``fresh-adam``: a new Adam at the radar start (``radar_reset_optimizer``): are the moments continued from the
+  photometric phase what lets L_r move the unsupervised pixels?
+- ``image-normalised``: L_r divided by every pixel (``radar_loss_normalisation: image``, about 11x weaker);
 - ``radar-x4``: the radar phase four times as long at the radar lr (as in ``radar_phase.py``).
 
 Every ``--every`` steps a probe runs the depth net (eval mode) on 24 fixed training frames (augmentation off) and
@@ -34,6 +37,8 @@ VERSION = "v1.0-synth"
 VARIANTS = {
     "protocol": {},
     "no-radar": {"radar_loss_weight": 0.0},
+    "fresh-adam": {"radar_reset_optimizer": True},
+    "image-normalised": {"radar_loss_normalisation": "image"},
     "radar-x4": {"epochs": 7, "radar_lr_step_epochs": 4},
 }
 REGIONS = (("supervised", "W = 1"), ("target", "radar target, W = 1"), ("radar_px", "radar pixels r_j"),
