@@ -15,8 +15,10 @@ Geometry: ``T_world_from_cam = T_world_from_ego (ego_pose) @ T_ego_from_cam (cal
 ``translation_prev`` is the translation of ``inv(T_world_from_cam_t) @ T_world_from_cam_prev``, i.e. the
 position of the neighbour camera in the target camera frame (metres). Sample keys: :mod:`r4dyn.data.sample`.
 
-Radar (``radar_supervision`` / ``radar_input``, R4Dyn sections 3.2, 3.4, 4.1): the RADAR_FRONT record nearest in
-time to the target CAM_FRONT record (the sample's own record for key frames) is the reference; the sweeps
+Radar (``radar_supervision`` / ``radar_input``, R4Dyn sections 3.2, 3.4, 4.1): the record of the radar channel
+(``spec.radar_supervision_channel`` / ``radar_input_channel``: RADAR_FRONT, or RADAR_FRONT_SIM of a ``simradar
+nuscenes`` derived table set) nearest in time to the target CAM_FRONT record (the sample's own record for key
+frames) is the reference; the sweeps
 t-3..t+3 (supervision) and t-3..t0 (input) are read with :func:`r4dyn.radar.nuscenes_radar_sweeps` (fewer at
 scene ends) and accumulated, Doppler-compensated, in that radar frame. The supervising boxes are the
 ``vehicle.*`` / ``human.pedestrian.*`` boxes of ``nusc.get_boxes(cam_token)`` (interpolated for camera sweeps),
@@ -272,8 +274,8 @@ class NuScenesDepth(DepthDataset):
             return ref, np.linalg.inv(self.camera_pose(cam_token)) @ T_global_from_sensor(self.nusc, ref)
 
         out: dict[str, np.ndarray] = {}
-        ref, T_cam_from_ref = reference(self.spec.radar_supervision_channel)
         if self.spec.radar_supervision:
+            ref, T_cam_from_ref = reference(self.spec.radar_supervision_channel)
             boxes = self.supervision_boxes(cam_token, K_radar, orig_wh)
             src = np.full((h, w), -1, dtype=np.int64)
             dep = np.zeros((h, w), dtype=np.float32)
