@@ -135,10 +135,13 @@ def test_train_on_simulated_radar_and_evaluate_on_the_real_channel(sim_root, tmp
     assert "Traceback" not in err
 
 
-def test_the_real_scene_gets_a_simulated_channel(real_data, tmp_path):
+def test_the_real_scene_gets_a_simulated_channel(real_data, tmp_path, capsys):
     from nuscenes.nuscenes import NuScenes
 
     root = Path(shutil.copytree(real_data / "nuscenes-scene-0523", tmp_path / "scene"))
+    assert simradar_main(["nuscenes", str(root), "--version", "v1.0-mini", "--out", str(tmp_path / "elsewhere")]) == 0
+    assert "no derived table set: OUT is not the dataroot" in capsys.readouterr().err
+    assert not (root / "v1.0-mini-simradar").exists()
     assert simradar_main(["nuscenes", str(root), "--version", "v1.0-mini"]) == 0
     nusc = NuScenes("v1.0-mini-simradar", str(root), verbose=False)
     sim = [sd for sd in nusc.sample_data if sd["channel"] == SIM]

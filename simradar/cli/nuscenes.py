@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from simradar.cli.common import HelpFormatter, add_sim_options, sim_config_from_args
 from simradar.runner import format_summary, parse_shard
@@ -50,5 +51,10 @@ def run(args: argparse.Namespace) -> int:
     if len(summary.folders) > 1:
         print(f"simradar nuscenes: derived table set {summary.folders[1].name} (RADAR_FRONT_SIM as a sensor; "
               f"NuScenes('{summary.folders[1].name}', dataroot) loads it)", file=sys.stderr)
+    elif not args.no_tables:
+        elsewhere = args.out is not None and Path(args.out).resolve() != Path(args.dataroot).resolve()
+        why = ("OUT is not the dataroot (the devkit reads sweeps relative to it)" if elsewhere
+               else "not every sweep is simulated yet (other shards)")
+        print(f"simradar nuscenes: no derived table set: {why}", file=sys.stderr)
     print(format_summary(summary.figures, cfg.density.density_percent))
     return 0
