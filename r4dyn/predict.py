@@ -159,12 +159,9 @@ def _colorize(depth: np.ndarray) -> np.ndarray:
 
 
 def _png_bytes(img: np.ndarray) -> bytes:
-    import cv2
+    from simradar.io.png import encode_image
 
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise OSError("PNG encoding failed")
-    return buf.tobytes()
+    return encode_image(img)
 
 
 RESOLUTIONS = ("input", "network")
@@ -194,6 +191,24 @@ def image_files(inputs: list[str | Path]) -> list[Path]:
             raise UserError(f"two inputs named {f.stem}: {stems[f.stem]} and {f} (their outputs would collide)")
         stems[f.stem] = f
     return files
+
+
+def _check_output_options(resolution: str, save_disp: str | None) -> None:
+    if resolution not in RESOLUTIONS:
+        raise UserError(f"--resolution must be one of {', '.join(RESOLUTIONS)}, got {resolution!r}")
+    if save_disp is not None and save_disp not in DISP_FORMATS:
+        raise UserError(f"--save-disp must be one of {', '.join(DISP_FORMATS)}, got {save_disp!r}")
+
+
+def _finish(depth: np.ndarray, orig_wh: tuple[int, int], resolution: str, stem: str, out_dir: Path,
+            save_disp: str | None, n_radar: int) -> PredictResult:
+    """The network-size depth brought to the output resolution (``input``: the image's, upsampled as evaluation
+    does) and written (:func:`_write_outputs`)."""
+    if resolution == "input":
+        from r4dyn.eval.upsample import upsample_depth
+
+        depth = upsample_depth(depth, orig_wh).astype(np.float32)
+    return PredictResult(depth=depth, radar_points=n_radar, paths=_write_outputs(depth, stem, out_dir, save_disp))
 
 
 def _write_outputs(depth: np.ndarray, stem: str, out_dir: Path, save_disp: str | None) -> dict[str, Path]:
@@ -234,10 +249,7 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
     import torch
 
 
-    if resolution not in RESOLUTIONS:
-        raise UserError(f"--resolution must be one of {', '.join(RESOLUTIONS)}, got {resolution!r}")
-    if save_disp is not None and save_disp not in DISP_FORMATS:
-        raise UserError(f"--save-disp must be one of {', '.join(DISP_FORMATS)}, got {save_disp!r}")
+    _check_output_options(resolution, save_disp)
     radar = list(radar or [])
     for pcd in radar:
         if not Path(pcd).is_file():
@@ -265,12 +277,7 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
         warn(f"r4dyn: warning: preset {cfg.preset} takes no radar input; --radar ignored")
     radar_t = torch.from_numpy(rimg)[None, None] if cfg.radar_input else None
     depth = run_depth_net(net, cfg, img.unsqueeze(0), radar_t)[0, 0].numpy().astype(np.float32)
-    if resolution == "input":
-        from r4dyn.eval.upsample import upsample_depth
-
-        depth = upsample_depth(depth, orig_wh).astype(np.float32)
-    paths = _write_outputs(depth, Path(image).stem, Path(out_dir), save_disp)
-    return PredictResult(depth=depth, radar_points=n_radar, paths=paths)
+    return _finish(depth, orig_wh, resolution, Path(image).stem, Path(out_dir), save_disp, n_radar)
 
 
 def predict_many(checkpoint: str | Path, inputs: list[str | Path], out_dir: str | Path, warn=print,
@@ -303,10 +310,7 @@ def predict_sample(checkpoint: str | Path, dataroot: str | Path, version: str, t
     from r4dyn.data.spec import eval_spec
     from simradar.io.nuscenes import open_nuscenes
 
-    if resolution not in RESOLUTIONS:
-        raise UserError(f"--resolution must be one of {', '.join(RESOLUTIONS)}, got {resolution!r}")
-    if save_disp is not None and save_disp not in DISP_FORMATS:
-        raise UserError(f"--save-disp must be one of {', '.join(DISP_FORMATS)}, got {save_disp!r}")
+    _check_output_options(resolution, save_disp)
     net, cfg = load_depth_model(checkpoint)
     nusc = open_nuscenes(dataroot, version)
     def record(table: str, tok: str):
@@ -329,11 +333,7 @@ def predict_sample(checkpoint: str | Path, dataroot: str | Path, version: str, t
         depth = run_depth_net(net, cfg, item[S.IMAGE].unsqueeze(0),
                               None if radar is None else radar.unsqueeze(0))[0, 0].numpy().astype(np.float32)
     sd = nusc.get("sample_data", cam)
-    if resolution == "input":
-        from r4dyn.eval.upsample import upsample_depth
-
-        depth = upsample_depth(depth, (int(sd["width"]), int(sd["height"]))).astype(np.float32)
-    paths = _write_outputs(depth, Path(sd["filename"]).stem, Path(out_dir), save_disp)
-    return PredictResult(depth=depth, radar_points=0 if radar is None else int(np.count_nonzero(radar.numpy())),
-                         paths=paths)
+    n_radar = 0 if radar is None else int(np.count_nonzero(radar.numpy()))
+    return _finish(depth, (int(sd["width"]), int(sd["height"])), resolution, Path(sd["filename"]).stem,
+                   Path(out_dir), save_disp, n_radar)
 

@@ -17,6 +17,7 @@ import numpy as np
 from simradar import __version__
 from simradar.config import SimConfig
 from simradar.errors import UserError
+from simradar.io.png import encode_image
 from simradar.runner import (
     FrameJob,
     Timer,
@@ -85,8 +86,6 @@ def reference_view_for(calib, T_velo_from_radar: np.ndarray, reference_wh: tuple
 
 def depth_png_bytes(records: np.ndarray, calib, T_velo_from_radar: np.ndarray) -> bytes:
     """KITTI depth-completion PNG: uint16 depth_m * 256 at the projected pixels, nearest wins."""
-    import cv2
-
     from simradar.geometry import project_points
 
     W, H = calib.image_wh
@@ -97,10 +96,7 @@ def depth_png_bytes(records: np.ndarray, calib, T_velo_from_radar: np.ndarray) -
     u = uv[inside, 0].astype(int)[order]
     v = uv[inside, 1].astype(int)[order]
     img[v, u] = np.clip(np.round(z[inside][order] * 256.0), 1, 65535).astype(np.uint16)
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise RuntimeError("PNG encoding failed")
-    return buf.tobytes()
+    return encode_image(img)
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ import numpy as np
 
 from simradar.io.atomic import atomic_write_bytes, atomic_write_text
 from simradar.io.kitti import load_raw_calib
+from simradar.io.png import encode_image
 
 DATE = "2011_09_26"
 DRIVE_NAME = f"{DATE}_drive_0001_sync"
@@ -266,15 +267,6 @@ def tracklet_xml(tracks: list[dict]) -> str:
     return "\n".join(out) + "\n"
 
 
-def _png(bgr: np.ndarray) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", bgr)
-    if not ok:
-        raise OSError("PNG encoding failed")
-    return buf.tobytes()
-
-
 def write_demo_drive(root: str | Path, n_frames: int = 10, seed: int = 0) -> Path:
     """Write (or complete) the demo KITTI raw tree under root; returns root. Deterministic by seed.
 
@@ -300,7 +292,7 @@ def write_demo_drive(root: str | Path, n_frames: int = 10, seed: int = 0) -> Pat
             atomic_write_bytes(path, cast_hdl64(actors, t, seed * 100_003 + k).tobytes())
         image = drive / "image_02" / "data" / f"{k:010d}.png"
         if not image.is_file():
-            atomic_write_bytes(image, _png(render_image_02(actors, t, calib.T_cam2_from_velo, calib.K_cam2,
+            atomic_write_bytes(image, encode_image(render_image_02(actors, t, calib.T_cam2_from_velo, calib.K_cam2,
                                                           calib.image_wh)))
     tracks = []
     for a in actors:

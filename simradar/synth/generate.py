@@ -18,6 +18,7 @@ import numpy as np
 
 from simradar.geometry import apply_transform, invert_transform, project_points
 from simradar.io.atomic import atomic_write_bytes
+from simradar.io.png import encode_image
 from simradar.synth import sensors
 from simradar.synth.record import Box, KeyFrame, SceneRecording, SensorCalibration, SensorSample
 from simradar.synth.scene import FrameGeometry, Scene
@@ -56,27 +57,17 @@ def scaled_camera(K: np.ndarray, size_wh: tuple[int, int], scale: float) -> tupl
 
 
 def _png16(img: np.ndarray) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", img.astype(np.uint16))
-    assert ok
-    return buf.tobytes()
+    return encode_image(img.astype(np.uint16))
 
 
 def _jpg(rgb: np.ndarray, quality: int = 92) -> bytes:
     import cv2
 
-    ok, buf = cv2.imencode(".jpg", rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
-    assert ok
-    return buf.tobytes()
+    return encode_image(np.ascontiguousarray(rgb[:, :, ::-1]), ".jpg", (cv2.IMWRITE_JPEG_QUALITY, quality))
 
 
 def _png_rgb(rgb: np.ndarray) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", rgb[:, :, ::-1])
-    assert ok
-    return buf.tobytes()
+    return encode_image(np.ascontiguousarray(rgb[:, :, ::-1]))
 
 
 def depth_instance_pngs(frame) -> tuple[bytes, bytes]:
