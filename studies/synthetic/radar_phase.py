@@ -27,11 +27,11 @@ import sys
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[2]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+from radar_fork import VERSION, dense_gt_m, radar_fork  # noqa: E402
 
-VERSION = "v1.0-synth"
 VARIANTS = {
     "protocol": {},
     "fresh-adam": {"radar_reset_optimizer": True},
@@ -43,14 +43,12 @@ VARIANTS = {
 
 def supervision_check(ckpt: Path, root: Path, cfg) -> dict:
     """Medians (over frames) of prediction / GT, target / GT and radar depth / GT at the supervised pixels."""
-    import cv2
     import numpy as np
     import torch
 
     from r4dyn.data import NuScenesDepth
     from r4dyn.data import sample as S
     from r4dyn.data.spec import data_spec
-    from r4dyn.eval.photometric_check import synth_gt_paths
     from r4dyn.models import disp_to_depth
     from r4dyn.predict import load_depth_model
     from r4dyn.radar.targets import depth_gradient_target
@@ -66,9 +64,7 @@ def supervision_check(ckpt: Path, root: Path, cfg) -> dict:
             depth = disp_to_depth(net(it[S.IMAGE][None], it.get(S.RADAR_IMAGE))[("disp", 0)])[1]
         target, mask = depth_gradient_target(depth, it[S.RADAR_SOURCE_PIXEL][None], it[S.RADAR_DEPTH][None],
                                              it[S.RADAR_MASK][None])
-        gt_path, _ = synth_gt_paths(ds.dataroot, ds.nusc.get("sample_data", it[S.SAMPLE_TOKEN])["filename"])
-        gt = cv2.resize(cv2.imread(str(gt_path), cv2.IMREAD_UNCHANGED), tuple(cfg.size_wh),
-                        interpolation=cv2.INTER_NEAREST).astype(np.float64) / 256.0
+        gt = dense_gt_m(ds, it[S.SAMPLE_TOKEN], cfg.size_wh)
         m = mask[0, 0].numpy() & (gt > 0)
         if m.sum() == 0:
             continue
@@ -86,29 +82,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", default="/tmp/r4dyn-study-quick", help="work folder of a finished --quick study")
     ap.add_argument("--report", default=str(Path(__file__).resolve().parent / "RADAR-PHASE.md"))
     args = ap.parse_args(argv)
-    import importlib.util
-
     from r4dyn.data import NuScenesDepth
     from r4dyn.data.cache import CachedItems
-    from r4dyn.data.spec import data_spec
     from r4dyn.eval.run import evaluate, open_nuscenes
     from r4dyn.train import train
     from r4dyn.train.validate import Validator
     from simradar.io.atomic import atomic_write_text
 
-    spec = importlib.util.spec_from_file_location("run_study", Path(__file__).with_name("run_study.py"))
-    study = importlib.util.module_from_spec(spec)
-    sys.modules["run_study"] = study
-    spec.loader.exec_module(study)
     work = Path(args.work)
-    plan = study.PLANS["quick"]
-    root = work / "data" / "nuscenes"
-    forward_m = float(json.loads((work / "stamps" / "odometry.json").read_text())["mean_translation_m"])
-    base = study.study_config(plan, "r4dyn-l", 0, forward_m)
-    spe = len(NuScenesDepth(root, VERSION, spec=data_spec(base))) // plan.batch_size
-    fork = work / "runs" / "baseline-s0" / "checkpoints" / f"step_{base.radar_start_epoch * spe:07d}.ckpt"
-    if not fork.is_file():
-        raise SystemExit(f"radar_phase: no fork checkpoint {fork} (run run_study.py --quick first)")
+    f = radar_fork(work, "quick", "radar_phase")
+    plan, root, base, fork = f.plan, f.root, f.config, f.checkpoint
     check = supervision_check(fork, root, base)
     ds = NuScenesDepth(root, VERSION, split="train", size_wh=plan.size_wh, augment=True, use_sweeps=True,
                        target_stride=plan.target_stride, radar_supervision=True, radar_input=True)
@@ -126,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         log = [json.loads(x) for x in (out / "val_log.jsonl").read_text().splitlines() if x.strip()]
         rows[name] = {"changes": changes, "seconds": time.perf_counter() - t0, "abs_rel": res.value("all"),
                       "cars_abs_rel": res.value("all", "Cars"), "d1": res.value("all", "All", "d1"),
-                      "median_ratio": log[-1]["median_ratio"], "radar_steps": log[-1]["step"] - fork_step(fork)}
+                      "median_ratio": log[-1]["median_ratio"], "radar_steps": log[-1]["step"] - f.step}
         print(f"[radar_phase] {name}: {rows[name]}", file=sys.stderr, flush=True)
     baseline = evaluate(work / "runs" / "baseline-s0", root, VERSION, split="val", nusc=nusc, name="baseline")
     lines = ["# The radar phase, forked from the study's baseline (diagnostics, quick world, seed 0)", "",
@@ -153,10 +136,6 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_text(Path(args.report), "\n".join(lines) + "\n")
     print(f"[radar_phase] report: {args.report}", file=sys.stderr)
     return 0
-
-
-def fork_step(path: Path) -> int:
-    return int(path.stem.split("_")[1])
 
 
 if __name__ == "__main__":

@@ -109,6 +109,11 @@ def run_name(model: str, seed: int) -> str:
     return f"{model}-s{seed}"
 
 
+def fork_checkpoint(work: Path, seed: int, step: int) -> Path:
+    """baseline's checkpoint at ``step`` (the radar start), where r4dyn-l of the same seed forks."""
+    return work / "runs" / run_name("baseline", seed) / "checkpoints" / f"step_{step:07d}.ckpt"
+
+
 def study_config(plan: StudyPlan, model: str, seed: int, forward_m: float):
     """The TrainConfig of one run (preset + the plan; the ablation is baseline with Monodepth2's initialisation).
 
@@ -292,7 +297,7 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
 
     for seed in plan.seeds:
         fork_step = study_config(plan, "r4dyn-l", seed, forward_m).radar_start_epoch * spe
-        fork_ckpt = runs / run_name("baseline", seed) / "checkpoints" / f"step_{fork_step:07d}.ckpt"
+        fork_ckpt = fork_checkpoint(work, seed, fork_step)
         stage_run("monodepth2", seed)
         b_stage = f"train-{run_name('baseline', seed)}"
         if stamps.done(b_stage) is None and stamps.done(f"part-{b_stage}") is None:

@@ -1,0 +1,74 @@
+"""What the radar-phase diagnostics (``radar_phase.py``, ``radar_trace.py``) share: the finished study they read,
+the checkpoint where r4dyn-l forks from baseline, and the synthetic world's dense ground truth."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+VERSION = "v1.0-synth"
+
+
+def load_study():
+    """The ``run_study`` module (a script, so loaded from its file; registered for its dataclasses)."""
+    if "run_study" in sys.modules:
+        return sys.modules["run_study"]
+    spec = importlib.util.spec_from_file_location("run_study", Path(__file__).with_name("run_study.py"))
+    study = importlib.util.module_from_spec(spec)
+    sys.modules["run_study"] = study
+    spec.loader.exec_module(study)
+    return study
+
+
+@dataclass(frozen=True)
+class RadarFork:
+    """Seed 0 of a finished study: its plan, world, the r4dyn-l config and baseline's checkpoint at the radar start
+    (``step`` = radar_start_epoch x steps per epoch), the fork every diagnostic variant starts from."""
+
+    study: object
+    plan: object
+    root: Path
+    config: object
+    step: int
+    checkpoint: Path
+
+
+def radar_fork(work: str | Path, plan_name: str, tool: str) -> RadarFork:
+    """The :class:`RadarFork` of the study in ``work`` (``SystemExit`` naming ``tool`` when it is not there)."""
+    from r4dyn.data import NuScenesDepth
+    from r4dyn.data.spec import data_spec
+
+    study = load_study()
+    work, plan = Path(work), study.PLANS[plan_name]
+    root = work / "data" / "nuscenes"
+    odometry = work / "stamps" / "odometry.json"
+    flag = " --quick" if plan_name == "quick" else ""
+    if not odometry.is_file():
+        raise SystemExit(f"{tool}: {work} holds no finished study (no {odometry}; run run_study.py{flag} first)")
+    forward_m = float(json.loads(odometry.read_text())["mean_translation_m"])
+    cfg = study.study_config(plan, "r4dyn-l", 0, forward_m)
+    step = cfg.radar_start_epoch * (len(NuScenesDepth(root, VERSION, spec=data_spec(cfg))) // plan.batch_size)
+    ckpt = study.fork_checkpoint(work, 0, step)
+    if not ckpt.is_file():
+        raise SystemExit(f"{tool}: no fork checkpoint {ckpt} (run run_study.py{flag} first)")
+    return RadarFork(study, plan, root, cfg, step, ckpt)
+
+
+def dense_gt_m(ds, cam_token: str, size_wh: tuple[int, int]):
+    """(H, W) float64 dense ground-truth depth in metres (0 = none) of a synthetic CAM_FRONT record at the network
+    size (nearest-neighbour resize of the renderer's uint16 depth PNG, metres x 256)."""
+    import cv2
+    import numpy as np
+
+    from r4dyn.eval.photometric_check import synth_gt_paths
+
+    gt_path, _ = synth_gt_paths(ds.dataroot, ds.nusc.get("sample_data", cam_token)["filename"])
+    return cv2.resize(cv2.imread(str(gt_path), cv2.IMREAD_UNCHANGED), tuple(size_wh),
+                      interpolation=cv2.INTER_NEAREST).astype(np.float64) / 256.0
