@@ -165,6 +165,14 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _data_options(p: argparse.ArgumentParser, data_help: str, channel_help: str, required: bool = False,
+                  metavar: str | None = None) -> None:
+    """--data, --version and --radar-channel, as every dataset-reading subcommand takes them."""
+    p.add_argument("--data", required=required, default=None, metavar=metavar, help=data_help)
+    p.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
+    p.add_argument("--radar-channel", default=None, metavar="CHANNEL", help=channel_help)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="r4dyn", formatter_class=HelpFormatter,
                                      description="R4Dyn: radar-aided self-supervised monocular depth. Train, predict, "
@@ -193,12 +201,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="monodepth2 | baseline | r4dyn-l | r4dyn-li | lidar-supervised | l1..l7 | i1..i6 (paper "
                         "ablations), or a YAML file with 'base: PRESET' and the fields that differ (default baseline: "
                         "image-only with velocity supervision; r4dyn-li is the full method)")
-    t.add_argument("--data", required=True, help="nuscenes:DATAROOT or kitti:ROOT (KITTI raw)")
-    t.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
+    _data_options(t, "nuscenes:DATAROOT or kitti:ROOT (KITTI raw)",
+                  "radar channel of the supervision and the input, e.g. RADAR_FRONT_SIM with --version V-simradar "
+                  "(sets radar_supervision_channel and radar_input_channel; default RADAR_FRONT)", required=True)
     t.add_argument("--epochs", type=int, default=None, help="epochs (default: the preset's, 40 as the paper)")
-    t.add_argument("--radar-channel", default=None, metavar="CHANNEL",
-                   help="radar channel of the supervision and the input, e.g. RADAR_FRONT_SIM with --version "
-                        "V-simradar (sets radar_supervision_channel and radar_input_channel; default RADAR_FRONT)")
     t.add_argument("--max-steps", type=int, default=None, help="stop after N optimiser steps (default: all epochs)")
     t.add_argument("--split", choices=("train", "val", "all"), default="train",
                    help="scenes to train on (default train; 'all' e.g. for the single real scene in shared/)")
@@ -241,13 +247,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="size of the written depth: the image's own (default) or the network's")
     p.add_argument("--save-disp", choices=("npz", "npy"), default=None,
                    help="also write the disparity 1/depth (<stem>_disp.npz with array 'disp', or .npy)")
-    p.add_argument("--data", default=None, metavar="nuscenes:ROOT",
-                   help="with --sample: predict a key frame of this dataroot, its radar input built as in training")
-    p.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
+    _data_options(p, "with --sample: predict a key frame of this dataroot, its radar input built as in training",
+                  "with --sample: radar input channel (default: the checkpoint's)", metavar="nuscenes:ROOT")
     p.add_argument("--sample", default=None, metavar="TOKEN",
                    help="sample token (or CAM_FRONT sample_data token) of the key frame to predict, instead of images")
-    p.add_argument("--radar-channel", default=None, metavar="CHANNEL",
-                   help="with --sample: radar input channel (default: the checkpoint's)")
     p.add_argument("--out", required=True, help="output directory")
     e = sub.add_parser("eval", help="class-wise and per-condition depth metrics of a checkpoint on nuScenes",
                        description="The seven depth metrics on the Monodepth2 protocol (LiDAR GT at the native "
@@ -268,17 +271,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--pred-kind", choices=("depth", "disp", "png"), default="depth",
                    help="depth: .npy/.npz metres; disp: .npy/.npz 1/depth (Monodepth2's); png: uint16 metres x 256 "
                         "(default depth)")
-    e.add_argument("--data", default=None,
-                   help="nuscenes:DATAROOT (needed unless every entry is a metrics.json)")
-    e.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
+    _data_options(e, "nuscenes:DATAROOT (needed unless every entry is a metrics.json)",
+                  "radar channel of the input, e.g. RADAR_FRONT for a model trained on RADAR_FRONT_SIM (default: the "
+                  "checkpoint's radar_input_channel)")
     e.add_argument("--split", choices=("train", "val", "all"), default="val", help="scenes to evaluate (default val)")
     e.add_argument("--max-frames", "--max-samples", dest="max_samples", type=int, default=None,
                    help="evaluate at most N key frames")
     e.add_argument("--compare", nargs="+", default=None, metavar="ENTRY",
                    help="more checkpoints / run dirs / metrics.json files to compare with CHECKPOINT (the baseline)")
-    e.add_argument("--radar-channel", default=None, metavar="CHANNEL",
-                   help="radar channel of the input, e.g. RADAR_FRONT for a model trained on RADAR_FRONT_SIM "
-                        "(default: the checkpoint's radar_input_channel)")
     e.add_argument("--median-scaling", choices=("auto", "on", "off"), default="auto",
                    help="per-image median scaling of the predictions (the paper's M* rows); auto = the checkpoint "
                         "config's median_scaling field, with --pred-dir on for disp and off otherwise (default auto)")
@@ -298,14 +298,11 @@ def build_parser() -> argparse.ArgumentParser:
                                    "radar input and supervision points, the radar supervision mask and the automask.",
                        epilog="example:\n  r4dyn viz runs/li --data nuscenes:/data/nuscenes --max-frames 8")
     v.add_argument("checkpoint", help="checkpoint file or run directory")
-    v.add_argument("--data", default=None, help="nuscenes:DATAROOT")
-    v.add_argument("--version", dest="version", default=None, help="nuScenes version (default: the one present)")
+    _data_options(v, "nuscenes:DATAROOT", "radar channel of the panels and the input (default: the checkpoint's)")
     v.add_argument("--split", choices=("train", "val", "all"), default="val", help="scenes to show (default val)")
     v.add_argument("--max-frames", "--max-samples", dest="max_samples", type=int, default=None,
                    help="at most N key frames")
     v.add_argument("--out", default=None, help="output directory (default: CHECKPOINT's folder / viz)")
-    v.add_argument("--radar-channel", default=None, metavar="CHANNEL",
-                   help="radar channel of the panels and the input (default: the checkpoint's)")
     v.add_argument("--panel-scale", type=int, default=None, metavar="S",
                    help="integer upscale of the network-size panels (default: panels at least 384 px wide)")
     from transfer.eval_kitti import add_arguments as add_transfer_arguments
