@@ -139,15 +139,13 @@ def check_loop_amp(cfg, device: torch.device, work: Path) -> dict:
 
 
 def check_cpu_load(cfg, device: torch.device, work: Path) -> dict:
+    import copy
+
     from r4dyn.models import disp_to_depth
     from r4dyn.predict import load_depth_model
 
-    run = work / "straight"
-    net_cpu, cfg_cpu = load_depth_model(run)
-    ckpt = torch.load(run / "checkpoints" / "last.ckpt", map_location=device, weights_only=False)
-    net_dev, _ = load_depth_model(run)
-    net_dev.load_state_dict(ckpt["depth_net"])
-    net_dev = net_dev.to(device).eval()
+    net_cpu, _ = load_depth_model(work / "straight")  # written by the device run of check_resume
+    net_dev = copy.deepcopy(net_cpu).to(device).eval()
     w, h = cfg.size_wh
     b = make_batch(1, w, h, torch.device("cpu"), channels_last=False)
     with torch.no_grad():

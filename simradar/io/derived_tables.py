@@ -26,8 +26,6 @@ import hashlib
 import json
 from pathlib import Path
 
-import numpy as np
-
 from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_text
 
@@ -138,7 +136,7 @@ def write_sim_channel_tables(dataroot: str | Path, version: str, files: dict[str
         labels, link = root / task / version, root / task / out.name
         if (src / f"{task}.json").is_file() and labels.is_dir() and not link.exists():
             link.symlink_to(version, target_is_directory=True)
-    n_keys = int(np.sum([r["is_key_frame"] for r in rows]))
+    n_keys = sum(bool(r["is_key_frame"]) for r in rows)
     atomic_write_text(out / f"{channel}_tables.json", json.dumps(
         {"source_version": version, "channel": channel, "sample_data_rows": len(rows), "key_frames": n_keys,
          "calibrations": len(new_calibs)}, indent=1) + "\n")

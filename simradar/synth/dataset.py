@@ -160,10 +160,10 @@ def split_of(names: list[str]) -> dict[str, str]:
 
 def synthesize(out: Path, fmt: str, n_scenes: int, seconds: float, seed: int, preset: str,
                conditions: tuple[str, ...], workers: int = 1, overwrite: bool = False,
-               progress=None, progress_samples=None) -> dict:
+               progress_samples=None) -> dict:
     """Generate the dataset; returns a summary dict (scenes, skipped, key frames, files).
 
-    ``progress()``: called after every scene. ``progress_samples(n)``: called about every second from a thread of
+    ``progress_samples(n)``: called about every second from a thread of
     this process with the number of sensor samples rendered so far over all workers (scenes already done count
     in full, :func:`simradar.synth.generate.samples_per_scene`)."""
     from simradar.synth.write_nuscenes import write_nuscenes_tables
@@ -179,8 +179,6 @@ def synthesize(out: Path, fmt: str, n_scenes: int, seconds: float, seed: int, pr
         skipped += was_done
         if was_done and counter is not None:
             ticks.tick(samples_per_scene(job.fmt, job.seconds))
-        if progress:
-            progress()
 
     try:
         if workers > 1 and len(jobs) > 1:
