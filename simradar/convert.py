@@ -236,7 +236,8 @@ def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | 
 def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None = None, *,
                      out: str | Path | None = None, key_frames_only: bool = False, shard: tuple[int, int] = (0, 1),
                      workers: int = 1, overwrite: bool = False, progress: bool = True,
-                     tables: str | None = "") -> Summary:
+                     tables: str | None = "", naive: bool = False,
+                     mount: tuple[float, float, float, float] | None = None) -> Summary:
     """Simulate RADAR_FRONT from every LIDAR_TOP sweep of a nuScenes dataroot, in the RADAR_FRONT sensor frame of
     the same sample: ``OUT/samples|sweeps/RADAR_FRONT_SIM/<LIDAR_TOP stem>.pcd``, the provenance sidecars in
     ``RADAR_FRONT_SIM_PROVENANCE/`` and ``OUT/RADAR_FRONT_SIM_meta.json`` (``OUT`` = ``out`` or the dataroot).
@@ -244,14 +245,30 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
     ``tables``: the name of the derived table set with RADAR_FRONT_SIM as a sensor
     (:func:`simradar.io.derived_tables.write_sim_channel_tables`; ``""`` = ``<version>-simradar``, None = none). It
     is written when OUT is the dataroot (the devkit reads files relative to it) and every sweep of the run, all
-    shards together, exists. The dataset's own tables and files are never modified."""
+    shards together, exists. The dataset's own tables and files are never modified.
+
+    ``naive``: the naive pseudo-radar (:func:`simradar.pipeline.simulate_naive`) instead of the radar model, as the
+    channel ``RADAR_FRONT_NAIVE`` (folders, meta and the default table set ``<version>-naive`` named after it).
+    ``mount``: ``(x, y, z, yaw_deg)`` of the radar in the ego frame (metres, degrees; x forward, y left, z up,
+    ego origin at the rear axle on the ground) for every sample, instead of its RADAR_FRONT calibration; the
+    sweeps are written in that frame and the derived tables carry it as the channel's calibration."""
+    from simradar.geometry import transform_from_xyz_yaw
     from simradar.io.atomic import remove_stale_temps
+    from simradar.io.derived_tables import NAIVE_CHANNEL, SIM_CHANNEL
     from simradar.io.nuscenes import open_nuscenes
-    from simradar.pipeline import simulate, sweep_rng
+    from simradar.pipeline import simulate, simulate_naive, sweep_rng
     from simradar.sources import nuscenes as src
 
     cfg = cfg or SimConfig()
     _check_run_options(shard, workers)
+    channel = NAIVE_CHANNEL if naive else SIM_CHANNEL
+    model = simulate_naive if naive else simulate
+    T_ego_from_radar = None
+    if mount is not None:
+        x, y, z, yaw_deg = (float(v) for v in mount)
+        if not all(np.isfinite((x, y, z, yaw_deg))):
+            raise UserError(f"the radar mount must be finite, got {mount}")
+        T_ego_from_radar = transform_from_xyz_yaw(x, y, z, np.radians(yaw_deg))
     nusc = open_nuscenes(dataroot, version)
     out_root = Path(out) if out else Path(dataroot)
     jobs = []
@@ -263,23 +280,24 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
         name = src.sim_file_name(sd["filename"])
         jobs.append(FrameJob(
             key=name,
-            pcd_path=out_root / split / "RADAR_FRONT_SIM" / name,
-            provenance_path=out_root / split / "RADAR_FRONT_SIM_PROVENANCE" / (name[: -len(".pcd")] + ".npy"),
+            pcd_path=out_root / split / channel / name,
+            provenance_path=out_root / split / f"{channel}_PROVENANCE" / (name[: -len(".pcd")] + ".npy"),
             payload=tok,
         ))
     all_jobs = jobs
     jobs = select_shard(jobs, shard)
     ref_wh = cfg.density.reference_wh
     settings = {"version": __version__, "table_version": version, "config": cfg.to_dict()}
-    check_fingerprint(out_root, f"RADAR_FRONT_SIM_{RUN_FILE}", settings, overwrite, "simradar nuscenes")
+    if mount is not None:  # only when set: a default run keeps the fingerprint it always had
+        settings["mount"] = [float(v) for v in mount]
+    check_fingerprint(out_root, f"{channel}_{RUN_FILE}", settings, overwrite, "simradar nuscenes")
     for split in ("samples", "sweeps"):
-        for sub in ("RADAR_FRONT_SIM", "RADAR_FRONT_SIM_PROVENANCE"):
+        for sub in (channel, f"{channel}_PROVENANCE"):
             remove_stale_temps(out_root / split / sub)
 
     def work(job: FrameJob) -> dict:
-        frame = src.load_frame(nusc, job.payload, ref_wh)
-        res = simulate(frame.lidar, frame.T_radar_from_lidar, frame.ego, frame.view, cfg,
-                       sweep_rng(cfg.seed, job.key))
+        frame = src.load_frame(nusc, job.payload, ref_wh, T_ego_from_radar)
+        res = model(frame.lidar, frame.T_radar_from_lidar, frame.ego, frame.view, cfg, sweep_rng(cfg.seed, job.key))
         write_frame(job, res)
         return frame_summary(res.provenance)
 
@@ -288,18 +306,22 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
     figures = summarise(list(summaries.values()), ref_wh, t.seconds, len(skipped))
     meta = {
         "tool": "simradar nuscenes", "version": __version__, "dataroot": str(Path(dataroot).resolve()),
-        "table_version": version, "shard": list(shard), "frame": "RADAR_FRONT sensor frame",
+        "table_version": version, "shard": list(shard),
+        "frame": "RADAR_FRONT sensor frame" if mount is None else f"radar at --mount {list(mount)} (ego frame)",
+        "model": "naive pseudo-radar" if naive else "simradar", "channel": channel,
         "seed": cfg.seed, "options": {"key_frames_only": bool(key_frames_only), "workers": workers},
         "config": cfg.to_dict(), "summary": figures,
     }
-    meta_path = out_root / f"RADAR_FRONT_SIM_{meta_name(shard)}"
+    meta_path = out_root / f"{channel}_{meta_name(shard)}"
     folders = [out_root]
     if tables is not None and out_root.resolve() == Path(dataroot).resolve() and all(
             j.pcd_path.is_file() for j in all_jobs):
         from simradar.io.derived_tables import write_sim_channel_tables
 
         files = {j.payload: str(j.pcd_path.relative_to(out_root)) for j in all_jobs}
-        folders.append(write_sim_channel_tables(dataroot, version, files, derived=tables or None))
+        derived = tables or f"{version}-{'naive' if naive else 'simradar'}"
+        folders.append(write_sim_channel_tables(dataroot, version, files, derived=derived, channel=channel,
+                                                T_ego_from_radar=T_ego_from_radar))
         meta["tables"] = folders[-1].name
     write_meta(meta_path, meta)
     return Summary(len(jobs), tuple(folders), figures, (meta_path,))

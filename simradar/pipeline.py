@@ -7,6 +7,7 @@ elevation collapse -> measurement noise -> Doppler and fields (with quantisation
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import time
@@ -139,6 +140,32 @@ def simulate(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, ego: EgoMotion, 
 
     return report_detections(cands, detected, p_detect, spec, cfg, ego, view, rng, lap, add_artefacts=add_artefacts,
                              times=times)
+
+
+def simulate_naive(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, ego: EgoMotion, view: CameraView | None,
+                   cfg: SimConfig, rng: np.random.Generator, spec: RadarSpec | None = None) -> SimResult:
+    """The naive pseudo-radar, the baseline simradar is measured against (``simradar nuscenes --naive``): the LiDAR
+    points inside the radar's field of view, subsampled uniformly to the counts of ``cfg.density`` (the in-view
+    target and ``out_of_view_ratio`` of it outside the view), reported at their LiDAR positions (no elevation
+    collapse, noise or quantisation, no visibility, detection model or artefacts), RCS 0 dBsm, Doppler from the true
+    velocities. Same fields and provenance as :func:`simulate` (every point is a direct return)."""
+    spec = spec or PRESETS[cfg.spec]()
+    times: dict[str, float] = {}
+    lap = stopwatch(times)
+    xyz_all = apply_transform(T_radar_from_lidar, sweep.points_m)
+    front = np.flatnonzero(xyz_all[:, 0] > 0.0)
+    fov = to_radar_frame(sweep, T_radar_from_lidar, front[fov_mask(spec, xyz_all[front])], xyz_all)
+    lap("fov")
+    target_in = cfg.density.target_in_view()
+    # equal weights (rcs 0 dBsm, no range weighting): a uniform sample
+    pts = subsample_to_targets(fov, in_view_mask(view, fov.xyz_m), target_in,
+                               target_in * cfg.density.out_of_view_ratio, rng)
+    lap("density")
+    meas = dataclasses.replace(cfg.measurement, collapse_elevation=False, position_noise=False, velocity_noise=False,
+                               quantise=False)
+    records, prov, in_view = measure_and_encode(pts, spec, dataclasses.replace(cfg, measurement=meas), ego, view, rng)
+    lap("measure+fields")
+    return SimResult(records=records, provenance=prov, in_view=in_view, stage_ms=times)
 
 
 def report_detections(cands: RadarPoints, detected: np.ndarray, p_detect: np.ndarray, spec: RadarSpec,

@@ -56,6 +56,21 @@ def fraction(text: str) -> float:
     return v
 
 
+def mount_parser(frame: str):
+    """An argparse type for ``--mount X,Y,Z[,YAW]`` (metres, degrees) in ``frame``: a 4-tuple, yaw 0 when left out."""
+
+    def parse_mount(text: str) -> tuple[float, float, float, float]:
+        try:
+            vals = [float(v) for v in text.split(",")]
+        except ValueError:
+            vals = []
+        if len(vals) not in (3, 4):
+            raise argparse.ArgumentTypeError(f"--mount needs x,y,z[,yaw_deg] in the {frame} frame, got '{text}'")
+        return (*vals, 0.0)[:4] if len(vals) == 3 else tuple(vals)
+
+    return parse_mount
+
+
 def add_sim_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("radar model")
     dens = g.add_mutually_exclusive_group()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from simradar.cli.common import HelpFormatter, add_sim_options, sim_config_from_args
+from simradar.cli.common import HelpFormatter, add_sim_options, mount_parser, sim_config_from_args
 from simradar.runner import format_summary, parse_shard
 
 EPILOG = """Raw layout: ROOT/YYYY_MM_DD/{calib_*.txt, YYYY_MM_DD_drive_XXXX_sync/velodyne_points/data/*.bin}.
@@ -27,16 +27,6 @@ examples:
 """
 
 
-def parse_mount(text: str) -> tuple[float, float, float, float]:
-    try:
-        vals = [float(v) for v in text.split(",")]
-    except ValueError:
-        vals = []
-    if len(vals) not in (3, 4):
-        raise argparse.ArgumentTypeError(f"--mount needs x,y,z[,yaw_deg] in the velodyne frame, got '{text}'")
-    return (*vals, 0.0)[:4] if len(vals) == 3 else tuple(vals)
-
-
 def register(sub) -> None:
     p = sub.add_parser("kitti", help="simulate radar sweeps for a KITTI raw or object tree",
                        description=__doc__, epilog=EPILOG, formatter_class=HelpFormatter)
@@ -45,7 +35,7 @@ def register(sub) -> None:
     p.add_argument("--date", default=None, help="only this date folder, e.g. 2011_09_26")
     p.add_argument("--drive", default=None, help="only this drive number, e.g. 1 or 0001")
     p.add_argument("--out", default=None, help="output root mirroring the tree (default: inside the tree)")
-    p.add_argument("--mount", type=parse_mount, default=None, metavar="X,Y,Z[,YAW]",
+    p.add_argument("--mount", type=mount_parser("velodyne"), default=None, metavar="X,Y,Z[,YAW]",
                    help="radar position (m) and yaw (deg) in the velodyne frame (default 2.4,0,-1.23: "
                         "front bumper, 0.5 m above the road)")
     p.add_argument("--depth-png", action="store_true", help="also write sparse depth PNGs (image_02 geometry)")

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from simradar.cli.common import HelpFormatter, add_sim_options, sim_config_from_args
+from simradar.cli.common import HelpFormatter, add_sim_options, mount_parser, sim_config_from_args
 from simradar.runner import format_summary, parse_shard
 
 EPILOG = """Writes OUT/samples/RADAR_FRONT_SIM/<LIDAR_TOP file stem>.pcd (sweeps/ for non-key frames), in
@@ -15,10 +15,13 @@ the RADAR_FRONT sensor frame of the same sample, plus OUT/samples/RADAR_FRONT_SI
 When OUT is the dataroot it also writes the derived table set VERSION-simradar (every table of VERSION plus
 a RADAR_FRONT_SIM sensor, its calibrations and one sample_data row per simulated sweep), so that
 NuScenes('VERSION-simradar', DATAROOT) and r4dyn --radar-channel RADAR_FRONT_SIM find the sweeps.
-The dataset's own tables and files are never modified.
+The dataset's own tables and files are never modified. --naive writes the naive pseudo-radar the same way,
+as RADAR_FRONT_NAIVE with the table set VERSION-naive (both channels can live in one dataroot).
 
 examples:
   simradar nuscenes /data/nuscenes --version v1.0-mini
+  simradar nuscenes /data/nuscenes --version v1.0-mini --naive
+  simradar nuscenes /data/nuscenes --version v1.0-mini --mount 3.6,0,0.6 --tables v1.0-mini-high-radar
   simradar nuscenes /data/nuscenes --version v1.0-trainval --out /scratch/sim --workers 8 --density 0.06%
 """
 
@@ -35,6 +38,14 @@ def register(sub) -> None:
                    help="name of the derived table set with RADAR_FRONT_SIM as a sensor, written beside --version "
                         "when OUT is the dataroot (default VERSION-simradar)")
     t.add_argument("--no-tables", action="store_true", help="write the sweeps only, no derived table set")
+    p.add_argument("--naive", action="store_true",
+                   help="the naive pseudo-radar instead of the radar model: LiDAR points in the field of view, "
+                        "subsampled uniformly to the same counts, written as RADAR_FRONT_NAIVE (tables "
+                        "VERSION-naive); the baseline the sim-to-real study measures simradar against")
+    p.add_argument("--mount", type=mount_parser("ego"), default=None, metavar="X,Y,Z[,YAW]",
+                   help="radar position (m) and yaw (deg) in the ego frame (x forward, y left, z up, origin at the "
+                        "rear axle on the ground) for every sample (default: each sample's RADAR_FRONT "
+                        "calibration, e.g. 3.412,0,0.5 on the nuScenes rig); the derived tables carry it")
     add_sim_options(p)
     p.set_defaults(run=run)
 
@@ -46,10 +57,12 @@ def run(args: argparse.Namespace) -> int:
     summary = convert_nuscenes(args.dataroot, args.version, cfg, out=args.out,
                                key_frames_only=args.key_frames_only, shard=parse_shard(args.shard),
                                workers=args.workers, overwrite=args.overwrite,
-                               tables=None if args.no_tables else args.tables)
-    print(f"simradar nuscenes: {summary.jobs} LIDAR_TOP sweeps -> {summary.folders[0]}", file=sys.stderr)
+                               tables=None if args.no_tables else args.tables, naive=args.naive,
+                               mount=args.mount)
+    channel = "RADAR_FRONT_NAIVE" if args.naive else "RADAR_FRONT_SIM"
+    print(f"simradar nuscenes: {summary.jobs} LIDAR_TOP sweeps -> {summary.folders[0]} ({channel})", file=sys.stderr)
     if len(summary.folders) > 1:
-        print(f"simradar nuscenes: derived table set {summary.folders[1].name} (RADAR_FRONT_SIM as a sensor; "
+        print(f"simradar nuscenes: derived table set {summary.folders[1].name} ({channel} as a sensor; "
               f"NuScenes('{summary.folders[1].name}', dataroot) loads it)", file=sys.stderr)
     elif not args.no_tables:
         elsewhere = args.out is not None and Path(args.out).resolve() != Path(args.dataroot).resolve()

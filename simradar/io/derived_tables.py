@@ -26,12 +26,17 @@ import hashlib
 import json
 from pathlib import Path
 
+import numpy as np
+
 from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_text
 
-__all__ = ["SIM_CHANNEL", "derived_token", "write_sim_channel_tables"]
+__all__ = ["NAIVE_CHANNEL", "SIM_CHANNEL", "derived_token", "write_sim_channel_tables"]
 
 SIM_CHANNEL = "RADAR_FRONT_SIM"
+#: The channel of the naive pseudo-radar (``simradar nuscenes --naive``), the study baseline simradar is measured
+#: against.
+NAIVE_CHANNEL = "RADAR_FRONT_NAIVE"
 TABLES = ("attribute", "calibrated_sensor", "category", "ego_pose", "instance", "log", "map", "sample",
           "sample_annotation", "sample_data", "scene", "sensor", "visibility")
 
@@ -59,11 +64,14 @@ def _dump(rows: list[dict]) -> str:
 
 
 def write_sim_channel_tables(dataroot: str | Path, version: str, files: dict[str, str], derived: str | None = None,
-                             channel: str = SIM_CHANNEL) -> Path:
+                             channel: str = SIM_CHANNEL, T_ego_from_radar: np.ndarray | None = None) -> Path:
     """Write the derived table set (see the module docstring); returns its folder.
 
     ``files``: LIDAR_TOP sample_data token -> the simulated sweep's file name relative to the dataroot (e.g.
     ``samples/RADAR_FRONT_SIM/X.pcd``), for the sweeps that were simulated (all, or the key frames only).
+    ``derived``: the folder name (default ``<version>-simradar``). ``T_ego_from_radar`` (4x4, ego frame, metres):
+    the mount the sweeps were simulated at (``simradar nuscenes --mount``); it becomes the channel's one
+    calibration instead of the copies of RADAR_FRONT's.
     """
     from simradar.sources.nuscenes import NUSCENES_T_EGO_FROM_RADAR_FRONT
 
@@ -88,16 +96,16 @@ def write_sim_channel_tables(dataroot: str | Path, version: str, files: dict[str
     new_calibs: dict[str, dict] = {}
 
     def calibration_for(sample_token: str) -> str:
-        radar = radar_of_sample.get(sample_token)
+        radar = radar_of_sample.get(sample_token) if T_ego_from_radar is None else None
         base = calib[radar["calibrated_sensor_token"]] if radar is not None else None
-        key = base["token"] if base is not None else "default"
+        key = base["token"] if base is not None else ("default" if T_ego_from_radar is None else "mount")
         if key not in new_calibs:
             if base is not None:
                 row = {**base, "sensor_token": sensor_token}
             else:
                 from scipy.spatial.transform import Rotation
 
-                T = NUSCENES_T_EGO_FROM_RADAR_FRONT
+                T = NUSCENES_T_EGO_FROM_RADAR_FRONT if T_ego_from_radar is None else T_ego_from_radar
                 x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
                 row = {"sensor_token": sensor_token, "translation": [float(v) for v in T[:3, 3]],
                        "rotation": [float(w), float(x), float(y), float(z)], "camera_intrinsic": []}

@@ -92,7 +92,10 @@ def reference_view(nusc, sample_token: str, T_ego_from_radar: np.ndarray,
     return CameraView(K=K, size_wh=tuple(reference_wh), T_cam_from_radar=T_cam_from_radar)
 
 
-def load_frame(nusc, sd_token: str, reference_wh: tuple[int, int]) -> NuscenesFrame:
+def load_frame(nusc, sd_token: str, reference_wh: tuple[int, int],
+               T_ego_from_radar_mount: np.ndarray | None = None) -> NuscenesFrame:
+    """One LIDAR_TOP sweep as a simulation input. The radar sits where the sample's RADAR_FRONT is calibrated
+    (the rig default without one), or at ``T_ego_from_radar_mount`` (4x4, ego frame, metres) when given."""
     from nuscenes.utils.data_classes import LidarPointCloud
 
     sd = nusc.get("sample_data", sd_token)
@@ -110,9 +113,12 @@ def load_frame(nusc, sd_token: str, reference_wh: tuple[int, int]) -> NuscenesFr
     T_ego_from_lidar = T_from_pose_record(cs_lidar)
     ego_pose = nusc.get("ego_pose", sd["ego_pose_token"])
     T_global_from_ego = T_from_pose_record(ego_pose)
-    radar_sd = _sensor_record(nusc, sd["sample_token"], "RADAR_FRONT")
-    T_ego_from_radar = (T_from_pose_record(nusc.get("calibrated_sensor", radar_sd["calibrated_sensor_token"]))
-                        if radar_sd is not None else NUSCENES_T_EGO_FROM_RADAR_FRONT)
+    if T_ego_from_radar_mount is not None:
+        T_ego_from_radar = np.asarray(T_ego_from_radar_mount, dtype=np.float64)
+    else:
+        radar_sd = _sensor_record(nusc, sd["sample_token"], "RADAR_FRONT")
+        T_ego_from_radar = (T_from_pose_record(nusc.get("calibrated_sensor", radar_sd["calibrated_sensor_token"]))
+                            if radar_sd is not None else NUSCENES_T_EGO_FROM_RADAR_FRONT)
     T_radar_from_lidar = invert_transform(T_ego_from_radar) @ T_ego_from_lidar
 
     # Boxes at the LiDAR timestamp (interpolated for sweeps), into the LiDAR frame.
