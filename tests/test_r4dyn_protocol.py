@@ -130,6 +130,11 @@ def test_fork_continues_exactly_like_a_run_from_scratch(synth_root, tmp_path):
         check_fork(parent_cfg, _radar_cfg(lr=1e-3), spe, spe)
     with pytest.raises(ValueError, match="radar supervision starts"):
         check_fork(parent_cfg, _radar_cfg(), 2 * spe, spe)
+    # another radar channel: free for the supervision (it starts after the fork) and for an input no run has
+    sim = {"radar_supervision_channel": "RADAR_FRONT_SIM", "radar_input_channel": "RADAR_FRONT_SIM"}
+    check_fork(parent_cfg, _radar_cfg(**sim), spe, spe)
+    with pytest.raises(ValueError, match="differ in radar_input, radar_input_channel"):
+        check_fork(parent_cfg.replace(radar_input=True), _radar_cfg(**sim), spe, spe)
 
 
 class _ConstantDepth(torch.nn.Module):

@@ -198,7 +198,8 @@ def _autocast(cfg: TrainConfig, device: torch.device):
 #: Config fields a fork (:func:`train` ``fork_from``) may change: the radar supervision and logging switches.
 FORK_FIELDS = frozenset({"preset", "radar_supervision", "radar_loss_weight", "radar_lr", "radar_lr_step_epochs",
                          "radar_loss_normalisation", "radar_loss_scales", "radar_reset_optimizer", "epochs",
-                         "radar_supervision_mode", "box_source", "boxes_file", "boxes_min_score", "notes",
+                         "radar_supervision_mode", "radar_supervision_channel", "box_source", "boxes_file",
+                         "boxes_min_score", "notes",
                          "checkpoint_every", "keep_last", "log_every", "image_every", "val_every", "val_samples",
                          "tensorboard",
                          "num_workers"})
@@ -206,9 +207,11 @@ FORK_FIELDS = frozenset({"preset", "radar_supervision", "radar_loss_weight", "ra
 
 def check_fork(parent: TrainConfig, child: TrainConfig, step: int, steps_per_epoch_: int) -> None:
     """ValueError unless ``child`` continues ``parent`` exactly: only :data:`FORK_FIELDS` differ and the fork step
-    lies before the child's radar supervision starts (so up to there both runs are the same computation)."""
+    lies before the child's radar supervision starts (so up to there both runs are the same computation). The radar
+    input channel may change only where neither run has a radar input."""
     a, b = parent.to_dict(), child.to_dict()
-    differ = sorted(k for k in a if a[k] != b[k] and k not in FORK_FIELDS)
+    free = FORK_FIELDS | ({"radar_input_channel"} if not (parent.radar_input or child.radar_input) else set())
+    differ = sorted(k for k in a if a[k] != b[k] and k not in free)
     if differ:
         raise ValueError(f"cannot fork: the configs differ in {', '.join(differ)}")
     if child.radar_supervision and step > child.radar_start_epoch * steps_per_epoch_:
