@@ -9,6 +9,7 @@ Bad input raises :class:`simradar.errors.UserError` (one line naming the file).
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -237,7 +238,7 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
                      out: str | Path | None = None, key_frames_only: bool = False, shard: tuple[int, int] = (0, 1),
                      workers: int = 1, overwrite: bool = False, progress: bool = True,
                      tables: str | None = "", naive: bool = False,
-                     mount: tuple[float, float, float, float] | None = None) -> Summary:
+                     mount: tuple[float, float, float, float] | None = None, channel: str | None = None) -> Summary:
     """Simulate RADAR_FRONT from every LIDAR_TOP sweep of a nuScenes dataroot, in the RADAR_FRONT sensor frame of
     the same sample: ``OUT/samples|sweeps/RADAR_FRONT_SIM/<LIDAR_TOP stem>.pcd``, the provenance sidecars in
     ``RADAR_FRONT_SIM_PROVENANCE/`` and ``OUT/RADAR_FRONT_SIM_meta.json`` (``OUT`` = ``out`` or the dataroot).
@@ -251,7 +252,9 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
     channel ``RADAR_FRONT_NAIVE`` (folders, meta and the default table set ``<version>-naive`` named after it).
     ``mount``: ``(x, y, z, yaw_deg)`` of the radar in the ego frame (metres, degrees; x forward, y left, z up,
     ego origin at the rear axle on the ground) for every sample, instead of its RADAR_FRONT calibration; the
-    sweeps are written in that frame and the derived tables carry it as the channel's calibration."""
+    sweeps are written in that frame and the derived tables carry it as the channel's calibration. ``channel``: the
+    output channel's name instead (folders, meta, sensor; default table set ``<version>-<channel in lower case>``),
+    so that runs with other settings (another mount, say) live beside the default one."""
     from simradar.geometry import transform_from_xyz_yaw
     from simradar.io.atomic import remove_stale_temps
     from simradar.io.derived_tables import NAIVE_CHANNEL, SIM_CHANNEL
@@ -261,7 +264,10 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
 
     cfg = cfg or SimConfig()
     _check_run_options(shard, workers)
-    channel = NAIVE_CHANNEL if naive else SIM_CHANNEL
+    default_channel = NAIVE_CHANNEL if naive else SIM_CHANNEL
+    channel = channel or default_channel
+    if not re.fullmatch(r"[A-Z][A-Z0-9_]{0,63}", channel):
+        raise UserError(f"a channel name is upper-case letters, digits and '_' (e.g. RADAR_FRONT_SIM), got {channel!r}")
     model = simulate_naive if naive else simulate
     T_ego_from_radar = None
     if mount is not None:
@@ -319,7 +325,8 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
         from simradar.io.derived_tables import write_sim_channel_tables
 
         files = {j.payload: str(j.pcd_path.relative_to(out_root)) for j in all_jobs}
-        derived = tables or f"{version}-{'naive' if naive else 'simradar'}"
+        suffix = {SIM_CHANNEL: "simradar", NAIVE_CHANNEL: "naive"}.get(channel, channel.lower())
+        derived = tables or f"{version}-{suffix}"
         folders.append(write_sim_channel_tables(dataroot, version, files, derived=derived, channel=channel,
                                                 T_ego_from_radar=T_ego_from_radar))
         meta["tables"] = folders[-1].name

@@ -134,3 +134,20 @@ def test_bad_mount_is_one_line(bad, tmp_path, capsys):
         simradar_main(["nuscenes", str(tmp_path), "--mount", bad])
     assert e.value.code == 2
     assert "--mount needs x,y,z[,yaw_deg] in the ego frame" in capsys.readouterr().err
+
+
+def test_a_named_channel_lives_beside_the_default_one(naive_root, capsys):
+    from nuscenes.nuscenes import NuScenes
+
+    assert simradar_main(["nuscenes", str(naive_root), "--version", VERSION, "--key-frames-only",
+                          "--mount", "3.6,0,0.6", "--channel", "RADAR_HIGH_SIM"]) == 0
+    assert "v1.0-synth-radar_high_sim" in capsys.readouterr().err
+    nusc = NuScenes(f"{VERSION}-radar_high_sim", str(naive_root), verbose=False)
+    rows = [sd for sd in nusc.sample_data if sd["channel"] == "RADAR_HIGH_SIM"]
+    assert len(rows) == len(nusc.sample) and all(r["is_key_frame"] for r in rows)
+    assert nusc.get("calibrated_sensor", rows[0]["calibrated_sensor_token"])["translation"] == pytest.approx(
+        [3.6, 0.0, 0.6])
+    assert (naive_root / "samples" / NAIVE).is_dir()  # the naive run's sweeps are untouched
+    assert simradar_main(["nuscenes", str(naive_root), "--version", VERSION, "--channel", "radar sim"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "upper-case letters" in err and len(err.splitlines()) == 1

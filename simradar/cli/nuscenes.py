@@ -21,7 +21,7 @@ as RADAR_FRONT_NAIVE with the table set VERSION-naive (both channels can live in
 examples:
   simradar nuscenes /data/nuscenes --version v1.0-mini
   simradar nuscenes /data/nuscenes --version v1.0-mini --naive
-  simradar nuscenes /data/nuscenes --version v1.0-mini --mount 3.6,0,0.6 --tables v1.0-mini-high-radar
+  simradar nuscenes /data/nuscenes --version v1.0-mini --mount 3.6,0,0.6 --channel RADAR_HIGH_SIM
   simradar nuscenes /data/nuscenes --version v1.0-trainval --out /scratch/sim --workers 8 --density 0.06%
 """
 
@@ -46,6 +46,10 @@ def register(sub) -> None:
                    help="radar position (m) and yaw (deg) in the ego frame (x forward, y left, z up, origin at the "
                         "rear axle on the ground) for every sample (default: each sample's RADAR_FRONT "
                         "calibration, e.g. 3.412,0,0.5 on the nuScenes rig); the derived tables carry it")
+    p.add_argument("--channel", default=None, metavar="NAME",
+                   help="name of the output channel (default RADAR_FRONT_SIM, RADAR_FRONT_NAIVE with --naive), for "
+                        "a run with other settings beside the default one; its table set defaults to "
+                        "VERSION-<name in lower case>")
     add_sim_options(p)
     p.set_defaults(run=run)
 
@@ -58,8 +62,8 @@ def run(args: argparse.Namespace) -> int:
                                key_frames_only=args.key_frames_only, shard=parse_shard(args.shard),
                                workers=args.workers, overwrite=args.overwrite,
                                tables=None if args.no_tables else args.tables, naive=args.naive,
-                               mount=args.mount)
-    channel = "RADAR_FRONT_NAIVE" if args.naive else "RADAR_FRONT_SIM"
+                               mount=args.mount, channel=args.channel)
+    channel = args.channel or ("RADAR_FRONT_NAIVE" if args.naive else "RADAR_FRONT_SIM")
     print(f"simradar nuscenes: {summary.jobs} LIDAR_TOP sweeps -> {summary.folders[0]} ({channel})", file=sys.stderr)
     if len(summary.folders) > 1:
         print(f"simradar nuscenes: derived table set {summary.folders[1].name} ({channel} as a sensor; "
