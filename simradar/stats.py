@@ -232,6 +232,35 @@ def distribution_distances(a: RadarSet, b: RadarSet) -> dict[str, dict[str, floa
     return out
 
 
+#: Categorical fields compared by total variation: (field, on which records) - the used points, or every record of
+#: the file (the validity fields, which the default filters would otherwise pin to one value).
+FIELD_QUANTITIES: tuple[tuple[str, str], ...] = (("dyn_prop", "used"), ("pdh0", "used"), ("invalid_state", "raw"),
+                                                 ("ambig_state", "raw"))
+
+
+def total_variation(a: np.ndarray, b: np.ndarray) -> float:
+    """Total variation distance, 0.5 sum |p_a - p_b|, between the value distributions of two integer samples (NaN
+    when a side is empty)."""
+    if len(a) == 0 or len(b) == 0:
+        return math.nan
+    values = np.union1d(a, b)
+    pa = np.array([(a == v).mean() for v in values])
+    pb = np.array([(b == v).mean() for v in values])
+    return float(0.5 * np.abs(pa - pb).sum())
+
+
+def field_distances(a: RadarSet, b: RadarSet) -> dict[str, float]:
+    """``{field: total variation}`` of :data:`FIELD_QUANTITIES` (``<field>_raw`` for those on every record)."""
+    def records(s: RadarSet, which: str) -> np.ndarray:
+        if which == "used":
+            return s.points()
+        return np.concatenate(s.raw_sweeps) if s.raw_sweeps else np.zeros(0, dtype=RADAR_DTYPE)
+
+    return {key if which == "used" else f"{key}_raw": total_variation(records(a, which)[key].astype(np.int64),
+                                                                      records(b, which)[key].astype(np.int64))
+            for key, which in FIELD_QUANTITIES}
+
+
 # ------------------------------------------------------------------------------------------ output
 
 def _fmt(v: float | None) -> str:
@@ -245,8 +274,9 @@ def _fmt(v: float | None) -> str:
 
 
 def format_table(fig_a: dict[str, float], fig_b: dict[str, float], dist: dict[str, dict[str, float]],
-                 names: Sequence[str]) -> str:
-    """Plain-text aligned table: one row per figure with columns A, B, B-A, then the distances."""
+                 names: Sequence[str], fields: dict[str, float] | None = None) -> str:
+    """Plain-text aligned table: one row per figure with columns A, B, B-A, then the distances (and the fields'
+    total variations of :func:`field_distances` when given)."""
     name_a, name_b = names
     keys = list(fig_a) + [k for k in fig_b if k not in fig_a]
     rows: list[tuple[str, str, str, str]] = [("figure", str(name_a), str(name_b), "B-A")]
@@ -267,6 +297,12 @@ def format_table(fig_a: dict[str, float], fig_b: dict[str, float], dist: dict[st
     dw = [max(len(r[i]) for r in drows) for i in range(3)]
     out += ["", line(drows[0], dw), "  ".join("-" * w for w in dw)]
     out += [line(r, dw) for r in drows[1:]]
+    if fields:
+        frows: list[tuple[str, ...]] = [("field (A vs B)", "total variation")]
+        frows += [(k, _fmt(v)) for k, v in fields.items()]
+        fw = [max(len(r[i]) for r in frows) for i in range(2)]
+        out += ["", line(frows[0], fw), "  ".join("-" * w for w in fw)]
+        out += [line(r, fw) for r in frows[1:]]
     return "\n".join(out) + "\n"
 
 

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 
 from simradar.cli.main import main
+from simradar.io.pcd import read_radar_pcd
+from simradar.sweep import PROV_REAL
 
 VERSION = "v1.0-mini"
 TARGET_DENSITY_PERCENT = 0.03
@@ -135,3 +137,21 @@ def test_stats_real_vs_sim(converted, dataroot, capsys):
     for share in rows["lidar_support_share"][:2] + rows["in_box_share"][:2]:
         assert 0.0 <= float(share) <= 1.0
     assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_reporting_fields_match_the_real_sensor_on_scene_0523(converted, dataroot):
+    """Issue "simradar fidelity" tolerances for the fields the sensor model now reports: total variation <= 0.10 for
+    dyn_prop and pdh0 (the pdh0 / rms tables are fitted on this scene: the check is that they are applied, to every
+    provenance, and that dyn_prop follows from the measured Doppler); no artefact is told apart by pdh0."""
+    from simradar import stats
+
+    out, _ = converted
+    real = stats.load_radar_set(dataroot / "samples" / "RADAR_FRONT")
+    sim = stats.load_radar_set(out / "samples" / "RADAR_FRONT_SIM")
+    tv = stats.field_distances(real, sim)
+    assert tv["dyn_prop"] <= 0.10 and tv["pdh0"] <= 0.10, tv
+    prov = np.concatenate([np.load(p) for p in sorted((out / "samples" / "RADAR_FRONT_SIM_PROVENANCE").glob("*.npy"))])
+    recs = np.concatenate([read_radar_pcd(p) for p in sorted((out / "samples" / "RADAR_FRONT_SIM").glob("*.pcd"))])
+    artefact = prov["provenance"] != PROV_REAL
+    assert artefact.sum() > 50
+    assert stats.total_variation(recs["pdh0"][artefact], recs["pdh0"][~artefact]) < 0.05

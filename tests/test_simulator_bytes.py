@@ -1,5 +1,7 @@
 """The simulator's output bytes for fixed inputs and seeds, against hashes recorded before the "Library first"
-refactor (the code of commit 2a57e08): a change of any output byte, of a PCD, a provenance sidecar, a depth PNG or the
+refactor (the code of commit 2a57e08) and regenerated once since, for the sensor's reporting fields (pdh0 and rms
+codes from the measured tables, dyn_prop from the measured Doppler: PCD bytes only; the provenance sidecars and
+depth PNGs kept their hashes): a change of any output byte, of a PCD, a provenance sidecar, a depth PNG or the
 synthetic world's radar, fails here. Regenerate the hashes only for an intended change of the simulator's output,
 and say so in the commit."""
 
@@ -12,9 +14,9 @@ from kitti_fixtures import make_raw_tree
 
 from simradar.cli.main import main as simradar_main
 
-KITTI_SHA1 = "4ee10b4faf4730c1876771e10d2cb22ec0464125"
-NUSCENES_SHA1 = "52b165209b2b8af0a45a75a25bb227b41d8b7afa"
-SYNTH_RADAR_SHA1 = "9a0febc9f5752d2e83d8ae32fafaea952103e506"
+KITTI_SHA1 = "a938162da558b070e18f7c0316ee3fe42a07c3ca"
+NUSCENES_SHA1 = "9a9a856db77eb57bf20a9a1c4ce92a23a40fe19b"
+SYNTH_RADAR_SHA1 = "26ef44ba87cf0726006ebcfa0b63ad2de7bae624"
 
 
 def _tree_sha1(root: Path, patterns: tuple[str, ...]) -> str:

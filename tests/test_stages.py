@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import numpy as np
@@ -21,12 +22,13 @@ from simradar.stages.detect import (
     merge_clusters,
     resolution_cells,
 )
-from simradar.stages.doppler import DYN_CROSSING_MOVING, DYN_MOVING, DYN_ONCOMING, rms_code, to_records
+from simradar.stages.doppler import to_records
 from simradar.stages.elevation import collapse_elevation
 from simradar.stages.fov import FAR, NEAR, OUTSIDE, beam_index, fov_mask
 from simradar.stages.mount import nuscenes_default_T_radar_from_lidar, to_radar_frame
 from simradar.stages.multipath import make_ghosts, mirror_across_planes
 from simradar.stages.noise import add_position_noise
+from simradar.stages.reporting import DYN_MOVING, DYN_ONCOMING, DYN_STATIONARY, field_tables
 from simradar.stages.seethrough import make_see_through
 from simradar.stages.visibility import radar_visibility_mask
 from simradar.sweep import (
@@ -34,6 +36,7 @@ from simradar.sweep import (
     PROV_CLUTTER,
     PROV_GHOST_DOUBLE,
     PROV_GHOST_MIRROR,
+    PROV_REAL,
     PROV_SEE_THROUGH,
     EgoMotion,
     LidarSweep,
@@ -287,7 +290,22 @@ def test_oncoming_and_crossing_objects():
     oncoming, crossing = r[order[0]], r[order[1]]
     assert oncoming["vx"] == -15.0 and oncoming["dyn_prop"] == DYN_ONCOMING
     assert oncoming["vx_comp"] == pytest.approx(-5.0)
-    assert crossing["dyn_prop"] == DYN_CROSSING_MOVING
+    # as on the sensor: a crossing target has no radial speed, so one cycle's Doppler calls it stationary
+    assert crossing["dyn_prop"] == DYN_STATIONARY
+
+
+def test_dyn_prop_follows_the_measured_compensated_doppler():
+    """A static post seen through 0.8 m/s of velocity noise: the sensor's rule reads the noisy Doppler, so some
+    readings cross the 0.5 m/s threshold; without noise none do."""
+    p = RadarPoints.from_arrays(np.tile([[25.0, 3.0, 0.0]], (4000, 1)))
+    ego = EgoMotion(velocity_mps=np.array([10.0, 0, 0]))
+    spec = dataclasses.replace(SPEC, velocity_accuracy_mps=0.8)
+    noisy = to_records(p, p.xyz_m, ego, spec, MeasurementConfig(stationary_candidate_share=0.0), rng())[0]
+    clean = to_records(p, p.xyz_m, ego, spec, MeasurementConfig(velocity_noise=False,
+                                                                 stationary_candidate_share=0.0), rng())[0]
+    assert (clean["dyn_prop"] == DYN_STATIONARY).all()
+    moving = np.isin(noisy["dyn_prop"], (DYN_MOVING, DYN_ONCOMING)).mean()
+    assert moving == pytest.approx(2 * (1 - 0.7340), abs=0.03)  # P(|N(0, 0.8)| > 0.5) = 2 (1 - Phi(0.625))
 
 
 def test_yaw_rate_times_lever_arm_moves_the_radar():
@@ -305,13 +323,26 @@ def test_quantisation_and_constant_fields():
     r = _records([[12.345, -3.21, 0]], [[0.3, 0, 0]], EgoMotion())
     assert r["x"][0] == pytest.approx(12.4) and r["y"][0] == pytest.approx(-3.2)
     assert r["rcs"][0] % 0.5 == 0
-    assert (r["ambig_state"] == 3).all() and (r["invalid_state"] == 0).all() and (r["pdh0"] == 1).all()
+    assert (r["ambig_state"] == 3).all() and (r["invalid_state"] == 0).all()
 
 
-def test_rms_codes():
-    assert rms_code(np.array([0.001, 0.005, 10.0, 50.0])).tolist() == [0, 0, 30, 30]
-    # 0.1 m -> code round(30 * log(20) / log(2000)) = 12
-    assert rms_code(np.array([0.1]))[0] == 12
+def test_reporting_fields_follow_the_measured_tables_whatever_the_provenance():
+    """pdh0 and rms codes: the measured kept-cluster table of the range bin, for real returns and artefacts alike."""
+    n = 6000
+    xyz = np.column_stack([np.full(n, 30.0), np.zeros(n), np.zeros(n)])  # all in the 20-40 m bin
+    prov = np.where(np.arange(n) % 2 == 0, PROV_REAL, PROV_CLUTTER).astype(np.uint8)
+    p = RadarPoints.from_arrays(xyz, provenance=prov)
+    r, pv = to_records(p, p.xyz_m, EgoMotion(), SPEC, MeasurementConfig(), rng())
+    lo, hi, (codes, probs) = field_tables()["valid_by_range"][1]
+    assert (lo, hi) == (20.0, 40.0)
+    keys = field_tables()["valid_keys"]
+    for j, key in enumerate(keys):
+        values = np.unique(codes[:, j])
+        want = np.array([probs[codes[:, j] == v].sum() for v in values])
+        for half in (r[pv["provenance"] == PROV_REAL], r[pv["provenance"] == PROV_CLUTTER]):
+            got = np.array([(half[key] == v).mean() for v in values])
+            assert 0.5 * np.abs(got - want).sum() < 0.03, (key, got, want)
+    assert set(np.unique(r["pdh0"])) <= {1, 3}  # kept clusters on the real sensor: pdh0 1 (99.4 %) or 3
 
 
 def test_records_sorted_by_range_with_sequential_ids():

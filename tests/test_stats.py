@@ -15,7 +15,7 @@ import pytest
 from simradar import stats
 from simradar.errors import UserError
 from simradar.geometry import transform_from_xyz_yaw
-from simradar.io.pcd import empty_records, read_radar_pcd, write_radar_pcd
+from simradar.io.pcd import RADAR_DTYPE, empty_records, read_radar_pcd, write_radar_pcd
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -347,3 +347,20 @@ def test_real_unmatched_file_is_user_error(real_nusc, tmp_path):
     folder = _write_set(tmp_path / "odd", [_records([5.0], [0.0])])
     with pytest.raises(UserError, match="matches no"):
         stats.nuscenes_supports(stats.load_radar_set(folder), root, nusc=nusc)
+
+
+def test_total_variation_hand_computed():
+    # p_a = (0.5, 0.5, 0), p_b = (0.25, 0.25, 0.5): TV = 0.5 (0.25 + 0.25 + 0.5) = 0.5
+    assert stats.total_variation(np.array([1, 1, 3, 3]), np.array([1, 3, 7, 7])) == pytest.approx(0.5)
+    assert stats.total_variation(np.array([2, 2]), np.array([2])) == 0.0
+    assert math.isnan(stats.total_variation(np.array([], dtype=int), np.array([1])))
+
+
+def test_field_distances_use_raw_records_for_the_validity_fields():
+    a = np.zeros(4, dtype=RADAR_DTYPE)
+    a["x"], a["ambig_state"], a["pdh0"] = 10.0, 3, 1
+    b = a.copy()
+    b["invalid_state"][:2] = 4  # filtered out by the default filters
+    sa, sb = stats.radar_set_from_records("a", [a]), stats.radar_set_from_records("b", [b])
+    tv = stats.field_distances(sa, sb)
+    assert tv["invalid_state_raw"] == pytest.approx(0.5) and tv["pdh0"] == 0.0 and tv["ambig_state_raw"] == 0.0

@@ -90,8 +90,9 @@ def run(args: argparse.Namespace) -> int:
     fig_a = stats.sweep_figures(set_a, sup_a)
     fig_b = stats.sweep_figures(set_b, sup_b)
     dist = stats.distribution_distances(set_a, set_b)
+    fields = stats.field_distances(set_a, set_b)
 
-    sys.stdout.write(stats.format_table(fig_a, fig_b, dist, names))
+    sys.stdout.write(stats.format_table(fig_a, fig_b, dist, names, fields))
     if not args.no_plot:
         png = Path(args.plot)
         atomic_write_bytes(png, stats.plot_comparison(set_a, set_b, names))
@@ -104,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
             "files": [len(set_a.files), len(set_b.files)],
             "figures": {"A": fig_a, "B": fig_b},
             "distances": dist,
+            "field_total_variation": fields,
         }
         atomic_write_text(Path(args.json), json.dumps(_json_safe(doc), indent=2, allow_nan=False) + "\n")
         print(f"wrote {args.json}", file=sys.stderr)

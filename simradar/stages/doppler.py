@@ -7,8 +7,9 @@ Fields as the ARS 408 reports them (checked on the real RADAR_FRONT sweeps):
 - vx, vy: relative velocity, the Doppler resolved along x with the lateral relative velocity of
   the static world (vy = -(v_radar + w x p)_y), so vx = (v_d - vy sin az) / cos az.
 - vx_comp, vy_comp: ego-compensated radial velocity as a vector, (v_d + u . v_radar) u.
-- dyn_prop from the true over-ground motion: 1 stationary (or 3 stationary candidate), 0 moving
-  (away), 2 oncoming, 6 crossing moving.
+- dyn_prop, pdh0 and the rms codes as the sensor reports them (:mod:`simradar.stages.reporting`): dyn_prop from
+  the measured compensated radial velocity, pdh0 and rms codes sampled from tables measured on real sweeps, the
+  same for every provenance.
 """
 
 from __future__ import annotations
@@ -18,54 +19,17 @@ import numpy as np
 from simradar.config import MeasurementConfig
 from simradar.io.pcd import RADAR_DTYPE
 from simradar.spec import RadarSpec
-from simradar.stages.noise import position_sigmas
-from simradar.sweep import (
-    PROV_CLUTTER,
-    PROV_GHOST_DOUBLE,
-    PROV_GHOST_MIRROR,
-    PROV_REAL,
-    PROV_SEE_THROUGH,
-    EgoMotion,
-    RadarPoints,
-)
-
-# ARS 408 5-bit standard-deviation codes: geometric from 0.005 to 10 over codes 0..30 (approx.).
-RMS_CODE_VALUES = 0.005 * (10.0 / 0.005) ** (np.arange(31) / 30.0)
-
-# pdh0 (false-alarm probability code) by provenance: 1 <25 %, 2 50 %, 5 99 %, 6 99.9 %, 7 <=100 %.
-PDH0_BY_PROVENANCE = {PROV_REAL: 1, PROV_SEE_THROUGH: 2, PROV_GHOST_MIRROR: 5, PROV_GHOST_DOUBLE: 6,
-                      PROV_CLUTTER: 7}
+from simradar.stages.reporting import sample_kept_fields, sensor_dyn_prop
+from simradar.sweep import EgoMotion, RadarPoints
 
 PROVENANCE_DTYPE = np.dtype([
     ("provenance", "u1"), ("source_index", "<i4"), ("elevation_m", "<f4"),
     ("class_id", "<i2"), ("instance", "<i4"), ("in_view", "u1"),
 ])
 
-DYN_MOVING, DYN_STATIONARY, DYN_ONCOMING, DYN_STATIONARY_CANDIDATE, DYN_CROSSING_MOVING = 0, 1, 2, 3, 6
-
-
-def rms_code(sigma: np.ndarray) -> np.ndarray:
-    """Nearest (in log) ARS rms code for standard deviations (m or m/s)."""
-    s = np.maximum(np.asarray(sigma, float), RMS_CODE_VALUES[0])
-    return np.clip(np.round(np.log(s / 0.005) / np.log(10.0 / 0.005) * 30.0), 0, 30).astype(np.int8)
-
 
 def quantise(x: np.ndarray, step: float) -> np.ndarray:
     return np.round(np.asarray(x, float) / step) * step + 0.0  # + 0.0 turns -0.0 into 0.0
-
-
-def dynamic_property(velocity_mps: np.ndarray, los_unit: np.ndarray, cfg: MeasurementConfig,
-                     rng: np.random.Generator) -> np.ndarray:
-    """dyn_prop codes from over-ground velocity (N,3) and line of sight (N,3)."""
-    speed = np.linalg.norm(velocity_mps[:, :2], axis=1)
-    moving = speed >= cfg.moving_threshold_mps
-    cos_a = np.einsum("ij,ij->i", velocity_mps[:, :2], los_unit[:, :2]) / np.maximum(speed, 1e-9)
-    out = np.where(rng.random(len(speed)) < cfg.stationary_candidate_share,
-                   DYN_STATIONARY_CANDIDATE, DYN_STATIONARY)
-    out = np.where(moving & (cos_a > 0.5), DYN_MOVING, out)
-    out = np.where(moving & (cos_a < -0.5), DYN_ONCOMING, out)
-    out = np.where(moving & (np.abs(cos_a) <= 0.5), DYN_CROSSING_MOVING, out)
-    return out.astype(np.int8)
 
 
 def to_records(points: RadarPoints, true_xyz_m: np.ndarray, ego: EgoMotion, spec: RadarSpec,
@@ -100,18 +64,12 @@ def to_records(points: RadarPoints, true_xyz_m: np.ndarray, ego: EgoMotion, spec
     rec["rcs"] = rcs
     rec["vx"], rec["vy"] = vx, vy
     rec["vx_comp"], rec["vy_comp"] = v_comp * u2[:, 0], v_comp * u2[:, 1]
-    rec["dyn_prop"] = dynamic_property(points.velocity_mps, los, cfg, rng)
+    rec["dyn_prop"] = sensor_dyn_prop(v_comp, cfg.moving_threshold_mps, cfg.stationary_candidate_share, rng)
     rec["is_quality_valid"] = 1
     rec["ambig_state"] = 3
     rec["invalid_state"] = 0
-    rec["pdh0"] = np.vectorize(PDH0_BY_PROVENANCE.get, otypes=[np.int8])(points.provenance) if n else 0
-    s_r, s_a = position_sigmas(spec, points.range_m, az)
-    r = points.range_m
-    s_x = np.sqrt((np.cos(az) * s_r) ** 2 + (r * np.sin(az) * s_a) ** 2)
-    s_y = np.sqrt((np.sin(az) * s_r) ** 2 + (r * np.cos(az) * s_a) ** 2)
-    rec["x_rms"], rec["y_rms"] = rms_code(s_x), rms_code(s_y)
-    rec["vx_rms"] = rms_code(np.full(n, spec.velocity_accuracy_mps))
-    rec["vy_rms"] = rms_code(np.full(n, spec.velocity_accuracy_mps))
+    for key, codes in sample_kept_fields(np.hypot(x, y), rng).items():
+        rec[key] = codes
     prov = np.zeros(n, dtype=PROVENANCE_DTYPE)
     prov["provenance"] = points.provenance
     prov["source_index"] = points.source_index

@@ -1,0 +1,64 @@
+"""The sensor's bookkeeping fields, as the ARS 408 reports them: what physics does not decide is sampled from tables
+measured on real RADAR_FRONT sweeps (``simradar/data/ars408_fields.json``, written by
+``studies/ars408_fields/measure.py``; the tables in the repository are fitted on nuScenes scene-0523, 40 key frames,
+and say so in their ``source``).
+
+- ``pdh0`` and the rms codes (``x_rms``, ``y_rms``, ``vx_rms``, ``vy_rms``) of a reported cluster: one joint row of
+  the kept clusters' table of its range bin (range = bird's-eye distance, metres). Every reported cluster draws from
+  the same table, whatever its provenance, so no field gives a ghost, a see-through return or clutter away (their
+  truth stays in the provenance sidecar).
+- ``dyn_prop`` from the measured (noisy) ego-compensated radial velocity, as the sensor decides it from one cycle:
+  above the moving threshold receding (0) or oncoming (2), else stationary (1) or, with the measured share,
+  stationary candidate (3). A crossing target has no radial speed and reads stationary, as on the real sensor
+  (dyn_prop 5 / 6 are 0.3 % of scene-0523's kept clusters).
+"""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+from importlib import resources
+
+import numpy as np
+
+DYN_MOVING, DYN_STATIONARY, DYN_ONCOMING, DYN_STATIONARY_CANDIDATE = 0, 1, 2, 3
+
+
+@lru_cache(maxsize=1)
+def field_tables() -> dict:
+    """The measured tables (package data), each joint table as (codes (M, k) int, probabilities (M,))."""
+    doc = json.loads(resources.files("simradar").joinpath("data/ars408_fields.json").read_text())
+
+    def table(rows: list[list[int]]) -> tuple[np.ndarray, np.ndarray]:
+        a = np.asarray(rows, dtype=np.int64)
+        return a[:, :-1].astype(np.int8), a[:, -1] / a[:, -1].sum()
+
+    bins = [(float(b["range_m"][0]), float("inf") if b["range_m"][1] is None else float(b["range_m"][1]),
+             table(b["rows"])) for b in doc["valid_by_range"]]
+    return {"source": doc["source"], "valid_keys": tuple(doc["valid_keys"]), "valid_by_range": bins}
+
+
+def sample_kept_fields(range_m: np.ndarray, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """``{field: (N,) int8}`` for pdh0 and the four rms codes of N reported clusters at ``range_m`` (N,) metres."""
+    t = field_tables()
+    r = np.asarray(range_m, dtype=np.float64)
+    out = {k: np.zeros(len(r), dtype=np.int8) for k in t["valid_keys"]}
+    u = rng.random(len(r))  # one draw per cluster: the same stream whatever the bins hold
+    for lo, hi, (codes, p) in t["valid_by_range"]:
+        m = (r >= lo) & (r < hi)
+        if m.any():
+            rows = np.minimum(np.searchsorted(np.cumsum(p), u[m], side="right"), len(p) - 1)
+            for j, k in enumerate(t["valid_keys"]):
+                out[k][m] = codes[rows, j]
+    return out
+
+
+def sensor_dyn_prop(v_comp_radial_mps: np.ndarray, moving_threshold_mps: float, candidate_share: float,
+                    rng: np.random.Generator) -> np.ndarray:
+    """(N,) int8 dyn_prop from the measured ego-compensated radial velocity (m/s, positive = receding);
+    ``candidate_share`` of the static ones are stationary candidates (scene-0523: 0.249, the config's 0.25)."""
+    v = np.asarray(v_comp_radial_mps, dtype=np.float64)
+    out = np.where(rng.random(len(v)) < candidate_share, DYN_STATIONARY_CANDIDATE, DYN_STATIONARY)
+    out = np.where(v >= moving_threshold_mps, DYN_MOVING, out)
+    out = np.where(v <= -moving_threshold_mps, DYN_ONCOMING, out)
+    return out.astype(np.int8)

@@ -1,0 +1,126 @@
+"""Measure the ARS 408's reporting fields on real nuScenes RADAR_FRONT sweeps and write the tables simradar samples.
+
+    python studies/ars408_fields/measure.py DATAROOT [--out simradar/data/ars408_fields.json] [--doc FIELDS.md]
+
+What the simulator cannot derive from physics, the sensor's own bookkeeping, is taken from real sweeps: for the
+clusters the devkit's default filters keep (invalid_state 0, ambig_state 3) the joint distribution of
+(pdh0, x_rms, y_rms, vx_rms, vy_rms) per range bin; for the others the joint distribution of (invalid_state,
+ambig_state, pdh0, x_rms, y_rms, vx_rms, vy_rms); the ratio of filtered-out to kept clusters; the share of
+stationary candidates (dyn_prop 3) among the static clusters; the compensated radial speeds of the dyn_prop classes.
+The tables in the repository were measured on scene-0523 (../shared/data, 40 key frames): they are fitted on that
+one scene and say so (``source`` in the JSON).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[2]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+#: range bins (m, bird's-eye) of the kept clusters' code tables
+RANGE_BINS_M = (0.0, 20.0, 40.0, 70.0, float("inf"))
+VALID_KEYS = ("pdh0", "x_rms", "y_rms", "vx_rms", "vy_rms")
+INVALID_KEYS = ("invalid_state", "ambig_state", "pdh0", "x_rms", "y_rms", "vx_rms", "vy_rms")
+
+
+def measure(records: np.ndarray, sweeps: int, source: str) -> dict:
+    """The tables of :mod:`simradar.stages.reporting` from raw (unfiltered) records of ``sweeps`` sweeps."""
+    rng = np.hypot(records["x"], records["y"])
+    kept = (records["invalid_state"] == 0) & (records["ambig_state"] == 3)
+
+    def joint(mask: np.ndarray, keys: tuple[str, ...]) -> list[list[int]]:
+        c = Counter(zip(*(records[k][mask].astype(int).tolist() for k in keys), strict=True))
+        return [[*k, n] for k, n in sorted(c.items())]
+
+    bins = []
+    for lo, hi in zip(RANGE_BINS_M, RANGE_BINS_M[1:], strict=False):
+        bins.append({"range_m": [lo, None if hi == float("inf") else hi],
+                     "rows": joint(kept & (rng >= lo) & (rng < hi), VALID_KEYS)})
+    u = np.column_stack([records["x"], records["y"]]) / np.maximum(rng[:, None], 1e-6)
+    v_r = records["vx_comp"] * u[:, 0] + records["vy_comp"] * u[:, 1]
+    static = kept & np.isin(records["dyn_prop"], (1, 3))
+    return {
+        "source": source,
+        "sweeps": sweeps,
+        "clusters": int(len(records)),
+        "kept_clusters": int(kept.sum()),
+        "filtered_per_kept": float((~kept).sum() / max(kept.sum(), 1)),
+        "stationary_candidate_share": float((records["dyn_prop"][static] == 3).mean()),
+        "radial_speed_p5_p50_p95_mps": {str(k): np.percentile(v_r[kept & (records["dyn_prop"] == k)],
+                                                               (5, 50, 95)).round(2).tolist()
+                                        for k in range(8) if (kept & (records["dyn_prop"] == k)).sum() >= 20},
+        "filtered_rcs_offset_db": float(np.median(records["rcs"][~kept]) - np.median(records["rcs"][kept])),
+        "valid_keys": list(VALID_KEYS),
+        "valid_by_range": bins,
+        "invalid_keys": list(INVALID_KEYS),
+        "invalid": joint(~kept, INVALID_KEYS),
+    }
+
+
+def marginal_lines(tables: dict) -> list[str]:
+    """Markdown of the marginals (the doc; the JSON holds the joint tables)."""
+    out = [f"Measured on {tables['source']}: {tables['sweeps']} sweeps, {tables['clusters']} clusters, "
+           f"{tables['kept_clusters']} kept by the devkit's default filters ({tables['filtered_per_kept']:.3f} "
+           f"filtered out per kept one); stationary candidates (dyn_prop 3) "
+           f"{100 * tables['stationary_candidate_share']:.1f} % of the static kept clusters; the filtered-out "
+           f"clusters' median RCS {tables['filtered_rcs_offset_db']:+.1f} dB against the kept ones'.", "",
+           "| field | kept clusters (share per code) | filtered-out clusters |", "|:---|:---|:---|"]
+    for i, key in enumerate(tables["invalid_keys"]):
+        inv = Counter()
+        for row in tables["invalid"]:
+            inv[row[i]] += row[-1]
+        val = Counter()
+        if key in tables["valid_keys"]:
+            j = tables["valid_keys"].index(key)
+            for b in tables["valid_by_range"]:
+                for row in b["rows"]:
+                    val[row[j]] += row[-1]
+        else:
+            val[0 if key == "invalid_state" else 3] = tables["kept_clusters"]
+
+        def fmt(c: Counter) -> str:
+            n = sum(c.values())
+            return ", ".join(f"{k}: {v / n:.3f}" for k, v in sorted(c.items()) if v / n >= 0.001)
+        out.append(f"| {key} | {fmt(val)} | {fmt(inv)} |")
+    out += ["", "Compensated radial speed (m/s, p5 / p50 / p95) of the kept clusters per dyn_prop:", ""]
+    out += [f"- dyn_prop {k}: {' / '.join(f'{x:+.2f}' for x in v)}" for k, v in
+            tables["radial_speed_p5_p50_p95_mps"].items()]
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    from simradar.io.pcd import read_radar_pcd
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("dataroot", help="nuScenes dataroot with samples/RADAR_FRONT/*.pcd")
+    ap.add_argument("--out", default=str(REPO / "simradar" / "data" / "ars408_fields.json"))
+    ap.add_argument("--doc", default=str(Path(__file__).with_name("FIELDS.md")))
+    args = ap.parse_args(argv)
+    files = sorted((Path(args.dataroot) / "samples" / "RADAR_FRONT").glob("*.pcd"))
+    if not files:
+        raise SystemExit(f"measure: no RADAR_FRONT sweeps under {args.dataroot}/samples/RADAR_FRONT")
+    records = np.concatenate([read_radar_pcd(f) for f in files])
+    tables = measure(records, len(files), f"nuScenes {Path(args.dataroot).name} RADAR_FRONT key frames (fitted "
+                                          "on this one scene)")
+    from simradar.io.atomic import atomic_write_text
+
+    atomic_write_text(Path(args.out), json.dumps(tables, indent=0) + "\n")
+    doc = ["# ARS 408 reporting fields, measured", "",
+           f"Written by `python studies/ars408_fields/measure.py {args.dataroot}`; the simulator samples the joint "
+           "tables of `simradar/data/ars408_fields.json` (:mod:`simradar.stages.reporting`).", "",
+           *marginal_lines(tables), ""]
+    atomic_write_text(Path(args.doc), "\n".join(doc))
+    print(f"measure: {len(records)} clusters of {len(files)} sweeps -> {args.out}, {args.doc}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
