@@ -123,6 +123,9 @@ class MeasurementConfig:
     quantise: bool = True
     moving_threshold_mps: float = 0.5
     stationary_candidate_share: float = 0.25
+    # The sensor's invalid / ambiguous clusters (dropped by the devkit's default filters), at the measured ratio to
+    # the kept ones (simradar/data/ars408_fields.json; 0.95 on scene-0523).
+    filtered_clusters: bool = True
 
 
 @dataclass(frozen=True)

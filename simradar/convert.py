@@ -86,9 +86,12 @@ def reference_view_for(calib, T_velo_from_radar: np.ndarray, reference_wh: tuple
 
 
 def depth_png_bytes(records: np.ndarray, calib, T_velo_from_radar: np.ndarray) -> bytes:
-    """KITTI depth-completion PNG: uint16 depth_m * 256 at the projected pixels, nearest wins."""
+    """KITTI depth-completion PNG: uint16 depth_m * 256 at the projected pixels of the clusters the devkit's default
+    filters keep (the sensor's flagged ones are left out), nearest wins."""
     from simradar.geometry import project_points
+    from simradar.io.pcd import default_filter_mask
 
+    records = records[default_filter_mask(records)]
     W, H = calib.image_wh
     xyz = np.column_stack([records["x"], records["y"], records["z"]]).astype(np.float64)
     uv, z, inside = project_points(xyz, calib.T_cam2_from_velo @ T_velo_from_radar, calib.K_cam2, (W, H))

@@ -57,13 +57,21 @@ class SimResult:
     stage_ms: dict[str, float] = field(default_factory=dict)
 
     @property
+    def kept(self) -> np.ndarray:
+        """(N,) bool: the clusters the devkit's default filters keep (the others are the sensor's flagged ones)."""
+        return self.provenance["kept"].astype(bool)
+
+    @property
     def points_in_view(self) -> int:
-        return int(self.in_view.sum())
+        """Kept clusters that project into the reference view (what the density target counts)."""
+        return int((self.in_view & self.kept).sum())
 
     def counts(self) -> dict[str, int]:
-        p = self.provenance["provenance"]
+        """Counts over the kept clusters, plus ``filtered_out``."""
+        p = self.provenance["provenance"][self.kept]
         return {
             "points": int(len(p)),
+            "filtered_out": int((~self.kept).sum()),
             "in_view": self.points_in_view,
             "ghost": int(np.isin(p, (PROV_GHOST_MIRROR, PROV_GHOST_DOUBLE)).sum()),
             "see_through": int((p == PROV_SEE_THROUGH).sum()),
@@ -196,9 +204,31 @@ def report_detections(cands: RadarPoints, detected: np.ndarray, p_detect: np.nda
     pts = add_artefacts(dets, clutter, target_in) if reserve else RadarPoints.concat([dets, clutter])
     pts = cap_detections(pts, spec, target_in, cfg.density.out_of_view_ratio)
     lap("clutter+cap")
-    records, prov, in_view = measure_and_encode(pts, spec, cfg, ego, view, rng)
+    kept = None
+    if cfg.measurement.filtered_clusters:
+        flagged = flagged_clusters(cands, pts, p_detect, rng)
+        kept = np.concatenate([np.ones(len(pts), bool), np.zeros(len(flagged), bool)])
+        pts = RadarPoints.concat([pts, flagged])
+    records, prov, in_view = measure_and_encode(pts, spec, cfg, ego, view, rng, kept=kept)
     lap("measure+fields")
     return SimResult(records=records, provenance=prov, in_view=in_view, stage_ms=times if times is not None else {})
+
+
+def flagged_clusters(cands: RadarPoints, reported: RadarPoints, p_detect: np.ndarray,
+                     rng: np.random.Generator) -> RadarPoints:
+    """The clusters the sensor reports as invalid or ambiguous: about ``filtered_per_kept`` (measured) per reported
+    valid cluster, drawn without replacement from the candidate cells not reported, by their detection probability
+    (weak cells the detector half-sees). Fewer when the candidates run out."""
+    from simradar.stages.density import weighted_sample_without_replacement
+    from simradar.stages.reporting import field_tables
+
+    rest = np.flatnonzero(~np.isin(cands.source_index, reported.source_index))
+    target = field_tables()["filtered_per_kept"] * len(reported)
+    k = min(int(math.floor(target) + (rng.random() < target - math.floor(target))), len(rest))
+    if k <= 0:
+        return RadarPoints.empty()
+    pick = rest[weighted_sample_without_replacement(np.maximum(p_detect[rest], 1e-9), k, rng)]
+    return cands.take(np.sort(pick))
 
 
 def cap_detections(pts: RadarPoints, spec: RadarSpec, target_in_view: float, out_of_view_ratio: float) -> RadarPoints:
@@ -212,15 +242,17 @@ def cap_detections(pts: RadarPoints, spec: RadarSpec, target_in_view: float, out
 
 
 def measure_and_encode(pts: RadarPoints, spec: RadarSpec, cfg: SimConfig, ego: EgoMotion, view: CameraView | None,
-                       rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                       rng: np.random.Generator, kept: np.ndarray | None = None
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Elevation collapse, measurement noise, then the nuScenes fields: (records, provenance with
-    in_view filled, in_view). The Doppler uses the true (pre-noise, pre-collapse) line of sight."""
+    in_view filled, in_view). The Doppler uses the true (pre-noise, pre-collapse) line of sight. ``kept``: which
+    clusters are reported valid (:func:`simradar.stages.doppler.to_records`)."""
     meas = cfg.measurement
     true_xyz = pts.xyz_m.copy()
     pts = collapse_elevation(pts, keep=not meas.collapse_elevation)
     if meas.position_noise:
         pts = add_position_noise(pts, spec, rng)
-    records, prov = to_records(pts, true_xyz, ego, spec, meas, rng)
+    records, prov = to_records(pts, true_xyz, ego, spec, meas, rng, kept=kept)
     xyz_rep = np.column_stack([records["x"], records["y"], records["z"]]).astype(np.float64)
     in_view = in_view_mask(view, xyz_rep)
     prov["in_view"] = in_view

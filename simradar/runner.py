@@ -63,10 +63,13 @@ def write_frame(job: FrameJob, result: SimResult, depth_png: bytes | None = None
 
 
 def frame_summary(provenance: np.ndarray) -> dict[str, int]:
-    p = provenance["provenance"]
+    """Counts of one sweep's kept clusters (those the devkit's default filters keep), plus ``filtered_out``."""
+    kept = provenance["kept"].astype(bool)
+    p = provenance["provenance"][kept]
     return {
         "points": int(len(p)),
-        "in_view": int(provenance["in_view"].sum()),
+        "filtered_out": int((~kept).sum()),
+        "in_view": int((provenance["in_view"].astype(bool) & kept).sum()),
         "ghost": int(np.isin(p, (PROV_GHOST_MIRROR, PROV_GHOST_DOUBLE)).sum()),
         "see_through": int((p == PROV_SEE_THROUGH).sum()),
         "clutter": int((p == PROV_CLUTTER).sum()),
@@ -189,6 +192,7 @@ def summarise(summaries: list[dict], reference_wh: tuple[int, int], seconds: flo
         "points_per_sweep_mean": round(float(arr["points"].mean()), 2),
         "points_per_sweep_min": int(arr["points"].min()),
         "points_per_sweep_max": int(arr["points"].max()),
+        "filtered_out_per_sweep_mean": round(float(arr["filtered_out"].mean()), 2),
         "in_view_per_sweep_mean": round(float(arr["in_view"].mean()), 2),
         "achieved_density_percent": round(float(arr["in_view"].mean()) / (w * h) * 100.0, 5),
         "ghost_share": round(float(arr["ghost"].sum() / total), 4),
@@ -209,6 +213,7 @@ def format_summary(summary: dict, target_density_percent: float | None) -> str:
             ("points per sweep (mean, min-max)",
              f"{summary['points_per_sweep_mean']:.1f} ({summary['points_per_sweep_min']}-"
              f"{summary['points_per_sweep_max']})"),
+            ("flagged clusters per sweep (filtered out)", f"{summary['filtered_out_per_sweep_mean']:.1f}"),
             ("points in view per sweep", f"{summary['in_view_per_sweep_mean']:.1f}"),
             ("achieved density", f"{summary['achieved_density_percent']:.4f} %"
              + (f" (target {target_density_percent:.4f} %)" if target_density_percent else "")),

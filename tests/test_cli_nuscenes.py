@@ -150,8 +150,13 @@ def test_reporting_fields_match_the_real_sensor_on_scene_0523(converted, dataroo
     sim = stats.load_radar_set(out / "samples" / "RADAR_FRONT_SIM")
     tv = stats.field_distances(real, sim)
     assert tv["dyn_prop"] <= 0.10 and tv["pdh0"] <= 0.10, tv
+    # the flagged clusters: raw count within 25 %, validity fields within TV 0.10 (their ratio and code tables are
+    # fitted on this scene)
+    assert tv["invalid_state_raw"] <= 0.10 and tv["ambig_state_raw"] <= 0.10, tv
+    assert np.mean(sim.raw_counts) == pytest.approx(np.mean(real.raw_counts), rel=0.25)
     prov = np.concatenate([np.load(p) for p in sorted((out / "samples" / "RADAR_FRONT_SIM_PROVENANCE").glob("*.npy"))])
     recs = np.concatenate([read_radar_pcd(p) for p in sorted((out / "samples" / "RADAR_FRONT_SIM").glob("*.pcd"))])
-    artefact = prov["provenance"] != PROV_REAL
+    kept = prov["kept"].astype(bool)
+    artefact = (prov["provenance"] != PROV_REAL) & kept
     assert artefact.sum() > 50
-    assert stats.total_variation(recs["pdh0"][artefact], recs["pdh0"][~artefact]) < 0.05
+    assert stats.total_variation(recs["pdh0"][artefact], recs["pdh0"][~artefact & kept]) < 0.05

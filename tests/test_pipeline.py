@@ -127,3 +127,26 @@ def test_config_from_a_previous_meta_json(tmp_path):
     # a flag given on the command line wins over the file
     got = sim_config_from_args(p.parse_args(["--config", str(meta), "--ghosts", "0.1", "--seed", "3"]))
     assert got.artefacts.ghost_fraction == 0.1 and got.seed == 3 and got.density == cfg.density
+
+
+def test_flagged_clusters_are_weak_unreported_cells_the_devkit_filters_drop():
+    from simradar.io.pcd import default_filter_mask
+    from simradar.stages.reporting import field_tables
+
+    cfg = with_changes(SimConfig(), density={"density_percent": 0.03})
+    runs = [simulate(street_scene(), np.eye(4), EGO, reference_view(), cfg, sweep_rng(s, "f")) for s in range(6)]
+    ratio = field_tables()["filtered_per_kept"]
+    for res in runs:
+        kept = res.kept
+        # the devkit's default filters keep exactly the kept clusters
+        assert (default_filter_mask(res.records) == kept).all()
+        assert res.counts()["filtered_out"] == pytest.approx(ratio * kept.sum(), abs=1.0)
+        # flagged clusters are cells that were not reported (never a copy of a kept cluster)
+        src = res.provenance["source_index"]
+        assert not np.isin(src[~kept], src[kept & (src >= 0)]).any()
+        assert (res.provenance["provenance"][~kept] == PROV_REAL).all()
+    # the density target counts kept clusters only, as before
+    assert abs(np.mean([r.points_in_view for r in runs]) - 0.0003 * 576 * 320) <= 0.2 * 0.0003 * 576 * 320
+    off = simulate(street_scene(), np.eye(4), EGO, reference_view(),
+                   with_changes(cfg, measurement={"filtered_clusters": False}), sweep_rng(0, "f"))
+    assert off.kept.all() and off.counts()["filtered_out"] == 0

@@ -1,9 +1,9 @@
-"""The simulator's output bytes for fixed inputs and seeds, against hashes recorded before the "Library first"
-refactor (the code of commit 2a57e08) and regenerated once since, for the sensor's reporting fields (pdh0 and rms
-codes from the measured tables, dyn_prop from the measured Doppler: PCD bytes only; the provenance sidecars and
-depth PNGs kept their hashes): a change of any output byte, of a PCD, a provenance sidecar, a depth PNG or the
-synthetic world's radar, fails here. Regenerate the hashes only for an intended change of the simulator's output,
-and say so in the commit."""
+"""The simulator's output bytes for fixed inputs and seeds, against recorded hashes: a change of any output byte, of
+a PCD, a provenance sidecar, a depth PNG or the synthetic world's radar, fails here. Regenerate the hashes only for
+an intended change of the simulator's output, and say so in the commit. Recorded before the "Library first"
+refactor (the code of commit 2a57e08), regenerated since for the sensor's reporting fields (pdh0 and rms codes from
+the measured tables, dyn_prop from the measured Doppler: PCD bytes only), then for its flagged (invalid /
+ambiguous) clusters (PCDs and sidecars, which gained the ``kept`` flag)."""
 
 from __future__ import annotations
 
@@ -14,9 +14,9 @@ from kitti_fixtures import make_raw_tree
 
 from simradar.cli.main import main as simradar_main
 
-KITTI_SHA1 = "a938162da558b070e18f7c0316ee3fe42a07c3ca"
-NUSCENES_SHA1 = "9a9a856db77eb57bf20a9a1c4ce92a23a40fe19b"
-SYNTH_RADAR_SHA1 = "26ef44ba87cf0726006ebcfa0b63ad2de7bae624"
+KITTI_SHA1 = "a9e0fd16b8e7f71d789790bfdf2367d68b7c2fd6"
+NUSCENES_SHA1 = "511ce34b54478b5419d8fcede5f922f448f7351f"
+SYNTH_RADAR_SHA1 = "a944fbe791d8e0377d923847785bcda23285aeac"
 
 
 def _tree_sha1(root: Path, patterns: tuple[str, ...]) -> str:

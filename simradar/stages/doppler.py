@@ -19,12 +19,12 @@ import numpy as np
 from simradar.config import MeasurementConfig
 from simradar.io.pcd import RADAR_DTYPE
 from simradar.spec import RadarSpec
-from simradar.stages.reporting import sample_kept_fields, sensor_dyn_prop
+from simradar.stages.reporting import sample_filtered_fields, sample_kept_fields, sensor_dyn_prop
 from simradar.sweep import EgoMotion, RadarPoints
 
 PROVENANCE_DTYPE = np.dtype([
     ("provenance", "u1"), ("source_index", "<i4"), ("elevation_m", "<f4"),
-    ("class_id", "<i2"), ("instance", "<i4"), ("in_view", "u1"),
+    ("class_id", "<i2"), ("instance", "<i4"), ("in_view", "u1"), ("kept", "u1"),
 ])
 
 
@@ -33,8 +33,12 @@ def quantise(x: np.ndarray, step: float) -> np.ndarray:
 
 
 def to_records(points: RadarPoints, true_xyz_m: np.ndarray, ego: EgoMotion, spec: RadarSpec,
-               cfg: MeasurementConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+               cfg: MeasurementConfig, rng: np.random.Generator,
+               kept: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Build (records RADAR_DTYPE, provenance PROVENANCE_DTYPE), sorted by range like the ARS ids.
+
+    ``kept`` (N,) bool: the clusters reported valid (the others get the validity fields of the sensor's filtered-out
+    clusters, :func:`simradar.stages.reporting.sample_filtered_fields`); None = all valid.
 
     `points` holds the reported (noisy, collapsed) positions, `true_xyz_m` the true 3-D positions
     that define the line of sight for the Doppler.
@@ -70,9 +74,15 @@ def to_records(points: RadarPoints, true_xyz_m: np.ndarray, ego: EgoMotion, spec
     rec["invalid_state"] = 0
     for key, codes in sample_kept_fields(np.hypot(x, y), rng).items():
         rec[key] = codes
+    kept = np.ones(n, dtype=bool) if kept is None else np.asarray(kept, dtype=bool)
+    if not kept.all():
+        flagged = np.flatnonzero(~kept)
+        for key, codes in sample_filtered_fields(len(flagged), rng).items():
+            rec[key][flagged] = codes
     prov = np.zeros(n, dtype=PROVENANCE_DTYPE)
     prov["provenance"] = points.provenance
     prov["source_index"] = points.source_index
+    prov["kept"] = kept
     prov["elevation_m"] = points.elevation_m
     prov["class_id"] = points.class_id
     prov["instance"] = points.instance

@@ -7,6 +7,10 @@ and say so in their ``source``).
   the kept clusters' table of its range bin (range = bird's-eye distance, metres). Every reported cluster draws from
   the same table, whatever its provenance, so no field gives a ghost, a see-through return or clutter away (their
   truth stays in the provenance sidecar).
+- The clusters the sensor reports but flags (invalid_state != 0 or ambig_state != 3, about as many again as the kept
+  ones on the real sensor; the devkit's default filters drop them): weak cells the detector half-sees, drawn from
+  the unreported detection candidates by their detection probability, at the measured ratio to the kept clusters;
+  their validity, pdh0 and rms codes are one joint row of the measured table of filtered-out clusters.
 - ``dyn_prop`` from the measured (noisy) ego-compensated radial velocity, as the sensor decides it from one cycle:
   above the moving threshold receding (0) or oncoming (2), else stationary (1) or, with the measured share,
   stationary candidate (3). A crossing target has no radial speed and reads stationary, as on the real sensor
@@ -35,7 +39,13 @@ def field_tables() -> dict:
 
     bins = [(float(b["range_m"][0]), float("inf") if b["range_m"][1] is None else float(b["range_m"][1]),
              table(b["rows"])) for b in doc["valid_by_range"]]
-    return {"source": doc["source"], "valid_keys": tuple(doc["valid_keys"]), "valid_by_range": bins}
+    return {"source": doc["source"], "valid_keys": tuple(doc["valid_keys"]), "valid_by_range": bins,
+            "invalid_keys": tuple(doc["invalid_keys"]), "invalid": table(doc["invalid"]),
+            "filtered_per_kept": float(doc["filtered_per_kept"])}
+
+
+def _draw_rows(p: np.ndarray, u: np.ndarray) -> np.ndarray:
+    return np.minimum(np.searchsorted(np.cumsum(p), u, side="right"), len(p) - 1)
 
 
 def sample_kept_fields(range_m: np.ndarray, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -47,10 +57,19 @@ def sample_kept_fields(range_m: np.ndarray, rng: np.random.Generator) -> dict[st
     for lo, hi, (codes, p) in t["valid_by_range"]:
         m = (r >= lo) & (r < hi)
         if m.any():
-            rows = np.minimum(np.searchsorted(np.cumsum(p), u[m], side="right"), len(p) - 1)
+            rows = _draw_rows(p, u[m])
             for j, k in enumerate(t["valid_keys"]):
                 out[k][m] = codes[rows, j]
     return out
+
+
+def sample_filtered_fields(n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """``{field: (n,) int8}`` of n clusters the sensor reports as invalid or ambiguous (the ones the devkit's default
+    filters drop): invalid_state, ambig_state, pdh0 and the rms codes, one joint row of the measured table each."""
+    t = field_tables()
+    codes, p = t["invalid"]
+    rows = _draw_rows(p, rng.random(n))
+    return {k: codes[rows, j] for j, k in enumerate(t["invalid_keys"])}
 
 
 def sensor_dyn_prop(v_comp_radial_mps: np.ndarray, moving_threshold_mps: float, candidate_share: float,
