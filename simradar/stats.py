@@ -179,6 +179,7 @@ def sweep_figures(radar_set: RadarSet, support: Sequence[PointSupport] | None = 
         fig[f"points_{label}_mean"] = mean
         fig[f"points_{label}_min"] = lo
         fig[f"points_{label}_max"] = hi
+        fig[f"points_{label}_std"] = float(np.std(counts)) if len(counts) else math.nan
     pts = radar_set.points()
     n = len(pts)
     fig["points_used_total"] = float(n)
@@ -259,6 +260,54 @@ def field_distances(a: RadarSet, b: RadarSet) -> dict[str, float]:
     return {key if which == "used" else f"{key}_raw": total_variation(records(a, which)[key].astype(np.int64),
                                                                       records(b, which)[key].astype(np.int64))
             for key, which in FIELD_QUANTITIES}
+
+
+#: The fidelity tolerances of the issue "simradar fidelity, second generation" (simulated B against real A):
+#: (check, kind, figure or distance, tolerance). kind: "rel" |B/A - 1| <= tol, "ratio" B/A >= tol, "abs"
+#: |B - A| <= tol, "dist" distance <= tol.
+FIDELITY_CHECKS: tuple[tuple[str, str, str, float], ...] = (
+    ("points per sweep (filtered) within 25 %", "rel", "points_filtered_mean", 0.25),
+    ("its sweep-to-sweep std >= 0.5x real", "ratio", "points_filtered_std", 0.5),
+    ("points per sweep (raw) within 25 %", "rel", "points_raw_mean", 0.25),
+    ("dyn_prop total variation <= 0.10", "dist", "tv:dyn_prop", 0.10),
+    ("pdh0 total variation <= 0.10", "dist", "tv:pdh0", 0.10),
+    ("invalid_state total variation <= 0.10", "dist", "tv:invalid_state_raw", 0.10),
+    ("ambig_state total variation <= 0.10", "dist", "tv:ambig_state_raw", 0.10),
+    ("in-box share within 0.08", "abs", "in_box_share", 0.08),
+    ("LiDAR support share within 0.08", "abs", "lidar_support_share", 0.08),
+    ("range KS <= 0.15", "dist", "ks:range_m", 0.15),
+    ("azimuth KS <= 0.15", "dist", "ks:azimuth_deg", 0.15),
+    ("RCS KS <= 0.25", "dist", "ks:rcs_dbsm", 0.25),
+)
+
+
+def fidelity_checks(fig_a: dict[str, float], fig_b: dict[str, float], dist: dict[str, dict[str, float]],
+                    fields: dict[str, float]) -> list[dict]:
+    """Each of :data:`FIDELITY_CHECKS` as ``{check, real, sim, value, tolerance, passed}`` (A is the real set);
+    ``passed`` is None where a figure is missing (e.g. the support shares without ``--nuscenes``)."""
+    out = []
+    for name, kind, key, tol in FIDELITY_CHECKS:
+        a = b = math.nan
+        if kind == "dist":
+            what, k = key.split(":")
+            value = fields.get(k, math.nan) if what == "tv" else dist.get(k, {}).get("ks", math.nan)
+        else:
+            a, b = fig_a.get(key, math.nan), fig_b.get(key, math.nan)
+            value = {"rel": abs(b / a - 1.0) if a else math.nan, "ratio": b / a if a else math.nan,
+                     "abs": abs(b - a)}[kind]
+        passed = None if not math.isfinite(value) else bool(value >= tol if kind == "ratio" else value <= tol)
+        out.append({"check": name, "real": a, "sim": b, "value": value, "tolerance": tol, "passed": passed})
+    return out
+
+
+def format_checks(checks: list[dict]) -> str:
+    rows = [("check", "value", "verdict")]
+    rows += [(c["check"], _fmt(c["value"]), {True: "pass", False: "FAIL", None: "n/a"}[c["passed"]]) for c in checks]
+    w = [max(len(r[i]) for r in rows) for i in range(3)]
+    lines = ["  ".join((r[0].ljust(w[0]), r[1].rjust(w[1]), r[2])) for r in rows]
+    lines.insert(1, "  ".join("-" * x for x in w))
+    n_fail = sum(c["passed"] is False for c in checks)
+    return "\n".join(lines) + f"\n{len(checks) - n_fail} of {len(checks)} checks pass or n/a, {n_fail} fail\n"
 
 
 # ------------------------------------------------------------------------------------------ output

@@ -160,3 +160,20 @@ def test_reporting_fields_match_the_real_sensor_on_scene_0523(converted, dataroo
     artefact = (prov["provenance"] != PROV_REAL) & kept
     assert artefact.sum() > 50
     assert stats.total_variation(recs["pdh0"][artefact], recs["pdh0"][~artefact & kept]) < 0.05
+
+
+def test_stats_check_on_scene_0523(converted, dataroot, tmp_path, capsys):
+    """`simradar stats --check`: one verdict per tolerance, exit 1 exactly when one fails; the rows this simulator
+    meets on scene-0523 (counts, fields, in-box, KS) pass."""
+    out, _ = converted
+    js = tmp_path / "check.json"
+    rc = run_cli("stats", dataroot / "samples" / "RADAR_FRONT", out / "samples" / "RADAR_FRONT_SIM", "--nuscenes",
+                 dataroot, "--version", VERSION, "--no-plot", "--check", "--json", js)
+    checks = {c["check"]: c["passed"] for c in json.loads(js.read_text())["checks"]}
+    assert len(checks) == 12 and rc == (1 if False in checks.values() else 0)
+    for name in ("points per sweep (filtered) within 25 %", "points per sweep (raw) within 25 %",
+                 "dyn_prop total variation <= 0.10", "pdh0 total variation <= 0.10",
+                 "invalid_state total variation <= 0.10", "ambig_state total variation <= 0.10",
+                 "in-box share within 0.08", "range KS <= 0.15", "azimuth KS <= 0.15", "RCS KS <= 0.25"):
+        assert checks[name] is True, name
+    assert "checks pass or n/a" in capsys.readouterr().out

@@ -364,3 +364,23 @@ def test_field_distances_use_raw_records_for_the_validity_fields():
     sa, sb = stats.radar_set_from_records("a", [a]), stats.radar_set_from_records("b", [b])
     tv = stats.field_distances(sa, sb)
     assert tv["invalid_state_raw"] == pytest.approx(0.5) and tv["pdh0"] == 0.0 and tv["ambig_state_raw"] == 0.0
+
+
+def test_fidelity_checks_hand_computed():
+    fa = {"points_filtered_mean": 64.0, "points_filtered_std": 5.0, "points_raw_mean": 125.0,
+          "in_box_share": 0.30, "lidar_support_share": 0.45}
+    fb = {"points_filtered_mean": 80.0, "points_filtered_std": 2.0, "points_raw_mean": 100.0,
+          "in_box_share": 0.39, "lidar_support_share": 0.50}
+    dist = {"range_m": {"ks": 0.15}, "azimuth_deg": {"ks": 0.2}, "rcs_dbsm": {"ks": 0.1}}
+    fields = {"dyn_prop": 0.05, "pdh0": 0.11, "invalid_state_raw": 0.0}
+    got = {c["check"]: (round(c["value"], 6), c["passed"]) for c in stats.fidelity_checks(fa, fb, dist, fields)}
+    assert got["points per sweep (filtered) within 25 %"] == (0.25, True)  # 80 / 64 - 1 = 0.25, on the bound
+    assert got["its sweep-to-sweep std >= 0.5x real"] == (0.4, False)
+    assert got["points per sweep (raw) within 25 %"] == (0.2, True)
+    assert got["in-box share within 0.08"] == (0.09, False)
+    assert got["LiDAR support share within 0.08"] == (0.05, True)
+    assert got["pdh0 total variation <= 0.10"] == (0.11, False)
+    assert got["ambig_state total variation <= 0.10"][1] is None  # not measured: n/a, not a pass
+    assert got["range KS <= 0.15"] == (0.15, True) and got["azimuth KS <= 0.15"] == (0.2, False)
+    text = stats.format_checks(stats.fidelity_checks(fa, fb, dist, fields))
+    assert "FAIL" in text and "n/a" in text and text.strip().endswith("4 fail")

@@ -48,6 +48,10 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="PATH", help="also write the figures and distances as JSON")
     p.add_argument("--no-filter", action="store_true",
                    help="use every point (skip the devkit's default radar filters)")
+    p.add_argument("--check", action="store_true",
+                   help="A is the real sensor, B the simulated one: also check the fidelity tolerances (counts, "
+                        "their spread, field total variations, support shares, KS distances) and exit 1 when one "
+                        "fails")
     p.set_defaults(run=run)
     return p
 
@@ -93,6 +97,9 @@ def run(args: argparse.Namespace) -> int:
     fields = stats.field_distances(set_a, set_b)
 
     sys.stdout.write(stats.format_table(fig_a, fig_b, dist, names, fields))
+    checks = stats.fidelity_checks(fig_a, fig_b, dist, fields) if args.check else None
+    if checks is not None:
+        sys.stdout.write("\n" + stats.format_checks(checks))
     if not args.no_plot:
         png = Path(args.plot)
         atomic_write_bytes(png, stats.plot_comparison(set_a, set_b, names))
@@ -107,7 +114,9 @@ def run(args: argparse.Namespace) -> int:
             "distances": dist,
             "field_total_variation": fields,
         }
+        if checks is not None:
+            doc["checks"] = checks
         atomic_write_text(Path(args.json), json.dumps(_json_safe(doc), indent=2, allow_nan=False) + "\n")
         print(f"wrote {args.json}", file=sys.stderr)
-    return 0
+    return 1 if checks is not None and any(c["passed"] is False for c in checks) else 0
 
