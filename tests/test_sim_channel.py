@@ -148,3 +148,19 @@ def test_the_real_scene_gets_a_simulated_channel(real_data, tmp_path, capsys):
     lidar = [sd for sd in nusc.sample_data if sd["channel"] == "LIDAR_TOP"]
     assert len(sim) == len(lidar) == len(nusc.sample)
     assert all(SIM in s["data"] for s in nusc.sample)
+    # the same experiment as on the synthetic world: r4dyn-li trains on the simulated channel of the real scene and
+    # is evaluated with the real RADAR_FRONT as its input (and with the simulated one: same GT, other input)
+    from r4dyn.eval.results import read_results
+
+    data = ["--data", f"nuscenes:{root}", "--version", "v1.0-mini-simradar", "--split", "all"]
+    run = tmp_path / "li"
+    assert r4dyn_main(["train", "--preset", "r4dyn-li", *data, "--radar-channel", SIM, "--max-steps", "2",
+                       "--batch-size", "1", "--set", "size_wh=[64,64]", "--set", "radar_start_epoch=0", "--quiet",
+                       "--out", str(run)]) == 0
+    log = [json.loads(x) for x in (run / "train_log.jsonl").read_text().splitlines()]
+    assert len(log) == 2 and all(r["radar"] > 0 for r in log)
+    for channel in ("RADAR_FRONT", SIM):
+        assert r4dyn_main(["eval", str(run), *data, "--radar-channel", channel, "--max-samples", "4",
+                           "--out", str(tmp_path / f"eval_{channel}")]) == 0
+    real, simulated = (read_results(tmp_path / f"eval_{c}" / "metrics.json") for c in ("RADAR_FRONT", SIM))
+    assert real.counts == simulated.counts and real.value("all") != simulated.value("all")
