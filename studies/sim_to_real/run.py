@@ -105,7 +105,7 @@ def radar_stats(root: Path) -> dict:
     return {"figures": figs, "distances": dist}
 
 
-def train_runs(study, plan, work: Path, stamps, durations: dict, forward_m: float) -> None:
+def train_runs(study, plan, seeds: tuple[int, ...], work: Path, stamps, durations: dict, forward_m: float) -> None:
     """Every (seed, channel, model) run, resuming; baseline's radar-start checkpoint is made where it is missing."""
     from r4dyn.data import NuScenesDepth
     from r4dyn.data.cache import CachedItems
@@ -114,9 +114,9 @@ def train_runs(study, plan, work: Path, stamps, durations: dict, forward_m: floa
     from r4dyn.train.loop import steps_per_epoch
     from r4dyn.train.validate import Validator
 
-    todo = [(s, c, m) for s in plan.seeds for c in CHANNELS for m in MODELS
+    todo = [(s, c, m) for s in seeds for c in CHANNELS for m in MODELS
             if stamps.done(f"train-{run_name(m, c, s)}") is None]
-    for s in plan.seeds:
+    for s in seeds:
         for c in CHANNELS:
             for m in MODELS:
                 if (s, c, m) not in todo:
@@ -169,14 +169,14 @@ def train_runs(study, plan, work: Path, stamps, durations: dict, forward_m: floa
         durations[f"train-{name}"] = (secs, False)
 
 
-def evaluate_runs(plan, work: Path) -> dict:
+def evaluate_runs(seeds: tuple[int, ...], work: Path) -> dict:
     from r4dyn.eval.run import evaluate, open_nuscenes, write_outputs
 
     root = work / "data" / "nuscenes"
     nusc = open_nuscenes(root, VERSION)
     gt_cache: dict = {}
     out = {}
-    for seed in plan.seeds:
+    for seed in seeds:
         for channel in CHANNELS:
             for model in MODELS:
                 name = run_name(model, channel, seed)
@@ -220,11 +220,11 @@ def mean_spread(values: list[float]) -> str:
     return f"{v.mean():.3f} ± {v.std(ddof=1):.3f}"
 
 
-def load_results(plan, work: Path) -> dict[tuple[str, str], list]:
-    """``{(model, channel): [Results per seed]}`` (seed order of the plan)."""
+def load_results(seeds: tuple[int, ...], work: Path) -> dict[tuple[str, str], list]:
+    """``{(model, channel): [Results per seed]}`` (in ``seeds`` order)."""
     from r4dyn.eval.results import read_results
 
-    return {(m, c): [read_results(work / "eval" / run_name(m, c, s) / "metrics.json") for s in plan.seeds]
+    return {(m, c): [read_results(work / "eval" / run_name(m, c, s) / "metrics.json") for s in seeds]
             for m in MODELS for c in CHANNELS}
 
 
@@ -280,16 +280,18 @@ def stats_rows(stats: dict) -> list[list[str]]:
     return rows
 
 
-def write_report(path: Path, study, plan, work: Path, durations: dict, started: str, argv: list[str],
-                 speed_s: float) -> None:
+def write_report(path: Path, study, plan, seeds: tuple[int, ...], work: Path, durations: dict, started: str,
+                 argv: list[str], speed_s: float) -> None:
     from simradar.io.atomic import atomic_write_text
 
-    results = load_results(plan, work)
+    results = load_results(seeds, work)
     subset = "day-clear" if all(math.isfinite(r.value("day-clear")) for rs in results.values() for r in rs) else "all"
     metric_rows, loss_rows = analysis_rows(study, results, subset)
     stats = json.loads((work / "stamps" / "s2r-stats.json").read_text())
     total = sum(s for s, _ in durations.values())
-    seeds = ", ".join(str(s) for s in plan.seeds)
+    seed_list = ", ".join(str(s) for s in seeds) + ("" if seeds == plan.seeds else
+                                                    f" (the first {len(seeds)} of the plan's {len(plan.seeds)}: "
+                                                    "a budget cut, --seeds)")
     root = work / "data" / "nuscenes"
     interp = HERE / f"interpretation-{plan.name}.md"
     lines = [
@@ -303,7 +305,7 @@ def write_report(path: Path, study, plan, work: Path, durations: dict, started: 
         f"World: the synthetic study's `{plan.name}` world ({plan.scenes} scenes of {plan.seconds:g} s, preset "
         f"`{plan.synth_preset}`, seed {plan.world_seed}). Real radar: its mesh radar `RADAR_FRONT`. Simulated: "
         "`simradar nuscenes` on its LiDAR (`RADAR_FRONT_SIM`). Naive: `simradar nuscenes --naive` "
-        "(`RADAR_FRONT_NAIVE`). Seeds: " + seeds + f". Evaluation: val scenes, `{EVAL_CHANNEL}` as the radar input "
+        "(`RADAR_FRONT_NAIVE`). Seeds: " + seed_list + f". Evaluation: val scenes, `{EVAL_CHANNEL}` as the radar input "
         f"of every run, unscaled (metric) AbsRel, subset `{subset}`.",
         "",
         f"Total time of the stages: {total / 60:.1f} min (stages stamped by an earlier run are counted with their "
@@ -346,14 +348,14 @@ def write_report(path: Path, study, plan, work: Path, durations: dict, started: 
     forward = float(json.loads((work / "stamps" / "odometry.json").read_text())["mean_translation_m"])
     for c, (ch, version) in CHANNELS.items():
         for m in MODELS:
-            sets = " ".join(f"--set '{o}'" for o in study.overrides(plan, m, plan.seeds[0], forward))
+            sets = " ".join(f"--set '{o}'" for o in study.overrides(plan, m, seeds[0], forward))
             fork = ""
             if m == "r4dyn-l":
-                cfg = study.study_config(plan, m, plan.seeds[0], forward)
-                done = study.Stamps(work, plan, False).done(f"train-{run_name(m, c, plan.seeds[0])}") or {}
+                cfg = study.study_config(plan, m, seeds[0], forward)
+                done = study.Stamps(work, plan, False).done(f"train-{run_name(m, c, seeds[0])}") or {}
                 spe = int(done.get("total", 0)) // cfg.epochs
-                fork = f" --fork-from {study.fork_checkpoint(work, plan.seeds[0], cfg.radar_start_epoch * spe)}"
-            run = work / "runs" / run_name(m, c, plan.seeds[0])
+                fork = f" --fork-from {study.fork_checkpoint(work, seeds[0], cfg.radar_start_epoch * spe)}"
+            run = work / "runs" / run_name(m, c, seeds[0])
             lines.append(f"r4dyn train --preset {m} --data nuscenes:{root} --version {version} --radar-channel {ch} "
                          f"{sets}{fork} --out {run}")
             lines.append(f"r4dyn eval {run} --data nuscenes:{root} --version {VERSION} --radar-channel "
@@ -371,9 +373,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--report", default=None, help="report path (default studies/sim_to_real/REPORT[-quick].md)")
     ap.add_argument("--workers", type=int, default=2, help="simradar synth worker processes (default 2)")
     ap.add_argument("--redo", action="store_true", help="run every stage again even when it is stamped done")
+    ap.add_argument("--seeds", type=int, default=None, metavar="N",
+                    help="only the first N seeds of the plan (a budget cut; the report says so)")
     args = ap.parse_args(argv)
     study = load_study()
     plan = study.PLANS["quick" if args.quick else "full"]
+    if args.seeds is not None and not 1 <= args.seeds <= len(plan.seeds):
+        ap.error(f"--seeds must be 1..{len(plan.seeds)}")
+    seeds = plan.seeds[:args.seeds]
     work = Path(args.out or f"/tmp/r4dyn-study-{plan.name}")
     report = Path(args.report) if args.report else HERE / ("REPORT.md" if plan.name == "full" else
                                                            f"REPORT-{plan.name}.md")
@@ -386,9 +393,10 @@ def main(argv: list[str] | None = None) -> int:
     odo = study.timed(stamps, "odometry", lambda: study.odometry(plan, work), durations)
     study.timed(stamps, "s2r-simulate", lambda: simulate_channels(root, plan), durations)
     study.timed(stamps, "s2r-stats", lambda: radar_stats(root), durations)
-    train_runs(study, plan, work, stamps, durations, float(odo["mean_translation_m"]))
-    study.timed(stamps, "s2r-eval", lambda: evaluate_runs(plan, work), durations)
-    write_report(report, study, plan, work, durations, started, argv, speed_s)
+    train_runs(study, plan, seeds, work, stamps, durations, float(odo["mean_translation_m"]))
+    stage = "s2r-eval" if seeds == plan.seeds else f"s2r-eval-{len(seeds)}-seeds"
+    study.timed(stamps, stage, lambda: evaluate_runs(seeds, work), durations)
+    write_report(report, study, plan, seeds, work, durations, started, argv, speed_s)
     log(f"report: {report}")
     return 0
 
