@@ -206,7 +206,7 @@ def report_detections(cands: RadarPoints, detected: np.ndarray, p_detect: np.nda
     lap("clutter+cap")
     kept = None
     if cfg.measurement.filtered_clusters:
-        flagged = flagged_clusters(cands, pts, p_detect, rng)
+        flagged = flagged_clusters(cands, pts, p_detect, rng, max(spec.max_detections - len(pts), 0))
         kept = np.concatenate([np.ones(len(pts), bool), np.zeros(len(flagged), bool)])
         pts = RadarPoints.concat([pts, flagged])
     records, prov, in_view = measure_and_encode(pts, spec, cfg, ego, view, rng, kept=kept)
@@ -214,17 +214,18 @@ def report_detections(cands: RadarPoints, detected: np.ndarray, p_detect: np.nda
     return SimResult(records=records, provenance=prov, in_view=in_view, stage_ms=times if times is not None else {})
 
 
-def flagged_clusters(cands: RadarPoints, reported: RadarPoints, p_detect: np.ndarray,
-                     rng: np.random.Generator) -> RadarPoints:
+def flagged_clusters(cands: RadarPoints, reported: RadarPoints, p_detect: np.ndarray, rng: np.random.Generator,
+                     room: int) -> RadarPoints:
     """The clusters the sensor reports as invalid or ambiguous: about ``filtered_per_kept`` (measured) per reported
     valid cluster, drawn without replacement from the candidate cells not reported, by their detection probability
-    (weak cells the detector half-sees). Fewer when the candidates run out."""
+    (weak cells the detector half-sees). At most ``room`` (what the sensor's cluster list has left), fewer when the
+    candidates run out."""
     from simradar.stages.density import weighted_sample_without_replacement
     from simradar.stages.reporting import field_tables
 
     rest = np.flatnonzero(~np.isin(cands.source_index, reported.source_index))
     target = field_tables()["filtered_per_kept"] * len(reported)
-    k = min(int(math.floor(target) + (rng.random() < target - math.floor(target))), len(rest))
+    k = min(int(math.floor(target) + (rng.random() < target - math.floor(target))), len(rest), room)
     if k <= 0:
         return RadarPoints.empty()
     pick = rest[weighted_sample_without_replacement(np.maximum(p_detect[rest], 1e-9), k, rng)]

@@ -140,7 +140,9 @@ def test_flagged_clusters_are_weak_unreported_cells_the_devkit_filters_drop():
         kept = res.kept
         # the devkit's default filters keep exactly the kept clusters
         assert (default_filter_mask(res.records) == kept).all()
-        assert res.counts()["filtered_out"] == pytest.approx(ratio * kept.sum(), abs=1.0)
+        room = 125 - kept.sum()  # the ARS 408's cluster list holds 125
+        assert res.counts()["filtered_out"] == pytest.approx(min(ratio * kept.sum(), room), abs=1.0)
+        assert len(res.records) <= 125
         # flagged clusters are cells that were not reported (never a copy of a kept cluster)
         src = res.provenance["source_index"]
         assert not np.isin(src[~kept], src[kept & (src >= 0)]).any()

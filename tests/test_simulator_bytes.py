@@ -14,9 +14,9 @@ from kitti_fixtures import make_raw_tree
 
 from simradar.cli.main import main as simradar_main
 
-KITTI_SHA1 = "a9e0fd16b8e7f71d789790bfdf2367d68b7c2fd6"
-NUSCENES_SHA1 = "511ce34b54478b5419d8fcede5f922f448f7351f"
-SYNTH_RADAR_SHA1 = "a944fbe791d8e0377d923847785bcda23285aeac"
+KITTI_SHA1 = "dd4012d5055dd02ab5753035dd34b2df73681547"
+NUSCENES_SHA1 = "69abb3e83501a1d2b79013dd656f87571e023290"
+SYNTH_RADAR_SHA1 = "9338d9443d6617af6624308f94fefb57ec6988c6"
 
 
 def _tree_sha1(root: Path, patterns: tuple[str, ...]) -> str:
