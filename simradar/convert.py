@@ -299,6 +299,8 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
     settings = {"version": __version__, "table_version": version, "config": cfg.to_dict()}
     if mount is not None:  # only when set: a default run keeps the fingerprint it always had
         settings["mount"] = [float(v) for v in mount]
+    if naive:  # a naive run into a channel folder of the radar model (or back) is another run, never a resume
+        settings["model"] = "naive"
     check_fingerprint(out_root, f"{channel}_{RUN_FILE}", settings, overwrite, "simradar nuscenes")
     for split in ("samples", "sweeps"):
         for sub in (channel, f"{channel}_PROVENANCE"):

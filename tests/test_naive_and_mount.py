@@ -148,6 +148,10 @@ def test_a_named_channel_lives_beside_the_default_one(naive_root, capsys):
     assert nusc.get("calibrated_sensor", rows[0]["calibrated_sensor_token"])["translation"] == pytest.approx(
         [3.6, 0.0, 0.6])
     assert (naive_root / "samples" / NAIVE).is_dir()  # the naive run's sweeps are untouched
+    # the naive model into the simulated channel's folders is another run: refused, never mixed in as a resume
+    assert simradar_main(["nuscenes", str(naive_root), "--version", VERSION, "--naive", "--channel",
+                          "RADAR_FRONT_SIM"]) == 2
+    assert "overwrite" in capsys.readouterr().err
     assert simradar_main(["nuscenes", str(naive_root), "--version", VERSION, "--channel", "radar sim"]) == 2
     err = capsys.readouterr().err.strip()
     assert "upper-case letters" in err and len(err.splitlines()) == 1
