@@ -9,7 +9,6 @@ Bad input raises :class:`simradar.errors.UserError` (one line naming the file).
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,7 +34,7 @@ from simradar.runner import (
 #: The per-folder record of the settings a conversion ran with (:func:`simradar.runner.check_fingerprint`).
 RUN_FILE = "run.json"
 
-__all__ = ["RUN_FILE", "Summary", "T_velo_from_radar_for", "calib_radar_to_velo_text", "convert_kitti",
+__all__ = ["RUN_FILE", "Summary", "T_from_mount", "T_velo_from_radar_for", "calib_radar_to_velo_text", "convert_kitti",
            "convert_nuscenes", "depth_png_bytes", "reference_view_for"]
 
 DEPTH_LAYOUTS = ("completion", "legacy")
@@ -54,18 +53,23 @@ class Summary:
     meta_paths: tuple[Path, ...] = field(default_factory=tuple)
 
 
-def T_velo_from_radar_for(mount: tuple[float, float, float, float] | None) -> np.ndarray:
-    """The radar mount as ``T_velo_from_radar``: None = the KITTI default (front bumper, 0.5 m above the road), else
-    ``(x, y, z, yaw_deg)`` in the velodyne frame (metres, degrees)."""
+def T_from_mount(mount: tuple[float, float, float, float]) -> np.ndarray:
+    """A ``--mount`` ``(x, y, z, yaw_deg)`` (metres, degrees, in the frame the option names) as the 4x4
+    ``T_frame_from_radar``; UserError unless finite."""
     from simradar.geometry import transform_from_xyz_yaw
-    from simradar.stages.mount import kitti_default_T_velo_from_radar
 
-    if mount is None:
-        return kitti_default_T_velo_from_radar()
     x, y, z, yaw_deg = (float(v) for v in mount)
     if not all(np.isfinite((x, y, z, yaw_deg))):
         raise UserError(f"the radar mount must be finite, got {mount}")
     return transform_from_xyz_yaw(x, y, z, np.radians(yaw_deg))
+
+
+def T_velo_from_radar_for(mount: tuple[float, float, float, float] | None) -> np.ndarray:
+    """The radar mount as ``T_velo_from_radar``: None = the KITTI default (front bumper, 0.5 m above the road), else
+    ``(x, y, z, yaw_deg)`` in the velodyne frame (metres, degrees)."""
+    from simradar.stages.mount import kitti_default_T_velo_from_radar
+
+    return kitti_default_T_velo_from_radar() if mount is None else T_from_mount(mount)
 
 
 def calib_radar_to_velo_text(T_velo_from_radar: np.ndarray) -> str:
@@ -258,26 +262,17 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
     sweeps are written in that frame and the derived tables carry it as the channel's calibration. ``channel``: the
     output channel's name instead (folders, meta, sensor; default table set ``<version>-<channel in lower case>``),
     so that runs with other settings (another mount, say) live beside the default one."""
-    from simradar.geometry import transform_from_xyz_yaw
     from simradar.io.atomic import remove_stale_temps
-    from simradar.io.derived_tables import NAIVE_CHANNEL, SIM_CHANNEL
+    from simradar.io.derived_tables import output_channel, table_set_name
     from simradar.io.nuscenes import open_nuscenes
     from simradar.pipeline import simulate, simulate_naive, sweep_rng
     from simradar.sources import nuscenes as src
 
     cfg = cfg or SimConfig()
     _check_run_options(shard, workers)
-    default_channel = NAIVE_CHANNEL if naive else SIM_CHANNEL
-    channel = channel or default_channel
-    if not re.fullmatch(r"[A-Z][A-Z0-9_]{0,63}", channel):
-        raise UserError(f"a channel name is upper-case letters, digits and '_' (e.g. RADAR_FRONT_SIM), got {channel!r}")
+    channel = output_channel(naive, channel)
     model = simulate_naive if naive else simulate
-    T_ego_from_radar = None
-    if mount is not None:
-        x, y, z, yaw_deg = (float(v) for v in mount)
-        if not all(np.isfinite((x, y, z, yaw_deg))):
-            raise UserError(f"the radar mount must be finite, got {mount}")
-        T_ego_from_radar = transform_from_xyz_yaw(x, y, z, np.radians(yaw_deg))
+    T_ego_from_radar = None if mount is None else T_from_mount(mount)
     nusc = open_nuscenes(dataroot, version)
     out_root = Path(out) if out else Path(dataroot)
     jobs = []
@@ -330,8 +325,7 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
         from simradar.io.derived_tables import write_sim_channel_tables
 
         files = {j.payload: str(j.pcd_path.relative_to(out_root)) for j in all_jobs}
-        suffix = {SIM_CHANNEL: "simradar", NAIVE_CHANNEL: "naive"}.get(channel, channel.lower())
-        derived = tables or f"{version}-{suffix}"
+        derived = tables or table_set_name(version, channel)
         folders.append(write_sim_channel_tables(dataroot, version, files, derived=derived, channel=channel,
                                                 T_ego_from_radar=T_ego_from_radar))
         meta["tables"] = folders[-1].name

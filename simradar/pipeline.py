@@ -98,6 +98,21 @@ def in_view_mask(view: CameraView | None, xyz_radar_m: np.ndarray) -> np.ndarray
     return view.project(xyz_radar_m)[2]
 
 
+def points_in_fov(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, spec: RadarSpec,
+                  lap) -> tuple[RadarPoints, np.ndarray]:
+    """Mount and field of view: (the LiDAR points inside the radar's FoV as a radar-frame RadarPoints set, (F, 3)
+    radar-frame metres of every point in front of the radar). ``lap`` times "mount" and "fov"."""
+    xyz_all = apply_transform(T_radar_from_lidar, sweep.points_m)
+    lap("mount")
+    # Everything downstream lives in front of the radar (FoV, camera occluders): split once.
+    front = np.flatnonzero(xyz_all[:, 0] > 0.0)
+    xyz_front = xyz_all[front]
+    # Only FoV points become a RadarPoints set: the attributes of the points outside are never copied.
+    fov = to_radar_frame(sweep, T_radar_from_lidar, front[fov_mask(spec, xyz_front)], xyz_all)
+    lap("fov")
+    return fov, xyz_front
+
+
 def simulate(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, ego: EgoMotion, view: CameraView | None,
              cfg: SimConfig, rng: np.random.Generator, spec: RadarSpec | None = None) -> SimResult:
     """Run every stage on one sweep. `view` is the reference camera (None: no camera, all points
@@ -107,14 +122,7 @@ def simulate(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, ego: EgoMotion, 
     lap = stopwatch(times)
     det_cfg, art, meas = cfg.detection, cfg.artefacts, cfg.measurement
     collapse = meas.collapse_elevation
-    xyz_all = apply_transform(T_radar_from_lidar, sweep.points_m)
-    lap("mount")
-    # Everything downstream lives in front of the radar (FoV, camera occluders): split once.
-    front = np.flatnonzero(xyz_all[:, 0] > 0.0)
-    xyz_front = xyz_all[front]
-    # Only FoV points become a RadarPoints set: the attributes of the points outside are never copied.
-    fov = to_radar_frame(sweep, T_radar_from_lidar, front[fov_mask(spec, xyz_front)], xyz_all)
-    lap("fov")
+    fov, xyz_front = points_in_fov(sweep, T_radar_from_lidar, spec, lap)
     fov = radar_visibility(fov, math.radians(det_cfg.visibility_azimuth_bin_deg),
                            math.radians(det_cfg.visibility_elevation_bin_deg),
                            det_cfg.visibility_depth_tolerance_m)
@@ -160,10 +168,7 @@ def simulate_naive(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, ego: EgoMo
     spec = spec or PRESETS[cfg.spec]()
     times: dict[str, float] = {}
     lap = stopwatch(times)
-    xyz_all = apply_transform(T_radar_from_lidar, sweep.points_m)
-    front = np.flatnonzero(xyz_all[:, 0] > 0.0)
-    fov = to_radar_frame(sweep, T_radar_from_lidar, front[fov_mask(spec, xyz_all[front])], xyz_all)
-    lap("fov")
+    fov, _ = points_in_fov(sweep, T_radar_from_lidar, spec, lap)
     target_in = cfg.density.target_in_view()
     # equal weights (rcs 0 dBsm, no range weighting): a uniform sample
     pts = subsample_to_targets(fov, in_view_mask(view, fov.xyz_m), target_in,

@@ -322,36 +322,34 @@ def _fmt(v: float | None) -> str:
     return f"{v:.3f}"
 
 
+def _aligned_block(rows: Sequence[Sequence[str]]) -> list[str]:
+    """Header, rule and rows of a plain-text table: the first column left-aligned, the others right-aligned."""
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+
+    def line(r: Sequence[str]) -> str:
+        return "  ".join([r[0].ljust(widths[0])] + [c.rjust(w) for c, w in zip(r[1:], widths[1:], strict=True)])
+
+    return [line(rows[0]), "  ".join("-" * w for w in widths)] + [line(r) for r in rows[1:]]
+
+
 def format_table(fig_a: dict[str, float], fig_b: dict[str, float], dist: dict[str, dict[str, float]],
                  names: Sequence[str], fields: dict[str, float] | None = None) -> str:
     """Plain-text aligned table: one row per figure with columns A, B, B-A, then the distances (and the fields'
     total variations of :func:`field_distances` when given)."""
     name_a, name_b = names
     keys = list(fig_a) + [k for k in fig_b if k not in fig_a]
-    rows: list[tuple[str, str, str, str]] = [("figure", str(name_a), str(name_b), "B-A")]
+    rows: list[tuple[str, ...]] = [("figure", str(name_a), str(name_b), "B-A")]
     for k in keys:
         va, vb = fig_a.get(k), fig_b.get(k)
         diff = vb - va if va is not None and vb is not None else None
         rows.append((k, _fmt(va), _fmt(vb), _fmt(diff)))
-    widths = [max(len(r[i]) for r in rows) for i in range(4)]
-
-    def line(r: Sequence[str], w: Sequence[int]) -> str:
-        return "  ".join([r[0].ljust(w[0])] + [c.rjust(wi) for c, wi in zip(r[1:], w[1:], strict=True)])
-
-    out = [line(rows[0], widths), "  ".join("-" * w for w in widths)]
-    out += [line(r, widths) for r in rows[1:]]
+    out = _aligned_block(rows)
     drows: list[tuple[str, ...]] = [("distance (A vs B)", "wasserstein", "ks")]
-    for k, d in dist.items():
-        drows.append((k, _fmt(d.get("wasserstein")), _fmt(d.get("ks"))))
-    dw = [max(len(r[i]) for r in drows) for i in range(3)]
-    out += ["", line(drows[0], dw), "  ".join("-" * w for w in dw)]
-    out += [line(r, dw) for r in drows[1:]]
+    drows += [(k, _fmt(d.get("wasserstein")), _fmt(d.get("ks"))) for k, d in dist.items()]
+    out += ["", *_aligned_block(drows)]
     if fields:
-        frows: list[tuple[str, ...]] = [("field (A vs B)", "total variation")]
-        frows += [(k, _fmt(v)) for k, v in fields.items()]
-        fw = [max(len(r[i]) for r in frows) for i in range(2)]
-        out += ["", line(frows[0], fw), "  ".join("-" * w for w in fw)]
-        out += [line(r, fw) for r in frows[1:]]
+        frows = [("field (A vs B)", "total variation"), *((k, _fmt(v)) for k, v in fields.items())]
+        out += ["", *_aligned_block(frows)]
     return "\n".join(out) + "\n"
 
 

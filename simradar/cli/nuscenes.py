@@ -56,6 +56,7 @@ def register(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from simradar.convert import convert_nuscenes
+    from simradar.io.derived_tables import output_channel
 
     cfg = sim_config_from_args(args)
     summary = convert_nuscenes(args.dataroot, args.version, cfg, out=args.out,
@@ -63,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
                                workers=args.workers, overwrite=args.overwrite,
                                tables=None if args.no_tables else args.tables, naive=args.naive,
                                mount=args.mount, channel=args.channel)
-    channel = args.channel or ("RADAR_FRONT_NAIVE" if args.naive else "RADAR_FRONT_SIM")
+    channel = output_channel(args.naive, args.channel)
     print(f"simradar nuscenes: {summary.jobs} LIDAR_TOP sweeps -> {summary.folders[0]} ({channel})", file=sys.stderr)
     if len(summary.folders) > 1:
         print(f"simradar nuscenes: derived table set {summary.folders[1].name} ({channel} as a sensor; "

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +32,8 @@ import numpy as np
 from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_text
 
-__all__ = ["NAIVE_CHANNEL", "SIM_CHANNEL", "derived_token", "write_sim_channel_tables"]
+__all__ = ["NAIVE_CHANNEL", "SIM_CHANNEL", "derived_token", "output_channel", "table_set_name",
+           "write_sim_channel_tables"]
 
 SIM_CHANNEL = "RADAR_FRONT_SIM"
 #: The channel of the naive pseudo-radar (``simradar nuscenes --naive``), the study baseline simradar is measured
@@ -39,6 +41,22 @@ SIM_CHANNEL = "RADAR_FRONT_SIM"
 NAIVE_CHANNEL = "RADAR_FRONT_NAIVE"
 TABLES = ("attribute", "calibrated_sensor", "category", "ego_pose", "instance", "log", "map", "sample",
           "sample_annotation", "sample_data", "scene", "sensor", "visibility")
+
+
+def output_channel(naive: bool = False, channel: str | None = None) -> str:
+    """The channel ``simradar nuscenes`` writes: ``channel`` when given (checked: upper-case letters, digits and
+    '_'), else RADAR_FRONT_NAIVE for the naive pseudo-radar and RADAR_FRONT_SIM for the radar model."""
+    name = channel or (NAIVE_CHANNEL if naive else SIM_CHANNEL)
+    if not re.fullmatch(r"[A-Z][A-Z0-9_]{0,63}", name):
+        raise UserError(f"a channel name is upper-case letters, digits and '_' (e.g. RADAR_FRONT_SIM), got {name!r}")
+    return name
+
+
+def table_set_name(version: str, channel: str) -> str:
+    """The default derived table set of ``channel``: ``<version>-simradar``, ``<version>-naive`` or
+    ``<version>-<channel in lower case>``."""
+    suffix = {SIM_CHANNEL: "simradar", NAIVE_CHANNEL: "naive"}.get(channel, channel.lower())
+    return f"{version}-{suffix}"
 
 
 def derived_token(*parts: str) -> str:
@@ -69,7 +87,7 @@ def write_sim_channel_tables(dataroot: str | Path, version: str, files: dict[str
 
     ``files``: LIDAR_TOP sample_data token -> the simulated sweep's file name relative to the dataroot (e.g.
     ``samples/RADAR_FRONT_SIM/X.pcd``), for the sweeps that were simulated (all, or the key frames only).
-    ``derived``: the folder name (default ``<version>-simradar``). ``T_ego_from_radar`` (4x4, ego frame, metres):
+    ``derived``: the folder name (default :func:`table_set_name`). ``T_ego_from_radar`` (4x4, ego frame, metres):
     the mount the sweeps were simulated at (``simradar nuscenes --mount``); it becomes the channel's one
     calibration instead of the copies of RADAR_FRONT's.
     """
@@ -77,7 +95,7 @@ def write_sim_channel_tables(dataroot: str | Path, version: str, files: dict[str
 
     root = Path(dataroot)
     src = root / version
-    out = root / (derived or f"{version}-simradar")
+    out = root / (derived or table_set_name(version, channel))
     if out.resolve() == src.resolve():
         raise UserError(f"the derived table set must not replace {version}", out)
     tables = {name: _load(src, name) for name in TABLES}

@@ -26,7 +26,6 @@ On full nuScenes the same experiment is three commands per channel (README, "Sim
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import math
 import sys
@@ -35,31 +34,24 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+for _p in (REPO, REPO / "studies" / "synthetic"):  # the packages, and the synthetic study's shared helpers
+    if str(_p) not in sys.path:
+        sys.path.insert(0, str(_p))
+
+from radar_fork import load_study  # noqa: E402  (the synthetic study's run_study module, loaded once)
+
+from simradar.io.derived_tables import NAIVE_CHANNEL, SIM_CHANNEL, table_set_name  # noqa: E402
 
 VERSION = "v1.0-synth"
 MODELS = ("r4dyn-l", "r4dyn-li")
 #: channel label -> (radar channel, table set holding it)
 CHANNELS = {
     "real": ("RADAR_FRONT", VERSION),
-    "sim": ("RADAR_FRONT_SIM", f"{VERSION}-simradar"),
-    "naive": ("RADAR_FRONT_NAIVE", f"{VERSION}-naive"),
+    "sim": (SIM_CHANNEL, table_set_name(VERSION, SIM_CHANNEL)),
+    "naive": (NAIVE_CHANNEL, table_set_name(VERSION, NAIVE_CHANNEL)),
 }
 GROUPS = ("All", "Cars", "Pedestrians")
 EVAL_CHANNEL = "RADAR_FRONT"
-
-
-def load_study():
-    """The synthetic study's ``run_study`` module (a script: loaded from its file, registered for its dataclasses)."""
-    if "run_study" in sys.modules:
-        return sys.modules["run_study"]
-    path = REPO / "studies" / "synthetic" / "run_study.py"
-    spec = importlib.util.spec_from_file_location("run_study", path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["run_study"] = mod
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def log(msg: str) -> None:
@@ -209,17 +201,6 @@ def recovered_share(loss_sim: list[float], loss_naive: list[float]) -> float:
     return 100.0 * (mn - ms) / mn
 
 
-def mean_spread(values: list[float]) -> str:
-    import numpy as np
-
-    v = np.asarray([x for x in values if math.isfinite(x)], dtype=np.float64)
-    if v.size == 0:
-        return "-"
-    if v.size == 1:
-        return f"{v[0]:.3f}"
-    return f"{v.mean():.3f} ± {v.std(ddof=1):.3f}"
-
-
 def load_results(seeds: tuple[int, ...], work: Path) -> dict[tuple[str, str], list]:
     """``{(model, channel): [Results per seed]}`` (in ``seeds`` order)."""
     from r4dyn.eval.results import read_results
@@ -238,11 +219,14 @@ def fmt_pct(values: list[float]) -> str:
 
 def analysis_rows(study, results: dict, subset: str) -> tuple[list[list[str]], list[list[str]]]:
     """(metric rows, loss rows) of the report."""
+    from r4dyn.eval.results import fmt_value, mean_over_seeds
+
     metric_rows = []
     for (m, c), rs in results.items():
         passed = [study.scale_check(m, r) for r in rs]
-        metric_rows.append([m, c] + [mean_spread([r.value(subset, g, "abs_rel") for r in rs]) for g in GROUPS]
-                           + [mean_spread([r.value("all", "All", "d1") for r in rs]),
+        mean = mean_over_seeds(rs)
+        metric_rows.append([m, c] + [fmt_value(mean.value(subset, g), mean.std(subset, g)) for g in GROUPS]
+                           + [fmt_value(mean.value("all", "All", "d1"), mean.std("all", "All", "d1")),
                               f"{sum(p for p, _ in passed)}/{len(passed)}"
                               + ("" if all(p for p, _ in passed) else f" ({passed[0][1]})")])
     loss_rows = []
