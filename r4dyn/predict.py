@@ -158,12 +158,6 @@ def _colorize(depth: np.ndarray) -> np.ndarray:
     return cv2.applyColorMap((norm * 255).round().astype(np.uint8), cv2.COLORMAP_MAGMA)
 
 
-def _png_bytes(img: np.ndarray) -> bytes:
-    from simradar.io.png import encode_image
-
-    return encode_image(img)
-
-
 RESOLUTIONS = ("input", "network")
 DISP_FORMATS = ("npz", "npy")
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
@@ -215,13 +209,14 @@ def _write_outputs(depth: np.ndarray, stem: str, out_dir: Path, save_disp: str |
     """``<stem>_depth.png`` (uint16, metres x 256), ``_depth.npy``, ``_preview.png`` and with ``save_disp`` the
     disparity, each written atomically; returns their paths."""
     from simradar.io.atomic import atomic_save_npy, atomic_write_bytes
+    from simradar.io.png import encode_image
 
     paths = {"png": out_dir / f"{stem}_depth.png", "npy": out_dir / f"{stem}_depth.npy",
              "preview": out_dir / f"{stem}_preview.png"}
     png16 = np.clip(np.round(depth.astype(np.float64) * 256.0), 1, 65535).astype(np.uint16)
-    atomic_write_bytes(paths["png"], _png_bytes(png16))
+    atomic_write_bytes(paths["png"], encode_image(png16))
     atomic_save_npy(paths["npy"], depth)
-    atomic_write_bytes(paths["preview"], _png_bytes(_colorize(depth)))
+    atomic_write_bytes(paths["preview"], encode_image(_colorize(depth)))
     if save_disp is not None:
         disp = (1.0 / depth.astype(np.float64)).astype(np.float32)
         paths["disp"] = out_dir / f"{stem}_disp.{save_disp}"
@@ -247,7 +242,6 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
     or ``<stem>_disp.npy``), as Monodepth2 saves its predictions. ``model``: an already loaded
     ``(net, TrainConfig)``."""
     import torch
-
 
     _check_output_options(resolution, save_disp)
     radar = list(radar or [])

@@ -396,11 +396,6 @@ def pose_net_from_checkpoint(ckpt: Any):
     return net.eval()
 
 
-def _png_bytes(img: np.ndarray) -> bytes:
-    from r4dyn.predict import _png_bytes as encode
-
-    return encode(img)
-
 
 def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split: str = "val",
               max_samples: int | None = None, out_dir: str | Path | None = None, nusc=None,
@@ -422,6 +417,7 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
     from r4dyn.predict import load_depth_model, run_depth_net
     from r4dyn.train import load_checkpoint
     from simradar.io.atomic import atomic_write_bytes
+    from simradar.io.png import encode_image
     from simradar.progress import Progress
 
     ckpt_path = Path(checkpoint)
@@ -475,7 +471,7 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
         path = out / f"{item[S.SAMPLE_TOKEN]}.png"
         panel_grid = grid(panels, PANEL_LABELS, scale=scale)
         key = legend_band(panel_grid.shape[1], *inverse_depth_range_m(depth), scale=scale)
-        atomic_write_bytes(path, _png_bytes(np.concatenate([panel_grid, key], axis=0)))
+        atomic_write_bytes(path, encode_image(np.concatenate([panel_grid, key], axis=0)))
         paths.append(path)
         bar.update()
     bar.close()

@@ -54,6 +54,7 @@ from r4dyn.data.base import DepthDataset
 from r4dyn.data.spec import DataSpec
 from r4dyn.data.transforms import load_image, resize_intrinsics
 from simradar.errors import UserError
+from simradar.io.derived_tables import SIM_CHANNEL, table_set_name
 from simradar.io.nuscenes import T_global_from_sensor
 
 __all__ = ["CHANNEL", "LIDAR_DEPTH", "RADAR_WEIGHT", "NuScenesDepth", "scene_splits"]
@@ -137,7 +138,7 @@ class NuScenesDepth(DepthDataset):
         for ch in wanted:
             if ch not in channels:
                 hint = (f"; run `simradar nuscenes {self.dataroot} --version {version}` and pass --version "
-                        f"{version}-simradar" if ch == "RADAR_FRONT_SIM" else "")
+                        f"{table_set_name(version, SIM_CHANNEL)}" if ch == SIM_CHANNEL else "")
                 raise UserError(f"{self.dataroot}: no radar channel {ch} in {version} (radar channels: "
                                 f"{', '.join(channels) or 'none'}){hint}")
 

@@ -77,17 +77,16 @@ def read_prediction(path: str | Path, kind: str) -> np.ndarray:
 
 def check_map(arr: np.ndarray, kind: str, where: str) -> np.ndarray:
     """One (H, W) prediction of ``kind`` as depth in metres; ``where`` names it in the error."""
-    path = where
     if arr.ndim != 2 or min(arr.shape) < 2:
-        raise UserError(f"bad prediction {path}: expected an (H, W) map, got shape {arr.shape}")
+        raise UserError(f"bad prediction {where}: expected an (H, W) map, got shape {arr.shape}")
     if not np.isfinite(arr).all():
-        raise UserError(f"bad prediction {path}: non-finite values")
+        raise UserError(f"bad prediction {where}: non-finite values")
     if kind == "disp":
         if (arr <= 0).any():
-            raise UserError(f"bad prediction {path}: disparities must be > 0")
+            raise UserError(f"bad prediction {where}: disparities must be > 0")
         return 1.0 / arr
     if (arr <= 0).any():
-        raise UserError(f"bad prediction {path}: depths must be > 0 (0 is no prediction; give every pixel)")
+        raise UserError(f"bad prediction {where}: depths must be > 0 (0 is no prediction; give every pixel)")
     return arr
 
 
