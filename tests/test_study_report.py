@@ -51,6 +51,25 @@ def test_study_configs_follow_the_plan(study):
         assert p.epochs % 4 == 0 and len(p.seeds) >= (1 if p.name == "quick" else 3)
 
 
+def test_equivalent_commands_parse_and_name_the_table_set(study, tmp_path):
+    """The report's r4dyn commands are valid for r4dyn's own parser and name the study's table set: the sim-to-real
+    study adds V-simradar / V-naive tables to the same dataroot, so without --version r4dyn could not choose."""
+    import shlex
+
+    from r4dyn.cli import build_parser
+
+    cmds = [c for c in study.commands(study.PLANS["quick"], tmp_path, 0.8, 87) if c.startswith("r4dyn ")]
+    assert [shlex.split(c)[1] for c in cmds] == ["train"] * 5 + ["eval"]
+    parsed = [build_parser().parse_args(shlex.split(c)[1:]) for c in cmds]
+    assert all(a.version == study.VERSION for a in parsed)
+    base, fork, rest = parsed[1:4]  # baseline stops at the radar start, r4dyn-l forks there, baseline resumes
+    assert base.preset == "baseline" and base.max_steps == 87 and base.resume is None
+    assert fork.preset == "r4dyn-l" and fork.fork_from == str(Path(base.out) / "checkpoints" / "step_0000087.ckpt")
+    assert rest.resume == str(Path(base.out) / "checkpoints" / "last.ckpt") and rest.out == base.out
+    assert rest.max_steps is None and not rest.set  # the stored config continues unchanged
+    assert "FORK_STEP" in study.commands(study.PLANS["quick"], tmp_path, 0.8)[3]  # not known yet: a placeholder
+
+
 def test_scale_check(study):
     assert study.scale_check("baseline", _res(0.2, 0.3)) == (True, "passes")
     ok, why = study.scale_check("baseline", _res(0.9, 0.9, d1=0.1))

@@ -597,8 +597,21 @@ def speed_reference() -> float:
     return time.perf_counter() - t
 
 
-def commands(plan: StudyPlan, work: Path, forward_m: float) -> list[str]:
-    """Equivalent CLI commands of the stages (the study itself calls the libraries)."""
+def radar_start_step(plan: StudyPlan, work: Path) -> int | None:
+    """The radar start step of seed 0, where r4dyn-l forks (None before baseline's training is stamped)."""
+    from r4dyn.train.config import paper_schedule
+
+    stamp = work / "stamps" / f"train-{run_name('baseline', plan.seeds[0])}.json"
+    if not stamp.is_file():
+        return None
+    return paper_schedule(plan.epochs)["radar_start_epoch"] * int(json.loads(stamp.read_text())["steps_per_epoch"])
+
+
+def commands(plan: StudyPlan, work: Path, forward_m: float, fork_step: int | None = None) -> list[str]:
+    """Equivalent CLI commands of the stages (the study itself calls the libraries).
+
+    ``fork_step``: the radar start step (``radar_start_epoch`` x steps per epoch), where baseline stops for r4dyn-l
+    to fork and then resumes; None writes ``FORK_STEP`` for the reader to fill in."""
     data = work / "data" / "nuscenes"
     conds = ",".join(plan.conditions)
     out = [f"simradar synth {work / 'data'} --format nuscenes --preset {plan.synth_preset} --scenes {plan.scenes} "
@@ -606,16 +619,24 @@ def commands(plan: StudyPlan, work: Path, forward_m: float) -> list[str]:
            f"simradar synth {work / 'kitti_world'} --format kitti --preset tiny --scenes {plan.kitti_drives} "
            f"--seconds {plan.kitti_seconds} --seed {plan.world_seed + 1} --conditions clear"]
     s = plan.seeds[0]
+    step = "FORK_STEP" if fork_step is None else str(fork_step)
+    ckpt = "step_FORK_STEP" if fork_step is None else f"step_{fork_step:07d}"
+    base_run = work / "runs" / run_name("baseline", s)
     for m in (*MODELS, *((ABLATION,) if plan.ablation else ())):
         preset = "baseline" if m == ABLATION else m
         sets = " ".join(f"--set '{o}'" for o in overrides(plan, m, s, forward_m))
         extra = ""
+        if m == "baseline":  # to the radar start only: r4dyn-l forks there, then baseline resumes
+            extra = f" --max-steps {step}"
         if m == "r4dyn-l":
-            extra = f" --fork-from {work / 'runs' / run_name('baseline', s)}/checkpoints/step_<radar start>.ckpt"
-        out.append(f"r4dyn train --preset {preset} --data nuscenes:{data} --out {work / 'runs' / run_name(m, s)} "
-                   f"--device {plan.device} --quiet {sets}{extra}")
-    out.append(f"r4dyn eval {work / 'runs' / run_name('r4dyn-li', s)} --data nuscenes:{data} --split val "
-               f"--out {work / 'eval' / run_name('r4dyn-li', s)}")
+            extra = f" --fork-from {base_run}/checkpoints/{ckpt}.ckpt"
+        out.append(f"r4dyn train --preset {preset} --data nuscenes:{data} --version {VERSION} "
+                   f"--out {work / 'runs' / run_name(m, s)} --device {plan.device} --quiet {sets}{extra}")
+        if m == "r4dyn-l":
+            out.append(f"r4dyn train --resume {base_run}/checkpoints/last.ckpt --data nuscenes:{data} "
+                       f"--version {VERSION} --out {base_run} --device {plan.device} --quiet")
+    out.append(f"r4dyn eval {work / 'runs' / run_name('r4dyn-li', s)} --data nuscenes:{data} --version {VERSION} "
+               f"--split val --out {work / 'eval' / run_name('r4dyn-li', s)}")
     ckpts = " ".join(str(work / "runs" / run_name(m, s)) for m in MODELS)
     out.append(f"python transfer/eval_kitti.py --kitti-root {work / 'kitti_world' / 'kitti'} --checkpoints {ckpts} "
                f"--density 0.03% --max-frames {plan.transfer_max_frames} --out {work / 'transfer' / f's{s}'}")
@@ -771,7 +792,7 @@ def write_report(path: Path, plan: StudyPlan, work: Path, durations: dict, start
         "## Equivalent commands (seed 0)", "",
         "The study calls the libraries; these commands reproduce its stages one by one (`r4dyn train` reads the "
         "items itself instead of the study's shared cache, with the same result).", "",
-        "```bash", *commands(plan, work, forward_m), "```", "", "## Figures", ""]
+        "```bash", *commands(plan, work, forward_m, radar_start_step(plan, work)), "```", "", "## Figures", ""]
     for title, rel in figures:
         o += [f"{title}:", "", f"![{title}]({fig_dir.name}/{rel})", ""]
     text = "\n".join(o).rstrip() + "\n"
