@@ -145,3 +145,14 @@ def test_radar_trace_region_ratios_on_a_crafted_frame():
     assert r["radar_px"] == pytest.approx(3.0)
     assert r["top"] == pytest.approx(0.5) and r["road"] == pytest.approx(2.0)
     assert r["unsupervised"] == pytest.approx(1.0)  # 31 pixels at 0.5, 34 at 1.0, 24 at 2.0, one at 3.0
+
+
+def test_radar_budget_reads_the_record_at_the_fork():
+    """radar_budget.record_at: the last validation at or before a step (the baseline's state at the radar start)."""
+    spec = importlib.util.spec_from_file_location("radar_budget", SCRIPT.with_name("radar_budget.py"))
+    budget = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(budget)
+    records = [{"step": 50, "median_ratio": 0.9}, {"step": 100, "median_ratio": 1.1}, {"step": 150, "x": 2}]
+    assert budget.record_at(records, 120)["median_ratio"] == 1.1
+    assert budget.record_at(records, 100)["step"] == 100  # at the step itself
+    assert budget.record_at(records, 49) is None

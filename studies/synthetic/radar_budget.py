@@ -1,0 +1,279 @@
+"""Does a baseline trained longer keep its scale through the radar phase? r4dyn-l at the paper's epoch count.
+
+    python studies/synthetic/radar_budget.py [--work /tmp/r4dyn-study-full] [--epochs 40] [--report PATH]
+
+The study trains 4 epochs (the paper: 40) and r4dyn-l forks ``baseline`` after 3 (162 steps on the full world):
+there its radar phase shrinks the depth of everything it does not supervise (``RADAR-TRACE.md``). The paper
+starts the radar loss on a model trained 30 epochs. This diagnostic runs, on the full study's world and seed,
+``baseline`` and its ``r4dyn-l`` fork with the study's config at each ``--epochs`` E (the paper's schedule in
+proportion, :func:`r4dyn.train.config.paper_schedule`; E = 40 is the paper's own: lr halved every 10 epochs, radar
+from epoch 30 at 1e-5, halved after 8), evaluates both on the val scenes and applies the study's scale check. The
+study's own 4-epoch runs are the first row. Nothing else changes (data, resolution, batch, initialisation, loss
+weights), so the rows differ in training length only. One seed: a diagnostic of the study's failure, no claim.
+
+``--radar-weights W ...`` adds, at the longest length, forks of the same baseline checkpoint with L_r weighted W
+instead of the paper's lambda_3 = 0.2: a sensitivity diagnostic of how strongly L_r pulls against the photometric
+and velocity losses, not a change of the protocol (the study keeps 0.2).
+
+Resumable: finished trainings and evaluations are stamped in ``WORK/radar_budget/e<E>/`` (each training also
+resumes from its last checkpoint).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+from radar_fork import VERSION, load_study  # noqa: E402
+
+SEED = 0
+
+
+def log(msg: str) -> None:
+    print(f"[radar_budget] {msg}", file=sys.stderr, flush=True)
+
+
+def val_log(run: Path) -> list[dict]:
+    path = run / "val_log.jsonl"
+    return [json.loads(x) for x in path.read_text().splitlines() if x.strip()] if path.is_file() else []
+
+
+def record_at(records: list[dict], step: int) -> dict | None:
+    """The last validation record at or before ``step`` (None when there is none)."""
+    before = [r for r in records if r["step"] <= step]
+    return before[-1] if before else None
+
+
+def summary(res, check: tuple[bool, str]) -> dict:
+    """The figures one row of the report shows, from a run's val :class:`Results` and its scale check."""
+    return {"d1": res.value("all", "All", "d1"), "abs_rel": res.value("all"), "cars_abs_rel": res.value("all", "Cars"),
+            "top_farther_share": float((res.info.get("structure") or {}).get("top_farther_share", float("nan"))),
+            "passes": bool(check[0]), "problems": check[1]}
+
+
+def weight_run(weight: float) -> str:
+    """The run name of an r4dyn-l fork with ``radar_loss_weight = weight``."""
+    return f"r4dyn-l-w{weight:g}"
+
+
+def train_pair(study, plan, work: Path, out: Path, forward_m: float, weights: tuple[float, ...] = ()) -> dict:
+    """``baseline`` (to its fork step, then to the end), ``r4dyn-l`` forked from it and one fork per radar loss
+    weight in ``weights``; returns the step counts."""
+    from r4dyn.data import NuScenesDepth
+    from r4dyn.data.cache import CachedItems
+    from r4dyn.train import train
+    from r4dyn.train.loop import steps_per_epoch
+    from r4dyn.train.validate import Validator
+
+    root = work / "data" / "nuscenes"
+    cfg_b = study.study_config(plan, "baseline", SEED, forward_m)
+    cfg_l = study.study_config(plan, "r4dyn-l", SEED, forward_m)
+    ds = NuScenesDepth(root, VERSION, split="train", size_wh=plan.size_wh, augment=True, use_sweeps=True,
+                       target_stride=plan.target_stride, radar_supervision=True, radar_input=False)
+    spe = steps_per_epoch(len(ds), plan.batch_size)
+    fork_step, total = cfg_l.radar_start_epoch * spe, plan.epochs * spe
+    info = {"steps_per_epoch": spe, "fork_step": fork_step, "total_steps": total}
+    stamp = out / "trained.json"
+    if stamp.is_file() and set(json.loads(stamp.read_text()).get("weights", [])) >= set(weights):
+        return json.loads(stamp.read_text())
+    cache = CachedItems(ds)
+    cache.fill()
+    val = Validator.from_nuscenes(root, VERSION, cfg_b, nusc=ds.nusc)
+    runs = {m: out / "runs" / study.run_name(m, SEED) for m in ("baseline", "r4dyn-l", *map(weight_run, weights))}
+    fork = runs["baseline"] / "checkpoints" / f"step_{fork_step:07d}.ckpt"
+
+    def last(run: Path) -> Path | None:
+        p = run / "checkpoints" / "last.ckpt"
+        return p if p.is_file() else None
+
+    def finished(run: Path) -> bool:
+        logged = run / "train_log.jsonl"
+        lines = logged.read_text().splitlines() if logged.is_file() else []
+        return bool(lines) and json.loads(lines[-1])["step"] >= total
+
+    t0 = time.perf_counter()
+    if not fork.is_file():
+        log(f"baseline: steps 1-{fork_step} of {total} (r4dyn-l forks there)")
+        train(cfg_b, cache.with_seed(SEED), runs["baseline"], max_steps=fork_step, resume=last(runs["baseline"]),
+              progress=False, validator=val)
+    forks = [("r4dyn-l", cfg_l)] + [(weight_run(w), cfg_l.replace(radar_loss_weight=float(w))) for w in weights]
+    for name, cfg in forks:
+        run = runs[name]
+        if finished(run):
+            continue
+        log(f"{name}: forked at step {fork_step}, to {total}")
+        kw = {"resume": last(run)} if last(run) else {"fork_from": fork}
+        train(cfg, cache.with_seed(SEED), run, progress=False, validator=val, **kw)
+    if not finished(runs["baseline"]):
+        log(f"baseline: steps {fork_step + 1}-{total}")
+        train(cfg_b, cache.with_seed(SEED), runs["baseline"], resume=last(runs["baseline"]), progress=False,
+              validator=val)
+    from simradar.io.atomic import atomic_write_text
+
+    before = json.loads(stamp.read_text()) if stamp.is_file() else {}  # an earlier call trained other forks
+    info["seconds"] = time.perf_counter() - t0 + float(before.get("seconds", 0.0))
+    info["weights"] = sorted(set(weights) | set(before.get("weights", [])))
+    atomic_write_text(stamp, json.dumps(info, indent=1))
+    return info
+
+
+def evaluate_runs(study, work: Path, runs: dict[str, Path], evals: dict[str, Path], nusc) -> dict[str, dict]:
+    """``{model: summary}`` of each run's val evaluation (written to ``evals[model]``; reused when there)."""
+    from r4dyn.eval.results import read_results
+    from r4dyn.eval.run import evaluate, write_outputs
+
+    rows = {}
+    for model, run in runs.items():
+        metrics = evals[model] / "metrics.json"
+        if metrics.is_file():
+            res = read_results(metrics)
+        else:
+            res = evaluate(run, work / "data" / "nuscenes", VERSION, split="val", nusc=nusc, name=model)
+            write_outputs(evals[model], res)
+        check_as = "r4dyn-l" if model.startswith("r4dyn-l") else model  # weight forks: r4dyn-l's check
+        rows[model] = summary(res, study.scale_check(check_as, res))
+    return rows
+
+
+def train_log(run: Path) -> list[dict]:
+    path = run / "train_log.jsonl"
+    return [json.loads(x) for x in path.read_text().splitlines() if x.strip()] if path.is_file() else []
+
+
+def loss_means(records: list[dict], first: int, last: int) -> dict[str, float]:
+    """Mean photometric, velocity and radar loss over the logged steps ``first..last`` (inclusive)."""
+    sel = [r for r in records if first <= r["step"] <= last]
+    return {k: sum(r[k] for r in sel) / len(sel) if sel else float("nan")
+            for k in ("photometric", "velocity", "radar")}
+
+
+def f3(x) -> str:
+    return "-" if x is None else f"{x:.3f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--work", default="/tmp/r4dyn-study-full", help="work folder of a finished full study")
+    ap.add_argument("--epochs", type=int, nargs="*", default=[40], help="training lengths (multiples of 4)")
+    ap.add_argument("--radar-weights", type=float, nargs="*", default=[],
+                    help="at the longest length, also forks with these L_r weights (the paper: 0.2)")
+    ap.add_argument("--report", default=str(HERE / "RADAR-BUDGET.md"))
+    args = ap.parse_args(argv)
+    from r4dyn.eval.run import open_nuscenes
+    from simradar.io.atomic import atomic_write_text
+
+    study = load_study()
+    work = Path(args.work)
+    odometry = work / "stamps" / "odometry.json"
+    if not odometry.is_file():
+        raise SystemExit(f"radar_budget: {work} holds no finished full study (no {odometry}; run run_study.py first)")
+    forward_m = float(json.loads(odometry.read_text())["mean_translation_m"])
+    base_plan = study.PLANS["full"]
+    nusc = open_nuscenes(work / "data" / "nuscenes", VERSION)
+    rows = []
+    study_runs = {m: work / "runs" / study.run_name(m, SEED) for m in ("baseline", "r4dyn-l")}
+    spe0 = None
+    for epochs in [base_plan.epochs, *args.epochs]:
+        plan = dataclasses.replace(base_plan, epochs=epochs,
+                                   val_every=max(base_plan.val_every, base_plan.val_every * epochs // 16))
+        if epochs == base_plan.epochs:  # the study's own runs
+            runs = study_runs
+            evals = {m: work / "eval" / study.run_name(m, SEED) for m in runs}  # the study's own evaluations
+            cfg = study.study_config(plan, "r4dyn-l", SEED, forward_m)
+            spe0 = spe0 or json.loads((work / "stamps" / f"train-{study.run_name('baseline', SEED)}.json")
+                                      .read_text())["steps_per_epoch"]
+            steps = {"steps_per_epoch": spe0, "fork_step": cfg.radar_start_epoch * spe0,
+                     "total_steps": epochs * spe0}
+        else:
+            out = work / "radar_budget" / f"e{epochs}"
+            weights = tuple(args.radar_weights) if epochs == max(args.epochs) else ()
+            steps = train_pair(study, plan, work, out, forward_m, weights)
+            runs = {m: out / "runs" / study.run_name(m, SEED)
+                    for m in ("baseline", "r4dyn-l", *map(weight_run, weights))}
+            evals = {m: out / "eval" / m for m in runs}
+        ev = evaluate_runs(study, work, runs, evals, nusc)
+        logs = {m: val_log(r) for m, r in runs.items()}
+        f, t = steps["fork_step"], steps["total_steps"]
+        windows = {"before the fork": (f - 19, f), "radar steps 1-20": (f + 1, f + 20),
+                   "radar steps, the last 50": (max(f + 1, t - 49), t)}
+        trade = {m: {w: loss_means(train_log(r), *span) for w, span in windows.items()} for m, r in runs.items()}
+        rows.append({"epochs": epochs, **steps, "eval": ev, "trade": trade,
+                     "at_fork": record_at(logs["baseline"], steps["fork_step"]),
+                     "end": {m: (lg[-1] if lg else None) for m, lg in logs.items()},
+                     "curve": [(r["step"], r["median_ratio"], b["median_ratio"] if b else None)
+                               for r in logs["r4dyn-l"] if r["step"] > steps["fork_step"]
+                               for b in [record_at(logs["baseline"], r["step"])]]})
+        log(f"{epochs} epochs: {json.dumps(ev)}")
+    lines = ["# Training length and the radar phase (diagnostic, full world, seed 0)", "",
+             f"Generated by `python studies/synthetic/radar_budget.py --work {work} --epochs "
+             f"{' '.join(map(str, args.epochs))}"
+             + (f" --radar-weights {' '.join(f'{w:g}' for w in args.radar_weights)}" if args.radar_weights else "")
+             + "`. `baseline` and its `r4dyn-l` fork with the study's config "
+             "(128x64, batch 4, the scale-aware initialisation, the paper's loss weights), the paper's schedule in "
+             "proportion to each length; only the number of epochs differs between rows. 4 epochs are the study's "
+             "own runs. Evaluation and scale check as in the study (val scenes, unscaled, d1 >= 0.5 and the top "
+             "third farther on >= 90 % of images). One seed: a diagnostic of the study's failure, no claim.", "",
+             "## At the radar start and at the end", "",
+             "| epochs | steps (fork / total) | baseline at the fork: depth / LiDAR, d1 (val subset) | "
+             "baseline: d1, AbsRel, Cars AbsRel | r4dyn-l: d1, AbsRel, Cars AbsRel | r4dyn-l / baseline "
+             "depth at the end (val subset) | pose ‖t‖ / ego at the end (baseline) | scale check (baseline; r4dyn-l) |",
+             "|---:|---:|---:|---:|---:|---:|---:|:---|"]
+    for r in rows:
+        b, lr = r["eval"]["baseline"], r["eval"]["r4dyn-l"]
+        fork, end_b, end_l = r["at_fork"], r["end"]["baseline"], r["end"]["r4dyn-l"]
+        verdict = "; ".join(("pass" if x["passes"] else "FAIL: " + x["problems"]) for x in (b, lr))
+        lines.append(
+            f"| {r['epochs']} | {r['fork_step']} / {r['total_steps']} | "
+            f"{f3(fork and fork['median_ratio'])}, {f3(fork and fork['d1'])} | "
+            f"{b['d1']:.3f}, {b['abs_rel']:.3f}, {b['cars_abs_rel']:.3f} | "
+            f"{lr['d1']:.3f}, {lr['abs_rel']:.3f}, {lr['cars_abs_rel']:.3f} | "
+            f"{f3(end_l['median_ratio'])} / {f3(end_b['median_ratio'])} | {f3(end_b.get('t_ratio'))} | {verdict} |")
+    lines += ["", "## What the radar phase trades (training losses, means over logged steps)", "",
+              "L_p photometric, L_v velocity (m), L_r radar (m; the total loss weighs them 1, 0.02 and 0.2, "
+              "the paper's lambda_2 and lambda_3).", "",
+              "| epochs | run | window (steps) | L_p | L_v | L_r | 0.2 L_r / L_p |",
+              "|---:|:---|:---|---:|---:|---:|---:|"]
+    for r in rows:
+        for m in ("baseline", "r4dyn-l"):
+            for w, v in r["trade"][m].items():
+                if m == "r4dyn-l" and w == "before the fork":  # the fork: the same steps as baseline's
+                    continue
+                ratio = 0.2 * v["radar"] / v["photometric"] if v["radar"] > 0 else float("nan")
+                lines.append(f"| {r['epochs']} | {m} | {w} | {v['photometric']:.4f} | {v['velocity']:.3f} | "
+                             f"{v['radar']:.3f} | {'-' if ratio != ratio else f'{ratio:.0f}'} |")
+    extra = [(r, m) for r in rows for m in r["eval"] if m.startswith("r4dyn-l-w")]
+    if extra:
+        lines += ["", "## Sensitivity to the radar loss weight (forks of the same checkpoint; the protocol keeps "
+                  "0.2)", "",
+                  "| epochs | L_r weight | d1 | AbsRel | Cars AbsRel | depth / LiDAR at the end (val subset) | "
+                  "pose ‖t‖ / ego at the end | L_p, the last 50 steps | scale check |",
+                  "|---:|---:|---:|---:|---:|---:|---:|---:|:---|"]
+        for r, m in [(r, "r4dyn-l") for r in rows if extra and r is extra[0][0]] + extra:
+            e, end = r["eval"][m], r["end"][m]
+            w = 0.2 if m == "r4dyn-l" else float(m[len("r4dyn-l-w"):])
+            lines.append(f"| {r['epochs']} | {w:g} | {e['d1']:.3f} | {e['abs_rel']:.3f} | {e['cars_abs_rel']:.3f} | "
+                         f"{f3(end['median_ratio'])} | {f3(end.get('t_ratio'))} | "
+                         f"{r['trade'][m]['radar steps, the last 50']['photometric']:.4f} | "
+                         f"{'pass' if e['passes'] else 'FAIL: ' + e['problems']} |")
+    lines += ["", "## The radar phase on the val subset (unscaled median predicted / LiDAR depth)", ""]
+    for r in rows:
+        lines += [f"{r['epochs']} epochs (fork at step {r['fork_step']}):", "",
+                  "| step | r4dyn-l | baseline (same step) |", "|---:|---:|---:|"]
+        lines += [f"| {s} | {a:.3f} | {f3(b)} |" for s, a, b in r["curve"]] + [""]
+    notes = HERE / "interpretation-radar-budget.md"
+    if notes.is_file():  # written by a person after reading the numbers
+        lines += ["## Reading", "", notes.read_text().strip(), ""]
+    atomic_write_text(Path(args.report), "\n".join(lines).rstrip() + "\n")
+    log(f"report: {args.report}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
