@@ -1,6 +1,7 @@
 """Does a baseline trained longer keep its scale through the radar phase? r4dyn-l at the paper's epoch count.
 
-    python studies/synthetic/radar_budget.py [--work /tmp/r4dyn-study-full] [--epochs 40] [--report PATH]
+    python studies/synthetic/radar_budget.py [--work /tmp/r4dyn-study-full] [--epochs 40 ...]
+        [--radar-weights W ...] [--report PATH]
 
 The study trains 4 epochs (the paper: 40) and r4dyn-l forks ``baseline`` after 3 (162 steps on the full world):
 there its radar phase shrinks the depth of everything it does not supervise (``RADAR-TRACE.md``). The paper
@@ -40,8 +41,8 @@ def log(msg: str) -> None:
     print(f"[radar_budget] {msg}", file=sys.stderr, flush=True)
 
 
-def val_log(run: Path) -> list[dict]:
-    path = run / "val_log.jsonl"
+def jsonl(path: Path) -> list[dict]:
+    """The records of a run's JSON-lines log (none when it is not there)."""
     return [json.loads(x) for x in path.read_text().splitlines() if x.strip()] if path.is_file() else []
 
 
@@ -94,9 +95,8 @@ def train_pair(study, plan, work: Path, out: Path, forward_m: float, weights: tu
         return p if p.is_file() else None
 
     def finished(run: Path) -> bool:
-        logged = run / "train_log.jsonl"
-        lines = logged.read_text().splitlines() if logged.is_file() else []
-        return bool(lines) and json.loads(lines[-1])["step"] >= total
+        records = jsonl(run / "train_log.jsonl")
+        return bool(records) and records[-1]["step"] >= total
 
     t0 = time.perf_counter()
     if not fork.is_file():
@@ -142,11 +142,6 @@ def evaluate_runs(study, work: Path, runs: dict[str, Path], evals: dict[str, Pat
     return rows
 
 
-def train_log(run: Path) -> list[dict]:
-    path = run / "train_log.jsonl"
-    return [json.loads(x) for x in path.read_text().splitlines() if x.strip()] if path.is_file() else []
-
-
 def loss_means(records: list[dict], first: int, last: int) -> dict[str, float]:
     """Mean photometric, velocity and radar loss over the logged steps ``first..last`` (inclusive)."""
     sel = [r for r in records if first <= r["step"] <= last]
@@ -166,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="at the longest length, also forks with these L_r weights (the paper: 0.2)")
     ap.add_argument("--report", default=str(HERE / "RADAR-BUDGET.md"))
     args = ap.parse_args(argv)
+    if any(e < 8 or e % 4 for e in args.epochs):
+        ap.error("--epochs: multiples of 4 above the study's 4 (the paper's schedule in proportion), e.g. 40")
     from r4dyn.eval.run import open_nuscenes
     from simradar.io.atomic import atomic_write_text
 
@@ -199,11 +196,12 @@ def main(argv: list[str] | None = None) -> int:
                     for m in ("baseline", "r4dyn-l", *map(weight_run, weights))}
             evals = {m: out / "eval" / m for m in runs}
         ev = evaluate_runs(study, work, runs, evals, nusc)
-        logs = {m: val_log(r) for m, r in runs.items()}
+        logs = {m: jsonl(r / "val_log.jsonl") for m, r in runs.items()}
         f, t = steps["fork_step"], steps["total_steps"]
         windows = {"before the fork": (f - 19, f), "radar steps 1-20": (f + 1, f + 20),
                    "radar steps, the last 50": (max(f + 1, t - 49), t)}
-        trade = {m: {w: loss_means(train_log(r), *span) for w, span in windows.items()} for m, r in runs.items()}
+        trade = {m: {w: loss_means(jsonl(r / "train_log.jsonl"), *span) for w, span in windows.items()}
+                 for m, r in runs.items()}
         rows.append({"epochs": epochs, **steps, "eval": ev, "trade": trade,
                      "at_fork": record_at(logs["baseline"], steps["fork_step"]),
                      "end": {m: (lg[-1] if lg else None) for m, lg in logs.items()},
