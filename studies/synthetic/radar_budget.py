@@ -1,7 +1,7 @@
 """Does a baseline trained longer keep its scale through the radar phase? r4dyn-l at the paper's epoch count.
 
     python studies/synthetic/radar_budget.py [--work /tmp/r4dyn-study-full] [--epochs 40 ...]
-        [--radar-weights W ...] [--report PATH]
+        [--radar-weights W ...] [--faithful] [--report PATH]
 
 The study trains 4 epochs (the paper: 40) and r4dyn-l forks ``baseline`` after 3 (162 steps on the full world):
 there its radar phase shrinks the depth of everything it does not supervise (``RADAR-TRACE.md``). The paper
@@ -15,6 +15,10 @@ weights), so the rows differ in training length only. One seed: a diagnostic of 
 ``--radar-weights W ...`` adds, at the longest length, forks of the same baseline checkpoint with L_r weighted W
 instead of the paper's lambda_3 = 0.2: a sensitivity diagnostic of how strongly L_r pulls against the photometric
 and velocity losses, not a change of the protocol (the study keeps 0.2).
+
+``--faithful`` adds, at the longest length, the study's ablation ``baseline-faithful`` (Monodepth2's initialisation,
+no scale-aware start) trained for the whole run: does the longer budget escape the trap the study's 4 epochs stay
+in (depth at ~2 % of the true scale)?
 
 Resumable: finished trainings and evaluations are stamped in ``WORK/radar_budget/e<E>/`` (each training also
 resumes from its last checkpoint).
@@ -64,9 +68,10 @@ def weight_run(weight: float) -> str:
     return f"r4dyn-l-w{weight:g}"
 
 
-def train_pair(study, plan, work: Path, out: Path, forward_m: float, weights: tuple[float, ...] = ()) -> dict:
-    """``baseline`` (to its fork step, then to the end), ``r4dyn-l`` forked from it and one fork per radar loss
-    weight in ``weights``; returns the step counts."""
+def train_pair(study, plan, work: Path, out: Path, forward_m: float, weights: tuple[float, ...] = (),
+               faithful: bool = False) -> dict:
+    """``baseline`` (to its fork step, then to the end), ``r4dyn-l`` forked from it, one fork per radar loss
+    weight in ``weights`` and with ``faithful`` the study's ablation (its own run); returns the step counts."""
     from r4dyn.data import NuScenesDepth
     from r4dyn.data.cache import CachedItems
     from r4dyn.train import train
@@ -82,12 +87,15 @@ def train_pair(study, plan, work: Path, out: Path, forward_m: float, weights: tu
     fork_step, total = cfg_l.radar_start_epoch * spe, plan.epochs * spe
     info = {"steps_per_epoch": spe, "fork_step": fork_step, "total_steps": total}
     stamp = out / "trained.json"
-    if stamp.is_file() and set(json.loads(stamp.read_text()).get("weights", [])) >= set(weights):
-        return json.loads(stamp.read_text())
+    if stamp.is_file():
+        done = json.loads(stamp.read_text())
+        if set(done.get("weights", [])) >= set(weights) and (done.get("faithful", False) or not faithful):
+            return done
     cache = CachedItems(ds)
     cache.fill()
     val = Validator.from_nuscenes(root, VERSION, cfg_b, nusc=ds.nusc)
-    runs = {m: out / "runs" / study.run_name(m, SEED) for m in ("baseline", "r4dyn-l", *map(weight_run, weights))}
+    runs = {m: out / "runs" / study.run_name(m, SEED)
+            for m in ("baseline", "r4dyn-l", *map(weight_run, weights), study.ABLATION)}
     fork = runs["baseline"] / "checkpoints" / f"step_{fork_step:07d}.ckpt"
 
     def last(run: Path) -> Path | None:
@@ -115,11 +123,16 @@ def train_pair(study, plan, work: Path, out: Path, forward_m: float, weights: tu
         log(f"baseline: steps {fork_step + 1}-{total}")
         train(cfg_b, cache.with_seed(SEED), runs["baseline"], resume=last(runs["baseline"]), progress=False,
               validator=val)
+    if faithful and not finished(runs[study.ABLATION]):
+        log(f"{study.ABLATION}: steps 1-{total} (Monodepth2's initialisation)")
+        train(study.study_config(plan, study.ABLATION, SEED, forward_m), cache.with_seed(SEED),
+              runs[study.ABLATION], resume=last(runs[study.ABLATION]), progress=False, validator=val)
     from simradar.io.atomic import atomic_write_text
 
     before = json.loads(stamp.read_text()) if stamp.is_file() else {}  # an earlier call trained other forks
     info["seconds"] = time.perf_counter() - t0 + float(before.get("seconds", 0.0))
     info["weights"] = sorted(set(weights) | set(before.get("weights", [])))
+    info["faithful"] = bool(faithful or before.get("faithful", False))
     atomic_write_text(stamp, json.dumps(info, indent=1))
     return info
 
@@ -159,6 +172,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--epochs", type=int, nargs="*", default=[40], help="training lengths (multiples of 4)")
     ap.add_argument("--radar-weights", type=float, nargs="*", default=[],
                     help="at the longest length, also forks with these L_r weights (the paper: 0.2)")
+    ap.add_argument("--faithful", action="store_true",
+                    help="at the longest length, also train the ablation baseline-faithful (Monodepth2's start)")
     ap.add_argument("--report", default=str(HERE / "RADAR-BUDGET.md"))
     args = ap.parse_args(argv)
     if any(e < 8 or e % 4 for e in args.epochs):
@@ -175,7 +190,8 @@ def main(argv: list[str] | None = None) -> int:
     base_plan = study.PLANS["full"]
     nusc = open_nuscenes(work / "data" / "nuscenes", VERSION)
     rows = []
-    study_runs = {m: work / "runs" / study.run_name(m, SEED) for m in ("baseline", "r4dyn-l")}
+    study_runs = {m: work / "runs" / study.run_name(m, SEED)
+                  for m in ("baseline", "r4dyn-l", *((study.ABLATION,) if args.faithful else ()))}
     spe0 = None
     for epochs in [base_plan.epochs, *args.epochs]:
         plan = dataclasses.replace(base_plan, epochs=epochs,
@@ -190,10 +206,12 @@ def main(argv: list[str] | None = None) -> int:
                      "total_steps": epochs * spe0}
         else:
             out = work / "radar_budget" / f"e{epochs}"
-            weights = tuple(args.radar_weights) if epochs == max(args.epochs) else ()
-            steps = train_pair(study, plan, work, out, forward_m, weights)
-            runs = {m: out / "runs" / study.run_name(m, SEED)
-                    for m in ("baseline", "r4dyn-l", *map(weight_run, weights))}
+            longest = epochs == max(args.epochs)
+            weights = tuple(args.radar_weights) if longest else ()
+            faithful = args.faithful and longest
+            steps = train_pair(study, plan, work, out, forward_m, weights, faithful)
+            models = ("baseline", "r4dyn-l", *map(weight_run, weights), *((study.ABLATION,) if faithful else ()))
+            runs = {m: out / "runs" / study.run_name(m, SEED) for m in models}
             evals = {m: out / "eval" / m for m in runs}
         ev = evaluate_runs(study, work, runs, evals, nusc)
         logs = {m: jsonl(r / "val_log.jsonl") for m, r in runs.items()}
@@ -201,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
         windows = {"before the fork": (f - 19, f), "radar steps 1-20": (f + 1, f + 20),
                    "radar steps, the last 50": (max(f + 1, t - 49), t)}
         trade = {m: {w: loss_means(jsonl(r / "train_log.jsonl"), *span) for w, span in windows.items()}
-                 for m, r in runs.items()}
+                 for m, r in runs.items() if m != study.ABLATION}
         rows.append({"epochs": epochs, **steps, "eval": ev, "trade": trade,
                      "at_fork": record_at(logs["baseline"], steps["fork_step"]),
                      "end": {m: (lg[-1] if lg else None) for m, lg in logs.items()},
@@ -213,6 +231,7 @@ def main(argv: list[str] | None = None) -> int:
              f"Generated by `python studies/synthetic/radar_budget.py --work {work} --epochs "
              f"{' '.join(map(str, args.epochs))}"
              + (f" --radar-weights {' '.join(f'{w:g}' for w in args.radar_weights)}" if args.radar_weights else "")
+             + (" --faithful" if args.faithful else "")
              + "`. `baseline` and its `r4dyn-l` fork with the study's config "
              "(128x64, batch 4, the scale-aware initialisation, the paper's loss weights), the paper's schedule in "
              "proportion to each length; only the number of epochs differs between rows. 4 epochs are the study's "
@@ -259,6 +278,16 @@ def main(argv: list[str] | None = None) -> int:
             lines.append(f"| {r['epochs']} | {w:g} | {e['d1']:.3f} | {e['abs_rel']:.3f} | {e['cars_abs_rel']:.3f} | "
                          f"{f3(end['median_ratio'])} | {f3(end.get('t_ratio'))} | "
                          f"{r['trade'][m]['radar steps, the last 50']['photometric']:.4f} | "
+                         f"{'pass' if e['passes'] else 'FAIL: ' + e['problems']} |")
+    faithful_rows = [r for r in rows if study.ABLATION in r["eval"]]
+    if faithful_rows:
+        lines += ["", "## Monodepth2's initialisation at this length (the study's ablation, no radar)", "",
+                  "| epochs | d1 | AbsRel | Cars AbsRel | depth / LiDAR at the end (val subset) | pose ‖t‖ (m) / ego "
+                  "at the end | scale check |", "|---:|---:|---:|---:|---:|---:|:---|"]
+        for r in faithful_rows:
+            e, end = r["eval"][study.ABLATION], r["end"][study.ABLATION]
+            lines.append(f"| {r['epochs']} | {e['d1']:.3f} | {e['abs_rel']:.3f} | {e['cars_abs_rel']:.3f} | "
+                         f"{f3(end['median_ratio'])} | {f3(end.get('t_pred_m'))} / {f3(end.get('t_ego_m'))} | "
                          f"{'pass' if e['passes'] else 'FAIL: ' + e['problems']} |")
     lines += ["", "## The radar phase on the val subset (unscaled median predicted / LiDAR depth)", ""]
     for r in rows:
