@@ -45,11 +45,6 @@ def log(msg: str) -> None:
     print(f"[radar_budget] {msg}", file=sys.stderr, flush=True)
 
 
-def jsonl(path: Path) -> list[dict]:
-    """The records of a run's JSON-lines log (none when it is not there)."""
-    return [json.loads(x) for x in path.read_text().splitlines() if x.strip()] if path.is_file() else []
-
-
 def record_at(records: list[dict], step: int) -> dict | None:
     """The last validation record at or before ``step`` (None when there is none)."""
     before = [r for r in records if r["step"] <= step]
@@ -103,7 +98,7 @@ def train_pair(study, plan, work: Path, out: Path, forward_m: float, weights: tu
         return p if p.is_file() else None
 
     def finished(run: Path) -> bool:
-        records = jsonl(run / "train_log.jsonl")
+        records = study.read_jsonl(run / "train_log.jsonl")
         return bool(records) and records[-1]["step"] >= total
 
     t0 = time.perf_counter()
@@ -214,11 +209,11 @@ def main(argv: list[str] | None = None) -> int:
             runs = {m: out / "runs" / study.run_name(m, SEED) for m in models}
             evals = {m: out / "eval" / m for m in runs}
         ev = evaluate_runs(study, work, runs, evals, nusc)
-        logs = {m: jsonl(r / "val_log.jsonl") for m, r in runs.items()}
+        logs = {m: study.read_jsonl(r / "val_log.jsonl") for m, r in runs.items()}
         f, t = steps["fork_step"], steps["total_steps"]
         windows = {"before the fork": (f - 19, f), "radar steps 1-20": (f + 1, f + 20),
                    "radar steps, the last 50": (max(f + 1, t - 49), t)}
-        trade = {m: {w: loss_means(jsonl(r / "train_log.jsonl"), *span) for w, span in windows.items()}
+        trade = {m: {w: loss_means(study.read_jsonl(r / "train_log.jsonl"), *span) for w, span in windows.items()}
                  for m, r in runs.items() if m != study.ABLATION}
         rows.append({"epochs": epochs, **steps, "eval": ev, "trade": trade,
                      "at_fork": record_at(logs["baseline"], steps["fork_step"]),

@@ -22,7 +22,6 @@ right way? Diagnostics of one seed on the quick world: they explain the study's 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -106,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         if not (out / "checkpoints" / "last.ckpt").is_file():
             train(cfg, cache.with_seed(0), out, progress=False, validator=val, fork_from=fork)
         res = evaluate(out, root, VERSION, split="val", nusc=nusc, name=name)
-        log = [json.loads(x) for x in (out / "val_log.jsonl").read_text().splitlines() if x.strip()]
+        log = f.study.read_jsonl(out / "val_log.jsonl")
         rows[name] = {"changes": changes, "seconds": time.perf_counter() - t0, "abs_rel": res.value("all"),
                       "cars_abs_rel": res.value("all", "Cars"), "d1": res.value("all", "All", "d1"),
                       "median_ratio": log[-1]["median_ratio"], "radar_steps": log[-1]["step"] - f.step}

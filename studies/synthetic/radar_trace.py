@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
         out = work / "radar_trace" / name
         if not (out / "checkpoints" / "last.ckpt").is_file():
             train(cfg, ds, out, progress=False, validator=Probe(frames, cfg), fork_from=fork)
-        log = [json.loads(x) for x in (out / "val_log.jsonl").read_text().splitlines() if x.strip()]
+        log = f.study.read_jsonl(out / "val_log.jsonl")
         traces[name] = [r for r in log if r["step"] > fork_at and "supervised" in r]  # not the parent's records
         print(f"[radar_trace] {name}: {len(traces[name])} probes", file=sys.stderr, flush=True)
     at_fork = Probe(frames, base)(load_depth_model(fork)[0])

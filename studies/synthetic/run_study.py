@@ -466,9 +466,13 @@ def claim_rows(results: dict[str, list], transfer: dict[str, list], checks: dict
     return rows
 
 
+def read_jsonl(path: Path) -> list[dict]:
+    """The records of a run's JSON-lines log (``train_log.jsonl``, ``val_log.jsonl``); none when it is not there."""
+    return [json.loads(x) for x in path.read_text().splitlines() if x.strip()] if path.is_file() else []
+
+
 def _val_log(work: Path, name: str) -> list[dict]:
-    p = work / "runs" / name / "val_log.jsonl"
-    return [json.loads(x) for x in p.read_text().splitlines() if x.strip()] if p.is_file() else []
+    return read_jsonl(work / "runs" / name / "val_log.jsonl")
 
 
 def radar_start_records(plan: StudyPlan, work: Path) -> dict[int, dict]:
@@ -519,10 +523,9 @@ def curves_png(plan: StudyPlan, work: Path) -> bytes:
         ax = fig.add_subplot(2, 2, k + 1)
         for m in models:
             for i, s in enumerate(plan.seeds):
-                p = work / "runs" / run_name(m, s) / "val_log.jsonl"
-                if not p.is_file():
+                recs = _val_log(work, run_name(m, s))
+                if not recs:
                     continue
-                recs = [json.loads(x) for x in p.read_text().splitlines() if x.strip()]
                 ax.plot([r["step"] for r in recs], [r.get(key, float("nan")) for r in recs], color=colours[m],
                         alpha=0.85, lw=1.2, label=m if i == 0 else None)
         if key == "median_ratio":
