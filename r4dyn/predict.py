@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from simradar.errors import UserError
+from simradar.geometry import is_rigid_transform
 
 __all__ = ["PredictResult", "image_files", "load_calib", "load_depth_model", "load_radar_poses", "predict",
            "predict_many", "radar_image_from_pcds", "sweep_alignment"]
@@ -124,7 +125,7 @@ def load_calib(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     T = _matrix(data["T_cam_from_radar"], (4, 4), "T_cam_from_radar", p)
     if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], (0, 0, 1)):
         raise UserError(f"bad calib {p}: K needs positive focal lengths and last row 0 0 1")
-    if not _rigid(T):
+    if not is_rigid_transform(T):
         raise UserError(f"bad calib {p}: T_cam_from_radar must be a rigid transform (last row 0 0 0 1)")
     return K, T
 
@@ -134,12 +135,6 @@ def read_image(path: str | Path, size_wh: tuple[int, int]) -> tuple[Any, tuple[i
     from r4dyn.data.transforms import load_image
 
     return load_image(str(path), size_wh)
-
-
-def _rigid(T: np.ndarray) -> bool:
-    R = T[:3, :3]
-    return bool(np.allclose(T[3], (0, 0, 0, 1)) and np.allclose(R @ R.T, np.eye(3), atol=1e-4)
-                and np.linalg.det(R) > 0)
 
 
 def load_radar_poses(path: str | Path, n_sweeps: int) -> list[tuple[np.ndarray, int]]:
@@ -157,7 +152,7 @@ def load_radar_poses(path: str | Path, n_sweeps: int) -> list[tuple[np.ndarray, 
         if "T_world_from_radar" not in d or "timestamp_us" not in d:
             raise UserError(f"bad radar poses {p}: entry {i} needs T_world_from_radar and timestamp_us")
         T = _matrix(d["T_world_from_radar"], (4, 4), f"entry {i} T_world_from_radar", p)
-        if not _rigid(T):
+        if not is_rigid_transform(T):
             raise UserError(f"bad radar poses {p}: entry {i} T_world_from_radar must be a rigid transform")
         t = d["timestamp_us"]
         if isinstance(t, bool) or not isinstance(t, int):

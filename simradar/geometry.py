@@ -24,6 +24,29 @@ def transform_from_xyz_yaw(x: float, y: float, z: float, yaw_rad: float = 0.0) -
     return make_transform(Rotation.from_euler("z", yaw_rad).as_matrix(), [x, y, z])
 
 
+#: Tolerance of :func:`is_rotation`: the largest entry of |R R^T - I| and |det R - 1|. Calibration files print
+#: 7 significant digits (KITTI's are orthonormal to 1e-7); 1e-3 also admits a rotation typed with 3 decimals
+#: and still refuses any scale, shear or reflection worth the name.
+ROTATION_TOL = 1e-3
+
+
+def is_rotation(R: np.ndarray) -> bool:
+    """True when R (3,3) is finite, orthonormal and right-handed within :data:`ROTATION_TOL`."""
+    R = np.asarray(R, dtype=np.float64)
+    if R.shape != (3, 3) or not np.isfinite(R).all():
+        return False
+    return bool(np.abs(R @ R.T - np.eye(3)).max() < ROTATION_TOL and abs(np.linalg.det(R) - 1.0) < ROTATION_TOL)
+
+
+def is_rigid_transform(T: np.ndarray) -> bool:
+    """True when T is a finite 4x4 rigid transform: a rotation (:func:`is_rotation`), any translation and the last
+    row (0, 0, 0, 1)."""
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        return False
+    return bool(np.abs(T[3] - (0.0, 0.0, 0.0, 1.0)).max() < ROTATION_TOL and is_rotation(T[:3, :3]))
+
+
 def invert_transform(T: np.ndarray) -> np.ndarray:
     """Inverse of a rigid 4x4 transform (T_b_from_a from T_a_from_b)."""
     R = T[:3, :3]

@@ -6,6 +6,8 @@ from simradar.geometry import (
     aspect_crop_window,
     crop_resize_intrinsics,
     invert_transform,
+    is_rigid_transform,
+    is_rotation,
     project_points,
     transform_from_xyz_yaw,
 )
@@ -16,6 +18,20 @@ def test_invert_transform_roundtrip():
     p = np.array([[4.0, -1.0, 0.5]])
     np.testing.assert_allclose(apply_transform(invert_transform(T), apply_transform(T, p)), p, atol=1e-12)
     np.testing.assert_allclose(apply_transform(T, np.zeros((1, 3))), [[1, 2, 3]])
+
+
+def test_rotation_and_rigid_checks_known_answers():
+    R = transform_from_xyz_yaw(0, 0, 0, np.radians(30.0))[:3, :3]
+    assert is_rotation(R) and is_rotation(np.round(R, 3))  # a rotation typed with 3 decimals passes
+    assert not is_rotation(np.diag([1.0, 1.0, -1.0]))  # a reflection: orthonormal, det -1
+    assert not is_rotation(1.01 * R)  # a 1 % scale
+    assert not is_rotation(R + np.array([[0, 0.01, 0], [0, 0, 0], [0, 0, 0]]))  # a shear
+    assert not is_rotation(np.full((3, 3), np.nan)) and not is_rotation(np.eye(4))
+    T = transform_from_xyz_yaw(1.0, -2.0, 0.5, 0.3)
+    assert is_rigid_transform(T)
+    bad_row = T.copy()
+    bad_row[3, 0] = 0.1
+    assert not is_rigid_transform(bad_row) and not is_rigid_transform(T[:3])
 
 
 def test_projection_known_pixel():

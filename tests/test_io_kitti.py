@@ -183,6 +183,12 @@ def test_load_object_calib_synthetic(tmp_path):
     path.write_text(f"P2: {kf._fmt(P2)}\nTr_velo_to_cam: {kf._fmt(Tr)}\n")
     with pytest.raises(UserError, match="missing calib key 'R0_rect'"):
         kio.load_object_calib(path)
+    # Tr_velo_to_cam's 3x3 part must be a rotation too (a transposed-sign row makes it a reflection).
+    flipped = Tr.copy()
+    flipped[1, :3] *= -1
+    path.write_text(f"P2: {kf._fmt(P2)}\nR0_rect: {kf._fmt(np.eye(3))}\nTr_velo_to_cam: {kf._fmt(flipped)}\n")
+    with pytest.raises(UserError, match="'Tr_velo_to_cam' .* is not a rotation"):
+        kio.load_object_calib(path)
 
 
 def test_load_object_calib_real(real):

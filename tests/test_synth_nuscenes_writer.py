@@ -415,4 +415,9 @@ def test_rejects_bad_input(tmp_path, written):
         KeyFrame(kf.timestamp_us, (dataclasses.replace(kf.boxes[0], category="vehicle.bus"),)), *rec.key_frames[1:]))
     with pytest.raises(ValueError, match="category"):
         write_nuscenes_tables(tmp_path, VERSION, [bad_cat], SPLIT_OF)
+    mirrored = rec.calibrations[0].T_ego_from_sensor @ np.diag([1.0, -1.0, 1.0, 1.0])  # a reflection, det -1
+    bad_cal = dataclasses.replace(rec, calibrations=(
+        dataclasses.replace(rec.calibrations[0], T_ego_from_sensor=mirrored), *rec.calibrations[1:]))
+    with pytest.raises(ValueError, match="CAM_FRONT T_ego_from_sensor: not a rigid transform"):
+        write_nuscenes_tables(tmp_path, VERSION, [bad_cal], SPLIT_OF)
     assert not (tmp_path / VERSION).exists()

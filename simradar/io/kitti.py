@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from simradar.errors import UserError, read_input_bytes
-from simradar.geometry import invert_transform, make_transform
+from simradar.geometry import invert_transform, is_rotation, make_transform
 from simradar.sweep import class_id_from_name
 
 DEFAULT_IMAGE_WH: tuple[int, int] = (1242, 375)
@@ -92,9 +92,9 @@ MAX_IMAGE_SIDE_PX = 20000
 
 
 def check_rotation(R: np.ndarray, what: str, path: object) -> np.ndarray:
-    """UserError unless R (3,3) is a rotation (orthonormal within 1e-3, determinant +1)."""
+    """UserError unless R (3,3) is a rotation (:func:`simradar.geometry.is_rotation`)."""
     R = np.asarray(R, dtype=np.float64).reshape(3, 3)
-    if not (np.abs(R @ R.T - np.eye(3)).max() < 1e-3 and abs(np.linalg.det(R) - 1.0) < 1e-3):
+    if not is_rotation(R):
         raise UserError(f"{what} is not a rotation (R R^T != I or det != 1)", path)
     return R
 
@@ -257,8 +257,10 @@ def load_object_calib(calib_txt: str | os.PathLike, image_path: str | os.PathLik
     P2 = check_projection(require(c, "P2", calib_txt, 12), "calib key 'P2'", calib_txt)
     R0 = check_rotation(require(c, ("R0_rect", "R_rect"), calib_txt, 9), "calib key 'R0_rect'", calib_txt)
     T_cam0_from_velo = rigid_from_3x4(require(c, ("Tr_velo_to_cam", "Tr_velo_cam"), calib_txt, 12))
+    check_rotation(T_cam0_from_velo[:3, :3], "calib key 'Tr_velo_to_cam' (its 3x3 part)", calib_txt)
     if "Tr_imu_to_velo" in c or "Tr_imu_velo" in c:
         T_velo_from_imu = rigid_from_3x4(require(c, ("Tr_imu_to_velo", "Tr_imu_velo"), calib_txt, 12))
+        check_rotation(T_velo_from_imu[:3, :3], "calib key 'Tr_imu_to_velo' (its 3x3 part)", calib_txt)
     else:
         T_velo_from_imu = np.eye(4)
     has_image = image_path is not None and Path(image_path).is_file()

@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from simradar.geometry import is_rigid_transform
 from simradar.io.atomic import atomic_write_bytes, atomic_write_text
 from simradar.io.nuscenes import LIDARSEG_INDEX, LIDARSEG_NAMES
 from simradar.synth.record import Box, SceneRecording, SensorCalibration, SensorSample
@@ -155,9 +156,8 @@ def _check_rigid(T: np.ndarray, what: str) -> np.ndarray:
     T = np.asarray(T, dtype=np.float64)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise ValueError(f"{what}: expected a finite (4, 4) transform, got shape {T.shape}")
-    R = T[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0.0:
-        raise ValueError(f"{what}: rotation part is not a proper rotation")
+    if not is_rigid_transform(T):
+        raise ValueError(f"{what}: not a rigid transform (R not a proper rotation, or last row not 0 0 0 1)")
     return T
 
 
