@@ -140,14 +140,18 @@ def test_the_study_command_runs_on_a_nuscenes_dataroot(s2r, real_data, tmp_path,
         s2r.main(["--dataroot", str(other), "--version", "v1.0-trainval", "--out", str(work)])
 
 
-def test_the_report_names_the_commits_of_earlier_stages(s2r):
-    class Stamps:
-        docs = {"a": {"commit": "c1"}, "b": {"commit": "c1"}, "c": {"commit": "c2"}}
+def test_the_report_names_the_commits_of_earlier_stages(s2r, tmp_path):
+    import json
 
-        def done(self, stage):
-            return self.docs.get(stage)
-
-    line = s2r.earlier_commits(Stamps(), {"a": (1.0, True), "b": (2.0, True), "c": (3.0, True), "d": (4.0, False)})
+    study = s2r.load_study()
+    stamps = study.Stamps(tmp_path, study.PLANS["quick"], redo=False)
+    for stage, commit in (("a", "c1"), ("b", "c1"), ("c", "c2"), ("d", "c3")):
+        stamps.mark(stage, 1.0)
+        doc = json.loads((tmp_path / "stamps" / f"{stage}.json").read_text()) | {"commit": commit}
+        (tmp_path / "stamps" / f"{stage}.json").write_text(json.dumps(doc))
+    # the synthetic study's report names every stage's commit, the sim-to-real one those of earlier runs only
+    assert stamps.commits(["a", "b", "c", "d", "never-ran"]) == {"c1": ["a", "b"], "c2": ["c"], "c3": ["d"]}
+    line = s2r.earlier_commits(stamps, {"a": (1.0, True), "b": (2.0, True), "c": (3.0, True), "d": (4.0, False)})
     assert line == " Stages of an earlier run ran at commit c1 (2 stages: a, b); c2 (1 stage: c); this report was " \
                    "written later."
-    assert s2r.earlier_commits(Stamps(), {"d": (4.0, False)}) == ""
+    assert s2r.earlier_commits(stamps, {"d": (4.0, False)}) == ""

@@ -345,11 +345,7 @@ def stats_rows(stats: dict) -> list[list[str]]:
 def earlier_commits(stamps, durations: dict) -> str:
     """A sentence naming the commits the stages stamped by an earlier run ran at ("" when none): the simulated
     channels and trainings of a report written later are the earlier code's."""
-    by_commit: dict[str, list[str]] = {}
-    for stage, (_, earlier) in durations.items():
-        done = stamps.done(stage) if earlier else None
-        if done is not None:
-            by_commit.setdefault(str(done.get("commit", "?")), []).append(stage)
+    by_commit = stamps.commits([stage for stage, (_, earlier) in durations.items() if earlier])
     if not by_commit:
         return ""
     parts = [f"{c} ({len(v)} stage{'s' if len(v) > 1 else ''}: {', '.join(v[:3])}{', ...' if len(v) > 3 else ''})"
