@@ -156,3 +156,33 @@ def test_radar_budget_reads_the_record_at_the_fork():
     assert budget.record_at(records, 120)["median_ratio"] == 1.1
     assert budget.record_at(records, 100)["step"] == 100  # at the step itself
     assert budget.record_at(records, 49) is None
+
+
+def test_train_resuming_continues_interrupted_runs_and_forks(study, synth_root, tmp_path):
+    """The studies' one resume rule: a run with a last checkpoint continues it (a fork that started is its own
+    run), a new one starts fresh or from its fork; every step is trained once."""
+    from r4dyn.data import NuScenesDepth
+    from r4dyn.data.spec import data_spec
+    from r4dyn.train import load_preset
+
+    cfg_l = load_preset("r4dyn-l").replace(size_wh=(64, 64), batch_size=2, epochs=2, radar_start_epoch=1,
+                                           tensorboard=False, use_sweeps=True, target_stride=8)
+    cfg_b = cfg_l.replace(radar_supervision=False, preset="baseline")
+    data = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg_l))  # 5 items: 2 steps per epoch
+
+    def steps(run: Path) -> list[int]:
+        return [r["step"] for r in study.read_jsonl(run / "train_log.jsonl")]
+
+    def call(cfg, run, **kw) -> tuple[int, int]:  # (the step reached, the steps this call trained)
+        info = study.train_resuming(cfg, data, run, "cpu", None, **kw)
+        assert info["steps_per_epoch"] == 2
+        return info["step"], info["steps_this_call"]
+
+    base, fork_run = tmp_path / "baseline", tmp_path / "r4dyn-l"
+    assert call(cfg_b, base, max_steps=1) == (1, 1)  # interrupted
+    assert call(cfg_b, base, max_steps=2) == (2, 1) and steps(base) == [1, 2]  # continued, not restarted
+    fork = base / "checkpoints" / "step_0000002.ckpt"
+    assert call(cfg_l, fork_run, fork_from=fork, max_steps=3) == (3, 1)
+    assert call(cfg_l, fork_run, fork_from=fork) == (4, 1)  # the started fork continues; no second fork
+    assert steps(fork_run) == [1, 2, 3, 4]
+    assert call(cfg_b, base) == (4, 2) and steps(base) == [1, 2, 3, 4]

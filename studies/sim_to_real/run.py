@@ -169,7 +169,6 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
     from r4dyn.data import NuScenesDepth
     from r4dyn.data.cache import CachedItems
     from r4dyn.data.spec import data_spec
-    from r4dyn.train import train
     from r4dyn.train.loop import steps_per_epoch
     from r4dyn.train.validate import Validator
 
@@ -217,25 +216,21 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
         cfg = channel_config(study, plan, model, channel, seed, forward_m, source)
         name = run_name(model, channel, seed)
         out = work / "runs" / name
-        kw: dict = {}
-        if (out / "checkpoints" / "last.ckpt").is_file():
-            kw["resume"] = out / "checkpoints" / "last.ckpt"
-        elif model == "r4dyn-l":  # forks from baseline at the radar start, as in the synthetic study
+        fork = None
+        if model == "r4dyn-l":  # forks from baseline at the radar start, as in the synthetic study
             fork = study.fork_checkpoint(work, seed, cfg.radar_start_epoch * spe)
-            if not fork.is_file():
+            if not fork.is_file() and not (out / "checkpoints" / "last.ckpt").is_file():
                 log(f"baseline-s{seed}: steps 1-{cfg.radar_start_epoch * spe} (the radar-start checkpoint)")
                 bcfg = study.study_config(plan, "baseline", seed, forward_m).replace(**source.config)
-                train(bcfg, data_for("real", seed), work / "runs" / study.run_name("baseline", seed),
-                      progress=False, device=plan.device, max_steps=cfg.radar_start_epoch * spe,
-                      validator=Validator(val.items, val.gts, bcfg.min_depth, bcfg.max_depth))
-            kw["fork_from"] = fork
-        log(f"train {name}" + (" (forked from baseline at the radar start)" if "fork_from" in kw else ""))
+                study.train_resuming(bcfg, data_for("real", seed), work / "runs" / study.run_name("baseline", seed),
+                                     plan.device, Validator(val.items, val.gts, bcfg.min_depth, bcfg.max_depth),
+                                     max_steps=cfg.radar_start_epoch * spe)
+        log(f"train {name}" + (" (forked from baseline at the radar start)" if fork else ""))
         t = time.perf_counter()
-        res = train(cfg, data_for(channel, seed), out, progress=False, device=plan.device,
-                    validator=Validator(val.items, val.gts, cfg.min_depth, cfg.max_depth), **kw)
+        info = study.train_resuming(cfg, data_for(channel, seed), out, plan.device,
+                                    Validator(val.items, val.gts, cfg.min_depth, cfg.max_depth), fork_from=fork)
         secs = time.perf_counter() - t
-        stamps.mark(f"train-{name}", secs, step=res["step"], total=res["total_steps"],
-                    seconds_per_step=res["seconds_per_step"])
+        stamps.mark(f"train-{name}", secs, **info)
         durations[f"train-{name}"] = (secs, False)
 
 

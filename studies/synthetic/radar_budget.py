@@ -69,7 +69,6 @@ def train_pair(study, plan, work: Path, out: Path, forward_m: float, weights: tu
     weight in ``weights`` and with ``faithful`` the study's ablation (its own run); returns the step counts."""
     from r4dyn.data import NuScenesDepth
     from r4dyn.data.cache import CachedItems
-    from r4dyn.train import train
     from r4dyn.train.loop import steps_per_epoch
     from r4dyn.train.validate import Validator
 
@@ -93,10 +92,6 @@ def train_pair(study, plan, work: Path, out: Path, forward_m: float, weights: tu
             for m in ("baseline", "r4dyn-l", *map(weight_run, weights), study.ABLATION)}
     fork = runs["baseline"] / "checkpoints" / f"step_{fork_step:07d}.ckpt"
 
-    def last(run: Path) -> Path | None:
-        p = run / "checkpoints" / "last.ckpt"
-        return p if p.is_file() else None
-
     def finished(run: Path) -> bool:
         records = study.read_jsonl(run / "train_log.jsonl")
         return bool(records) and records[-1]["step"] >= total
@@ -104,24 +99,21 @@ def train_pair(study, plan, work: Path, out: Path, forward_m: float, weights: tu
     t0 = time.perf_counter()
     if not fork.is_file():
         log(f"baseline: steps 1-{fork_step} of {total} (r4dyn-l forks there)")
-        train(cfg_b, cache.with_seed(SEED), runs["baseline"], max_steps=fork_step, resume=last(runs["baseline"]),
-              progress=False, validator=val)
+        study.train_resuming(cfg_b, cache.with_seed(SEED), runs["baseline"], plan.device, val, max_steps=fork_step)
     forks = [("r4dyn-l", cfg_l)] + [(weight_run(w), cfg_l.replace(radar_loss_weight=float(w))) for w in weights]
     for name, cfg in forks:
         run = runs[name]
         if finished(run):
             continue
         log(f"{name}: forked at step {fork_step}, to {total}")
-        kw = {"resume": last(run)} if last(run) else {"fork_from": fork}
-        train(cfg, cache.with_seed(SEED), run, progress=False, validator=val, **kw)
+        study.train_resuming(cfg, cache.with_seed(SEED), run, plan.device, val, fork_from=fork)
     if not finished(runs["baseline"]):
         log(f"baseline: steps {fork_step + 1}-{total}")
-        train(cfg_b, cache.with_seed(SEED), runs["baseline"], resume=last(runs["baseline"]), progress=False,
-              validator=val)
+        study.train_resuming(cfg_b, cache.with_seed(SEED), runs["baseline"], plan.device, val)
     if faithful and not finished(runs[study.ABLATION]):
         log(f"{study.ABLATION}: steps 1-{total} (Monodepth2's initialisation)")
-        train(study.study_config(plan, study.ABLATION, SEED, forward_m), cache.with_seed(SEED),
-              runs[study.ABLATION], resume=last(runs[study.ABLATION]), progress=False, validator=val)
+        study.train_resuming(study.study_config(plan, study.ABLATION, SEED, forward_m), cache.with_seed(SEED),
+                             runs[study.ABLATION], plan.device, val)
     from simradar.io.atomic import atomic_write_text
 
     before = json.loads(stamp.read_text()) if stamp.is_file() else {}  # an earlier call trained other forks

@@ -115,6 +115,21 @@ def fork_checkpoint(work: Path, seed: int, step: int) -> Path:
     return work / "runs" / run_name("baseline", seed) / "checkpoints" / f"step_{step:07d}.ckpt"
 
 
+def train_resuming(cfg, items, out: Path, device: str, validator, fork_from: Path | None = None,
+                   max_steps: int | None = None) -> dict:
+    """Train ``cfg`` on ``items`` into ``out``: continue ``out``'s last checkpoint when it has one (also a fork that
+    already started: it is its own run from its first step on), else start fresh, or from ``fork_from``'s weights
+    and step. ``max_steps`` stops there (it is then the summary's ``total``). Returns the summary the stamps hold
+    (``steps_this_call``: the steps this call trained)."""
+    from r4dyn.train import train
+
+    last = out / "checkpoints" / "last.ckpt"
+    kw: dict[str, Any] = {"resume": last} if last.is_file() else ({"fork_from": fork_from} if fork_from else {})
+    res = train(cfg, items, out, max_steps=max_steps, progress=False, device=device, validator=validator, **kw)
+    return {"step": res["step"], "total": res["total_steps"], "steps_per_epoch": res["steps_per_epoch"],
+            "seconds_per_step": res["seconds_per_step"], "steps_this_call": len(res["losses"])}
+
+
 def study_config(plan: StudyPlan, model: str, seed: int, forward_m: float):
     """The TrainConfig of one run (preset + the plan; the ablation is baseline with Monodepth2's initialisation).
 
@@ -255,7 +270,6 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
 
     from r4dyn.data import NuScenesDepth
     from r4dyn.data.cache import CachedItems
-    from r4dyn.train import train
     from r4dyn.train.loop import steps_per_epoch
     from r4dyn.train.validate import Validator
 
@@ -284,15 +298,7 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
     def run(model: str, seed: int, **kw) -> dict:
         cfg = study_config(plan, model, seed, forward_m)
         validator = Validator(val_items.items, val_items.gts, cfg.min_depth, cfg.max_depth)
-        out = runs / run_name(model, seed)
-        resume = out / "checkpoints" / "last.ckpt"
-        if resume.is_file() and "fork_from" not in kw:
-            kw["resume"] = resume
-        elif resume.is_file():  # a fork that already started: continue it as its own run
-            kw = {k: v for k, v in kw.items() if k != "fork_from"} | {"resume": resume}
-        res = train(cfg, cache.with_seed(seed), out, progress=False, device=plan.device, validator=validator, **kw)
-        return {"step": res["step"], "total": res["total_steps"], "steps_per_epoch": res["steps_per_epoch"],
-                "seconds_per_step": res["seconds_per_step"]}
+        return train_resuming(cfg, cache.with_seed(seed), runs / run_name(model, seed), plan.device, validator, **kw)
 
     spe = steps_per_epoch(len(cache), plan.batch_size)
 
