@@ -155,3 +155,16 @@ def test_the_report_names_the_commits_of_earlier_stages(s2r, tmp_path):
     assert line == " Stages of an earlier run ran at commit c1 (2 stages: a, b); c2 (1 stage: c); this report was " \
                    "written later."
     assert s2r.earlier_commits(stamps, {"d": (4.0, False)}) == ""
+
+
+def test_bad_options_are_refused_before_any_stage(s2r, tmp_path, capsys):
+    a_file = tmp_path / "a-file"
+    a_file.write_text("not a folder")
+    with pytest.raises(SystemExit, match="exists and is not a directory"):
+        s2r.main(["--quick", "--out", str(a_file)])
+    for argv, needle in ((["--quick", "--workers", "0"], "--workers must be >= 1"),
+                         (["--dataroot", str(tmp_path), "--device", "tpu"], "--device must be cpu, cuda or cuda:N"),
+                         (["--quick", "--max-eval", "0"], "--max-eval must be >= 1")):
+        with pytest.raises(SystemExit) as exc:
+            s2r.main(argv)
+        assert exc.value.code == 2 and needle in capsys.readouterr().err

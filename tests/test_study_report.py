@@ -186,3 +186,19 @@ def test_train_resuming_continues_interrupted_runs_and_forks(study, synth_root, 
     assert call(cfg_l, fork_run, fork_from=fork) == (4, 1)  # the started fork continues; no second fork
     assert steps(fork_run) == [1, 2, 3, 4]
     assert call(cfg_b, base) == (4, 2) and steps(base) == [1, 2, 3, 4]
+
+
+def test_study_commands_refuse_bad_options_before_any_stage(study, tmp_path, capsys):
+    a_file = tmp_path / "a-file"
+    a_file.write_text("not a folder")
+    for argv, needle in ((["--quick", "--out", str(a_file)], "exists and is not a directory"),
+                         (["--quick", "--out", str(a_file / "sub")], "cannot make the work folder"),
+                         (["--quick", "--out", str(tmp_path / "w"), "--report", str(tmp_path)], "is a directory")):
+        with pytest.raises(SystemExit, match=needle):
+            study.main(argv)
+    assert not (tmp_path / "w" / "stamps").exists()  # refused before the first stage
+    for argv, needle in ((["--quick", "--workers", "0"], "--workers must be >= 1"),
+                         (["--device", "tpu"], "--device must be cpu, cuda or cuda:N")):
+        with pytest.raises(SystemExit) as exc:
+            study.main(argv)
+        assert exc.value.code == 2 and needle in capsys.readouterr().err

@@ -475,14 +475,20 @@ def main(argv: list[str] | None = None) -> int:
                     help="only the first N seeds of the plan (a budget cut; the report says so)")
     args = ap.parse_args(argv)
     study = load_study()
+    if args.device is not None:
+        study.check_device(ap, args.device)
+    for name, value, low in (("--workers", args.workers, 1), ("--loader-workers", args.loader_workers, 0),
+                             ("--max-eval", args.max_eval, 1)):
+        if value is not None and value < low:
+            ap.error(f"{name} must be >= {low}, got {value}")
     if args.dataroot is None:
         if args.version or args.device or args.pretrained_path or "--plan" in argv:
             ap.error("--version, --plan, --device and --pretrained-path go with --dataroot")
         plan = study.PLANS["quick" if args.quick else "full"]
-        work = Path(args.out or f"/tmp/r4dyn-study-{plan.name}")
+        work = study.work_folder(args.out or f"/tmp/r4dyn-study-{plan.name}", "sim-to-real")
         source = Source(work / "data" / "nuscenes", VERSION, synthetic=True)
-        report = Path(args.report) if args.report else HERE / ("REPORT.md" if plan.name == "full" else
-                                                               f"REPORT-{plan.name}.md")
+        report = study.report_file(args.report or HERE / ("REPORT.md" if plan.name == "full" else
+                                                          f"REPORT-{plan.name}.md"), "sim-to-real")
     else:
         if args.quick:
             ap.error("--quick is the synthetic world's small plan; with --dataroot use --plan smoke")
@@ -512,9 +518,9 @@ def main(argv: list[str] | None = None) -> int:
                 imagenet_weights_path()
             except UserError as exc:
                 raise SystemExit(f"sim-to-real: {exc} (in this study: --pretrained-path PTH)") from None
-        work = Path(args.out)
+        work = study.work_folder(args.out, "sim-to-real")
         source = Source(root.resolve(), args.version, synthetic=False, config=extra)
-        report = Path(args.report) if args.report else work / "REPORT.md"
+        report = study.report_file(args.report or work / "REPORT.md", "sim-to-real")
     if args.seeds is not None and not 1 <= args.seeds <= len(plan.seeds):
         ap.error(f"--seeds must be 1..{len(plan.seeds)}")
     seeds = plan.seeds[:args.seeds]
@@ -541,4 +547,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from simradar.errors import run_with_boundary
+
+    sys.exit(run_with_boundary("sim-to-real", main,
+                               interrupted="interrupted; a rerun resumes from the stages stamped done"))

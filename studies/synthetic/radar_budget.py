@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -163,12 +164,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="at the longest length, also train the ablation baseline-faithful (Monodepth2's start)")
     ap.add_argument("--report", default=str(HERE / "RADAR-BUDGET.md"))
     args = ap.parse_args(argv)
+    study = load_study()
+    study.report_file(args.report, "radar_budget")
+    if not all(math.isfinite(w) and w > 0 for w in args.radar_weights):
+        ap.error(f"--radar-weights must be positive numbers, got {args.radar_weights}")
     if any(e < 8 or e % 4 for e in args.epochs):
         ap.error("--epochs: multiples of 4 above the study's 4 (the paper's schedule in proportion), e.g. 40")
     from r4dyn.eval.run import open_nuscenes
     from simradar.io.atomic import atomic_write_text
 
-    study = load_study()
     work = Path(args.work)
     odometry = work / "stamps" / "odometry.json"
     if not odometry.is_file():
@@ -290,4 +294,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from simradar.errors import run_with_boundary
+
+    sys.exit(run_with_boundary("radar_budget", main, interrupted="interrupted; a rerun resumes from the last "
+                                                                 "checkpoints"))

@@ -106,6 +106,40 @@ def log(msg: str) -> None:
     print(f"[study] {msg}", file=sys.stderr, flush=True)
 
 
+def work_folder(path: str | Path, tool: str) -> Path:
+    """``path`` as the work folder (made when missing), checked before any stage runs: one line when it cannot be
+    one (SystemExit), not a traceback hours later."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise SystemExit(f"{tool}: {p}: exists and is not a directory (--out names the work folder)")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SystemExit(f"{tool}: {p}: cannot make the work folder ({exc.strerror or exc})") from None
+    return p
+
+
+def report_file(path: str | Path, tool: str) -> Path:
+    """``path`` as the report file, checked up front (its folder is made when missing): written last, so a bad path
+    would otherwise fail only after every stage ran."""
+    p = Path(path)
+    if p.is_dir():
+        raise SystemExit(f"{tool}: {p}: is a directory (--report names the report file)")
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SystemExit(f"{tool}: {p.parent}: cannot make the report's folder ({exc.strerror or exc})") from None
+    return p
+
+
+def check_device(ap: argparse.ArgumentParser, device: str) -> None:
+    """``device`` must be cpu, cuda or cuda:N (argparse's one-line usage error otherwise)."""
+    import re
+
+    if not re.fullmatch(r"cpu|cuda(:\d+)?", device):
+        ap.error(f"--device must be cpu, cuda or cuda:N, got {device!r}")
+
+
 def run_name(model: str, seed: int) -> str:
     return f"{model}-s{seed}"
 
@@ -833,6 +867,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=2, help="simradar synth worker processes (default 2)")
     ap.add_argument("--redo", action="store_true", help="run every stage again even when it is stamped done")
     args = ap.parse_args(argv)
+    check_device(ap, args.device)
+    if args.workers < 1:
+        ap.error(f"--workers must be >= 1, got {args.workers}")
     if args.quick and args.device != "cpu":
         ap.error("--quick is the CPU smoke variant; --device cuda selects the GPU plan")
     plan = PLANS["quick" if args.quick else ("gpu" if args.device.startswith("cuda") else "full")]
@@ -842,9 +879,9 @@ def main(argv: list[str] | None = None) -> int:
         if not torch.cuda.is_available():
             raise SystemExit("study: --device cuda needs a CUDA build of torch and a GPU (torch.cuda is unavailable)")
         plan = replace(plan, device=args.device)
-    work = Path(args.out or f"/tmp/r4dyn-study-{plan.name}")
-    report = Path(args.report) if args.report else HERE / ("REPORT.md" if plan.name == "full"
-                                                           else f"REPORT-{plan.name}.md")
+    work = work_folder(args.out or f"/tmp/r4dyn-study-{plan.name}", "study")
+    report = report_file(args.report or HERE / ("REPORT.md" if plan.name == "full" else f"REPORT-{plan.name}.md"),
+                         "study")
     started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     speed_s = speed_reference()
     stamps = Stamps(work, plan, args.redo)
@@ -862,4 +899,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from simradar.errors import run_with_boundary
+
+    sys.exit(run_with_boundary("study", main, interrupted="interrupted; a rerun resumes from the stages stamped done"))
