@@ -157,6 +157,11 @@ class SimConfig:
     artefacts: ArtefactConfig = field(default_factory=ArtefactConfig)
     measurement: MeasurementConfig = field(default_factory=MeasurementConfig)
 
+    def __post_init__(self) -> None:
+        # numpy's SeedSequence takes only non-negative integers; refuse others here, not mid-run
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+
     def to_dict(self) -> dict:
         return _plain(dataclasses.asdict(self))
 

@@ -408,6 +408,22 @@ def test_bad_density_is_argparse_error(tree, tmp_path, capsys):
     _assert_nothing_written(tmp_path / "out")
 
 
+@pytest.mark.parametrize("cmd", ["demo --frames 2", "kitti TREE", "nuscenes TREE --version v1.0-synth",
+                                 "synth --scenes 1 --seconds 1"])
+@pytest.mark.parametrize("seed", ["-1", "abc"])
+def test_negative_or_garbage_seed_is_argparse_error(tree, tmp_path, capsys, cmd, seed):
+    # numpy's SeedSequence used to raise 'expected non-negative integer' with a traceback mid-run
+    out = tmp_path / "out"
+    args = [a.replace("TREE", str(tree)) for a in cmd.split()] + [f"--seed={seed}"]
+    args += [str(out)] if cmd.startswith("synth") else ["--out", str(out)]
+    with pytest.raises(SystemExit) as exc:
+        run_cli(*args)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument --seed: seed must be a non-negative integer, got '{seed}'" in err and "Traceback" not in err
+    assert not out.exists()
+
+
 def test_stats_on_truncated_pcd(full, tmp_path, capsys):
     good = radar_dir(full) / "data"
     bad_dir = tmp_path / "bad"

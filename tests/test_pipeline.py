@@ -112,6 +112,12 @@ def test_config_yaml_roundtrip():
         SimConfig.from_dict({"density": {"bogus": 1}})
 
 
+@pytest.mark.parametrize("seed", [-1, 1.5, True, "3"])
+def test_config_seed_must_be_a_non_negative_int(seed):
+    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+        SimConfig(seed=seed)
+
+
 def test_config_from_a_previous_meta_json(tmp_path):
     import argparse
     import json

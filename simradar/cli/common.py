@@ -48,6 +48,17 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def seed_int(text: str) -> int:
+    """``--seed``: a non-negative integer (numpy's SeedSequence refuses negative ones deep inside a run)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, got '{text}'") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, got '{text}'")
+    return v
+
+
 def fraction(text: str) -> float:
     try:
         v = float(text)
@@ -84,7 +95,7 @@ def add_sim_options(p: argparse.ArgumentParser) -> None:
                       help="target points inside the reference view per sweep (instead of --density)")
     g.add_argument("--reference-size", type=parse_size, default=None, metavar="WxH",
                    help="reference image the density refers to (default 576x320)")
-    g.add_argument("--seed", type=int, default=None, help="run seed (default 0)")
+    g.add_argument("--seed", type=seed_int, default=None, help="run seed (default 0)")
     g.add_argument("--ghosts", type=fraction, default=None, metavar="F",
                    help="fraction of detections that get a multipath ghost (default 0.25)")
     g.add_argument("--see-through", type=fraction, default=None, metavar="F",

@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from simradar.cli.common import HelpFormatter
+from simradar.cli.common import HelpFormatter, seed_int
 from simradar.errors import UserError
 
 EPILOG = """Writes OUT/nuscenes/ (dataroot, version folder v1.0-synth, NuScenes(version='v1.0-synth',
@@ -43,7 +43,7 @@ def register(sub) -> None:
                    help="dataset format(s) to write; 'both' renders every scene in each")
     p.add_argument("--scenes", type=int, default=2, help="number of scenes")
     p.add_argument("--seconds", type=float, default=20.0, help="seconds per scene, 1 to 3600")
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=seed_int, default=0,
                    help="world seed: scene i uses a seed derived from it, so the same seed gives the same bytes")
     p.add_argument("--preset", choices=("tiny", "study", "full"), default="tiny",
                    help="image size and LiDAR density (see below)")
