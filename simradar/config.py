@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
+import typing
 from dataclasses import dataclass, field
 
 import yaml
@@ -169,25 +171,39 @@ class SimConfig:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
 
     @staticmethod
-    def from_dict(d: dict) -> SimConfig:
-        def build(cls, values):
+    def from_dict(d: dict, source: object | None = None) -> SimConfig:
+        """A SimConfig from plain data (a parsed YAML / JSON file): every field's type is checked against its
+        annotation and its obvious range (:data:`_RANGES`); bad data is a :class:`~simradar.errors.UserError`
+        naming ``source`` (the file) and the key, e.g. ``detection.cluster_grid_m``."""
+        from simradar.errors import UserError
+
+        def build(cls, values, prefix):
+            if not isinstance(values, dict):
+                what = prefix.rstrip(".") or "the config"
+                raise UserError(f"{what} must be a mapping of {cls.__name__} fields, got {values!r}", source)
+            unknown = set(values) - {f.name for f in dataclasses.fields(cls)}
+            if unknown:
+                raise UserError(f"unknown {cls.__name__} keys: {sorted(map(str, unknown))}", source)
+            hints = typing.get_type_hints(cls)
             kw = {}
             for f in dataclasses.fields(cls):
                 if f.name not in values:
                     continue
-                v = values[f.name]
-                sub = _SUBCONFIGS.get(f.name)
+                sub = _SUBCONFIGS.get(f.name) if cls is SimConfig else None
                 if sub is not None:
-                    v = build(sub, v)
-                elif isinstance(v, list):
-                    v = tuple(v)
-                kw[f.name] = v
-            unknown = set(values) - {f.name for f in dataclasses.fields(cls)}
-            if unknown:
-                raise ValueError(f"unknown {cls.__name__} keys: {sorted(unknown)}")
-            return cls(**kw)
+                    kw[f.name] = build(sub, values[f.name], f"{f.name}.")
+                    continue
+                key = prefix + f.name
+                try:
+                    kw[f.name] = _checked(values[f.name], hints[f.name], _RANGES.get(key))
+                except ValueError as e:
+                    raise UserError(f"{key} must be {e}, got {values[f.name]!r}", source) from None
+            try:
+                return cls(**kw)
+            except ValueError as e:  # the cross-field checks of __post_init__ (their messages name the field)
+                raise UserError(f"{prefix}{e}", source) from None
 
-        return build(SimConfig, d)
+        return build(SimConfig, d, "")
 
 
 _SUBCONFIGS = {
@@ -196,6 +212,72 @@ _SUBCONFIGS = {
     "artefacts": ArtefactConfig,
     "measurement": MeasurementConfig,
 }
+
+
+#: Ranges that from_dict enforces beyond the type (key: "section.field"): "> 0" (a size, bin or divisor), ">= 0"
+#: (0 switches the feature off or means exact), "[0, 1)" (a share); -1 switches unseen candidates off.
+_RANGES: dict[str, str] = {
+    "seed": ">= 0",
+    "density.range_weight_exponent": "any",
+    "detection.visibility_azimuth_bin_deg": "> 0",
+    "detection.visibility_elevation_bin_deg": "> 0",
+    "detection.visibility_depth_tolerance_m": ">= 0",
+    "detection.ground_grid_m": "> 0",
+    "detection.ground_height_m": ">= 0",
+    "detection.unseen_max_lidar_points": ">= -1",
+    "detection.static_map_voxel_m": ">= 0",
+    "detection.normal_neighbours": "> 0",
+    "detection.detection_slope_db": "> 0",
+    "detection.cluster_grid_m": ">= 0",
+    "artefacts.ghost_rcs_drop_db": ">= 0",
+    "artefacts.reflector_max_range_m": "> 0",
+    "artefacts.reflector_max_normal_z": ">= 0",
+    "artefacts.see_through_margin_m": ">= 0",
+    "artefacts.camera_zbuffer_dilate_px": ">= 0",
+    "measurement.moving_threshold_mps": ">= 0",
+    "measurement.stationary_candidate_share": "[0, 1)",
+}
+
+
+def _checked(v, hint, limit: str | None):
+    """``v`` if it is of type ``hint`` (bool strictly bool, int not bool, float any finite number) and inside
+    ``limit``; a list becomes a tuple for tuple fields. Raises ValueError with what was expected."""
+    args = typing.get_args(hint)
+    if isinstance(hint, types.UnionType):  # X | None
+        if v is None and type(None) in args:
+            return None
+        (hint,) = [a for a in args if a is not type(None)]
+        args = typing.get_args(hint)
+    origin = typing.get_origin(hint)
+    if hint is bool:
+        if not isinstance(v, bool):
+            raise ValueError("true or false")
+        return v
+    if hint is str:
+        if not isinstance(v, str):
+            raise ValueError("a string")
+        return v
+    if origin is tuple:
+        if not (isinstance(v, list | tuple) and len(v) == len(args)):
+            raise ValueError(f"a list of {len(args)} numbers")
+        return tuple(_checked(x, a, None) for x, a in zip(v, args, strict=True))
+    if origin is dict:
+        if not (isinstance(v, dict) and all(isinstance(k, str) for k in v)):
+            raise ValueError("a mapping of names to numbers")
+        return {k: _checked(x, args[1], None) for k, x in v.items()}
+    if hint is int:
+        ok = isinstance(v, int) and not isinstance(v, bool)
+        what = "an integer"
+    else:  # float
+        ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+        what = "a finite number"
+    if not ok:
+        raise ValueError(what + ("" if limit in (None, "any") else f" {limit}"))
+    inside = {None: True, "any": True, "> 0": v > 0, ">= 0": v >= 0, ">= -1": v >= -1,
+              "[0, 1)": 0 <= v < 1}[limit]
+    if not inside:
+        raise ValueError(f"{what} {limit}" if limit != "[0, 1)" else f"{what} in [0, 1)")
+    return v
 
 
 def _plain(v):

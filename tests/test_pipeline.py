@@ -3,6 +3,7 @@ import pytest
 from scenes import box_points, reference_view, sweep_from, wall
 
 from simradar.config import SimConfig, with_changes
+from simradar.errors import UserError
 from simradar.io.pcd import encode_radar_pcd
 from simradar.pipeline import simulate, sweep_rng
 from simradar.sweep import PROV_REAL, EgoMotion
@@ -108,7 +109,7 @@ def test_config_yaml_roundtrip():
     import yaml
 
     assert SimConfig.from_dict(yaml.safe_load(cfg.to_yaml())) == cfg
-    with pytest.raises(ValueError, match="unknown"):
+    with pytest.raises(UserError, match="unknown"):
         SimConfig.from_dict({"density": {"bogus": 1}})
 
 
@@ -133,6 +134,40 @@ def test_config_from_a_previous_meta_json(tmp_path):
     # a flag given on the command line wins over the file
     got = sim_config_from_args(p.parse_args(["--config", str(meta), "--ghosts", "0.1", "--seed", "3"]))
     assert got.artefacts.ghost_fraction == 0.1 and got.seed == 3 and got.density == cfg.density
+
+
+@pytest.mark.parametrize("text, message", [
+    ('seed: "abc"', "seed must be an integer >= 0, got 'abc'"),
+    ("seed: -2", "seed must be an integer >= 0, got -2"),
+    ("detection: {cluster_grid_m: x}", "detection.cluster_grid_m must be a finite number >= 0, got 'x'"),
+    ("detection: {cluster_grid_m: -1}", "detection.cluster_grid_m must be a finite number >= 0, got -1"),
+    ("detection: {ground_grid_m: 0}", "detection.ground_grid_m must be a finite number > 0, got 0"),
+    ("detection: {rcs_fluctuation: 1}", "detection.rcs_fluctuation must be true or false, got 1"),
+    ("detection: {class_rcs_dbsm: {car: big}}", "detection.class_rcs_dbsm must be a finite number, got"),
+    ("measurement: {quantise: maybe}", "measurement.quantise must be true or false, got 'maybe'"),
+    ("measurement: {stationary_candidate_share: 1.0}",
+     "measurement.stationary_candidate_share must be a finite number in [0, 1), got 1.0"),
+    ("density: {density_percent: .nan}", "density.density_percent must be a finite number, got nan"),
+    ("density: {reference_wh: [576]}", "density.reference_wh must be a list of 2 numbers, got [576]"),
+    ("density: {points_in_view: 2.5}", "density.points_in_view must be an integer, got 2.5"),
+    ("artefacts: {ghost_fraction: 1.5}", "artefacts.ghost_fraction must be in [0, 1], got 1.5"),
+    ("density: 5", "density must be a mapping of DensityConfig fields, got 5"),
+    ("[1, 2]", "the config must be a mapping of SimConfig fields, got [1, 2]"),
+    ('{"config": 5}', "'config' must be a mapping of SimConfig fields, got 5"),
+    ('{"tool": "simradar kitti", "config": {"seed": -1}}', "seed must be an integer >= 0, got -1"),
+])
+def test_bad_config_file_is_one_user_error_naming_file_and_key(tmp_path, text, message):
+    import argparse
+
+    from simradar.cli.common import add_sim_options, sim_config_from_args
+
+    path = tmp_path / "config.yaml"
+    path.write_text(text + "\n")
+    p = argparse.ArgumentParser()
+    add_sim_options(p)
+    with pytest.raises(UserError) as exc:
+        sim_config_from_args(p.parse_args(["--config", str(path)]))
+    assert str(exc.value).startswith(f"{path}: {message}"), str(exc.value)
 
 
 def test_flagged_clusters_are_weak_unreported_cells_the_devkit_filters_drop():

@@ -123,13 +123,16 @@ def sim_config_from_args(args: argparse.Namespace, base: SimConfig | None = None
         try:
             with open(args.config) as f:
                 data = yaml.safe_load(f) or {}
-            if not isinstance(data, dict):
-                raise ValueError("expected a mapping")
-            cfg = SimConfig.from_dict(data["config"] if "tool" in data and "config" in data else data)
         except FileNotFoundError:
             raise UserError("config file not found", args.config) from None
-        except (yaml.YAMLError, ValueError, TypeError) as e:
+        except (yaml.YAMLError, ValueError, UnicodeDecodeError) as e:
             raise UserError(f"bad config: {e}".splitlines()[0], args.config) from None
+        if isinstance(data, dict) and "config" in data:  # a meta.json of an earlier run: its 'config' section
+            if not isinstance(data["config"], dict):
+                raise UserError(f"'config' must be a mapping of SimConfig fields, got {data['config']!r}",
+                                args.config)
+            data = data["config"]
+        cfg = SimConfig.from_dict(data, source=args.config)
     if args.workers < 1:
         raise UserError("--workers must be >= 1")
     density = {} if args.reference_size is None else {"reference_wh": tuple(args.reference_size)}
