@@ -69,3 +69,20 @@ def test_demo_camera_sees_the_leading_car_where_the_calibration_projects_it(demo
     assert b > r and b > 150  # sky straight ahead at the top
     again = render_image_02(demo_actors(), 0.1, calib.T_cam2_from_velo, calib.K_cam2, calib.image_wh)
     np.testing.assert_array_equal(again, img)  # deterministic; the PNG is lossless
+
+
+@pytest.mark.parametrize("option, expect", [
+    (["--points", "-1"], "--points must be >= 0"),
+    (["--clutter", "-1"], "clutter_per_sweep must be in [0, 1000]"),
+    (["--workers", "0"], "--workers must be >= 1"),
+    (["--shard", "x"], "--shard must look like I/N"),
+    (["--config", "NOPE"], "config file not found"),
+])
+def test_demo_bad_option_is_refused_before_the_drive_is_written(tmp_path, capsys, option, expect):
+    out = tmp_path / "demo"
+    option = [str(tmp_path / "nope.yaml") if a == "NOPE" else a for a in option]
+    assert main(["demo", "--frames", "2", "--out", str(out), *option]) == 2
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.strip().splitlines() if "error:" in ln]
+    assert "Traceback" not in err and len(lines) == 1 and expect in lines[0], err
+    assert not out.exists()  # the synthetic drive used to be written first

@@ -40,11 +40,13 @@ def run(args: argparse.Namespace) -> int:
     from simradar.synth.deps import require_synth_extra
 
     require_synth_extra("simradar demo")
+    # every option is checked before the drive is written: a bad one leaves no half-made demo tree behind
+    cfg = sim_config_from_args(args)
+    shard = parse_shard(args.shard)
     root = Path(args.out) / "kitti_raw"
     print(f"simradar demo: writing a {args.frames}-frame synthetic KITTI raw drive to {root}", file=sys.stderr)
     write_demo_drive(root, n_frames=args.frames, seed=args.seed or 0)
-    cfg = sim_config_from_args(args)
-    summary = convert_kitti(root, cfg, depth_png=args.depth_png, shard=parse_shard(args.shard),
+    summary = convert_kitti(root, cfg, depth_png=args.depth_png, shard=shard,
                             workers=args.workers, overwrite=args.overwrite)  # radar sweeps inside the demo tree
     print(f"simradar kitti: {summary.jobs} scans in {len(summary.folders)} folder(s) under {root}", file=sys.stderr)
     print(format_summary(summary.figures, cfg.density.density_percent))
