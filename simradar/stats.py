@@ -540,13 +540,8 @@ def nuscenes_supports(radar_set: RadarSet, dataroot: os.PathLike | str, version:
 
 
 def load_nuscenes(dataroot: os.PathLike | str, version: str = "v1.0-mini"):
-    """NuScenes(version, dataroot) with the devkit imported lazily; UserError on a bad dataroot."""
-    root = Path(dataroot)
-    if not (root / version).is_dir():
-        raise UserError(f"no '{version}' table folder in the nuScenes dataroot", root)
-    from nuscenes.nuscenes import NuScenes
+    """NuScenes(version, dataroot) with the devkit imported lazily; the one-line UserErrors of
+    :func:`simradar.io.nuscenes.open_nuscenes` (missing dataroot, missing table folder, a table that does not parse)."""
+    from simradar.io.nuscenes import open_nuscenes
 
-    try:
-        return NuScenes(version=version, dataroot=str(root), verbose=False)
-    except (AssertionError, FileNotFoundError, KeyError) as e:
-        raise UserError(f"cannot load nuScenes {version}: {e}", root) from None
+    return open_nuscenes(dataroot, version)

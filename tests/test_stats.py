@@ -246,6 +246,23 @@ def test_cli_missing_folder_exit_2(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "nope" in err and "not found" in err
 
 
+def test_cli_nuscenes_truncated_table_or_missing_dataroot_is_one_line(synth_root, tmp_path, capsys):
+    import shutil
+
+    a = _write_set(tmp_path / "A", [_records([1.0], [0.0])])
+    root = tmp_path / "nusc"
+    shutil.copytree(synth_root / "v1.0-synth", root / "v1.0-synth")
+    table = root / "v1.0-synth" / "sample_data.json"
+    table.write_bytes(table.read_bytes()[:500])  # cut mid-record: the devkit's json.load used to raise
+    rc = _run_cli([str(a), str(a), "--no-plot", "--nuscenes", str(root), "--version", "v1.0-synth"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "Traceback" not in err and len(err.splitlines()) == 1, err
+    assert f"{table}: not a readable JSON table" in err
+    rc = _run_cli([str(a), str(a), "--no-plot", "--nuscenes", str(tmp_path / "nope")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err == f"simradar stats: error: {tmp_path / 'nope'}: nuScenes dataroot not found"
+
+
 def test_cli_writes_table_png_json(tmp_path, capsys):
     a = _write_set(tmp_path / "real", [_records([10.0, 20.0], [0.0, 0.0])])
     b = _write_set(tmp_path / "sim", [_records([15.0, 25.0], [0.0, 0.0])])
