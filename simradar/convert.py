@@ -279,7 +279,7 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
     output channel's name instead (folders, meta, sensor; default table set ``<version>-<channel in lower case>``),
     so that runs with other settings (another mount, say) live beside the default one."""
     from simradar.io.atomic import remove_stale_temps
-    from simradar.io.derived_tables import output_channel, table_set_name
+    from simradar.io.derived_tables import check_table_set_name, output_channel, table_set_name
     from simradar.io.nuscenes import open_nuscenes
     from simradar.pipeline import simulate, simulate_naive, sweep_rng
     from simradar.sources import nuscenes as src
@@ -289,6 +289,8 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
     channel = output_channel(naive, channel)
     model = simulate_naive if naive else simulate
     T_ego_from_radar = None if mount is None else T_from_mount(mount)
+    if tables:
+        check_table_set_name(tables)
     nusc = open_nuscenes(dataroot, version)
     out_root = Path(out) if out else Path(dataroot)
     jobs = []

@@ -206,3 +206,22 @@ def test_no_static_map_option(dataroot, tmp_path):
     assert meta["config"]["density"]["range_weight_exponent"] == 2.0  # no map: the fitted weighting stays
     prov = np.concatenate([np.load(f) for f in (out / "samples" / "RADAR_FRONT_SIM_PROVENANCE").glob("*.npy")])
     assert len(prov) > 0 and not (prov["provenance"] == 6).any()
+
+
+def _tree(folder: Path) -> dict[str, str]:
+    """{relative path: sha1 or 'dir'} of everything under folder (folders too: a refused run must not create one)."""
+    return {str(p.relative_to(folder)): "dir" if p.is_dir() else hashlib.sha1(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*"))}
+
+
+@pytest.mark.parametrize("name", ["../../escape", "sub/set", "..", "."])
+def test_tables_name_must_be_a_folder_inside_the_dataroot(synth_root, tmp_path, capsys, name):
+    import shutil
+
+    root = Path(shutil.copytree(synth_root, tmp_path / "d" / "nusc"))
+    before = _tree(tmp_path)
+    assert run_cli("nuscenes", root, "--version", "v1.0-synth", "--key-frames-only", "--tables", name) == 2
+    line = one_error_line(capsys.readouterr().err)
+    assert line == ("simradar nuscenes: error: --tables must be a plain folder name inside the dataroot (no '/', "
+                    f"not '.' or '..'), got {name!r}")
+    assert _tree(tmp_path) == before  # ../../escape used to get the whole table set written outside the dataroot

@@ -59,6 +59,15 @@ def table_set_name(version: str, channel: str) -> str:
     return f"{version}-{suffix}"
 
 
+def check_table_set_name(name: str) -> str:
+    """``name`` if it is a plain folder name (the derived table set lives beside VERSION inside the dataroot), else a
+    UserError: a path such as ``../../escape`` would write the tables outside the dataroot."""
+    if name in (".", "..") or "/" in name or "\\" in name or "\0" in name or not name.strip():
+        raise UserError(f"--tables must be a plain folder name inside the dataroot (no '/', not '.' or '..'), got "
+                        f"{name!r}")
+    return name
+
+
 def derived_token(*parts: str) -> str:
     """A 32-hex token (the nuScenes format) derived from ``parts``: the same parts give the same token."""
     return hashlib.md5("/".join(parts).encode()).hexdigest()
@@ -95,7 +104,7 @@ def write_sim_channel_tables(dataroot: str | Path, version: str, files: dict[str
 
     root = Path(dataroot)
     src = root / version
-    out = root / (derived or table_set_name(version, channel))
+    out = root / check_table_set_name(derived or table_set_name(version, channel))
     if out.resolve() == src.resolve():
         raise UserError(f"the derived table set must not replace {version}", out)
     tables = {name: _load(src, name) for name in TABLES}
