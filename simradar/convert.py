@@ -279,7 +279,12 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
     output channel's name instead (folders, meta, sensor; default table set ``<version>-<channel in lower case>``),
     so that runs with other settings (another mount, say) live beside the default one."""
     from simradar.io.atomic import remove_stale_temps
-    from simradar.io.derived_tables import check_table_set_name, output_channel, table_set_name
+    from simradar.io.derived_tables import (
+        check_sim_channel_target,
+        check_table_set_name,
+        output_channel,
+        table_set_name,
+    )
     from simradar.io.nuscenes import open_nuscenes
     from simradar.pipeline import simulate, simulate_naive, sweep_rng
     from simradar.sources import nuscenes as src
@@ -293,6 +298,10 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
         check_table_set_name(tables)
     nusc = open_nuscenes(dataroot, version)
     out_root = Path(out) if out else Path(dataroot)
+    if out_root.resolve() == Path(dataroot).resolve():  # checked now: the sweeps would be written first
+        check_sim_channel_target(dataroot, version, channel,
+                                 None if tables is None else tables or table_set_name(version, channel),
+                                 (s["channel"] for s in nusc.sensor))
     jobs = []
     for tok in src.lidar_tokens(nusc):
         sd = nusc.get("sample_data", tok)

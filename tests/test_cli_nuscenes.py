@@ -225,3 +225,20 @@ def test_tables_name_must_be_a_folder_inside_the_dataroot(synth_root, tmp_path, 
     assert line == ("simradar nuscenes: error: --tables must be a plain folder name inside the dataroot (no '/', "
                     f"not '.' or '..'), got {name!r}")
     assert _tree(tmp_path) == before  # ../../escape used to get the whole table set written outside the dataroot
+
+
+@pytest.mark.parametrize("args, expect", [
+    (["--channel", "RADAR_FRONT"], "v1.0-synth/sensor.json: v1.0-synth already has a sensor RADAR_FRONT"),
+    (["--channel", "RADAR_FRONT", "--no-tables"], "v1.0-synth/sensor.json: v1.0-synth already has a sensor"),
+    (["--tables", "v1.0-synth"], "v1.0-synth: the derived table set must not replace v1.0-synth"),
+])
+def test_refused_channel_or_table_set_leaves_the_dataroot_byte_identical(synth_root, tmp_path, capsys, args,
+                                                                          expect):
+    import shutil
+
+    root = Path(shutil.copytree(synth_root, tmp_path / "nusc"))
+    before = _tree(root)
+    assert run_cli("nuscenes", root, "--version", "v1.0-synth", "--key-frames-only", *args) == 2
+    line = one_error_line(capsys.readouterr().err)
+    assert line.startswith(f"simradar nuscenes: error: {root}/") and expect in line, line
+    assert _tree(root) == before  # the sweeps used to be written into samples/ before the tables were refused

@@ -68,6 +68,20 @@ def check_table_set_name(name: str) -> str:
     return name
 
 
+def check_sim_channel_target(dataroot: str | Path, version: str, channel: str, derived: str | None,
+                             sensor_channels) -> None:
+    """Refuse, before anything is written into the dataroot, a run that would put simulated sweeps into a channel
+    folder of the dataset itself (``channel`` already a sensor of ``version``) or whose derived table set
+    ``derived`` (None: no tables) would replace ``version``; the same checks
+    :func:`write_sim_channel_tables` makes, but only after every sweep was written."""
+    root = Path(dataroot)
+    if derived is not None and (root / check_table_set_name(derived)).resolve() == (root / version).resolve():
+        raise UserError(f"the derived table set must not replace {version}", root / derived)
+    if channel in set(sensor_channels):
+        raise UserError(f"{version} already has a sensor {channel}; give --channel another name", root / version /
+                        "sensor.json")
+
+
 def derived_token(*parts: str) -> str:
     """A 32-hex token (the nuScenes format) derived from ``parts``: the same parts give the same token."""
     return hashlib.md5("/".join(parts).encode()).hexdigest()
