@@ -83,6 +83,15 @@ def test_atomic_write_leaves_no_temp_files(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["x.pcd"]
 
 
+def test_atomic_write_onto_a_directory_names_the_directory(tmp_path):
+    from simradar.io.atomic import atomic_write_bytes
+
+    with pytest.raises(IsADirectoryError) as e:
+        atomic_write_bytes(tmp_path, b"x")
+    assert e.value.filename == str(tmp_path) and e.value.strerror == "is a directory, expected a file path"
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_default_filter_mask_matches_devkit(tmp_path):
     rec = _records(6)
     rec["invalid_state"][1] = 1

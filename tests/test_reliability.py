@@ -248,6 +248,20 @@ def test_7_output_path_inside_a_file(tree, tmp_path, capsys):
     assert "file" in one_error(capsys, "simradar kitti")
 
 
+@pytest.mark.parametrize("command", [["stats", "--no-plot", "A", "A", "--json", "DIR"],
+                                     ["stats", "A", "A", "--plot", "DIR"], ["synth", "--preview", "DIR"]])
+def test_7_output_file_path_that_is_a_directory(synth_root, tmp_path, capsys, command):
+    # the rename of the atomic write's temp file used to be reported: ".DIR.x1y2.tmp -> DIR: Is a directory"
+    folder = tmp_path / "dir"
+    folder.mkdir()
+    radar = synth_root / "samples" / "RADAR_FRONT"
+    argv = [str(folder) if a == "DIR" else str(radar) if a == "A" else a for a in command]
+    assert simradar_main(argv) == 2
+    assert one_error(capsys, f"simradar {command[0]}").endswith(f": error: {folder}: is a directory, expected a "
+                                                                f"file path")
+    assert list(folder.iterdir()) == [] and [p.name for p in tmp_path.iterdir()] == ["dir"]  # no temp file left
+
+
 # ---------------------------------------------------------------------------------- 8-10: checkpoints
 
 
