@@ -199,6 +199,20 @@ def test_6_truncated_jpeg_and_tiny_image(synth_root, ckpt, tmp_path, capsys):
     assert "too small" in one_error(capsys, "r4dyn") and not (tmp_path / "p").exists()
 
 
+@pytest.mark.parametrize("command", ["eval", "viz"])
+def test_6_truncated_lidar_top_in_eval_and_viz(synth_root, ckpt, tmp_path, capsys, command):
+    # the devkit's LidarPointCloud.from_file raised 'cannot reshape array' from the ground truth's LiDAR read
+    root = Path(shutil.copytree(synth_root, tmp_path / "nusc"))
+    for p in (root / "samples" / "LIDAR_TOP").glob("*.pcd.bin"):
+        p.write_bytes(p.read_bytes()[:-4])
+    out = tmp_path / "o"
+    assert r4dyn_main([command, str(ckpt), "--data", f"nuscenes:{root}", "--split", "all", "--max-frames", "1",
+                       "--out", str(out)]) == 2
+    line = one_error(capsys, "r4dyn")
+    assert f"{root}/samples/LIDAR_TOP/" in line and "size is not a multiple of 20 bytes" in line, line
+    assert not out.exists()
+
+
 # ------------------------------------------------------------------------------ 7: output problems
 
 

@@ -68,3 +68,26 @@ def test_points_in_oriented_boxes_hand_made():
     # a 4 x 2 x 2 box turned by 90 deg: its length now runs along y
     idx = points_in_oriented_boxes(pts, [[0, 0, 0], [5, 5, 0]], [[4, 2, 2], [1, 1, 1]], [np.pi / 2, 0.0])
     assert idx.tolist() == [0, -1, 0, -1, 1]
+
+
+def test_read_lidar_top_matches_the_devkit_and_refuses_bad_files(tmp_path):
+    from nuscenes.utils.data_classes import LidarPointCloud
+
+    from simradar.errors import UserError
+    from simradar.io.nuscenes import read_lidar_top
+
+    pts = np.arange(30, dtype=np.float32).reshape(6, 5)
+    good = tmp_path / "good.pcd.bin"
+    pts.tofile(good)
+    got = read_lidar_top(good)
+    assert got.dtype == np.float32 and got.shape == (6, 5) and np.array_equal(got, pts)
+    assert np.array_equal(got[:, :4].T, LidarPointCloud.from_file(str(good)).points)  # the devkit's x, y, z, i
+    bad = tmp_path / "bad.pcd.bin"
+    for data, msg in [(pts.tobytes()[:-4], "not a multiple of 20 bytes"), (b"", "not a multiple of 20 bytes"),
+                      (np.where(pts == 7, np.nan, pts).tobytes(), "NaN/inf points")]:
+        bad.write_bytes(data)
+        with pytest.raises(UserError, match=msg) as e:
+            read_lidar_top(bad)
+        assert str(e.value).startswith(f"{bad}: ")
+    with pytest.raises(UserError, match="missing"):
+        read_lidar_top(tmp_path / "nope.pcd.bin")

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from r4dyn.eval.metrics import MAX_DEPTH, MIN_DEPTH
-from simradar.io.nuscenes import T_global_from_sensor
+from simradar.io.nuscenes import T_global_from_sensor, read_lidar_top
 
 __all__ = ["UNLABELLED", "GroundTruth", "lidar_ground_truth", "native_ground_truth", "project_to_grid"]
 
@@ -135,7 +135,6 @@ def lidar_ground_truth(nusc, cam_token: str, size_wh: tuple[int, int], min_depth
     'static.other', attributes ''), for users that need only the depths, such as LiDAR-supervised training.
     """
     import torch
-    from nuscenes.utils.data_classes import LidarPointCloud
 
     from r4dyn.geometry import resize_intrinsics
 
@@ -148,8 +147,8 @@ def lidar_ground_truth(nusc, cam_token: str, size_wh: tuple[int, int], min_depth
     if not lidar_token:
         return empty
     lidar = nusc.get("sample_data", lidar_token)
-    pc = LidarPointCloud.from_file(os.path.join(nusc.dataroot, lidar["filename"]))
-    pts = pc.points[:3].astype(np.float64)  # (3, N) lidar frame
+    # validated read (size, NaN): the devkit's LidarPointCloud raised 'cannot reshape array' on a truncated file
+    pts = read_lidar_top(os.path.join(nusc.dataroot, lidar["filename"]))[:, :3].T.astype(np.float64)  # (3, N)
     n = pts.shape[1]
     T_global_from_lidar = T_global_from_sensor(nusc, lidar)
     T_cam_from_lidar = np.linalg.inv(T_global_from_sensor(nusc, cam)) @ T_global_from_lidar

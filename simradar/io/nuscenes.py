@@ -17,7 +17,7 @@ from simradar.errors import UserError
 from simradar.geometry import transform_from_quaternion
 
 __all__ = ["LIDARSEG_INDEX", "LIDARSEG_NAMES", "T_ego_from_sensor", "T_from_pose_record", "T_global_from_ego",
-           "T_global_from_sensor", "missing_version_message", "open_nuscenes", "table_versions"]
+           "T_global_from_sensor", "missing_version_message", "open_nuscenes", "read_lidar_top", "table_versions"]
 
 
 # The official nuScenes-lidarseg class indices (category.json `index`).
@@ -100,6 +100,23 @@ def _bad_table(folder: Path) -> tuple[Path, str] | None:
         if path.name != "splits.json" and not (isinstance(data, list) and all(isinstance(r, dict) for r in data)):
             return path, f"a nuScenes table must be a JSON list of records, got {type(data).__name__}"
     return None
+
+
+def read_lidar_top(path: str | Path) -> np.ndarray:
+    """The points of a LIDAR_TOP ``.pcd.bin`` as an (N, 5) float32 array (x, y, z in metres in the sensor frame,
+    intensity, ring index), the layout the devkit's ``LidarPointCloud.from_file`` reads. A missing file, a size that
+    is not a whole number of 20-byte points, or a NaN/inf coordinate is a :class:`UserError` naming the file (the
+    devkit would raise 'cannot reshape array' or pass the NaN on)."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError("LIDAR_TOP file listed in sample_data is missing", path)
+    size = path.stat().st_size
+    if size == 0 or size % 20:
+        raise UserError("LIDAR_TOP .pcd.bin size is not a multiple of 20 bytes (5 float32)", path)
+    points = np.fromfile(path, dtype=np.float32).reshape(-1, 5)
+    if not np.isfinite(points[:, :3]).all():
+        raise UserError("LIDAR_TOP sweep contains NaN/inf points", path)
+    return points
 
 
 def T_from_pose_record(rec: dict[str, Any]) -> np.ndarray:

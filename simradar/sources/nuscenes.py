@@ -14,7 +14,7 @@ import numpy as np
 
 from simradar.errors import UserError
 from simradar.geometry import apply_transform, invert_transform, points_in_oriented_boxes
-from simradar.io.nuscenes import T_from_pose_record
+from simradar.io.nuscenes import T_from_pose_record, read_lidar_top
 from simradar.stages.mount import NUSCENES_T_EGO_FROM_RADAR_FRONT
 from simradar.sweep import UNKNOWN_CLASS, CameraView, EgoMotion, LidarSweep, ObjectBoxes, class_id_from_name
 
@@ -130,19 +130,10 @@ def load_frame(nusc, sd_token: str, reference_wh: tuple[int, int],
     (the rig default without one), or at ``T_ego_from_radar_mount`` (4x4, ego frame, metres) when given.
     ``static_map_voxel_m`` > 0 attaches the scene's static map (:func:`scene_static_map`) in this sweep's frame,
     within 300 m."""
-    from nuscenes.utils.data_classes import LidarPointCloud
-
     sd = nusc.get("sample_data", sd_token)
-    path = Path(nusc.dataroot) / sd["filename"]
-    if not path.is_file():
-        raise UserError("LIDAR_TOP file listed in sample_data is missing", path)
-    if path.stat().st_size == 0 or path.stat().st_size % 20:
-        raise UserError("LIDAR_TOP .pcd.bin size is not a multiple of 20 bytes (5 float32)", path)
-    pc = LidarPointCloud.from_file(str(path))
-    pts = np.ascontiguousarray(pc.points[:3].T, dtype=np.float32)
-    if not np.isfinite(pts).all():
-        raise UserError("LIDAR_TOP sweep contains NaN/inf points", path)
-    intensity = np.clip(pc.points[3].astype(np.float64) / 255.0, 0.0, 1.0)
+    raw = read_lidar_top(Path(nusc.dataroot) / sd["filename"])
+    pts = np.ascontiguousarray(raw[:, :3], dtype=np.float32)
+    intensity = np.clip(raw[:, 3].astype(np.float64) / 255.0, 0.0, 1.0)
     cs_lidar = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
     T_ego_from_lidar = T_from_pose_record(cs_lidar)
     ego_pose = nusc.get("ego_pose", sd["ego_pose_token"])
