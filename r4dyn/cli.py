@@ -161,7 +161,10 @@ def _train(args: argparse.Namespace) -> int:
         if "cannot fork" not in str(exc):
             raise
         raise UserError(str(exc)) from None
-    print(f"r4dyn: step {result['step']} loss {result['loss']} checkpoint {result['checkpoint']}")
+    if result["checkpoint"] is None:  # a rerun of a finished run: nothing trained, nothing written
+        print(f"r4dyn: step {result['step']}: {args.out} is already trained that far")
+    else:
+        print(f"r4dyn: step {result['step']} loss {result['loss']} checkpoint {result['checkpoint']}")
     return 0
 
 

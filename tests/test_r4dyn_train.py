@@ -70,6 +70,33 @@ def test_cli_train_checkpoints_loss_falls_and_resume_is_exact(synth_root, tmp_pa
         for key, value in ck[net].items():
             torch.testing.assert_close(kb[net][key], value, atol=1e-6, rtol=0)
 
+    # another preset (or a fork) into a's folder: refused, a's run untouched
+    capsys.readouterr()
+    kept = {n: (a / n).read_bytes() for n in ("config.yaml", "train_log.jsonl", "checkpoints/last.ckpt")}
+    assert main(["train", "--preset", "r4dyn-l", "--data", data, "--max-steps", "6", "--out", str(a), *FAST]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.strip().splitlines()[-1].startswith(
+        f"r4dyn: error: {a} holds a training run of another config (preset baseline, step 6")
+    assert f"pass --resume {a} to continue it or choose another --out" in err
+    assert main(["train", "--preset", "r4dyn-l", "--data", data, "--max-steps", "6", "--out", str(a), *FAST,
+                 "--fork-from", str(b)]) == 2
+    assert "a fork needs a new --out" in capsys.readouterr().err
+    assert {n: (a / n).read_bytes() for n in kept} == kept
+
+    # the same command again continues the run in its folder (no --resume): each step logged once, the same result
+    c = tmp_path / "c"
+    assert main(["train", "--preset", "baseline", "--data", data, "--max-steps", "3", "--out", str(c), *FAST]) == 0
+    for _ in range(2):  # the second rerun finds the run finished: nothing trained, nothing rewritten
+        assert main(["train", "--preset", "baseline", "--data", data, "--max-steps", "6", "--out", str(c), *FAST]) == 0
+        assert "holds this run at step" in capsys.readouterr().err
+        assert [r["step"] for r in _log(c)] == list(range(1, 7))
+    assert [r["loss"] for r in _log(c)] == pytest.approx(losses, abs=1e-6)
+    kc = load_checkpoint(c / "checkpoints" / "last.ckpt")
+    assert kc["step"] == 6
+    for net in ("depth_net", "pose_net"):
+        for key, value in ck[net].items():
+            torch.testing.assert_close(kc[net][key], value, atol=1e-6, rtol=0)
+
 
 def test_radar_input_preset_runs_one_step(synth_root, tmp_path):
     from r4dyn.data import NuScenesDepth

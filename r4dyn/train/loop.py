@@ -51,10 +51,18 @@ from r4dyn.data.spec import data_spec
 from r4dyn.models import DepthNet, PoseNet
 from r4dyn.models.init import init_depth_bias, init_forward_translation
 from r4dyn.models.resnet import imagenet_weights_path
-from r4dyn.train.checkpoint import capture_rng_state, load_checkpoint, restore_rng_state, save_checkpoint
+from r4dyn.train.checkpoint import (
+    CHECKPOINT_DIR,
+    LAST,
+    capture_rng_state,
+    load_checkpoint,
+    restore_rng_state,
+    save_checkpoint,
+)
 from r4dyn.train.config import TrainConfig
 from r4dyn.train.model import R4DynModel, train_step
 from r4dyn.train.runlog import LOG_NAME, TENSORBOARD_DIR, VAL_LOG_NAME, RunLog, step_record
+from simradar.errors import UserError
 
 __all__ = ["FORK_FIELDS", "LOG_NAME", "TENSORBOARD_DIR", "VAL_LOG_NAME", "build_models", "check_dataset",
            "check_fork", "epoch_batches", "lr_factor", "radar_active", "rank_batches", "steps_per_epoch", "train",
@@ -264,6 +272,7 @@ class _Run:
     scaler: Any
     log: RunLog | None
     out: Path
+    resumed: bool = False
     losses: list[float] = field(default_factory=list)
     times: list[float] = field(default_factory=list)
     vals: list[dict[str, Any]] = field(default_factory=list)
@@ -280,10 +289,33 @@ class _Run:
         return st
 
 
+def _existing_run(cfg: TrainConfig | None, out_dir: str | Path, resume, fork_from) -> str | Path | None:
+    """``resume`` for a call into a folder that already holds a run's ``last.ckpt``: that checkpoint when the stored
+    config equals ``cfg`` (a rerun continues), else a UserError, so a run is never overwritten by mistake."""
+    last = Path(out_dir) / CHECKPOINT_DIR / LAST
+    if resume is not None or not last.exists():
+        return resume
+    old = load_checkpoint(last)
+    stored = old["config"]
+    what = f"{out_dir} holds a training run"
+    where = f"(preset {stored.get('preset')}, step {old.get('step')})"
+    if fork_from is not None:
+        raise UserError(f"{what} {where}: a fork needs a new --out (or pass --resume {out_dir} to continue it)")
+    if cfg is not None and cfg.to_dict() != stored:
+        differ = sorted(k for k, v in cfg.to_dict().items() if stored.get(k) != v and k != "notes")
+        why = f"; differs in {', '.join(differ[:6])}" if differ else ""
+        raise UserError(f"{what} of another config {where[:-1]}{why}): pass --resume {out_dir} to continue it or "
+                        f"choose another --out")
+    if _world()[1] == 0:
+        print(f"r4dyn: {out_dir} holds this run at step {old.get('step')}: continuing it", file=sys.stderr)
+    return last
+
+
 def _start(cfg, dataset, out_dir, max_steps, resume, fork_from, device, progress) -> _Run:
     """Config, device, networks, optimiser and schedule, restored from a checkpoint or a fork, and the run log."""
     if resume is not None and fork_from is not None:
         raise ValueError("resume and fork_from exclude each other")
+    resume = _existing_run(cfg, out_dir, resume, fork_from)
     source = resume if resume is not None else fork_from
     ckpt = load_checkpoint(source) if source is not None else None
     if cfg is None:
@@ -315,7 +347,7 @@ def _start(cfg, dataset, out_dir, max_steps, resume, fork_from, device, progress
                                             else Path(fork_from))
     log = RunLog(Path(out_dir), cfg, step, total, carry, progress, resume is not None) if rank == 0 else None
     return _Run(cfg, dev, world, rank, spe, total, step, depth_net, pose_net, model, opt, sched, scaler, log,
-                Path(out_dir))
+                Path(out_dir), resumed=resume is not None)
 
 
 def _optimise(run: _Run, batch: dict[str, Any], use_radar: bool) -> Any:
@@ -365,7 +397,8 @@ def train(cfg: TrainConfig | None, dataset: Dataset, out_dir: str | Path, max_st
         cfg: the configuration; None with ``resume`` uses the checkpoint's stored config.
         dataset: a map-style dataset of :mod:`r4dyn.data.sample` items with a ``spec`` covering ``cfg``
             (:func:`check_dataset`) and ``set_epoch``.
-        out_dir: run directory (created).
+        out_dir: run directory (created). One that already holds a run's ``last.ckpt`` is continued when its stored
+            config equals ``cfg`` (a rerun resumes) and refused otherwise (UserError), as is a fork into it.
         max_steps: stop after this global step (default: ``cfg.epochs`` full epochs).
         resume: a checkpoint file (or run directory) of this run to continue from.
         progress: show a tqdm bar (rank 0; losses and samples per second).
@@ -406,7 +439,7 @@ def train(cfg: TrainConfig | None, dataset: Dataset, out_dir: str | Path, max_st
     finally:
         if run.log is not None:
             run.log.close()
-    if run.rank == 0 and run.last_path is None and resume is None:
+    if run.rank == 0 and run.last_path is None and not run.resumed:
         run.last_path = save_checkpoint(run.out, run.state(), run.cfg.keep_last)
     timed = run.times[1:] if len(run.times) > 1 else run.times
     components = {k: v for k, v in run.record.items() if k not in ("step", "epoch", "lr", "samples_per_s")}
