@@ -77,6 +77,8 @@ def _train(args: argparse.Namespace) -> int:
     ckpt = load_checkpoint(args.resume) if args.resume is not None else None
     if ckpt is not None and "optimizer" not in ckpt:
         raise UserError(f"{args.resume} holds exported weights, not a training state: training cannot resume from it")
+    if args.fork_from is not None and "optimizer" not in load_checkpoint(args.fork_from):  # before the data is read
+        raise UserError(f"{args.fork_from} holds exported weights, not a training state: training cannot fork from it")
     try:
         if ckpt is not None:
             cfg = TrainConfig.from_dict(ckpt["config"])

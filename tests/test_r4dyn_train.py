@@ -128,6 +128,20 @@ def test_cli_user_errors_exit_2(synth_root, tmp_path, capsys, args, needle):
     assert len(err) == 1 and err[0].startswith("r4dyn: error:") and needle in err[0]
 
 
+def test_cli_resume_or_fork_from_exported_weights_is_refused(synth_root, tmp_path, capsys):
+    from r4dyn.train.checkpoint import EXPORT_FORMAT
+
+    weights = tmp_path / "w.weights.pt"  # the layout `r4dyn export` writes: config and depth net, no training state
+    torch.save({"format": EXPORT_FORMAT, "step": 1, "config": TrainConfig().to_dict(), "depth_net": {}}, weights)
+    for flag, verb in (("--resume", "resume"), ("--fork-from", "fork")):
+        assert main(["train", "--preset", "r4dyn-l", "--data", f"nuscenes:{synth_root}", flag, str(weights),
+                     "--out", str(tmp_path / "run")]) == 2
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and err.strip().splitlines() == [
+            f"r4dyn: error: {weights} holds exported weights, not a training state: training cannot {verb} from it"]
+    assert not (tmp_path / "run").exists()
+
+
 def test_cli_version(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["--version"])

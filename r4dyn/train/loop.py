@@ -318,6 +318,9 @@ def _start(cfg, dataset, out_dir, max_steps, resume, fork_from, device, progress
     resume = _existing_run(cfg, out_dir, resume, fork_from)
     source = resume if resume is not None else fork_from
     ckpt = load_checkpoint(source) if source is not None else None
+    if ckpt is not None and "optimizer" not in ckpt:  # exported weights (r4dyn export): no training state
+        verb = "resume" if resume is not None else "fork"
+        raise UserError(f"{source} holds exported weights, not a training state: training cannot {verb} from it")
     if cfg is None:
         if ckpt is None or fork_from is not None:
             raise ValueError("train() needs a config (or a checkpoint to resume from)")
