@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 import torch
@@ -194,6 +195,43 @@ def test_numbers_from_yaml_strings_are_coerced():
                         ({"lr": True}, "lr must be a number")):
         with pytest.raises(ValueError, match=needle):
             TrainConfig.from_dict(bad)
+
+
+def test_config_rejects_non_finite_out_of_range_and_non_bool_values(synth_root, tmp_path, capsys):
+    for changes, needle in (({"lr": float("nan")}, "lr must be a finite number, got nan"),
+                            ({"lr": float("inf")}, "lr must be a finite number, got inf"),
+                            ({"lr_gamma": float("nan")}, "lr_gamma must be a finite number"),
+                            ({"lr_gamma": 1.5}, "lr_gamma must be in (0, 1]"), ({"lr_gamma": 0}, "lr_gamma"),
+                            ({"radar_lr": float("nan")}, "radar_lr must be a finite number"),
+                            ({"radar_loss_weight": float("nan")}, "radar_loss_weight must be a finite number"),
+                            ({"smoothness_weight": -1}, "smoothness_weight must be >= 0"),
+                            ({"velocity_weight": -0.1}, "velocity_weight must be >= 0"),
+                            ({"betas": [1.5, 0.9]}, "betas must be two numbers in [0, 1)"),
+                            ({"betas": [0.9, float("nan")]}, "betas must be two numbers in [0, 1)"),
+                            ({"radar_supervision": "maybe"}, "radar_supervision must be true or false, got 'maybe'"),
+                            ({"augment": 1}, "augment must be true or false"),
+                            ({"radar_input_channel": 5}, "radar_input_channel must be a string")):
+        with pytest.raises(ValueError, match=f"^{re.escape(needle)}"):
+            TrainConfig.from_dict(changes)
+    assert TrainConfig(lr_gamma=1.0, betas=(0.0, 0.5), smoothness_weight=0.0).betas == (0.0, 0.5)
+    # a preset file's bad field, unknown key or unknown base is reported against the file
+    for text, needle in (("base: r4dyn-li\nradar_supervision: \"maybe\"\n", "radar_supervision must be true or false"),
+                         ("base: baseline\nbatch_size: sixteen\n", "batch_size must be a number, got 'sixteen'"),
+                         ("base: baseline\nbogus_field: 3\n", "unknown config keys: bogus_field"),
+                         ("base: nosuch\n", "base nosuch: unknown preset 'nosuch'"),
+                         ("base: baseline\nmin_depth: .nan\n", "min_depth must be a finite number")):
+        bad = tmp_path / "bad.yaml"
+        bad.write_text(text)
+        with pytest.raises(ValueError, match=f"^preset {re.escape(str(bad))}: {re.escape(needle)}"):
+            load_preset(bad)
+    # and through the CLI: one line, exit 2, before any training
+    for item, needle in (("lr=.nan", "lr must be a finite number, got nan"),
+                         ("betas=[1.5,0.9]", "betas must be two numbers in [0, 1)")):
+        assert main(["train", "--data", f"nuscenes:{synth_root}", "--set", item, "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err
+        lines = err.strip().splitlines()
+        assert "Traceback" not in err and len(lines) == 1 and lines[0].startswith(f"r4dyn: error: {needle}")
+    assert not (tmp_path / "x").exists()
 
 
 def test_presets_inherit_and_files_work(tmp_path):

@@ -67,6 +67,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.resources
+import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -181,6 +182,21 @@ class TrainConfig:
                     raise ValueError(f"{f.name} must be an integer, got {v!r}")
                 object.__setattr__(self, f.name, int(v))
 
+    def _check_types(self) -> None:
+        """bool fields take only YAML true/false (a string such as "maybe" would read as true), every float is
+        finite (NaN passes every ``<`` check below and would reach the optimiser)."""
+        for f in fields(self):
+            v = getattr(self, f.name)
+            kind = str(f.type)
+            if kind == "bool" and not isinstance(v, bool):
+                raise ValueError(f"{f.name} must be true or false, got {v!r}")
+            if kind in ("str", "str | None") and not (isinstance(v, str) or (v is None and kind != "str")):
+                raise ValueError(f"{f.name} must be a string, got {v!r}")
+            if kind.startswith("float") and v is not None and not math.isfinite(v):
+                raise ValueError(f"{f.name} must be a finite number, got {v!r}")
+        if not all(math.isfinite(b) and 0.0 <= b < 1.0 for b in self.betas):
+            raise ValueError(f"betas must be two numbers in [0, 1) (Adam's moment decays), got {list(self.betas)}")
+
     def __post_init__(self) -> None:
         self._coerce_scalars()
         for name in ("betas", "size_wh"):
@@ -189,6 +205,7 @@ class TrainConfig:
                     isinstance(x, int | float) and not isinstance(x, bool) for x in v):
                 raise ValueError(f"{name} must be two numbers, e.g. {name}=[576,320], got {v!r}")
         object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
+        self._check_types()
         if any(float(x) != int(x) for x in self.size_wh):
             raise ValueError(f"size_wh must be whole pixels, got {self.size_wh!r}")
         object.__setattr__(self, "size_wh", tuple(int(s) for s in self.size_wh))
@@ -210,11 +227,14 @@ class TrainConfig:
         if not 0.0 < self.min_depth < self.max_depth:
             raise ValueError(f"need 0 < min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
         if self.lr <= 0:
-            raise ValueError("lr must be positive")
+            raise ValueError(f"lr must be positive, got {self.lr}")
         if self.radar_lr <= 0 or self.radar_lr_step_epochs < 1 or self.radar_start_epoch < 0:
             raise ValueError("need radar_lr > 0, radar_lr_step_epochs >= 1 and radar_start_epoch >= 0")
-        if self.radar_loss_weight < 0:
-            raise ValueError("radar_loss_weight must be >= 0")
+        if not 0.0 < self.lr_gamma <= 1.0:  # the lr is multiplied by it every lr_step_epochs: a decay
+            raise ValueError(f"lr_gamma must be in (0, 1] (the lr decay factor of each step), got {self.lr_gamma}")
+        for name in ("radar_loss_weight", "smoothness_weight", "velocity_weight"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0 (a loss weight), got {getattr(self, name)}")
         if (self.radar_loss_normalisation not in ("supervised", "image")
                 or self.radar_loss_scales not in ("all", "full")):
             raise ValueError(f"radar_loss_normalisation must be supervised|image and radar_loss_scales all|full, got "
@@ -351,7 +371,12 @@ def _preset_fields(ref: str | Path, chain: tuple[str, ...] = ()) -> dict[str, An
     base = data.pop("base", None)
     fields_ = {}
     if base is not None:
-        fields_ = _preset_fields(_base_ref(str(base), folder), (*chain, str(ref)))
+        try:
+            fields_ = _preset_fields(_base_ref(str(base), folder), (*chain, str(ref)))
+        except ValueError as exc:
+            if folder is None or str(exc).startswith(f"preset {ref}"):
+                raise
+            raise ValueError(f"preset {ref}: base {base}: {exc}") from None
     fields_.update(data)
     if "preset" not in data:
         fields_["preset"] = name
@@ -365,7 +390,13 @@ def load_preset(ref: str | Path) -> TrainConfig:
     the chain ends at :class:`TrainConfig`'s defaults, which are the paper's. ValueError (one line) for an unknown
     name, a missing or malformed file, a base loop or an unknown field.
     """
-    return TrainConfig.from_dict(_preset_fields(ref))
+    fields_ = _preset_fields(ref)
+    try:
+        return TrainConfig.from_dict(fields_)
+    except (ValueError, TypeError) as exc:  # name the file the bad field came from (its base chain included)
+        if _preset_text(ref)[2] is None:
+            raise
+        raise ValueError(f"preset {ref}: {exc}") from None
 
 
 def note_overrides(cfg: TrainConfig, preset: TrainConfig) -> TrainConfig:
