@@ -279,6 +279,24 @@ def test_7_output_file_path_that_is_a_directory(synth_root, tmp_path, capsys, co
 # ---------------------------------------------------------------------------------- 8-10: checkpoints
 
 
+def test_8_export_never_replaces_its_input_and_needs_a_pose_net_for_with_pose(ckpt, tmp_path, capsys):
+    import hashlib
+
+    digest = hashlib.sha256(ckpt.read_bytes()).hexdigest()
+    for out in (ckpt, ckpt.resolve(), ckpt.parent):  # last.ckpt, the step file it links to, a folder
+        assert r4dyn_main(["export", str(ckpt), "--out", str(out)]) == 2
+        line = one_error(capsys, "r4dyn")
+        assert line.startswith(f"r4dyn: error: {out}: ") and ("being exported" in line or "is a folder" in line)
+    assert hashlib.sha256(ckpt.read_bytes()).hexdigest() == digest and "optimizer" in torch.load(
+        ckpt, map_location="cpu", weights_only=False)
+    weights = tmp_path / "w.pt"
+    assert r4dyn_main(["export", str(ckpt), "--out", str(weights)]) == 0
+    assert r4dyn_main(["export", str(weights), "--with-pose", "--out", str(tmp_path / "x.pt")]) == 2
+    assert one_error(capsys, "r4dyn") == f"r4dyn: error: {weights}: has no pose network (exported without " \
+                                          "--with-pose): --with-pose cannot add one"
+    assert not (tmp_path / "x.pt").exists()
+
+
 @pytest.mark.parametrize("kind", ["random", "empty", "text", "no_config"])
 @pytest.mark.parametrize("command", ["resume", "predict", "eval", "viz"])
 def test_8_corrupt_checkpoints(synth_root, tmp_path, capsys, kind, command):

@@ -89,14 +89,29 @@ def export_weights(checkpoint: str | Path, out: str | Path, with_pose: bool = Fa
     """A weights-only copy of a checkpoint for inference: its config and depth network (and with ``with_pose`` the
     pose network), no optimiser, scheduler or RNG state. :func:`load_checkpoint` reads it (predict, eval, viz);
     training cannot resume from it."""
+    src, out = _checkpoint_file(checkpoint), Path(out)
+    if out.exists() and src.exists() and out.resolve() == src.resolve():  # last.ckpt links to its step file
+        raise UserError("--out is the checkpoint being exported: it would be replaced by weights only; choose "
+                        "another --out", out)
+    if out.is_dir():
+        raise UserError("is a folder: --out names the weights file to write", out)
     ckpt = load_checkpoint(checkpoint)
     doc = {"format": EXPORT_FORMAT, "step": ckpt.get("step"), "config": ckpt["config"], "depth_net": ckpt["depth_net"]}
-    if with_pose and "pose_net" in ckpt:
+    if with_pose:
+        if "pose_net" not in ckpt:
+            raise UserError("has no pose network (exported without --with-pose): --with-pose cannot add one", src)
         doc["pose_net"] = ckpt["pose_net"]
-    out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     _save_durable(doc, out)
     return out
+
+
+def _checkpoint_file(path: str | Path) -> Path:
+    """The checkpoint file a path names (a run directory means its ``last.ckpt``)."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / CHECKPOINT_DIR / LAST if (p / CHECKPOINT_DIR).is_dir() else p / LAST
+    return p
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -105,9 +120,7 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     :class:`simradar.errors.UserError` (one line naming the file) when it is missing, not a torch file (random
     bytes, empty, text, truncated) or not an r4dyn training checkpoint (no ``config`` / ``depth_net``).
     """
-    p = Path(path)
-    if p.is_dir():
-        p = p / CHECKPOINT_DIR / LAST if (p / CHECKPOINT_DIR).is_dir() else p / LAST
+    p = _checkpoint_file(path)
     if not p.is_file():
         raise UserError(f"no checkpoint at {p}")
     try:
