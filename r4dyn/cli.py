@@ -387,6 +387,12 @@ def _eval(args: argparse.Namespace) -> int:
         if args.checkpoint is None or args.pred_dir is not None:
             raise UserError("--compare needs a CHECKPOINT (or metrics.json) first, and takes no --pred-dir")
         return _eval_compare(args)
+    if args.checkpoint is not None and args.pred_dir is None:
+        from r4dyn.eval.compare import is_metrics_json
+
+        if is_metrics_json(args.checkpoint):  # scores already computed: only --compare reads them
+            raise UserError(f"a metrics.json is not a checkpoint: compare it with others by r4dyn eval "
+                            f"{args.checkpoint} --compare ENTRY ...", args.checkpoint)
     root, version = _eval_data(args)
     if args.pred_dir is not None:
         return _eval_pred_dir(args, root, version)

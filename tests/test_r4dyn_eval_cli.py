@@ -226,6 +226,12 @@ def test_cli_eval_outputs(scene, tmp_path, capsys):
     assert md in printed
     assert "| Method | all AbsRel | day-clear AbsRel |" in md
     assert (out / "classes.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the metrics.json given where a checkpoint goes: pointed at --compare, not a pickle error
+    assert main(["eval", str(out / "metrics.json"), "--data", f"nuscenes:{root}", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.strip().splitlines() == [
+        f"r4dyn: error: {out / 'metrics.json'}: a metrics.json is not a checkpoint: compare it with others by r4dyn "
+        f"eval {out / 'metrics.json'} --compare ENTRY ..."]
 
 
 @pytest.mark.parametrize("case", ["checkpoint", "data", "samples", "kitti"])

@@ -297,7 +297,7 @@ def test_8_export_never_replaces_its_input_and_needs_a_pose_net_for_with_pose(ck
     assert not (tmp_path / "x.pt").exists()
 
 
-@pytest.mark.parametrize("kind", ["random", "empty", "text", "no_config"])
+@pytest.mark.parametrize("kind", ["random", "empty", "text", "truncated", "no_config"])
 @pytest.mark.parametrize("command", ["resume", "predict", "eval", "viz"])
 def test_8_corrupt_checkpoints(synth_root, tmp_path, capsys, kind, command):
     bad = tmp_path / "bad.ckpt"
@@ -307,15 +307,21 @@ def test_8_corrupt_checkpoints(synth_root, tmp_path, capsys, kind, command):
         bad.write_bytes(b"")
     elif kind == "text":
         bad.write_text("not a checkpoint\n")
+    elif kind == "truncated":
+        torch.save({"step": 3, "config": {}, "depth_net": {"w": torch.zeros(1000)}}, bad)
+        bad.write_bytes(bad.read_bytes()[:2000])
     else:
         torch.save({"step": 3, "depth_net": {}}, bad)
+    why = {"random": "not a torch file", "empty": "empty file", "text": "not a torch file",
+           "truncated": "truncated or corrupt torch file", "no_config": "a torch file without config / depth_net"}
     image = next((synth_root / "samples" / "CAM_FRONT").glob("*.jpg"))
     args = {"resume": ["train", "--data", f"nuscenes:{synth_root}", "--resume", str(bad), "--out", str(tmp_path / "r")],
             "predict": ["predict", str(bad), str(image), "--out", str(tmp_path / "p")],
             "eval": ["eval", str(bad), "--data", f"nuscenes:{synth_root}", "--out", str(tmp_path / "e")],
             "viz": ["viz", str(bad), "--data", f"nuscenes:{synth_root}", "--out", str(tmp_path / "v")]}[command]
     assert r4dyn_main(args) == 2
-    assert "bad.ckpt" in one_error(capsys, "r4dyn")
+    line = one_error(capsys, "r4dyn")
+    assert line.startswith(f"r4dyn: error: {bad}: ") and f"not an r4dyn checkpoint ({why[kind]})" in line
 
 
 @pytest.mark.parametrize("field", ["pretrained_path", "init_from"])

@@ -117,17 +117,34 @@ def _checkpoint_file(path: str | Path) -> Path:
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
     """Load a checkpoint written by :func:`save_checkpoint` (a run directory means its ``last.ckpt``).
 
-    :class:`simradar.errors.UserError` (one line naming the file) when it is missing, not a torch file (random
-    bytes, empty, text, truncated) or not an r4dyn training checkpoint (no ``config`` / ``depth_net``).
+    :class:`simradar.errors.UserError` (one line naming the file) when it is missing, empty, not a torch file
+    (random bytes, text), a truncated or corrupt torch file or not an r4dyn checkpoint (no ``config`` /
+    ``depth_net``).
     """
     p = _checkpoint_file(path)
     if not p.is_file():
         raise UserError(f"no checkpoint at {p}")
     try:
+        with open(p, "rb") as f:
+            head = f.read(4)
+    except OSError as exc:
+        raise UserError(f"cannot read checkpoint ({exc.strerror or type(exc).__name__})", p) from None
+    try:
         ckpt = torch.load(p, map_location="cpu", weights_only=False)
-    except Exception as exc:  # UnpicklingError, EOFError, RuntimeError (zip), ...: any means "not a checkpoint"
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        raise UserError(f"cannot read checkpoint {p}: {first[:200]}") from None
+    except Exception:  # UnpicklingError, EOFError, RuntimeError (zip), ...: said in user terms, not pickle's
+        raise UserError(f"cannot read checkpoint: not an r4dyn checkpoint ({_unreadable_why(p, head)})", p) from None
     if not isinstance(ckpt, dict) or "config" not in ckpt or "depth_net" not in ckpt:
-        raise UserError(f"not an r4dyn training checkpoint (no config / depth_net): {p}")
+        raise UserError("not an r4dyn checkpoint (a torch file without config / depth_net)", p)
     return ckpt
+
+
+def _unreadable_why(path: Path, head: bytes) -> str:
+    """Why torch.load failed, from the file's first bytes: torch writes a zip archive (or, before torch 1.6, a
+    pickle starting 0x80)."""
+    if not head:
+        return "empty file"
+    if head.startswith((b"PK\x03\x04", b"\x80")):
+        return "truncated or corrupt torch file"
+    if head.lstrip()[:1] in (b"{", b"[") and path.suffix.lower() == ".json":
+        return "a JSON file; a metrics.json is read by r4dyn eval --compare"
+    return "not a torch file"
