@@ -45,6 +45,19 @@ def _pick_version(root: Path, version: str | None) -> str:
     raise UserError(f"cannot choose a version in {root} (found {found or 'none'}): pass --version")
 
 
+def _check_out_dir(path: str | Path | None) -> None:
+    """UserError when an output folder cannot be one: it, or the nearest existing folder above it, is a file (or
+    /dev/null). Checked before any work, so a long evaluation does not end in 'File exists'."""
+    if path is None:
+        return
+    p = Path(path)
+    for q in (p, *p.parents):
+        if q.exists() or q.is_symlink():
+            if not q.is_dir():
+                raise UserError("exists and is not a directory", q)
+            return
+
+
 #: Config fields a resumed run may change (how long and how it logs, not what it trains).
 RESUME_FIELDS = frozenset({"epochs", "num_workers", "checkpoint_every", "keep_last", "log_every", "image_every",
                            "val_every", "val_samples", "tensorboard", "notes"})
@@ -70,6 +83,7 @@ def _train(args: argparse.Namespace) -> int:
     from r4dyn.train import TrainConfig, load_checkpoint, load_preset, train
     from r4dyn.train.config import PRESETS, note_overrides
 
+    _check_out_dir(args.out)
     kind, root = _parse_data(args.data)
     version = _pick_version(root, args.version) if kind == "nuscenes" else None
     if args.max_steps is not None and args.max_steps < 1:
@@ -348,6 +362,7 @@ def _eval_compare(args: argparse.Namespace) -> int:
     from r4dyn.eval.compare import is_metrics_json, run_compare
     from r4dyn.eval.run import evaluate, open_nuscenes
 
+    _check_out_dir(args.out)
     sources = [Path(args.checkpoint), *(Path(p) for p in args.compare)]
     for p in sources:
         if not p.exists():
@@ -401,13 +416,14 @@ def _eval(args: argparse.Namespace) -> int:
     ckpt = Path(args.checkpoint)
     if not ckpt.exists():
         raise UserError(f"checkpoint not found: {ckpt}")
+    out = Path(args.out) if args.out is not None else (ckpt.parent if ckpt.is_file() else ckpt) / "eval"
+    _check_out_dir(out)
     try:
         results = evaluate(ckpt, root, version, split=args.split, max_samples=args.max_samples,
                            median_scaling=_median_flag(args.median_scaling), progress=True,
                            radar_channel=args.radar_channel)
     except UserError as exc:
         raise UserError(str(exc)) from None
-    out = Path(args.out) if args.out is not None else (ckpt.parent if ckpt.is_file() else ckpt) / "eval"
     paths = write_outputs(out, results)
     print(render_markdown(results), end="")
     print(f"r4dyn: {results.info['images']} images evaluated -> {paths['json']}", file=sys.stderr)
@@ -420,12 +436,13 @@ def _eval_pred_dir(args: argparse.Namespace, root: Path, version: str) -> int:
 
     if args.checkpoint is not None:
         raise UserError("give a CHECKPOINT or --pred-dir, not both")
-    results = evaluate_predictions(args.pred_dir, args.pred_kind, root, version, split=args.split,
-                                   max_samples=args.max_samples, median_scaling=_median_flag(args.median_scaling),
-                                   progress=True, order=args.pred_order)
     src = Path(args.pred_dir)
     out = Path(args.out) if args.out is not None else (src.parent / f"{src.stem}_eval" if src.is_file()
                                                         else src / "eval")
+    _check_out_dir(out)
+    results = evaluate_predictions(args.pred_dir, args.pred_kind, root, version, split=args.split,
+                                   max_samples=args.max_samples, median_scaling=_median_flag(args.median_scaling),
+                                   progress=True, order=args.pred_order)
     paths = write_outputs(out, results)
     print(render_markdown(results), end="")
     print(f"r4dyn: {results.info['images']} images evaluated -> {paths['json']}", file=sys.stderr)
@@ -439,6 +456,7 @@ def _viz(args: argparse.Namespace) -> int:
         raise UserError("--max-frames must be >= 1")
     if args.panel_scale is not None and args.panel_scale < 1:
         raise UserError("--panel-scale must be >= 1")
+    _check_out_dir(args.out)
     root, version = _eval_data(args, "viz")
     ckpt = Path(args.checkpoint)
     if not ckpt.exists():
@@ -467,6 +485,7 @@ def _predict(args: argparse.Namespace) -> int:
     from r4dyn.predict import image_files, predict, predict_many
 
     warn = lambda msg: print(msg, file=sys.stderr)  # noqa: E731
+    _check_out_dir(args.out)
     if args.sample is not None:
         from r4dyn.predict import predict_sample
 
@@ -511,7 +530,11 @@ def main(argv: list[str] | None = None) -> int:
         from transfer.eval_kitti import INTERRUPTED
         from transfer.eval_kitti import run as run_transfer
 
-        return run_with_boundary("r4dyn transfer", lambda: run_transfer(args), interrupted=INTERRUPTED)
+        def transfer() -> int:
+            _check_out_dir(args.out)  # before the whole study, not at its first write
+            return run_transfer(args)
+
+        return run_with_boundary("r4dyn transfer", transfer, interrupted=INTERRUPTED)
     handlers = {"predict": _predict, "eval": _eval, "train": _train, "viz": _viz, "export": _export}
     return run_with_boundary("r4dyn", lambda: handlers[args.command](args))
 

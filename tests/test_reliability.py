@@ -276,6 +276,22 @@ def test_7_output_file_path_that_is_a_directory(synth_root, tmp_path, capsys, co
     assert list(folder.iterdir()) == [] and [p.name for p in tmp_path.iterdir()] == ["dir"]  # no temp file left
 
 
+def test_7_r4dyn_out_that_is_a_file_is_refused_before_any_work(synth_root, ckpt, tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("mine\n")
+    data = ["--data", f"nuscenes:{synth_root}", "--split", "all"]
+    image = next((synth_root / "samples" / "CAM_FRONT").glob("*.jpg"))
+    for out, named in ((blocker, blocker), (blocker / "sub", blocker), (Path("/dev/null/x"), Path("/dev/null"))):
+        for args in (["train", *data, "--max-steps", "1"], ["predict", str(ckpt), str(image)],
+                     ["eval", str(ckpt), *data], ["eval", str(ckpt), "--compare", str(ckpt), *data],
+                     ["eval", "--pred-dir", str(tmp_path), *data], ["viz", str(ckpt), *data],
+                     ["transfer", "--kitti-root", str(tmp_path), "--checkpoints", str(ckpt)]):
+            assert r4dyn_main([*args, "--out", str(out)]) == 2
+            tool = "r4dyn transfer" if args[0] == "transfer" else "r4dyn"
+            assert one_error(capsys, tool) == f"{tool}: error: {named}: exists and is not a directory"
+    assert blocker.read_text() == "mine\n"
+
+
 # ---------------------------------------------------------------------------------- 8-10: checkpoints
 
 
