@@ -536,7 +536,18 @@ def main(argv: list[str] | None = None) -> int:
 
         return run_with_boundary("r4dyn transfer", transfer, interrupted=INTERRUPTED)
     handlers = {"predict": _predict, "eval": _eval, "train": _train, "viz": _viz, "export": _export}
-    return run_with_boundary("r4dyn", lambda: handlers[args.command](args))
+    return run_with_boundary("r4dyn", lambda: handlers[args.command](args), interrupted=INTERRUPTED_LINES[args.command])
+
+
+#: The Ctrl-C line of each command (exit 130). Every file is written to a temporary name and renamed, so what an
+#: interrupted command leaves is whole; train's rerun continues from its last checkpoint.
+INTERRUPTED_LINES = {
+    "train": "interrupted; the checkpoints already written are kept, rerun the same command to resume",
+    "predict": "interrupted; the depth maps already written are kept",
+    "eval": "interrupted; its files are written whole or not at all: rerun it",
+    "viz": "interrupted; the panels already written are kept",
+    "export": "interrupted; its file is written whole or not at all: rerun it",
+}
 
 
 if __name__ == "__main__":

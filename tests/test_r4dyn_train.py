@@ -143,6 +143,40 @@ def test_cli_resume_or_fork_from_exported_weights_is_refused(synth_root, tmp_pat
     assert not (tmp_path / "run").exists()
 
 
+def test_cli_ctrl_c_is_one_line_and_a_rerun_resumes(synth_root, tmp_path, capsys, monkeypatch):
+    import r4dyn.cli
+    import r4dyn.train.loop as loop
+
+    real = loop._optimise
+
+    def interrupt_at_step_3(run, batch, use_radar):
+        if run.step == 2:
+            raise KeyboardInterrupt
+        return real(run, batch, use_radar)
+
+    monkeypatch.setattr(loop, "_optimise", interrupt_at_step_3)
+    args = ["train", "--data", f"nuscenes:{synth_root}", "--split", "all", "--batch-size", "1", "--set",
+            "size_wh=[64,64]", "--set", "checkpoint_every=1", "--set", "tensorboard=false", "--quiet",
+            "--max-steps", "3", "--out", str(tmp_path / "run")]
+    assert main(args) == 130
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.strip().splitlines()[-1] == (
+        "r4dyn: interrupted; the checkpoints already written are kept, rerun the same command to resume")
+    ckpts = tmp_path / "run" / "checkpoints"
+    assert sorted(p.name for p in ckpts.iterdir()) == ["last.ckpt", "step_0000001.ckpt", "step_0000002.ckpt"]
+    monkeypatch.setattr(loop, "_optimise", real)
+    assert main(args) == 0
+    assert "holds this run at step 2: continuing it" in capsys.readouterr().err
+    assert [r["step"] for r in _log(tmp_path / "run")] == [1, 2, 3]
+    # every other command has its Ctrl-C line too
+    for command in ("predict", "eval", "viz", "export"):
+        monkeypatch.setattr(r4dyn.cli, f"_{command}", lambda args: (_ for _ in ()).throw(KeyboardInterrupt))
+        extra = ["--out", "x"] if command in ("predict", "export") else []
+        assert main([command, "ckpt", *extra]) == 130
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and err.strip().splitlines() == [f"r4dyn: {r4dyn.cli.INTERRUPTED_LINES[command]}"]
+
+
 def test_cli_version(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["--version"])
