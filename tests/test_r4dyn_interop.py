@@ -155,3 +155,27 @@ def test_read_prediction_formats(tmp_path):
     cv2.imwrite(str(tmp_path / "d.png"), np.full((4, 6), 9, np.uint8))
     with pytest.raises(UserError, match="16-bit"):
         read_prediction(tmp_path / "d.png", "png")
+
+
+def test_pred_dir_refuses_maps_of_another_aspect_ratio(synth_root, tmp_path, capsys):
+    data = ["--data", f"nuscenes:{synth_root}", "--split", "all"]
+    pred = tmp_path / "pred"
+    pred.mkdir()
+    images = sorted((synth_root / "samples" / "CAM_FRONT").glob("*.jpg"))
+    h, w = cv2.imread(str(images[0])).shape[:2]
+    assert (w, h) == (400, 225)
+    # 576x320 for 16:9 images (nuScenes' 1.2 % off) is a resized whole image: scored
+    for img in images:
+        np.save(pred / f"{img.stem}_depth.npy", np.full((320, 576), 10.0))
+    assert main(["eval", "--pred-dir", str(pred), *data, "--out", str(tmp_path / "ok")]) == 0
+    for shape in ((10, 10), (212, 400)):  # square maps; 6 % off
+        for img in images:
+            np.save(pred / f"{img.stem}_depth.npy", np.full(shape, 10.0))
+        capsys.readouterr()
+        assert main(["eval", "--pred-dir", str(pred), *data, "--out", str(tmp_path / "bad")]) == 2
+        err = capsys.readouterr().err
+        lines = [ln for ln in err.splitlines() if "error:" in ln]
+        assert "Traceback" not in err and len(lines) == 1 and re.match(
+            rf"r4dyn: error: bad prediction {re.escape(str(pred))}/\S+_depth\.npy: a {shape[1]}x{shape[0]} map for "
+            r"a 400x225 image", lines[0])
+    assert not (tmp_path / "bad").exists()

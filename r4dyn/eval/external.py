@@ -90,6 +90,23 @@ def check_map(arr: np.ndarray, kind: str, where: str) -> np.ndarray:
     return arr
 
 
+#: Largest relative difference between a prediction's aspect ratio and its image's: a network input is the image
+#: resized, so the ratios agree up to rounding to the network's size multiples (Monodepth2's KITTI 640x192 for
+#: 1242x375: 0.7 %, nuScenes 576x320 for 1600x900: 1.2 %); a map of another shape belongs to other images.
+ASPECT_TOLERANCE = 0.05
+
+
+def check_aspect(depth: np.ndarray, cam: dict, where: str) -> np.ndarray:
+    """``depth`` when its (H, W) has the aspect ratio of the camera image ``cam`` (sample_data record) within
+    :data:`ASPECT_TOLERANCE`, else a UserError naming ``where``."""
+    h, w = depth.shape
+    want = cam["width"] / cam["height"]
+    if abs((w / h) / want - 1.0) > ASPECT_TOLERANCE:
+        raise UserError(f"bad prediction {where}: a {w}x{h} map for a {cam['width']}x{cam['height']} image (aspect "
+                        f"{w / h:.3f} vs {want:.3f}; a prediction is the whole image at any size)")
+    return depth
+
+
 def stacked_predictor(path: str | Path, order: str | Path, kind: str, nusc) -> Callable[[dict], np.ndarray]:
     """``item -> (H, W) depth`` from one ``(N, H, W)`` array file and its order list (see the module docstring)."""
     from r4dyn.data import sample as S
@@ -118,7 +135,7 @@ def stacked_predictor(path: str | Path, order: str | Path, kind: str, nusc) -> C
         i = index.get(stem, index.get(token))
         if i is None:
             raise UserError(f"{order}: no line for sample {token} (image {stem})")
-        return check_map(maps[i], kind, f"{path}[{i}]")
+        return check_aspect(check_map(maps[i], kind, f"{path}[{i}]"), cam, f"{path}[{i}]")
 
     return predict
 
@@ -148,7 +165,7 @@ def pred_dir_predictor(folder: str | Path, kind: str, nusc, order: str | Path | 
         names = candidates(folder, Path(cam["filename"]).stem, token, kind)
         for p in names:
             if p.is_file():
-                return read_prediction(p, kind)
+                return check_aspect(read_prediction(p, kind), cam, str(p))
         raise UserError(f"no {kind} prediction in {folder} for sample {token} (looked for {names[0].name}, "
                         f"{names[len(names) // 2].name} and the other suffixes {', '.join(_SUFFIXES[kind])})")
 
