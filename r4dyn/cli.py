@@ -326,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="at most N key frames")
     v.add_argument("--out", default=None, help="output directory (default: CHECKPOINT's folder / viz)")
     v.add_argument("--panel-scale", type=int, default=None, metavar="S",
-                   help="integer upscale of the network-size panels (default: panels at least 384 px wide)")
+                   help="integer upscale of the network-size panels, 1..16 (default: panels at least 384 px wide)")
     from transfer.eval_kitti import add_arguments as add_transfer_arguments
 
     tr = sub.add_parser("transfer", help="the nuScenes -> KITTI transfer study (the paper's table 9)",
@@ -449,13 +449,19 @@ def _eval_pred_dir(args: argparse.Namespace, root: Path, version: str) -> int:
     return 0
 
 
+#: Largest --panel-scale: 16 x a 576x320 network is a 9216x5120 panel, six of them about 0.85 GB; beyond, the grid
+#: outgrows memory (100000 asked numpy for 1.3 PiB).
+MAX_PANEL_SCALE = 16
+
+
 def _viz(args: argparse.Namespace) -> int:
     from r4dyn.viz import visualize
 
     if args.max_samples is not None and args.max_samples < 1:
         raise UserError("--max-frames must be >= 1")
-    if args.panel_scale is not None and args.panel_scale < 1:
-        raise UserError("--panel-scale must be >= 1")
+    if args.panel_scale is not None and not 1 <= args.panel_scale <= MAX_PANEL_SCALE:
+        raise UserError(f"--panel-scale must be between 1 and {MAX_PANEL_SCALE} (an integer upscale of the "
+                        f"network-size panels), got {args.panel_scale}")
     _check_out_dir(args.out)
     root, version = _eval_data(args, "viz")
     ckpt = Path(args.checkpoint)

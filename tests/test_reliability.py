@@ -292,6 +292,15 @@ def test_7_r4dyn_out_that_is_a_file_is_refused_before_any_work(synth_root, ckpt,
     assert blocker.read_text() == "mine\n"
 
 
+def test_7_viz_panel_scale_is_bounded(synth_root, tmp_path, capsys):
+    for scale in ("0", "17", "100000"):
+        assert r4dyn_main(["viz", str(tmp_path / "run"), "--data", f"nuscenes:{synth_root}", "--panel-scale", scale,
+                           "--out", str(tmp_path / "v")]) == 2
+        assert one_error(capsys, "r4dyn") == (f"r4dyn: error: --panel-scale must be between 1 and 16 (an integer "
+                                              f"upscale of the network-size panels), got {scale}")
+    assert not (tmp_path / "v").exists()
+
+
 # ---------------------------------------------------------------------------------- 8-10: checkpoints
 
 
