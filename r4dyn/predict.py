@@ -95,13 +95,13 @@ def run_depth_net(net, cfg, image, radar_image=None):
     return depth
 
 
-def _matrix(value: Any, shape: tuple[int, int], name: str, path: Path) -> np.ndarray:
+def _matrix(value: Any, shape: tuple[int, int], name: str, path: Path, what: str = "calib") -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise UserError(f"bad calib {path}: {name} is not a numeric matrix") from None
+        raise UserError(f"bad {what} {path}: {name} is not a numeric matrix") from None
     if arr.shape != shape or not np.isfinite(arr).all():
-        raise UserError(f"bad calib {path}: {name} must be a finite {shape[0]}x{shape[1]} matrix")
+        raise UserError(f"bad {what} {path}: {name} must be a finite {shape[0]}x{shape[1]} matrix")
     return arr
 
 
@@ -151,7 +151,7 @@ def load_radar_poses(path: str | Path, n_sweeps: int) -> list[tuple[np.ndarray, 
     for i, d in enumerate(data):
         if "T_world_from_radar" not in d or "timestamp_us" not in d:
             raise UserError(f"bad radar poses {p}: entry {i} needs T_world_from_radar and timestamp_us")
-        T = _matrix(d["T_world_from_radar"], (4, 4), f"entry {i} T_world_from_radar", p)
+        T = _matrix(d["T_world_from_radar"], (4, 4), f"entry {i} T_world_from_radar", p, "radar poses")
         if not is_rigid_transform(T):
             raise UserError(f"bad radar poses {p}: entry {i} T_world_from_radar must be a rigid transform")
         t = d["timestamp_us"]

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from r4dyn.cli import main
+from simradar.errors import UserError
 
 FAST = ["--max-steps", "1", "--batch-size", "2", "--set", "size_wh=[128,64]", "--quiet"]
 
@@ -228,3 +229,15 @@ def test_predict_with_radar_poses_builds_the_training_radar_input(scene, tmp_pat
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "3 poses for 4 --radar files" in err[0] and "three.json" in err[0]
     assert not (tmp_path / "c").exists()
+
+
+def test_bad_radar_poses_are_named_as_radar_poses_not_calib(tmp_path):
+    from r4dyn.predict import load_radar_poses
+
+    for matrix, needle in (([[1, 0, 0], [0, 1, 0], [0, 0, 1]], "must be a finite 4x4 matrix"),
+                           ([["a", "b"]], "is not a numeric matrix")):
+        bad = tmp_path / "poses.json"
+        bad.write_text(json.dumps([{"T_world_from_radar": matrix, "timestamp_us": 0}]))
+        with pytest.raises(UserError) as exc:
+            load_radar_poses(bad, 1)
+        assert str(exc.value) == f"bad radar poses {bad}: entry 0 T_world_from_radar {needle}"
