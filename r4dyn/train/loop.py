@@ -289,14 +289,20 @@ class _Run:
         return st
 
 
-def _existing_run(cfg: TrainConfig | None, out_dir: str | Path, resume, fork_from) -> str | Path | None:
-    """``resume`` for a call into a folder that already holds a run's ``last.ckpt``: that checkpoint when the stored
-    config equals ``cfg`` (a rerun continues), else a UserError, so a run is never overwritten by mistake."""
+def _existing_run(cfg: TrainConfig | None, out_dir: str | Path, resume, fork_from
+                  ) -> tuple[str | Path | None, dict[str, Any] | None]:
+    """(``resume``, its loaded checkpoint or None) for a call into ``out_dir``: a folder that already holds a run's
+    ``last.ckpt`` continues it when the stored config equals ``cfg`` (a rerun), else a UserError, so a run is never
+    overwritten by mistake."""
     last = Path(out_dir) / CHECKPOINT_DIR / LAST
     if resume is not None or not last.exists():
-        return resume
+        return resume, None
     old = load_checkpoint(last)
     stored = old["config"]
+    try:  # with the defaults of fields added since it was written
+        stored = TrainConfig.from_dict(stored).to_dict()
+    except (ValueError, TypeError):
+        pass
     what = f"{out_dir} holds a training run"
     where = f"(preset {stored.get('preset')}, step {old.get('step')})"
     if fork_from is not None:
@@ -308,16 +314,17 @@ def _existing_run(cfg: TrainConfig | None, out_dir: str | Path, resume, fork_fro
                         f"choose another --out")
     if _world()[1] == 0:
         print(f"r4dyn: {out_dir} holds this run at step {old.get('step')}: continuing it", file=sys.stderr)
-    return last
+    return last, old
 
 
 def _start(cfg, dataset, out_dir, max_steps, resume, fork_from, device, progress) -> _Run:
     """Config, device, networks, optimiser and schedule, restored from a checkpoint or a fork, and the run log."""
     if resume is not None and fork_from is not None:
         raise ValueError("resume and fork_from exclude each other")
-    resume = _existing_run(cfg, out_dir, resume, fork_from)
+    resume, ckpt = _existing_run(cfg, out_dir, resume, fork_from)
     source = resume if resume is not None else fork_from
-    ckpt = load_checkpoint(source) if source is not None else None
+    if ckpt is None and source is not None:
+        ckpt = load_checkpoint(source)
     if ckpt is not None and "optimizer" not in ckpt:  # exported weights (r4dyn export): no training state
         verb = "resume" if resume is not None else "fork"
         raise UserError(f"{source} holds exported weights, not a training state: training cannot {verb} from it")
