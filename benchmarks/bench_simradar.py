@@ -21,6 +21,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse  # noqa: E402
 import contextlib  # noqa: E402
 import json  # noqa: E402
+import shutil  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -121,6 +122,14 @@ def nuscenes_path(dataroot: Path, repeat: int) -> None:
 
 
 def main() -> int:
+    tmp = Path(tempfile.mkdtemp(prefix="bench_simradar_"))
+    try:  # the throughput drive and its outputs are a few hundred MB: never left behind
+        return run(tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def run(tmp: Path) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--bin", default=None, help="a KITTI velodyne .bin (default: real scan or synthetic)")
     ap.add_argument("--repeat", type=int, default=30)
@@ -130,7 +139,6 @@ def main() -> int:
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
 
-    tmp = Path(tempfile.mkdtemp(prefix="bench_simradar_"))
     real = os.environ.get("R4DYN_REAL_DATA")
     if args.bin:
         scan_path, source = Path(args.bin), args.bin
