@@ -26,7 +26,7 @@ from scipy.stats import ks_2samp, wasserstein_distance
 
 from simradar.errors import UserError
 from simradar.geometry import apply_transform, invert_transform
-from simradar.io.nuscenes import T_from_pose_record
+from simradar.io.nuscenes import T_from_pose_record, read_lidar_top
 from simradar.io.pcd import RADAR_DTYPE, default_filter_mask, read_radar_pcd
 
 # Figures of the LiDAR / box support test (SPEC.md section 2).
@@ -511,13 +511,7 @@ def nuscenes_supports(radar_set: RadarSet, dataroot: os.PathLike | str, version:
         T_radar_from_global = invert_transform(T_global_from_radar_ego @ T_ego_from_radar)
         radar_xy = np.stack([sweep["x"], sweep["y"]], axis=1).astype(np.float64)
 
-        lidar_path = Path(nusc.dataroot) / lidar_sd["filename"]
-        if not lidar_path.is_file():
-            raise UserError("LiDAR sweep not found", lidar_path)
-        lidar = np.fromfile(lidar_path, dtype=np.float32)
-        if lidar.size % 5:
-            raise UserError("LiDAR .pcd.bin size is not a multiple of 5 float32", lidar_path)
-        lidar_xyz = lidar.reshape(-1, 5)[:, :3]
+        lidar_xyz = read_lidar_top(Path(nusc.dataroot) / lidar_sd["filename"])[:, :3]
         lidar_radar = lidar_points_in_radar_frame(
             lidar_xyz,
             T_from_pose_record(nusc.get("calibrated_sensor", lidar_sd["calibrated_sensor_token"])),

@@ -401,3 +401,27 @@ def test_fidelity_checks_hand_computed():
     assert got["range KS <= 0.15"] == (0.15, True) and got["azimuth KS <= 0.15"] == (0.2, False)
     text = stats.format_checks(stats.fidelity_checks(fa, fb, dist, fields))
     assert "FAIL" in text and "n/a" in text and text.strip().endswith("4 fail")
+
+
+def test_support_shares_read_lidar_through_the_one_checked_reader(synth_root, tmp_path):
+    """A LIDAR_TOP file of the wrong size or with NaN points is one UserError naming it, as in the simulator."""
+    import shutil
+
+    from nuscenes.nuscenes import NuScenes
+
+    root = tmp_path / "nuscenes"
+    shutil.copytree(synth_root, root)
+    nusc = NuScenes("v1.0-synth", str(root), verbose=False)
+    sample = nusc.sample[0]
+    lidar = root / nusc.get("sample_data", sample["data"]["LIDAR_TOP"])["filename"]
+    radar = stats.load_radar_set(root / "samples" / "RADAR_FRONT")
+    good = lidar.read_bytes()
+    lidar.write_bytes(good[:-4])
+    with pytest.raises(UserError, match="not a multiple of 20 bytes") as exc:
+        stats.nuscenes_supports(radar, root, nusc=nusc)
+    assert str(lidar) in str(exc.value)
+    points = np.frombuffer(good, np.float32).copy()
+    points[0] = np.nan
+    lidar.write_bytes(points.tobytes())
+    with pytest.raises(UserError, match="NaN/inf"):
+        stats.nuscenes_supports(radar, root, nusc=nusc)
