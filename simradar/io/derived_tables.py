@@ -72,8 +72,8 @@ def check_sim_channel_target(dataroot: str | Path, version: str, channel: str, d
                              sensor_channels) -> None:
     """Refuse, before anything is written into the dataroot, a run that would put simulated sweeps into a channel
     folder of the dataset itself (``channel`` already a sensor of ``version``) or whose derived table set
-    ``derived`` (None: no tables) would replace ``version``; the same checks
-    :func:`write_sim_channel_tables` makes, but only after every sweep was written."""
+    ``derived`` (None: no tables) would replace ``version`` or leave the dataroot (:func:`check_table_set_name`).
+    :func:`write_sim_channel_tables` makes them too; ``simradar nuscenes`` makes them before the first sweep."""
     root = Path(dataroot)
     if derived is not None and (root / check_table_set_name(derived)).resolve() == (root / version).resolve():
         raise UserError(f"the derived table set must not replace {version}", root / derived)
@@ -118,13 +118,11 @@ def write_sim_channel_tables(dataroot: str | Path, version: str, files: dict[str
 
     root = Path(dataroot)
     src = root / version
-    out = root / check_table_set_name(derived or table_set_name(version, channel))
-    if out.resolve() == src.resolve():
-        raise UserError(f"the derived table set must not replace {version}", out)
-    tables = {name: _load(src, name) for name in TABLES}
+    derived_name = derived or table_set_name(version, channel)
+    out = root / derived_name
+    tables = {t: _load(src, t) for t in TABLES}
     sensor_channel = {s["token"]: s["channel"] for s in tables["sensor"]}
-    if channel in sensor_channel.values():
-        raise UserError(f"{version} already has a sensor {channel}", src / "sensor.json")
+    check_sim_channel_target(root, version, channel, derived_name, sensor_channel.values())
     calib = {c["token"]: c for c in tables["calibrated_sensor"]}
     channel_of = {sd["token"]: sensor_channel.get(calib[sd["calibrated_sensor_token"]]["sensor_token"])
                   for sd in tables["sample_data"]}
