@@ -81,6 +81,7 @@ def _parse_overrides(items: list[str]) -> dict:
 def _train(args: argparse.Namespace) -> int:
     from r4dyn.data import NuScenesDepth
     from r4dyn.train import TrainConfig, load_checkpoint, load_preset, train
+    from r4dyn.train.checkpoint import require_training_state
     from r4dyn.train.config import PRESETS, note_overrides
 
     _check_out_dir(args.out)
@@ -88,11 +89,10 @@ def _train(args: argparse.Namespace) -> int:
     version = _pick_version(root, args.version) if kind == "nuscenes" else None
     if args.max_steps is not None and args.max_steps < 1:
         raise UserError(f"--max-steps must be >= 1, got {args.max_steps}")
-    ckpt = load_checkpoint(args.resume) if args.resume is not None else None
-    if ckpt is not None and "optimizer" not in ckpt:
-        raise UserError(f"{args.resume} holds exported weights, not a training state: training cannot resume from it")
-    if args.fork_from is not None and "optimizer" not in load_checkpoint(args.fork_from):  # before the data is read
-        raise UserError(f"{args.fork_from} holds exported weights, not a training state: training cannot fork from it")
+    ckpt = (require_training_state(load_checkpoint(args.resume), args.resume, "resume")
+            if args.resume is not None else None)
+    if args.fork_from is not None:  # refused before the data is read
+        require_training_state(load_checkpoint(args.fork_from), args.fork_from, "fork")
     try:
         if ckpt is not None:
             cfg = TrainConfig.from_dict(ckpt["config"])

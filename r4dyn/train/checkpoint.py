@@ -20,7 +20,7 @@ import torch
 from simradar.errors import UserError
 
 __all__ = ["EXPORT_FORMAT", "capture_rng_state", "checkpoint_path", "export_weights", "load_checkpoint",
-           "restore_rng_state", "save_checkpoint"]
+           "require_training_state", "restore_rng_state", "save_checkpoint"]
 
 CHECKPOINT_DIR = "checkpoints"
 LAST = "last.ckpt"
@@ -135,6 +135,14 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         raise UserError(f"cannot read checkpoint: not an r4dyn checkpoint ({_unreadable_why(p, head)})", p) from None
     if not isinstance(ckpt, dict) or "config" not in ckpt or "depth_net" not in ckpt:
         raise UserError("not an r4dyn checkpoint (a torch file without config / depth_net)", p)
+    return ckpt
+
+
+def require_training_state(ckpt: dict[str, Any], path: str | Path, verb: str) -> dict[str, Any]:
+    """``ckpt`` when it holds a training state (optimiser, scheduler, RNG); a UserError naming ``path`` for exported
+    weights (:func:`export_weights`), from which training cannot ``verb`` (resume, fork)."""
+    if "optimizer" not in ckpt:
+        raise UserError(f"{path} holds exported weights, not a training state: training cannot {verb} from it")
     return ckpt
 
 

@@ -56,6 +56,7 @@ from r4dyn.train.checkpoint import (
     LAST,
     capture_rng_state,
     load_checkpoint,
+    require_training_state,
     restore_rng_state,
     save_checkpoint,
 )
@@ -325,9 +326,8 @@ def _start(cfg, dataset, out_dir, max_steps, resume, fork_from, device, progress
     source = resume if resume is not None else fork_from
     if ckpt is None and source is not None:
         ckpt = load_checkpoint(source)
-    if ckpt is not None and "optimizer" not in ckpt:  # exported weights (r4dyn export): no training state
-        verb = "resume" if resume is not None else "fork"
-        raise UserError(f"{source} holds exported weights, not a training state: training cannot {verb} from it")
+    if ckpt is not None:
+        require_training_state(ckpt, source, "resume" if resume is not None else "fork")
     if cfg is None:
         if ckpt is None or fork_from is not None:
             raise ValueError("train() needs a config (or a checkpoint to resume from)")
