@@ -209,8 +209,9 @@ def main(argv: list[str] | None = None) -> int:
         f, t = steps["fork_step"], steps["total_steps"]
         windows = {"before the fork": (f - 19, f), "radar steps 1-20": (f + 1, f + 20),
                    "radar steps, the last 50": (max(f + 1, t - 49), t)}
-        trade = {m: {w: loss_means(study.read_jsonl(r / "train_log.jsonl"), *span) for w, span in windows.items()}
-                 for m, r in runs.items() if m != study.ABLATION}
+        trade = {m: {w: loss_means(train_log, *span) for w, span in windows.items()}
+                 for m, r in runs.items() if m != study.ABLATION
+                 for train_log in [study.read_jsonl(r / "train_log.jsonl")]}  # read once per run
         rows.append({"epochs": epochs, **steps, "eval": ev, "trade": trade,
                      "at_fork": record_at(logs["baseline"], steps["fork_step"]),
                      "end": {m: (lg[-1] if lg else None) for m, lg in logs.items()},
