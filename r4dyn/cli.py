@@ -17,6 +17,7 @@ from pathlib import Path
 from r4dyn import __version__
 from simradar.cli.common import HelpFormatter
 from simradar.errors import UserError, run_with_boundary
+from simradar.io.atomic import check_output_dir
 
 
 def _parse_data(spec: str) -> tuple[str, Path]:
@@ -45,19 +46,6 @@ def _pick_version(root: Path, version: str | None) -> str:
     raise UserError(f"cannot choose a version in {root} (found {found or 'none'}): pass --version")
 
 
-def _check_out_dir(path: str | Path | None) -> None:
-    """UserError when an output folder cannot be one: it, or the nearest existing folder above it, is a file (or
-    /dev/null). Checked before any work, so a long evaluation does not end in 'File exists'."""
-    if path is None:
-        return
-    p = Path(path)
-    for q in (p, *p.parents):
-        if q.exists() or q.is_symlink():
-            if not q.is_dir():
-                raise UserError("exists and is not a directory", q)
-            return
-
-
 #: Config fields a resumed run may change (how long and how it logs, not what it trains).
 RESUME_FIELDS = frozenset({"epochs", "num_workers", "checkpoint_every", "keep_last", "log_every", "image_every",
                            "val_every", "val_samples", "tensorboard", "notes"})
@@ -84,7 +72,7 @@ def _train(args: argparse.Namespace) -> int:
     from r4dyn.train.checkpoint import require_training_state
     from r4dyn.train.config import PRESETS, note_overrides
 
-    _check_out_dir(args.out)
+    check_output_dir(args.out)
     kind, root = _parse_data(args.data)
     version = _pick_version(root, args.version) if kind == "nuscenes" else None
     if args.max_steps is not None and args.max_steps < 1:
@@ -362,7 +350,7 @@ def _eval_compare(args: argparse.Namespace) -> int:
     from r4dyn.eval.compare import is_metrics_json, run_compare
     from r4dyn.eval.run import evaluate, open_nuscenes
 
-    _check_out_dir(args.out)
+    check_output_dir(args.out)
     sources = [Path(args.checkpoint), *(Path(p) for p in args.compare)]
     for p in sources:
         if not p.exists():
@@ -417,7 +405,7 @@ def _eval(args: argparse.Namespace) -> int:
     if not ckpt.exists():
         raise UserError(f"checkpoint not found: {ckpt}")
     out = Path(args.out) if args.out is not None else (ckpt.parent if ckpt.is_file() else ckpt) / "eval"
-    _check_out_dir(out)
+    check_output_dir(out)
     try:
         results = evaluate(ckpt, root, version, split=args.split, max_samples=args.max_samples,
                            median_scaling=_median_flag(args.median_scaling), progress=True,
@@ -439,7 +427,7 @@ def _eval_pred_dir(args: argparse.Namespace, root: Path, version: str) -> int:
     src = Path(args.pred_dir)
     out = Path(args.out) if args.out is not None else (src.parent / f"{src.stem}_eval" if src.is_file()
                                                         else src / "eval")
-    _check_out_dir(out)
+    check_output_dir(out)
     results = evaluate_predictions(args.pred_dir, args.pred_kind, root, version, split=args.split,
                                    max_samples=args.max_samples, median_scaling=_median_flag(args.median_scaling),
                                    progress=True, order=args.pred_order)
@@ -462,7 +450,7 @@ def _viz(args: argparse.Namespace) -> int:
     if args.panel_scale is not None and not 1 <= args.panel_scale <= MAX_PANEL_SCALE:
         raise UserError(f"--panel-scale must be between 1 and {MAX_PANEL_SCALE} (an integer upscale of the "
                         f"network-size panels), got {args.panel_scale}")
-    _check_out_dir(args.out)
+    check_output_dir(args.out)
     root, version = _eval_data(args, "viz")
     ckpt = Path(args.checkpoint)
     if not ckpt.exists():
@@ -491,7 +479,7 @@ def _predict(args: argparse.Namespace) -> int:
     from r4dyn.predict import image_files, predict, predict_many
 
     warn = lambda msg: print(msg, file=sys.stderr)  # noqa: E731
-    _check_out_dir(args.out)
+    check_output_dir(args.out)
     if args.sample is not None:
         from r4dyn.predict import predict_sample
 
@@ -537,7 +525,7 @@ def main(argv: list[str] | None = None) -> int:
         from transfer.eval_kitti import run as run_transfer
 
         def transfer() -> int:
-            _check_out_dir(args.out)  # before the whole study, not at its first write
+            check_output_dir(args.out)  # before the whole study, not at its first write
             return run_transfer(args)
 
         return run_with_boundary("r4dyn transfer", transfer, interrupted=INTERRUPTED)

@@ -159,8 +159,9 @@ def test_radar_budget_reads_the_record_at_the_fork():
 
 
 def test_train_resuming_continues_interrupted_runs_and_forks(study, synth_root, tmp_path):
-    """The studies' one resume rule: a run with a last checkpoint continues it (a fork that started is its own
-    run), a new one starts fresh or from its fork; every step is trained once."""
+    """The studies' one resume rule (train_resuming; train_until up to a fork checkpoint): a run with a last
+    checkpoint continues it (a fork that started is its own run), a new one starts fresh or from its fork; every
+    step is trained once."""
     from r4dyn.data import NuScenesDepth
     from r4dyn.data.spec import data_spec
     from r4dyn.train import load_preset
@@ -180,8 +181,9 @@ def test_train_resuming_continues_interrupted_runs_and_forks(study, synth_root, 
 
     base, fork_run = tmp_path / "baseline", tmp_path / "r4dyn-l"
     assert call(cfg_b, base, max_steps=1) == (1, 1)  # interrupted
-    assert call(cfg_b, base, max_steps=2) == (2, 1) and steps(base) == [1, 2]  # continued, not restarted
-    fork = base / "checkpoints" / "step_0000002.ckpt"
+    fork = study.train_until(cfg_b, data, base, "cpu", None, 2)  # to the fork step: continued, not restarted
+    assert fork == base / "checkpoints" / "step_0000002.ckpt" and fork.is_file() and steps(base) == [1, 2]
+    assert study.train_until(cfg_b, data, base, "cpu", None, 2, before=pytest.fail) == fork  # there: no training
     assert call(cfg_l, fork_run, fork_from=fork, max_steps=3) == (3, 1)
     assert call(cfg_l, fork_run, fork_from=fork) == (4, 1)  # the started fork continues; no second fork
     assert steps(fork_run) == [1, 2, 3, 4]
@@ -192,7 +194,7 @@ def test_study_commands_refuse_bad_options_before_any_stage(study, tmp_path, cap
     a_file = tmp_path / "a-file"
     a_file.write_text("not a folder")
     for argv, needle in ((["--quick", "--out", str(a_file)], "exists and is not a directory"),
-                         (["--quick", "--out", str(a_file / "sub")], "cannot make the work folder"),
+                         (["--quick", "--out", str(a_file / "sub")], "a-file: exists and is not a directory"),
                          (["--quick", "--out", str(tmp_path / "w"), "--report", str(tmp_path)], "is a directory")):
         with pytest.raises(SystemExit, match=needle):
             study.main(argv)

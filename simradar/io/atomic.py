@@ -11,6 +11,22 @@ from pathlib import Path
 import numpy as np
 
 
+def check_output_dir(path: str | Path | None) -> None:
+    """UserError when ``path`` cannot be an output folder: it, or the nearest existing folder above it, is a file
+    (or /dev/null). For the commands that write their folder late: checked before any work, so a long run does not
+    end in 'File exists' or 'Not a directory'."""
+    from simradar.errors import UserError
+
+    if path is None:
+        return
+    p = Path(path)
+    for q in (p, *p.parents):
+        if q.exists() or q.is_symlink():
+            if not q.is_dir():
+                raise UserError("exists and is not a directory", q)
+            return
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     path = Path(path)
     if path.is_dir():

@@ -34,6 +34,7 @@ Items are read from disk by ``--loader-workers`` processes (the synthetic world 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
@@ -219,12 +220,13 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
         fork = None
         if model == "r4dyn-l":  # forks from baseline at the radar start, as in the synthetic study
             fork = study.fork_checkpoint(work, seed, cfg.radar_start_epoch * spe)
-            if not fork.is_file() and not (out / "checkpoints" / "last.ckpt").is_file():
-                log(f"baseline-s{seed}: steps 1-{cfg.radar_start_epoch * spe} (the radar-start checkpoint)")
+            if not (out / "checkpoints" / "last.ckpt").is_file():  # a started fork continues without it
                 bcfg = study.study_config(plan, "baseline", seed, forward_m).replace(**source.config)
-                study.train_resuming(bcfg, data_for("real", seed), work / "runs" / study.run_name("baseline", seed),
-                                     plan.device, Validator(val.items, val.gts, bcfg.min_depth, bcfg.max_depth),
-                                     max_steps=cfg.radar_start_epoch * spe)
+                step = cfg.radar_start_epoch * spe
+                note = functools.partial(log, f"baseline-s{seed}: steps 1-{step} (the radar-start checkpoint)")
+                fork = study.train_until(
+                    bcfg, data_for("real", seed), work / "runs" / study.run_name("baseline", seed), plan.device,
+                    Validator(val.items, val.gts, bcfg.min_depth, bcfg.max_depth), step, before=note)
         log(f"train {name}" + (" (forked from baseline at the radar start)" if fork else ""))
         t = time.perf_counter()
         info = study.train_resuming(cfg, data_for(channel, seed), out, plan.device,

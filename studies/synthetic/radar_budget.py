@@ -91,16 +91,14 @@ def train_pair(study, plan, work: Path, out: Path, forward_m: float, weights: tu
     val = Validator.from_nuscenes(root, VERSION, cfg_b, nusc=ds.nusc)
     runs = {m: out / "runs" / study.run_name(m, SEED)
             for m in ("baseline", "r4dyn-l", *map(weight_run, weights), study.ABLATION)}
-    fork = runs["baseline"] / "checkpoints" / f"step_{fork_step:07d}.ckpt"
 
     def finished(run: Path) -> bool:
         records = study.read_jsonl(run / "train_log.jsonl")
         return bool(records) and records[-1]["step"] >= total
 
     t0 = time.perf_counter()
-    if not fork.is_file():
-        log(f"baseline: steps 1-{fork_step} of {total} (r4dyn-l forks there)")
-        study.train_resuming(cfg_b, cache.with_seed(SEED), runs["baseline"], plan.device, val, max_steps=fork_step)
+    fork = study.train_until(cfg_b, cache.with_seed(SEED), runs["baseline"], plan.device, val, fork_step,
+                             before=lambda: log(f"baseline: steps 1-{fork_step} of {total} (r4dyn-l forks there)"))
     forks = [("r4dyn-l", cfg_l)] + [(weight_run(w), cfg_l.replace(radar_loss_weight=float(w))) for w in weights]
     for name, cfg in forks:
         run = runs[name]

@@ -38,7 +38,7 @@ import platform
 import shutil
 import sys
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -109,13 +109,15 @@ def log(msg: str) -> None:
 def work_folder(path: str | Path, tool: str) -> Path:
     """``path`` as the work folder (made when missing), checked before any stage runs: one line when it cannot be
     one (SystemExit), not a traceback hours later."""
+    from simradar.errors import UserError, os_error_line
+    from simradar.io.atomic import check_output_dir
+
     p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise SystemExit(f"{tool}: {p}: exists and is not a directory (--out names the work folder)")
     try:
+        check_output_dir(p)
         p.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SystemExit(f"{tool}: {p}: cannot make the work folder ({exc.strerror or exc})") from None
+    except (UserError, OSError) as exc:
+        raise SystemExit(f"{tool}: {os_error_line(exc) or exc} (--out names the work folder)") from None
     return p
 
 
@@ -146,7 +148,9 @@ def run_name(model: str, seed: int) -> str:
 
 def fork_checkpoint(work: Path, seed: int, step: int) -> Path:
     """baseline's checkpoint at ``step`` (the radar start), where r4dyn-l of the same seed forks."""
-    return work / "runs" / run_name("baseline", seed) / "checkpoints" / f"step_{step:07d}.ckpt"
+    from r4dyn.train.checkpoint import checkpoint_path
+
+    return checkpoint_path(work / "runs" / run_name("baseline", seed), step)
 
 
 def train_resuming(cfg, items, out: Path, device: str, validator, fork_from: Path | None = None,
@@ -162,6 +166,21 @@ def train_resuming(cfg, items, out: Path, device: str, validator, fork_from: Pat
     res = train(cfg, items, out, max_steps=max_steps, progress=False, device=device, validator=validator, **kw)
     return {"step": res["step"], "total": res["total_steps"], "steps_per_epoch": res["steps_per_epoch"],
             "seconds_per_step": res["seconds_per_step"], "steps_this_call": len(res["losses"])}
+
+
+def train_until(cfg, items, out: Path, device: str, validator, step: int,
+                before: Callable[[], None] | None = None) -> Path:
+    """``out``'s checkpoint at ``step`` (where a fork starts), training ``out`` up to it first when it is missing
+    (:func:`train_resuming` with ``max_steps=step``: an interrupted run continues; ``before()`` is called first,
+    for a progress line)."""
+    from r4dyn.train.checkpoint import checkpoint_path
+
+    ckpt = checkpoint_path(out, step)
+    if not ckpt.is_file():
+        if before is not None:
+            before()
+        train_resuming(cfg, items, out, device, validator, max_steps=step)
+    return ckpt
 
 
 def study_config(plan: StudyPlan, model: str, seed: int, forward_m: float):
@@ -329,10 +348,10 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
         f"({time.perf_counter() - t0:.0f} s)")
     runs = work / "runs"
 
-    def run(model: str, seed: int, **kw) -> dict:
+    def setup(model: str, seed: int) -> tuple:  # train_resuming's / train_until's leading arguments for one run
         cfg = study_config(plan, model, seed, forward_m)
         validator = Validator(val_items.items, val_items.gts, cfg.min_depth, cfg.max_depth)
-        return train_resuming(cfg, cache.with_seed(seed), runs / run_name(model, seed), plan.device, validator, **kw)
+        return cfg, cache.with_seed(seed), runs / run_name(model, seed), plan.device, validator
 
     spe = steps_per_epoch(len(cache), plan.batch_size)
 
@@ -343,7 +362,7 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
             return
         t = time.perf_counter()
         log(stage + (" (forked from baseline at the radar start)" if "fork_from" in kw else ""))
-        info = run(model, seed, **kw)
+        info = train_resuming(*setup(model, seed), **kw)
         part = stamps.done(f"part-{stage}")
         secs = time.perf_counter() - t + (float(part["seconds"]) if part else 0.0)
         stamps.mark(stage, secs, **info)
@@ -357,8 +376,7 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
         if stamps.done(b_stage) is None and stamps.done(f"part-{b_stage}") is None:
             t = time.perf_counter()
             log(f"{b_stage}: steps 1-{fork_step} (r4dyn-l forks there)")
-            if not fork_ckpt.is_file():
-                run("baseline", seed, max_steps=fork_step)
+            train_until(*setup("baseline", seed), fork_step)
             stamps.mark(f"part-{b_stage}", time.perf_counter() - t)
         stage_run("r4dyn-l", seed, fork_from=fork_ckpt)
         stage_run("baseline", seed)  # the rest of its run (a resume: the same as one uninterrupted run)
