@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import types
 import typing
 from dataclasses import dataclass, field
 
 import yaml
+
+from simradar.typed import checked_value
 
 # Object-level radar cross sections (dBsm) by class, typical 77 GHz figures for the whole object.
 DEFAULT_CLASS_RCS_DBSM: dict[str, float] = {
@@ -195,7 +196,7 @@ class SimConfig:
                     continue
                 key = prefix + f.name
                 try:
-                    kw[f.name] = _checked(values[f.name], hints[f.name], _RANGES.get(key))
+                    kw[f.name] = checked_value(values[f.name], hints[f.name], _RANGES.get(key))
                 except ValueError as e:
                     raise UserError(f"{key} must be {e}, got {values[f.name]!r}", source) from None
             try:
@@ -237,47 +238,6 @@ _RANGES: dict[str, str] = {
     "measurement.moving_threshold_mps": ">= 0",
     "measurement.stationary_candidate_share": "[0, 1)",
 }
-
-
-def _checked(v, hint, limit: str | None):
-    """``v`` if it is of type ``hint`` (bool strictly bool, int not bool, float any finite number) and inside
-    ``limit``; a list becomes a tuple for tuple fields. Raises ValueError with what was expected."""
-    args = typing.get_args(hint)
-    if isinstance(hint, types.UnionType):  # X | None
-        if v is None and type(None) in args:
-            return None
-        (hint,) = [a for a in args if a is not type(None)]
-        args = typing.get_args(hint)
-    origin = typing.get_origin(hint)
-    if hint is bool:
-        if not isinstance(v, bool):
-            raise ValueError("true or false")
-        return v
-    if hint is str:
-        if not isinstance(v, str):
-            raise ValueError("a string")
-        return v
-    if origin is tuple:
-        if not (isinstance(v, list | tuple) and len(v) == len(args)):
-            raise ValueError(f"a list of {len(args)} numbers")
-        return tuple(_checked(x, a, None) for x, a in zip(v, args, strict=True))
-    if origin is dict:
-        if not (isinstance(v, dict) and all(isinstance(k, str) for k in v)):
-            raise ValueError("a mapping of names to numbers")
-        return {k: _checked(x, args[1], None) for k, x in v.items()}
-    if hint is int:
-        ok = isinstance(v, int) and not isinstance(v, bool)
-        what = "an integer"
-    else:  # float
-        ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-        what = "a finite number"
-    if not ok:
-        raise ValueError(what + ("" if limit in (None, "any") else f" {limit}"))
-    inside = {None: True, "any": True, "> 0": v > 0, ">= 0": v >= 0, ">= -1": v >= -1,
-              "[0, 1)": 0 <= v < 1}[limit]
-    if not inside:
-        raise ValueError(f"{what} {limit}" if limit != "[0, 1)" else f"{what} in [0, 1)")
-    return v
 
 
 def _plain(v):

@@ -231,6 +231,25 @@ def test_numbers_from_yaml_strings_are_coerced():
             TrainConfig.from_dict(bad)
 
 
+def test_train_and_sim_configs_refuse_a_bad_value_in_the_same_words():
+    """One type check (simradar.typed.checked_value) behind TrainConfig and SimConfig: the same bad YAML value gets
+    the same sentence, naming the field."""
+    from simradar.config import SimConfig
+    from simradar.errors import UserError
+
+    for train_key, sim_key, value, words in (("augment", "measurement.quantise", "maybe", "must be true or false"),
+                                             ("min_depth", "density.density_percent", float("nan"),
+                                              "must be a finite number"),
+                                             ("radar_input_channel", "spec", 5, "must be a string")):
+        with pytest.raises(ValueError) as train_err:
+            TrainConfig.from_dict({train_key: value})
+        *section, field = sim_key.split(".")
+        with pytest.raises(UserError) as sim_err:
+            SimConfig.from_dict({section[0]: {field: value}} if section else {field: value})
+        assert str(train_err.value) == f"{train_key} {words}, got {value!r}"
+        assert str(sim_err.value) == f"{sim_key} {words}, got {value!r}"
+
+
 def test_config_rejects_non_finite_out_of_range_and_non_bool_values(synth_root, tmp_path, capsys):
     for changes, needle in (({"lr": float("nan")}, "lr must be a finite number, got nan"),
                             ({"lr": float("inf")}, "lr must be a finite number, got inf"),

@@ -68,11 +68,14 @@ from __future__ import annotations
 import dataclasses
 import importlib.resources
 import math
+import typing
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import yaml
+
+from simradar.typed import checked_value
 
 __all__ = ["PRESET_DIR", "PRESETS", "TrainConfig", "load_preset", "note_overrides", "paper_schedule", "preset_names"]
 
@@ -185,15 +188,15 @@ class TrainConfig:
     def _check_types(self) -> None:
         """bool fields take only YAML true/false (a string such as "maybe" would read as true), every float is
         finite (NaN passes every ``<`` check below and would reach the optimiser)."""
+        hints = typing.get_type_hints(type(self))
         for f in fields(self):
+            if f.name in ("betas", "size_wh", "notes"):  # checked with their own messages
+                continue
             v = getattr(self, f.name)
-            kind = str(f.type)
-            if kind == "bool" and not isinstance(v, bool):
-                raise ValueError(f"{f.name} must be true or false, got {v!r}")
-            if kind in ("str", "str | None") and not (isinstance(v, str) or (v is None and kind != "str")):
-                raise ValueError(f"{f.name} must be a string, got {v!r}")
-            if kind.startswith("float") and v is not None and not math.isfinite(v):
-                raise ValueError(f"{f.name} must be a finite number, got {v!r}")
+            try:
+                checked_value(v, hints[f.name])
+            except ValueError as e:
+                raise ValueError(f"{f.name} must be {e}, got {v!r}") from None
         if not all(math.isfinite(b) and 0.0 <= b < 1.0 for b in self.betas):
             raise ValueError(f"betas must be two numbers in [0, 1) (Adam's moment decays), got {list(self.betas)}")
 
