@@ -186,8 +186,9 @@ class TrainConfig:
                 object.__setattr__(self, f.name, int(v))
 
     def _check_types(self) -> None:
-        """bool fields take only YAML true/false (a string such as "maybe" would read as true), every float is
-        finite (NaN passes every ``<`` check below and would reach the optimiser)."""
+        """Every field against its annotation (:func:`simradar.typed.checked_value`, SimConfig's check): bool fields
+        take only YAML true/false (a string such as "maybe" would read as true), every float is finite (NaN passes
+        every ``<`` check below and would reach the optimiser)."""
         hints = typing.get_type_hints(type(self))
         for f in fields(self):
             if f.name in ("betas", "size_wh", "notes"):  # checked with their own messages
