@@ -147,15 +147,36 @@ def test_radar_trace_region_ratios_on_a_crafted_frame():
     assert r["unsupervised"] == pytest.approx(1.0)  # 31 pixels at 0.5, 34 at 1.0, 24 at 2.0, one at 3.0
 
 
-def test_radar_budget_reads_the_record_at_the_fork():
-    """radar_budget.record_at: the last validation at or before a step (the baseline's state at the radar start)."""
+@pytest.fixture(scope="module")
+def budget():
     spec = importlib.util.spec_from_file_location("radar_budget", SCRIPT.with_name("radar_budget.py"))
-    budget = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(budget)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_radar_budget_reads_the_record_at_the_fork(budget):
+    """radar_budget.record_at: the last validation at or before a step (the baseline's state at the radar start)."""
     records = [{"step": 50, "median_ratio": 0.9}, {"step": 100, "median_ratio": 1.1}, {"step": 150, "x": 2}]
     assert budget.record_at(records, 120)["median_ratio"] == 1.1
     assert budget.record_at(records, 100)["step"] == 100  # at the step itself
     assert budget.record_at(records, 49) is None
+
+
+def test_radar_budget_refuses_bad_rows_before_training(budget, tmp_path, capsys):
+    """Every row option is checked before the work folder is read (exit 2, one line naming the option)."""
+    work = tmp_path / "no-study"
+    for argv, needle in ((["--radar-weights", "0"], "--radar-weights must be positive"),
+                         (["--epochs", "6"], "--epochs: multiples of 4"),
+                         (["--sizes", "128x64"], "128x64 is the study's own input size"),
+                         (["--sizes", "100x64"], "--sizes: size_wh must be multiples of 32"),
+                         (["--sizes", "wide"], "size must look like 576x320")):
+        with pytest.raises(SystemExit) as exc:
+            budget.main(["--work", str(work), "--report", str(tmp_path / "r.md"), *argv])
+        assert exc.value.code == 2 and needle in capsys.readouterr().err, argv
+    assert not work.exists() and not (tmp_path / "r.md").exists()
+    assert budget.row_folder(40, (128, 64), (128, 64)) == "e40"  # the committed runs keep their folders
+    assert budget.row_folder(4, (320, 192), (128, 64)) == "e4-320x192"
 
 
 def test_train_resuming_continues_interrupted_runs_and_forks(study, synth_root, tmp_path):

@@ -1,7 +1,7 @@
 """Does a baseline trained longer keep its scale through the radar phase? r4dyn-l at the paper's epoch count.
 
     python studies/synthetic/radar_budget.py [--work /tmp/r4dyn-study-full] [--epochs 40 ...]
-        [--radar-weights W ...] [--faithful] [--report PATH]
+        [--radar-weights W ...] [--faithful] [--sizes WxH ...] [--report PATH]
 
 The study trains 4 epochs (the paper: 40) and r4dyn-l forks ``baseline`` after 3 (162 steps on the full world):
 there its radar phase shrinks the depth of everything it does not supervise (``RADAR-TRACE.md``). The paper
@@ -19,6 +19,11 @@ and velocity losses, not a change of the protocol (the study keeps 0.2).
 ``--faithful`` adds, at the longest length, the study's ablation ``baseline-faithful`` (Monodepth2's initialisation,
 no scale-aware start) trained for the whole run: does the longer budget escape the trap the study's 4 epochs stay
 in (depth at ~2 % of the true scale)?
+
+``--sizes WxH ...`` adds rows at the study's 4 epochs with another network input size (e.g. 320x192, the GPU
+plan's): does a network that sees the cars with more pixels keep the scale through the radar phase? Everything
+else is the study's (data, batch, initialisation, loss weights, schedule); the evaluation is on the Monodepth2
+protocol (ground truth at the camera's resolution), so the rows compare across sizes.
 
 Resumable: finished trainings and evaluations are stamped in ``WORK/radar_budget/e<E>/`` (each training also
 resumes from its last checkpoint).
@@ -38,6 +43,8 @@ HERE = Path(__file__).resolve().parent
 if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 from radar_fork import VERSION, load_study  # noqa: E402
+
+from simradar.cli.common import parse_size  # noqa: E402
 
 SEED = 0
 
@@ -62,6 +69,12 @@ def summary(res, check: tuple[bool, str]) -> dict:
 def weight_run(weight: float) -> str:
     """The run name of an r4dyn-l fork with ``radar_loss_weight = weight``."""
     return f"r4dyn-l-w{weight:g}"
+
+
+def row_folder(epochs: int, size_wh: tuple[int, int], study_wh: tuple[int, int]) -> str:
+    """The folder name of one row's runs under ``WORK/radar_budget/``: ``e<E>`` at the study's input size, else
+    ``e<E>-<W>x<H>``."""
+    return f"e{epochs}" if tuple(size_wh) == tuple(study_wh) else f"e{epochs}-{size_wh[0]}x{size_wh[1]}"
 
 
 def train_pair(study, plan, work: Path, out: Path, forward_m: float, weights: tuple[float, ...] = (),
@@ -160,6 +173,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="at the longest length, also forks with these L_r weights (the paper: 0.2)")
     ap.add_argument("--faithful", action="store_true",
                     help="at the longest length, also train the ablation baseline-faithful (Monodepth2's start)")
+    ap.add_argument("--sizes", type=parse_size, nargs="*", default=[], metavar="WxH",
+                    help="also rows at the study's 4 epochs with these network input sizes (e.g. 320x192)")
     ap.add_argument("--report", default=str(HERE / "RADAR-BUDGET.md"))
     args = ap.parse_args(argv)
     study = load_study()
@@ -168,6 +183,14 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--radar-weights must be positive numbers, got {args.radar_weights}")
     if any(e < 8 or e % 4 for e in args.epochs):
         ap.error("--epochs: multiples of 4 above the study's 4 (the paper's schedule in proportion), e.g. 40")
+    study_wh = study.PLANS["full"].size_wh
+    for size_wh in args.sizes:
+        if size_wh == study_wh:
+            ap.error(f"--sizes: {size_wh[0]}x{size_wh[1]} is the study's own input size (its runs are the first row)")
+        try:  # TrainConfig's own rule (multiples of 32), before any training
+            study.study_config(dataclasses.replace(study.PLANS["full"], size_wh=size_wh), "baseline", SEED, 1.0)
+        except ValueError as e:
+            ap.error(f"--sizes: {e}")
     from r4dyn.eval.run import open_nuscenes
     from simradar.io.atomic import atomic_write_text
 
@@ -182,10 +205,12 @@ def main(argv: list[str] | None = None) -> int:
     study_runs = {m: work / "runs" / study.run_name(m, SEED)
                   for m in ("baseline", "r4dyn-l", *((study.ABLATION,) if args.faithful else ()))}
     spe0 = None
-    for epochs in [base_plan.epochs, *args.epochs]:
-        plan = dataclasses.replace(base_plan, epochs=epochs,
+    grid = [(base_plan.epochs, base_plan.size_wh), *((e, base_plan.size_wh) for e in args.epochs),
+            *((base_plan.epochs, s) for s in args.sizes)]
+    for epochs, size_wh in grid:
+        plan = dataclasses.replace(base_plan, epochs=epochs, size_wh=size_wh,
                                    val_every=max(base_plan.val_every, base_plan.val_every * epochs // 16))
-        if epochs == base_plan.epochs:  # the study's own runs
+        if (epochs, size_wh) == (base_plan.epochs, base_plan.size_wh):  # the study's own runs
             runs = study_runs
             evals = {m: work / "eval" / study.run_name(m, SEED) for m in runs}  # the study's own evaluations
             cfg = study.study_config(plan, "r4dyn-l", SEED, forward_m)
@@ -194,8 +219,8 @@ def main(argv: list[str] | None = None) -> int:
             steps = {"steps_per_epoch": spe0, "fork_step": cfg.radar_start_epoch * spe0,
                      "total_steps": epochs * spe0}
         else:
-            out = work / "radar_budget" / f"e{epochs}"
-            longest = epochs == max(args.epochs)
+            out = work / "radar_budget" / row_folder(epochs, size_wh, base_plan.size_wh)
+            longest = size_wh == base_plan.size_wh and epochs == max(args.epochs)
             weights = tuple(args.radar_weights) if longest else ()
             faithful = args.faithful and longest
             steps = train_pair(study, plan, work, out, forward_m, weights, faithful)
@@ -210,23 +235,28 @@ def main(argv: list[str] | None = None) -> int:
         trade = {m: {w: loss_means(train_log, *span) for w, span in windows.items()}
                  for m, r in runs.items() if m != study.ABLATION
                  for train_log in [study.read_jsonl(r / "train_log.jsonl")]}  # read once per run
-        rows.append({"epochs": epochs, **steps, "eval": ev, "trade": trade,
+        at = "" if size_wh == base_plan.size_wh else f" at {size_wh[0]}x{size_wh[1]}"
+        rows.append({"epochs": epochs, "label": f"{epochs}{at}", "at": at, **steps, "eval": ev, "trade": trade,
                      "at_fork": record_at(logs["baseline"], steps["fork_step"]),
                      "end": {m: (lg[-1] if lg else None) for m, lg in logs.items()},
                      "curve": [(r["step"], r["median_ratio"], b["median_ratio"] if b else None)
                                for r in logs["r4dyn-l"] if r["step"] > steps["fork_step"]
                                for b in [record_at(logs["baseline"], r["step"])]]})
-        log(f"{epochs} epochs: {json.dumps(ev)}")
-    lines = ["# Training length and the radar phase (diagnostic, full world, seed 0)", "",
+        log(f"{epochs} epochs at {size_wh[0]}x{size_wh[1]}: {json.dumps(ev)}")
+    lines = ["# Training length" + (", input size" if args.sizes else "") + " and the radar phase (diagnostic, full "
+             "world, seed 0)", "",
              f"Generated by `python studies/synthetic/radar_budget.py --work {work} --epochs "
              f"{' '.join(map(str, args.epochs))}"
              + (f" --radar-weights {' '.join(f'{w:g}' for w in args.radar_weights)}" if args.radar_weights else "")
              + (" --faithful" if args.faithful else "")
+             + (f" --sizes {' '.join('x'.join(map(str, s)) for s in args.sizes)}" if args.sizes else "")
              + "`. `baseline` and its `r4dyn-l` fork with the study's config "
              "(128x64, batch 4, the scale-aware initialisation, the paper's loss weights), the paper's schedule in "
-             "proportion to each length; only the number of epochs differs between rows. 4 epochs are the study's "
-             "own runs. Evaluation and scale check as in the study (val scenes, unscaled, d1 >= 0.5 and the top "
-             "third farther on >= 90 % of images). One seed: a diagnostic of the study's failure, no claim.", "",
+             "proportion to each length; only the number of epochs"
+             + (" or the network input size" if args.sizes else "") + " differs between rows. 4 epochs"
+             + (" at 128x64" if args.sizes else "") + " are the study's own runs. Evaluation and scale check as in "
+             "the study (val scenes, unscaled, d1 >= 0.5 and the top third farther on >= 90 % of images). One "
+             "seed: a diagnostic of the study's failure, no claim.", "",
              "## At the radar start and at the end", "",
              "| epochs | steps (fork / total) | baseline at the fork: depth / LiDAR, d1 (val subset) | "
              "baseline: d1, AbsRel, Cars AbsRel | r4dyn-l: d1, AbsRel, Cars AbsRel | r4dyn-l / baseline "
@@ -237,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
         fork, end_b, end_l = r["at_fork"], r["end"]["baseline"], r["end"]["r4dyn-l"]
         verdict = "; ".join(("pass" if x["passes"] else "FAIL: " + x["problems"]) for x in (b, lr))
         lines.append(
-            f"| {r['epochs']} | {r['fork_step']} / {r['total_steps']} | "
+            f"| {r['label']} | {r['fork_step']} / {r['total_steps']} | "
             f"{f3(fork and fork['median_ratio'])}, {f3(fork and fork['d1'])} | "
             f"{b['d1']:.3f}, {b['abs_rel']:.3f}, {b['cars_abs_rel']:.3f} | "
             f"{lr['d1']:.3f}, {lr['abs_rel']:.3f}, {lr['cars_abs_rel']:.3f} | "
@@ -253,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
                 if m == "r4dyn-l" and w == "before the fork":  # the fork: the same steps as baseline's
                     continue
                 ratio = 0.2 * v["radar"] / v["photometric"] if v["radar"] > 0 else float("nan")
-                lines.append(f"| {r['epochs']} | {m} | {w} | {v['photometric']:.4f} | {v['velocity']:.3f} | "
+                lines.append(f"| {r['label']} | {m} | {w} | {v['photometric']:.4f} | {v['velocity']:.3f} | "
                              f"{v['radar']:.3f} | {'-' if ratio != ratio else f'{ratio:.0f}'} |")
     extra = [(r, m) for r in rows for m in r["eval"] if m.startswith("r4dyn-l-w")]
     if extra:
@@ -281,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
                          f"{'pass' if e['passes'] else 'FAIL: ' + e['problems']} |")
     lines += ["", "## The radar phase on the val subset (unscaled median predicted / LiDAR depth)", ""]
     for r in rows:
-        lines += [f"{r['epochs']} epochs (fork at step {r['fork_step']}):", "",
+        lines += [f"{r['epochs']} epochs{r['at']} (fork at step {r['fork_step']}):", "",
                   "| step | r4dyn-l | baseline (same step) |", "|---:|---:|---:|"]
         lines += [f"| {s} | {a:.3f} | {f3(b)} |" for s, a, b in r["curve"]] + [""]
     notes = HERE / "interpretation-radar-budget.md"
