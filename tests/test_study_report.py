@@ -151,6 +151,7 @@ def test_radar_trace_region_ratios_on_a_crafted_frame():
 def budget():
     spec = importlib.util.spec_from_file_location("radar_budget", SCRIPT.with_name("radar_budget.py"))
     module = importlib.util.module_from_spec(spec)
+    sys.modules["radar_budget"] = module  # its dataclass looks its module up there
     spec.loader.exec_module(module)
     return module
 
@@ -175,8 +176,11 @@ def test_radar_budget_refuses_bad_rows_before_training(budget, tmp_path, capsys)
             budget.main(["--work", str(work), "--report", str(tmp_path / "r.md"), *argv])
         assert exc.value.code == 2 and needle in capsys.readouterr().err, argv
     assert not work.exists() and not (tmp_path / "r.md").exists()
-    assert budget.row_folder(40, (128, 64), (128, 64)) == "e40"  # the committed runs keep their folders
-    assert budget.row_folder(4, (320, 192), (128, 64)) == "e4-320x192"
+    study_wh = (128, 64)
+    assert budget.Row(40, study_wh).folder(study_wh) == "e40"  # the committed runs keep their folders
+    assert budget.Row(4, (320, 192)).folder(study_wh) == "e4-320x192"
+    assert budget.Row(4, study_wh, automask=False).folder(study_wh) == "e4-no-automask"
+    assert budget.Row(4, (320, 192)).label(study_wh, " epochs") == "4 epochs at 320x192"
 
 
 def test_train_resuming_continues_interrupted_runs_and_forks(study, synth_root, tmp_path):

@@ -71,24 +71,40 @@ def weight_run(weight: float) -> str:
     return f"r4dyn-l-w{weight:g}"
 
 
-def row_folder(epochs: int, size_wh: tuple[int, int], study_wh: tuple[int, int]) -> str:
-    """The folder name of one row's runs under ``WORK/radar_budget/``: ``e<E>`` at the study's input size, else
-    ``e<E>-<W>x<H>``."""
-    return f"e{epochs}" if tuple(size_wh) == tuple(study_wh) else f"e{epochs}-{size_wh[0]}x{size_wh[1]}"
+@dataclasses.dataclass(frozen=True)
+class Row:
+    """One row of the report: ``baseline`` and its ``r4dyn-l`` fork trained ``epochs`` at ``size_wh`` (network
+    input, pixels), with Monodepth2's automask on or off (in both runs)."""
+
+    epochs: int
+    size_wh: tuple[int, int]
+    automask: bool = True
+
+    def folder(self, study_wh: tuple[int, int]) -> str:
+        """The folder of its runs under ``WORK/radar_budget/``: ``e<E>``, then ``-<W>x<H>`` at another input size
+        than the study's and ``-no-automask``."""
+        size = "" if tuple(self.size_wh) == tuple(study_wh) else f"-{self.size_wh[0]}x{self.size_wh[1]}"
+        return f"e{self.epochs}{size}" + ("" if self.automask else "-no-automask")
+
+    def label(self, study_wh: tuple[int, int], unit: str = "") -> str:
+        """How the report names it: ``40``, ``4 at 320x192``, ``4, no automask`` (``unit`` after the epochs)."""
+        size = "" if tuple(self.size_wh) == tuple(study_wh) else f" at {self.size_wh[0]}x{self.size_wh[1]}"
+        return f"{self.epochs}{unit}{size}" + ("" if self.automask else ", no automask")
 
 
 def train_pair(study, plan, work: Path, out: Path, forward_m: float, weights: tuple[float, ...] = (),
-               faithful: bool = False) -> dict:
+               faithful: bool = False, automask: bool = True) -> dict:
     """``baseline`` (to its fork step, then to the end), ``r4dyn-l`` forked from it, one fork per radar loss
-    weight in ``weights`` and with ``faithful`` the study's ablation (its own run); returns the step counts."""
+    weight in ``weights`` and with ``faithful`` the study's ablation (its own run); ``automask=False`` switches
+    Monodepth2's automask off in baseline and r4dyn-l. Returns the step counts."""
     from r4dyn.data import NuScenesDepth
     from r4dyn.data.cache import CachedItems
     from r4dyn.train.loop import steps_per_epoch
     from r4dyn.train.validate import Validator
 
     root = work / "data" / "nuscenes"
-    cfg_b = study.study_config(plan, "baseline", SEED, forward_m)
-    cfg_l = study.study_config(plan, "r4dyn-l", SEED, forward_m)
+    cfg_b = study.study_config(plan, "baseline", SEED, forward_m).replace(automask=automask)
+    cfg_l = study.study_config(plan, "r4dyn-l", SEED, forward_m).replace(automask=automask)
     ds = NuScenesDepth(root, VERSION, split="train", size_wh=plan.size_wh, augment=True, use_sweeps=True,
                        target_stride=plan.target_stride, radar_supervision=True, radar_input=False)
     spe = steps_per_epoch(len(ds), plan.batch_size)
@@ -155,10 +171,11 @@ def evaluate_runs(study, work: Path, runs: dict[str, Path], evals: dict[str, Pat
 
 
 def loss_means(records: list[dict], first: int, last: int) -> dict[str, float]:
-    """Mean photometric, velocity and radar loss over the logged steps ``first..last`` (inclusive)."""
+    """Mean photometric, velocity and radar loss and automask share (of pixels kept) over the logged steps
+    ``first..last`` (inclusive)."""
     sel = [r for r in records if first <= r["step"] <= last]
     return {k: sum(r[k] for r in sel) / len(sel) if sel else float("nan")
-            for k in ("photometric", "velocity", "radar")}
+            for k in ("photometric", "velocity", "radar", "automask_fraction")}
 
 
 def f3(x) -> str:
@@ -175,6 +192,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="at the longest length, also train the ablation baseline-faithful (Monodepth2's start)")
     ap.add_argument("--sizes", type=parse_size, nargs="*", default=[], metavar="WxH",
                     help="also rows at the study's 4 epochs with these network input sizes (e.g. 320x192)")
+    ap.add_argument("--no-automask", action="store_true",
+                    help="also a row at the study's 4 epochs with Monodepth2's automask off in both runs")
     ap.add_argument("--report", default=str(HERE / "RADAR-BUDGET.md"))
     args = ap.parse_args(argv)
     study = load_study()
@@ -205,12 +224,14 @@ def main(argv: list[str] | None = None) -> int:
     study_runs = {m: work / "runs" / study.run_name(m, SEED)
                   for m in ("baseline", "r4dyn-l", *((study.ABLATION,) if args.faithful else ()))}
     spe0 = None
-    grid = [(base_plan.epochs, base_plan.size_wh), *((e, base_plan.size_wh) for e in args.epochs),
-            *((base_plan.epochs, s) for s in args.sizes)]
-    for epochs, size_wh in grid:
-        plan = dataclasses.replace(base_plan, epochs=epochs, size_wh=size_wh,
+    study_wh, own = base_plan.size_wh, Row(base_plan.epochs, base_plan.size_wh)
+    grid = [own, *(Row(e, study_wh) for e in args.epochs), *(Row(base_plan.epochs, s) for s in args.sizes),
+            *((Row(base_plan.epochs, study_wh, automask=False),) if args.no_automask else ())]
+    for row in grid:
+        epochs = row.epochs
+        plan = dataclasses.replace(base_plan, epochs=epochs, size_wh=row.size_wh,
                                    val_every=max(base_plan.val_every, base_plan.val_every * epochs // 16))
-        if (epochs, size_wh) == (base_plan.epochs, base_plan.size_wh):  # the study's own runs
+        if row == own:  # the study's own runs
             runs = study_runs
             evals = {m: work / "eval" / study.run_name(m, SEED) for m in runs}  # the study's own evaluations
             cfg = study.study_config(plan, "r4dyn-l", SEED, forward_m)
@@ -219,11 +240,11 @@ def main(argv: list[str] | None = None) -> int:
             steps = {"steps_per_epoch": spe0, "fork_step": cfg.radar_start_epoch * spe0,
                      "total_steps": epochs * spe0}
         else:
-            out = work / "radar_budget" / row_folder(epochs, size_wh, base_plan.size_wh)
-            longest = size_wh == base_plan.size_wh and epochs == max(args.epochs)
+            out = work / "radar_budget" / row.folder(study_wh)
+            longest = row == Row(max(args.epochs), study_wh)
             weights = tuple(args.radar_weights) if longest else ()
             faithful = args.faithful and longest
-            steps = train_pair(study, plan, work, out, forward_m, weights, faithful)
+            steps = train_pair(study, plan, work, out, forward_m, weights, faithful, row.automask)
             models = ("baseline", "r4dyn-l", *map(weight_run, weights), *((study.ABLATION,) if faithful else ()))
             runs = {m: out / "runs" / study.run_name(m, SEED) for m in models}
             evals = {m: out / "eval" / m for m in runs}
@@ -235,26 +256,28 @@ def main(argv: list[str] | None = None) -> int:
         trade = {m: {w: loss_means(train_log, *span) for w, span in windows.items()}
                  for m, r in runs.items() if m != study.ABLATION
                  for train_log in [study.read_jsonl(r / "train_log.jsonl")]}  # read once per run
-        at = "" if size_wh == base_plan.size_wh else f" at {size_wh[0]}x{size_wh[1]}"
-        rows.append({"epochs": epochs, "label": f"{epochs}{at}", "at": at, **steps, "eval": ev, "trade": trade,
+        rows.append({"epochs": epochs, "label": row.label(study_wh), "title": row.label(study_wh, " epochs"),
+                     **steps, "eval": ev, "trade": trade,
                      "at_fork": record_at(logs["baseline"], steps["fork_step"]),
                      "end": {m: (lg[-1] if lg else None) for m, lg in logs.items()},
                      "curve": [(r["step"], r["median_ratio"], b["median_ratio"] if b else None)
                                for r in logs["r4dyn-l"] if r["step"] > steps["fork_step"]
                                for b in [record_at(logs["baseline"], r["step"])]]})
-        log(f"{epochs} epochs at {size_wh[0]}x{size_wh[1]}: {json.dumps(ev)}")
-    lines = ["# Training length" + (", input size" if args.sizes else "") + " and the radar phase (diagnostic, full "
-             "world, seed 0)", "",
+        log(f"{row.label(study_wh)}: {json.dumps(ev)}")
+    lines = ["# Training length" + (", input size" if args.sizes else "") + (", automask" if args.no_automask else "")
+             + " and the radar phase (diagnostic, full world, seed 0)", "",
              f"Generated by `python studies/synthetic/radar_budget.py --work {work} --epochs "
              f"{' '.join(map(str, args.epochs))}"
              + (f" --radar-weights {' '.join(f'{w:g}' for w in args.radar_weights)}" if args.radar_weights else "")
              + (" --faithful" if args.faithful else "")
              + (f" --sizes {' '.join('x'.join(map(str, s)) for s in args.sizes)}" if args.sizes else "")
+             + (" --no-automask" if args.no_automask else "")
              + "`. `baseline` and its `r4dyn-l` fork with the study's config "
              "(128x64, batch 4, the scale-aware initialisation, the paper's loss weights), the paper's schedule in "
-             "proportion to each length; only the number of epochs"
-             + (" or the network input size" if args.sizes else "") + " differs between rows. 4 epochs"
-             + (" at 128x64" if args.sizes else "") + " are the study's own runs. Evaluation and scale check as in "
+             "proportion to each length; only " + ("what the epochs column names (the number of epochs, the network "
+             "input size, the automask in both runs)" if args.sizes or args.no_automask else "the number of epochs")
+             + " differs between rows. " + ("The runs of row `4`" if args.sizes or args.no_automask else "4 epochs")
+             + " are the study's own. Evaluation and scale check as in "
              "the study (val scenes, unscaled, d1 >= 0.5 and the top third farther on >= 90 % of images). One "
              "seed: a diagnostic of the study's failure, no claim.", "",
              "## At the radar start and at the end", "",
@@ -274,9 +297,10 @@ def main(argv: list[str] | None = None) -> int:
             f"{f3(end_l['median_ratio'])} / {f3(end_b['median_ratio'])} | {f3(end_b.get('t_ratio'))} | {verdict} |")
     lines += ["", "## What the radar phase trades (training losses, means over logged steps)", "",
               "L_p photometric, L_v velocity (m), L_r radar (m; the total loss weighs them 1, 0.02 and 0.2, "
-              "the paper's lambda_2 and lambda_3).", "",
-              "| epochs | run | window (steps) | L_p | L_v | L_r | 0.2 L_r / L_p |",
-              "|---:|:---|:---|---:|---:|---:|---:|"]
+              "the paper's lambda_2 and lambda_3); automask: the share of pixels it keeps in L_p (Monodepth2's "
+              "automask drops a pixel whose unwarped source frame matches better than the warped one).", "",
+              "| epochs | run | window (steps) | L_p | L_v | L_r | 0.2 L_r / L_p | automask: share kept |",
+              "|---:|:---|:---|---:|---:|---:|---:|---:|"]
     for r in rows:
         for m in ("baseline", "r4dyn-l"):
             for w, v in r["trade"][m].items():
@@ -284,7 +308,8 @@ def main(argv: list[str] | None = None) -> int:
                     continue
                 ratio = 0.2 * v["radar"] / v["photometric"] if v["radar"] > 0 else float("nan")
                 lines.append(f"| {r['label']} | {m} | {w} | {v['photometric']:.4f} | {v['velocity']:.3f} | "
-                             f"{v['radar']:.3f} | {'-' if ratio != ratio else f'{ratio:.0f}'} |")
+                             f"{v['radar']:.3f} | {'-' if ratio != ratio else f'{ratio:.0f}'} | "
+                             f"{v['automask_fraction']:.3f} |")
     extra = [(r, m) for r in rows for m in r["eval"] if m.startswith("r4dyn-l-w")]
     if extra:
         lines += ["", "## Sensitivity to the radar loss weight (forks of the same checkpoint; the protocol keeps "
@@ -311,7 +336,7 @@ def main(argv: list[str] | None = None) -> int:
                          f"{'pass' if e['passes'] else 'FAIL: ' + e['problems']} |")
     lines += ["", "## The radar phase on the val subset (unscaled median predicted / LiDAR depth)", ""]
     for r in rows:
-        lines += [f"{r['epochs']} epochs{r['at']} (fork at step {r['fork_step']}):", "",
+        lines += [f"{r['title']} (fork at step {r['fork_step']}):", "",
                   "| step | r4dyn-l | baseline (same step) |", "|---:|---:|---:|"]
         lines += [f"| {s} | {a:.3f} | {f3(b)} |" for s, a, b in r["curve"]] + [""]
     notes = HERE / "interpretation-radar-budget.md"
