@@ -1,7 +1,7 @@
 """Does a baseline trained longer keep its scale through the radar phase? r4dyn-l at the paper's epoch count.
 
     python studies/synthetic/radar_budget.py [--work /tmp/r4dyn-study-full] [--epochs 40 ...]
-        [--radar-weights W ...] [--faithful] [--sizes WxH ...] [--report PATH]
+        [--radar-weights W ...] [--faithful] [--sizes WxH ...] [--no-automask] [--report PATH]
 
 The study trains 4 epochs (the paper: 40) and r4dyn-l forks ``baseline`` after 3 (162 steps on the full world):
 there its radar phase shrinks the depth of everything it does not supervise (``RADAR-TRACE.md``). The paper
@@ -25,8 +25,11 @@ plan's): does a network that sees the cars with more pixels keep the scale throu
 else is the study's (data, batch, initialisation, loss weights, schedule); the evaluation is on the Monodepth2
 protocol (ground truth at the camera's resolution), so the rows compare across sizes.
 
-Resumable: finished trainings and evaluations are stamped in ``WORK/radar_budget/e<E>/`` (each training also
-resumes from its last checkpoint).
+``--no-automask`` adds a row at the study's 4 epochs with Monodepth2's automask off in baseline and r4dyn-l: the
+automask keeps fewer pixels in L_p during the radar phase; is that what lets the shrink go unpunished?
+
+Resumable: finished trainings and evaluations are stamped in ``WORK/radar_budget/<row>/`` (``e40``,
+``e4-320x192``, ``e4-no-automask``; each training also resumes from its last checkpoint).
 """
 
 from __future__ import annotations
@@ -202,12 +205,13 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--radar-weights must be positive numbers, got {args.radar_weights}")
     if any(e < 8 or e % 4 for e in args.epochs):
         ap.error("--epochs: multiples of 4 above the study's 4 (the paper's schedule in proportion), e.g. 40")
-    study_wh = study.PLANS["full"].size_wh
+    base_plan = study.PLANS["full"]
+    study_wh, own = base_plan.size_wh, Row(base_plan.epochs, base_plan.size_wh)
     for size_wh in args.sizes:
         if size_wh == study_wh:
             ap.error(f"--sizes: {size_wh[0]}x{size_wh[1]} is the study's own input size (its runs are the first row)")
         try:  # TrainConfig's own rule (multiples of 32), before any training
-            study.study_config(dataclasses.replace(study.PLANS["full"], size_wh=size_wh), "baseline", SEED, 1.0)
+            study.study_config(dataclasses.replace(base_plan, size_wh=size_wh), "baseline", SEED, 1.0)
         except ValueError as e:
             ap.error(f"--sizes: {e}")
     from r4dyn.eval.run import open_nuscenes
@@ -218,13 +222,11 @@ def main(argv: list[str] | None = None) -> int:
     if not odometry.is_file():
         raise SystemExit(f"radar_budget: {work} holds no finished full study (no {odometry}; run run_study.py first)")
     forward_m = float(json.loads(odometry.read_text())["mean_translation_m"])
-    base_plan = study.PLANS["full"]
     nusc = open_nuscenes(work / "data" / "nuscenes", VERSION)
     rows = []
     study_runs = {m: work / "runs" / study.run_name(m, SEED)
                   for m in ("baseline", "r4dyn-l", *((study.ABLATION,) if args.faithful else ()))}
     spe0 = None
-    study_wh, own = base_plan.size_wh, Row(base_plan.epochs, base_plan.size_wh)
     grid = [own, *(Row(e, study_wh) for e in args.epochs), *(Row(base_plan.epochs, s) for s in args.sizes),
             *((Row(base_plan.epochs, study_wh, automask=False),) if args.no_automask else ())]
     for row in grid:
