@@ -164,3 +164,21 @@ def test_bar_chart_png() -> None:
 
     assert tick_labels(["Cars", "Other"], {"Cars": 1200}) == ["Cars\nn=1200", "Other\nn=0"]
     assert tick_labels(["Cars"]) == ["Cars"]
+
+
+def test_ground_truth_keeps_the_nearest_point_of_a_pixel() -> None:
+    """Monodepth2's GT keeps the smallest depth where several LiDAR points fall on one pixel (the surface the camera
+    sees); points outside (min, max) depth or the grid are dropped, and equal depths keep the lower index."""
+    from r4dyn.eval.groundtruth import project_to_grid
+
+    K = np.array([[10.0, 0.0, 2.0], [0.0, 10.0, 2.0], [0.0, 0.0, 1.0]])  # 5x5 grid, principal point at pixel (2, 2)
+    points_cam = np.array([[0.0, 0.0, 20.0],   # 0: pixel (2, 2), behind point 1
+                           [0.0, 0.0, 10.0],   # 1: pixel (2, 2), the nearest: kept
+                           [1.0, 0.0, 10.0],   # 2: pixel (3, 2)
+                           [2.0, 0.0, 20.0],   # 3: pixel (3, 2) too (u = 2 + 10 * 2 / 20), farther than 2
+                           [0.0, 1.0, 10.0],   # 4: pixel (2, 3), tie with 5: the lower index is kept
+                           [0.0, 1.0, 10.0],   # 5
+                           [0.0, 0.0, 90.0],   # 6: beyond max depth 80 m
+                           [9.0, 0.0, 10.0]])  # 7: u = 11, outside the grid
+    idx, uv = project_to_grid(points_cam, K, (5, 5))
+    assert dict(zip(map(tuple, uv.tolist()), idx.tolist(), strict=True)) == {(2, 2): 1, (3, 2): 2, (2, 3): 4}
