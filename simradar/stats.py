@@ -26,7 +26,7 @@ from scipy.stats import ks_2samp, wasserstein_distance
 
 from simradar.errors import UserError
 from simradar.geometry import apply_transform, invert_transform
-from simradar.io.nuscenes import T_from_pose_record, read_lidar_top
+from simradar.io.nuscenes import T_from_pose_record, open_nuscenes, read_lidar_top
 from simradar.io.pcd import RADAR_DTYPE, default_filter_mask, read_radar_pcd
 
 # Figures of the LiDAR / box support test (SPEC.md section 2).
@@ -502,7 +502,7 @@ def nuscenes_supports(radar_set: RadarSet, dataroot: os.PathLike | str, version:
     nusc.get_boxes of the record that gives the pose. `nusc` may be passed to reuse a loaded NuScenes.
     """
     if nusc is None:
-        nusc = load_nuscenes(dataroot, version)
+        nusc = open_nuscenes(dataroot, version)
     supports = []
     for (pose_sd, radar_cs, lidar_sd), sweep in zip(_match_sample_data(nusc, radar_set.files),
                                                     radar_set.sweeps, strict=True):
@@ -531,11 +531,3 @@ def nuscenes_supports(radar_set: RadarSet, dataroot: os.PathLike | str, version:
             in_box = np.zeros(len(sweep), dtype=bool)
         supports.append(PointSupport(lidar_support=lidar_ok, in_box=in_box))
     return supports
-
-
-def load_nuscenes(dataroot: os.PathLike | str, version: str = "v1.0-mini"):
-    """NuScenes(version, dataroot) with the devkit imported lazily; the one-line UserErrors of
-    :func:`simradar.io.nuscenes.open_nuscenes` (missing dataroot, missing table folder, a table that does not parse)."""
-    from simradar.io.nuscenes import open_nuscenes
-
-    return open_nuscenes(dataroot, version)

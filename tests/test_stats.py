@@ -312,7 +312,9 @@ def _real_dataroot() -> Path:
 @pytest.fixture(scope="module")
 def real_nusc():
     root = _real_dataroot()
-    return root, stats.load_nuscenes(root, "v1.0-mini")
+    from simradar.io.nuscenes import open_nuscenes
+
+    return root, open_nuscenes(root, "v1.0-mini")
 
 
 def test_real_radar_front_figures(real_nusc):

@@ -79,6 +79,7 @@ def _json_safe(obj):
 
 def run(args: argparse.Namespace) -> int:
     from simradar import stats
+    from simradar.io.nuscenes import open_nuscenes
 
     path_a, path_b = Path(args.a), Path(args.b)
     names = tuple(args.names) if args.names else _default_names(path_a, path_b)
@@ -88,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
 
     sup_a = sup_b = None
     if args.nuscenes:
-        nusc = stats.load_nuscenes(args.nuscenes, args.version)
+        nusc = open_nuscenes(args.nuscenes, args.version)
         sup_a = stats.nuscenes_supports(set_a, args.nuscenes, args.version, nusc=nusc)
         sup_b = stats.nuscenes_supports(set_b, args.nuscenes, args.version, nusc=nusc)
     fig_a = stats.sweep_figures(set_a, sup_a)
