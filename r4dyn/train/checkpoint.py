@@ -125,14 +125,11 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     if not p.is_file():
         raise UserError(f"no checkpoint at {p}")
     try:
-        with open(p, "rb") as f:
-            head = f.read(4)
-    except OSError as exc:
-        raise UserError(f"cannot read checkpoint ({exc.strerror or type(exc).__name__})", p) from None
-    try:
         ckpt = torch.load(p, map_location="cpu", weights_only=False)
+    except OSError as exc:  # permission, I/O: the file is there but cannot be read
+        raise UserError(f"cannot read checkpoint ({exc.strerror or type(exc).__name__})", p) from None
     except Exception:  # UnpicklingError, EOFError, RuntimeError (zip), ...: said in user terms, not pickle's
-        raise UserError(f"cannot read checkpoint: not an r4dyn checkpoint ({_unreadable_why(p, head)})", p) from None
+        raise UserError(f"cannot read checkpoint: not an r4dyn checkpoint ({_unreadable_why(p)})", p) from None
     if not isinstance(ckpt, dict) or "config" not in ckpt or "depth_net" not in ckpt:
         raise UserError("not an r4dyn checkpoint (a torch file without config / depth_net)", p)
     return ckpt
@@ -146,9 +143,11 @@ def require_training_state(ckpt: dict[str, Any], path: str | Path, verb: str) ->
     return ckpt
 
 
-def _unreadable_why(path: Path, head: bytes) -> str:
-    """Why torch.load failed, from the file's first bytes: torch writes a zip archive (or, before torch 1.6, a
-    pickle starting 0x80)."""
+def _unreadable_why(path: Path) -> str:
+    """Why torch.load failed, from the file's first bytes (read only then): torch writes a zip archive (or, before
+    torch 1.6, a pickle starting 0x80)."""
+    with open(path, "rb") as f:
+        head = f.read(4)
     if not head:
         return "empty file"
     if head.startswith((b"PK\x03\x04", b"\x80")):
