@@ -219,14 +219,14 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
         out = work / "runs" / name
         fork = None
         if model == "r4dyn-l":  # forks from baseline at the radar start, as in the synthetic study
-            fork = study.fork_checkpoint(work, seed, cfg.radar_start_epoch * spe)
+            step = cfg.radar_start_epoch * spe
+            fork = study.fork_checkpoint(work, seed, step)
             if not (out / "checkpoints" / "last.ckpt").is_file():  # a started fork continues without it
                 bcfg = study.study_config(plan, "baseline", seed, forward_m).replace(**source.config)
-                step = cfg.radar_start_epoch * spe
                 note = functools.partial(log, f"baseline-s{seed}: steps 1-{step} (the radar-start checkpoint)")
-                fork = study.train_until(
-                    bcfg, data_for("real", seed), work / "runs" / study.run_name("baseline", seed), plan.device,
-                    Validator(val.items, val.gts, bcfg.min_depth, bcfg.max_depth), step, before=note)
+                study.train_until(bcfg, data_for("real", seed), work / "runs" / study.run_name("baseline", seed),
+                                  plan.device, Validator(val.items, val.gts, bcfg.min_depth, bcfg.max_depth), step,
+                                  before=note)
         log(f"train {name}" + (" (forked from baseline at the radar start)" if fork else ""))
         t = time.perf_counter()
         info = study.train_resuming(cfg, data_for(channel, seed), out, plan.device,
