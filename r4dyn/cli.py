@@ -284,7 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
     _data_options(e, "nuscenes:DATAROOT (needed unless every entry is a metrics.json)",
                   "radar channel of the input, e.g. RADAR_FRONT for a model trained on RADAR_FRONT_SIM (default: the "
                   "checkpoint's radar_input_channel)")
-    e.add_argument("--split", choices=("train", "val", "all"), default="val", help="scenes to evaluate (default val)")
+    e.add_argument("--split", choices=("train", "val", "test", "all"), default="val",
+                   help="scenes to evaluate (default val; test: the synthetic world's test scenes)")
     e.add_argument("--max-frames", "--max-samples", dest="max_samples", type=int, default=None,
                    help="evaluate at most N key frames")
     e.add_argument("--compare", nargs="+", default=None, metavar="ENTRY",
@@ -309,7 +310,8 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog="example:\n  r4dyn viz runs/li --data nuscenes:/data/nuscenes --max-frames 8")
     v.add_argument("checkpoint", help="checkpoint file or run directory")
     _data_options(v, "nuscenes:DATAROOT", "radar channel of the panels and the input (default: the checkpoint's)")
-    v.add_argument("--split", choices=("train", "val", "all"), default="val", help="scenes to show (default val)")
+    v.add_argument("--split", choices=("train", "val", "test", "all"), default="val",
+                   help="scenes to show (default val)")
     v.add_argument("--max-frames", "--max-samples", dest="max_samples", type=int, default=None,
                    help="at most N key frames")
     v.add_argument("--out", default=None, help="output directory (default: CHECKPOINT's folder / viz)")

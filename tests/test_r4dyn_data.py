@@ -41,8 +41,10 @@ def test_sweeps_and_val_split(synth_root, plain):
     assert len(with_sweeps) > len(plain)
     val = NuScenesDepth(synth_root, "v1.0-synth", split="val", size_wh=SIZE, nusc=plain.nusc)
     assert len(val) == 0 and val.counts["scenes_other_split"] == 1
+    test = NuScenesDepth(synth_root, "v1.0-synth", split="test", size_wh=SIZE, nusc=plain.nusc)
+    assert len(test) == 0 and test.counts["scenes_other_split"] == 1  # a world without test scenes
     with pytest.raises(ValueError):
-        NuScenesDepth(synth_root, "v1.0-synth", split="test", nusc=plain.nusc)
+        NuScenesDepth(synth_root, "v1.0-synth", split="holdout", nusc=plain.nusc)
 
 
 @pytest.mark.parametrize("half_pixel", [True, False])

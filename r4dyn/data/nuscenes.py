@@ -5,11 +5,11 @@ Items are CAM_FRONT ``sample_data`` records (key frames; also camera sweeps with
 adjacent 12 Hz camera frames in full nuScenes (key frame to key frame where a dataroot holds key frames only,
 as in the shared ``v1.0-mini`` excerpt).
 
-Splits: ``<dataroot>/<version>/splits.json`` (``{"train": [...], "val": [...]}`` scene names, written by the
-synthetic generator) when present; else the devkit's ``create_splits_scenes()``: ``mini_train``/``mini_val``
-for ``v1.0-mini`` and ``train``/``val`` otherwise, and a scene present in the version but in neither list
-(e.g. the single ``scene-0523`` excerpt labelled ``v1.0-mini``) falls back to its official trainval split.
-``split='all'`` keeps every scene.
+Splits: ``<dataroot>/<version>/splits.json`` (``{"train": [...], "val": [...]}`` scene names, and ``"test"`` when
+the synthetic generator wrote a test split) when present; else the devkit's ``create_splits_scenes()``:
+``mini_train``/``mini_val`` for ``v1.0-mini`` and ``train``/``val`` (and ``test``) otherwise, and a scene present
+in the version but in neither list (e.g. the single ``scene-0523`` excerpt labelled ``v1.0-mini``) falls back to
+its official trainval split. ``split='all'`` keeps every scene.
 
 Geometry: ``T_world_from_cam = T_world_from_ego (ego_pose) @ T_ego_from_cam (calibrated_sensor)`` per frame;
 ``translation_prev`` is the translation of ``inv(T_world_from_cam_t) @ T_world_from_cam_prev``, i.e. the
@@ -61,7 +61,7 @@ __all__ = ["CHANNEL", "LIDAR_DEPTH", "RADAR_WEIGHT", "NuScenesDepth", "scene_spl
 
 CHANNEL = "CAM_FRONT"
 RADAR_CHANNEL = "RADAR_FRONT"
-SPLITS = ("train", "val", "all")
+SPLITS = ("train", "val", "test", "all")
 #: Extra sample keys of the ablation modes (module docstring).
 RADAR_WEIGHT = S.RADAR_WEIGHT
 LIDAR_DEPTH = S.LIDAR_DEPTH
@@ -81,16 +81,16 @@ def _read_boxes_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
 
 
 def scene_splits(dataroot: str | os.PathLike, version: str, scene_names: list[str]) -> dict[str, set[str]]:
-    """Map 'train'/'val' to the scene names of this dataroot (see module docstring for the sources)."""
+    """Map 'train'/'val'/'test' to the scene names of this dataroot (see module docstring for the sources)."""
     path = Path(dataroot) / version / "splits.json"
     if path.is_file():
         data = json.loads(path.read_text())
-        return {"train": set(data.get("train", [])), "val": set(data.get("val", []))}
+        return {k: set(data.get(k, [])) for k in ("train", "val", "test")}
     from nuscenes.utils.splits import create_splits_scenes
 
     official = create_splits_scenes()
     if version == "v1.0-mini":
-        out = {"train": set(official["mini_train"]), "val": set(official["mini_val"])}
+        out = {"train": set(official["mini_train"]), "val": set(official["mini_val"]), "test": set()}
         for name in scene_names:
             if name not in out["train"] and name not in out["val"]:
                 if name in official["train"]:
@@ -98,7 +98,7 @@ def scene_splits(dataroot: str | os.PathLike, version: str, scene_names: list[st
                 elif name in official["val"]:
                     out["val"].add(name)
         return out
-    return {"train": set(official["train"]), "val": set(official["val"])}
+    return {"train": set(official["train"]), "val": set(official["val"]), "test": set(official["test"])}
 
 
 class NuScenesDepth(DepthDataset):
@@ -106,7 +106,8 @@ class NuScenesDepth(DepthDataset):
 
     Args:
         dataroot, version: as for ``nuscenes.nuscenes.NuScenes``.
-        split: 'train', 'val' or 'all'.
+        split: 'train', 'val', 'test' (the synthetic world's test scenes, the official test split otherwise) or
+            'all'.
         spec: the :class:`r4dyn.data.spec.DataSpec` (network size, augmentation, targets, radar and LiDAR keys and
             their ablation switches); ``spec_fields`` override single fields of it (``size_wh=(128, 64)``, ...).
             Images are resized without cropping (``cv2.INTER_AREA``); with ``spec.augment`` the base class

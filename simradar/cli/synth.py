@@ -49,6 +49,9 @@ def register(sub) -> None:
                    help="image size and LiDAR density (see below)")
     p.add_argument("--conditions", type=_conditions, default=("clear", "rain", "night"),
                    help="comma list cycled over the scenes (default clear,rain,night)")
+    p.add_argument("--test-scenes", type=int, default=0, metavar="N",
+                   help="the last N scenes form a test split (never trained on or selected with); the others "
+                        "split into train and val as without it (default 0)")
     p.add_argument("--workers", type=int, default=1, help="scenes rendered in parallel processes")
     p.add_argument("--overwrite", action="store_true", help="re-render finished scenes")
     p.add_argument("--preview", metavar="PNG", default=None,
@@ -71,6 +74,9 @@ def run(args: argparse.Namespace) -> int:
     if args.scenes < 1 or args.workers < 1 or not 1.0 <= args.seconds <= 3600.0:  # nan fails the comparison
         raise UserError(f"--scenes and --workers must be >= 1 and --seconds in [1, 3600], got --scenes "
                         f"{args.scenes} --workers {args.workers} --seconds {args.seconds}")
+    if not 0 <= args.test_scenes < args.scenes:
+        raise UserError(f"--test-scenes must be in 0..{args.scenes - 1} (some scenes must stay for training), "
+                        f"got {args.test_scenes}")
     from simradar.progress import Progress
     from simradar.synth.dataset import synthesize
     from simradar.synth.generate import samples_per_scene
@@ -81,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
     total = args.scenes * sum(samples_per_scene(f, args.seconds) for f in formats)
     with Progress(total, "simradar synth", "sample", every_s=10.0) as bar:
         summary = synthesize(out, args.format, args.scenes, args.seconds, args.seed, args.preset, args.conditions,
-                             args.workers, args.overwrite, progress_samples=lambda n: bar.update(n - bar.done))
+                             args.workers, args.overwrite, progress_samples=lambda n: bar.update(n - bar.done),
+                             test_scenes=args.test_scenes)
     dt = time.perf_counter() - t0
     rows = [(k.replace("_", " "), v) for k, v in summary.items()] + [("time", f"{dt:.1f} s")]
     width = max(len(k) for k, _ in rows)

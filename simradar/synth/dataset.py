@@ -150,24 +150,34 @@ def _poll(counter, report, every_s: float = 1.0):
     return stop
 
 
-def split_of(names: list[str]) -> dict[str, str]:
-    """Every fifth scene (and at least one when there are two or more) goes to val."""
-    out = {}
-    for i, n in enumerate(sorted(names)):
-        out[n] = "val" if (len(names) > 1 and (i % 5 == 4 or (i == len(names) - 1 and len(names) < 5))) else "train"
+def split_of(names: list[str], test_scenes: int = 0) -> dict[str, str]:
+    """The last ``test_scenes`` scenes (in name order, i.e. scene index order) are the test split; of the others,
+    every fifth (and at least one when there are two or more) goes to val, the rest to train. Adding test scenes
+    after the others leaves the train and val scenes as they were."""
+    if not 0 <= test_scenes < max(len(names), 1):
+        raise ValueError(f"test_scenes must be in 0..{max(len(names) - 1, 0)}, got {test_scenes}")
+    ordered = sorted(names)
+    rest = ordered[: len(ordered) - test_scenes]
+    out = {n: "test" for n in ordered[len(rest):]}
+    for i, n in enumerate(rest):
+        out[n] = "val" if (len(rest) > 1 and (i % 5 == 4 or (i == len(rest) - 1 and len(rest) < 5))) else "train"
     return out
 
 
 def synthesize(out: Path, fmt: str, n_scenes: int, seconds: float, seed: int, preset: str,
                conditions: tuple[str, ...], workers: int = 1, overwrite: bool = False,
-               progress_samples=None) -> dict:
+               progress_samples=None, test_scenes: int = 0) -> dict:
     """Generate the dataset; returns a summary dict (scenes, skipped, key frames, files).
+
+    ``test_scenes``: the last that many scenes form the test split (:func:`split_of`); they change no scene's files,
+    only the split lists.
 
     ``progress_samples(n)``: called about every second from a thread of
     this process with the number of sensor samples rendered so far over all workers (scenes already done count
     in full, :func:`simradar.synth.generate.samples_per_scene`)."""
     from simradar.synth.write_nuscenes import write_nuscenes_tables
 
+    split_of([str(i) for i in range(n_scenes)], test_scenes)  # refuse a bad count before rendering
     jobs = make_jobs(out, fmt, n_scenes, seconds, seed, preset, conditions)
     results, skipped = {}, 0
     counter = _start_sample_counter() if progress_samples is not None else None
@@ -200,7 +210,7 @@ def synthesize(out: Path, fmt: str, n_scenes: int, seconds: float, seed: int, pr
                "skipped_scene_renders": skipped}
     recs = [results[k] for k in sorted(results) if k[0] == "nuscenes"]
     if recs:
-        write_nuscenes_tables(out / "nuscenes", NUSCENES_VERSION, recs, split_of([r.name for r in recs]))
+        write_nuscenes_tables(out / "nuscenes", NUSCENES_VERSION, recs, split_of([r.name for r in recs], test_scenes))
         summary["nuscenes_key_frames"] = sum(len(r.key_frames) for r in recs)
         summary["nuscenes_sample_data"] = sum(len(r.samples) for r in recs)
         summary["nuscenes_boxes"] = sum(len(k.boxes) for r in recs for k in r.key_frames)
@@ -208,7 +218,7 @@ def synthesize(out: Path, fmt: str, n_scenes: int, seconds: float, seed: int, pr
     if drives:
         from simradar.synth.kitti_splits import write_kitti_splits
 
-        counts = write_kitti_splits(out / "kitti", split_of([Path(d).name for d in drives]))
+        counts = write_kitti_splits(out / "kitti", split_of([Path(d).name for d in drives], test_scenes))
         summary["kitti_split_files"] = ", ".join(f"{k} {v}" for k, v in counts.items())
         summary["kitti_drives"] = len(drives)
         summary["kitti_frames"] = sum(len(list((d / "velodyne_points" / "data").glob("*.bin"))) for d in drives)

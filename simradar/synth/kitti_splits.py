@@ -4,8 +4,9 @@ Written under ``ROOT/splits/<name>/`` (the layout of Monodepth2's ``splits/`` fo
 
 - ``train_files.txt``, ``val_files.txt``, ``test_files.txt``: one line per frame, ``DATE/DRIVE FRAME l``
   (``2011_09_26/2011_09_26_drive_0001_sync 12 l``: camera 2, the left colour camera), every frame of a drive but
-  its first and last (they lack a neighbour for the photometric loss). Drives go to train or val by the synthetic
-  world's rule (:func:`simradar.synth.dataset.split_of`); test is val, or every drive when there is no val drive.
+  its first and last (they lack a neighbour for the photometric loss). Drives go to train, val or test by the
+  synthetic world's rule (:func:`simradar.synth.dataset.split_of`); without test drives test is val, or every
+  drive when there is no val drive.
 - ``gt_depths.npz``: array ``data`` ``(N, H, W)`` float32, the velodyne scan of each test frame projected into
   image_02 (camera-2 z in metres, 0 = no point; pixel centres at integer coordinates, the nearest point per pixel),
   in ``test_files.txt`` order. Monodepth2's ``export_gt_depth.py`` stores the velodyne x instead of the camera z
@@ -67,19 +68,20 @@ def _npz_bytes(data: np.ndarray) -> bytes:
 
 def write_kitti_splits(root: str | Path, split: dict[str, str], name: str = SPLIT_NAME) -> dict[str, int]:
     """Write the split files and ``gt_depths.npz`` of the raw tree ``root``; ``split`` maps drive folder names to
-    'train' or 'val'. Returns the line count per file."""
+    'train', 'val' or 'test'. Returns the line count per file."""
     from simradar.io.atomic import atomic_write_bytes, atomic_write_text
     from simradar.sources.kitti import find_raw_drives, load_raw_frame
 
     root = Path(root)
     drives = sorted(find_raw_drives(root), key=lambda d: d.name)
-    lines = {"train": [], "val": []}
+    lines: dict[str, list[str]] = {"train": [], "val": [], "test": []}
     by_line = {}
     for d in drives:
         for line in frame_lines(d):
             lines[split.get(d.name, "train")].append(line)
             by_line[line] = d
-    lines["test"] = list(lines["val"] or [ln for d in drives for ln in frame_lines(d)])
+    if not lines["test"]:
+        lines["test"] = list(lines["val"] or [ln for d in drives for ln in frame_lines(d)])
     folder = root / "splits" / name
     for key in ("train", "val", "test"):
         atomic_write_text(folder / f"{key}_files.txt", "".join(f"{ln}\n" for ln in lines[key]))

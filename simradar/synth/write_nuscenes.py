@@ -9,7 +9,8 @@
   LIDAR_TOP key frame that carries labels; stale `*.bin` files there are removed, because the devkit
   asserts that the folder holds exactly one file per lidarseg record;
 - `dataroot/maps/<token>.png`: a small valid PNG for the one `semantic_prior` map record;
-- `dataroot/<version>/splits.json`: `{"train": [...], "val": [...]}` scene names, the analogue of
+- `dataroot/<version>/splits.json`: `{"train": [...], "val": [...]}` scene names (and `"test"` when it has
+  scenes), the analogue of
   `nuscenes.utils.splits.create_splits_scenes()`.
 
 The sensor files themselves are written by someone else at `SensorSample.relpath` (relative to
@@ -67,7 +68,7 @@ TABLE_NAMES: tuple[str, ...] = (
     "attribute", "calibrated_sensor", "category", "ego_pose", "instance", "log", "map", "sample",
     "sample_annotation", "sample_data", "scene", "sensor", "visibility",
 )
-SPLITS: tuple[str, ...] = ("train", "val")
+SPLITS: tuple[str, ...] = ("train", "val", "test")
 LIDAR_CHANNEL = "LIDAR_TOP"
 CONDITIONS: tuple[str, ...] = ("clear", "rain", "night")
 _MODALITIES = ("camera", "lidar", "radar")
@@ -267,7 +268,8 @@ def write_nuscenes_tables(
 ) -> None:
     """Write the nuScenes tables, lidarseg labels, map PNG and splits.json for `recordings` (see module doc).
 
-    `split_of` maps every recorded scene name to 'train' or 'val'. Recordings are written in order of
+    `split_of` maps every recorded scene name to 'train', 'val' or 'test' (splits.json lists 'test' only when
+    it has a scene). Recordings are written in order of
     scene name, so the output does not depend on the order they are passed in.
     """
     root = Path(dataroot)
@@ -339,6 +341,8 @@ def write_nuscenes_tables(
     for name in TABLE_NAMES:
         atomic_write_text(table_root / f"{name}.json", _dumps_table(tables[name]))
     atomic_write_text(table_root / "lidarseg.json", _dumps_table(lidarseg))
+    if not splits["test"]:  # worlds without a test split keep their splits.json as before
+        del splits["test"]
     atomic_write_text(table_root / "splits.json", json.dumps(splits, indent=1) + "\n")
 
 
