@@ -168,3 +168,29 @@ def test_bad_options_are_refused_before_any_stage(s2r, tmp_path, capsys):
         with pytest.raises(SystemExit) as exc:
             s2r.main(argv)
         assert exc.value.code == 2 and needle in capsys.readouterr().err
+
+
+def test_the_synthetic_source_follows_the_synthetic_studys_selection_and_test_split(s2r, tmp_path):
+    """lambda_3 is the synthetic study's declared selection (its select stamp in the shared work folder), the tables
+    are on the world's test scenes, the scale check on val."""
+    import json
+
+    study = s2r.load_study()
+    plan = study.PLANS["full"]
+    src = s2r.synthetic_source(study, plan, tmp_path)  # no selection yet: the paper's weight
+    assert src.radar_weight == 0.2 and src.models == ("r4dyn-l", "r4dyn-li") and src.table_split == "test"
+    (tmp_path / "stamps").mkdir()
+    (tmp_path / "stamps" / "select.json").write_text(json.dumps({"selected": None}))
+    assert s2r.synthetic_source(study, plan, tmp_path).radar_weight == 0.2  # nothing selected
+    (tmp_path / "stamps" / "select.json").write_text(json.dumps({"selected": 0.02}))
+    src = s2r.synthetic_source(study, plan, tmp_path)
+    assert src.models == ("r4dyn-l-w0.02", "r4dyn-li-w0.02")
+    cfg = s2r.channel_config(study, plan, src.models[0], "sim", 0, 0.8, src)
+    assert cfg.radar_loss_weight == 0.02 and cfg.radar_supervision_channel == "RADAR_FRONT_SIM"
+    assert s2r.run_name(src.models[1], "naive", 2) == "s2r-r4dyn-li-w0.02-naive-s2"
+    assert "radar_loss_weight=0.02" in s2r.config_overrides(study, plan, src.models[0], 0, 0.8, src)
+    # the scale check reads val: passing test numbers with failing val runs stay unread
+    _, rows = s2r.analysis_rows(study, _results(s2r, True), "day-clear", _results(s2r, False))
+    assert all(r[6].startswith("not read:") for r in rows)
+    _, rows = s2r.analysis_rows(study, _results(s2r, False), "day-clear", _results(s2r, True))
+    assert not any(r[6].startswith("not read:") for r in rows)

@@ -229,3 +229,69 @@ def test_study_commands_refuse_bad_options_before_any_stage(study, tmp_path, cap
         with pytest.raises(SystemExit) as exc:
             study.main(argv)
         assert exc.value.code == 2 and needle in capsys.readouterr().err
+
+
+def test_variants_set_the_radar_weight_and_fork_from_baseline(study):
+    plan = study.PLANS["full"]
+    assert study.variant("r4dyn-l", 0.2) == "r4dyn-l" and study.variant("r4dyn-l", 0.02) == "r4dyn-l-w0.02"
+    assert study.split_variant("r4dyn-li-w0.006") == ("r4dyn-li", 0.006)
+    assert study.split_variant(study.ABLATION) == (study.ABLATION, 0.2)
+    cfg = study.study_config(plan, "r4dyn-l-w0.006", 1, 0.8)
+    assert cfg.radar_loss_weight == 0.006 and cfg.preset == "r4dyn-l" and cfg.seed == 1
+    assert study.study_config(plan, "r4dyn-l", 1, 0.8).radar_loss_weight == 0.2
+    assert "radar_loss_weight=0.006" in study.overrides(plan, "r4dyn-l-w0.006", 0, 0.8)
+    from r4dyn.train.loop import check_fork
+
+    check_fork(study.study_config(plan, "baseline", 1, 0.8), cfg, 30, 10)  # every grid fork is legal
+    runs = study.first_runs(plan)
+    assert runs[:2] == ["monodepth2", "baseline"] and runs[2:7] == ["r4dyn-l", "r4dyn-l-w0.06", "r4dyn-l-w0.02",
+                                                                    "r4dyn-l-w0.006", "r4dyn-l-w0.002"]
+    assert plan.radar_weights == (0.2, 0.06, 0.02, 0.006, 0.002) and plan.test_scenes >= 3
+
+
+def test_radar_weight_selection_follows_the_declared_rule(study, monkeypatch):
+    plan = study.PLANS["full"]
+    ok, bad = 0.8, 0.2  # unscaled d1: passes / fails the scale check
+    table = {"monodepth2": (0.3, 0.3, ok), "baseline": (0.3, 0.3, ok), "r4dyn-li": (0.3, 0.3, bad),
+             "r4dyn-l": (0.4, 0.20, bad), "r4dyn-l-w0.06": (0.35, 0.22, ok), "r4dyn-l-w0.02": (0.3, 0.21, ok),
+             "r4dyn-l-w0.006": (0.28, 0.25, ok), "r4dyn-l-w0.002": (0.27, 0.26, ok), study.ABLATION: (0.9, 0.9, bad)}
+
+    def fake(plan_, work, split, variants):
+        return {m: [_res(table[m][0], table[m][1], d1=table[m][2]) for _ in plan_.seeds] for m in variants}
+
+    monkeypatch.setattr(study, "load_results", fake)
+    sel = study.select_radar_weight(plan, None)
+    # 0.2 has the lowest Cars AbsRel but fails; of the passing weights 0.02 has the lowest
+    assert sel["fallback"] and sel["paper_fails"] == ["r4dyn-l", "r4dyn-li"] and sel["selected"] == 0.02
+    assert study.second_runs(sel) == ["r4dyn-li-w0.02"]
+    assert study.claim_models(sel) == {"monodepth2": "monodepth2", "baseline": "baseline",
+                                       "r4dyn-l": "r4dyn-l-w0.02", "r4dyn-li": "r4dyn-li-w0.02"}
+    # one failing seed rules a weight out
+    monkeypatch.setattr(study, "load_results", lambda p, w, s, v: {
+        m: [_res(table[m][0], table[m][1], d1=(bad if (m == "r4dyn-l-w0.02" and i == 1) else table[m][2]))
+            for i in range(len(p.seeds))] for m in v})
+    assert study.select_radar_weight(plan, None)["selected"] == 0.06
+    # nothing passes: nothing selected, the paper's models stay the claim models
+    table.update({k: (v[0], v[1], bad) for k, v in table.items() if k.startswith("r4dyn-l")})
+    monkeypatch.setattr(study, "load_results", fake)
+    sel = study.select_radar_weight(plan, None)
+    assert sel["selected"] is None and study.second_runs(sel) == [] and study.claim_models(sel)["r4dyn-l"] == "r4dyn-l"
+    # everything passes at the paper's weight: no fallback, the paper's weight is kept
+    table.update({k: (v[0], v[1], ok) for k, v in table.items()})
+    sel = study.select_radar_weight(plan, None)
+    assert not sel["fallback"] and sel["selected"] == 0.2 and study.second_runs(sel) == []
+
+
+def test_claims_read_with_the_selected_variants(study):
+    base = [_res(0.20, 0.40)] * 3
+    results = {"monodepth2": base, "baseline": base, "r4dyn-l": [_res(0.5, 0.5)] * 3,
+               "r4dyn-li": [_res(0.5, 0.5)] * 3, "r4dyn-l-w0.02": [_res(0.20, 0.30)] * 3,
+               "r4dyn-li-w0.02": [_res(0.20, 0.28)] * 3}
+    checks = dict.fromkeys(results, True) | {"r4dyn-l": False, "r4dyn-li": False}
+    roles = {"r4dyn-l": "r4dyn-l-w0.02", "r4dyn-li": "r4dyn-li-w0.02"}
+    rows = {r[0]: r for r in study.claim_rows(results, {}, checks, roles)}
+    cars = rows["r4dyn-l lowers Cars AbsRel vs baseline (day-clear)"]
+    assert cars[3].startswith("+25.0 %") and cars[5] == "agrees"
+    assert rows["r4dyn-li lowers Cars AbsRel vs baseline (day-clear)"][3].startswith("+30.0 %")
+    paper = {r[0]: r for r in study.claim_rows(results, {}, checks)}
+    assert paper["r4dyn-l lowers Cars AbsRel vs baseline (day-clear)"][5].startswith("not read: r4dyn-l")

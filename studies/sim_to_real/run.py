@@ -12,7 +12,9 @@ pseudo-radar (``RADAR_FRONT_NAIVE``: FoV crop and uniform subsampling to the sam
 ``v1.0-synth-naive``). Per seed, r4dyn-l and r4dyn-li train with each channel as their radar (supervision and, for
 r4dyn-li, input) under the synthetic study's protocol (the paper's schedule in proportion, radar supervision from
 75 %, r4dyn-l forked from baseline at the radar start, the scale-aware initialisation); every run is then evaluated
-on the val scenes with the real channel as its radar input (Monodepth2 protocol, per class).
+with the real channel as its radar input (Monodepth2 protocol, per class): on the val scenes for the scale check
+and on the world's test scenes for the tables. lambda_3 is the synthetic study's declared selection on val (its
+``select`` stamp; the paper's 0.2 when it selected nothing or has not run yet).
 
 Read (fixed before any run): per model and class (All, Cars, Pedestrians), the per-seed AbsRel loss of training on
 a channel against training on the real one, ``(AbsRel_channel - AbsRel_real) / AbsRel_real``, and the share of the
@@ -76,6 +78,17 @@ class Source:
     version: str
     synthetic: bool
     config: dict = field(default_factory=dict)
+    #: lambda_3 of every run: the synthetic study's selection on val (its ``select`` stamp) on its world, the
+    #: paper's 0.2 on nuScenes
+    radar_weight: float = 0.2
+    #: the split of the loss table (the scale check is always on val): the world's test scenes when it has them
+    table_split: str = "val"
+
+    @property
+    def models(self) -> tuple[str, ...]:
+        """The run variants (``r4dyn-l``, ``r4dyn-li``, with a ``-w<weight>`` suffix off the paper's weight)."""
+        w = self.radar_weight
+        return tuple(m if w == 0.2 else f"{m}-w{w:g}" for m in MODELS)
 
     @property
     def channels(self) -> dict[str, tuple[str, str]]:
@@ -105,6 +118,17 @@ def log(msg: str) -> None:
     print(f"[sim-to-real] {msg}", file=sys.stderr, flush=True)
 
 
+def synthetic_source(study, plan, work: Path) -> Source:
+    """The synthetic world as a :class:`Source`: lambda_3 from the synthetic study's declared selection on val (its
+    ``select`` stamp in the shared work folder; the paper's 0.2 when it selected nothing or has not run), the loss
+    table on the test scenes when the plan has them."""
+    sel = work / "stamps" / "select.json"
+    chosen = json.loads(sel.read_text()).get("selected") if sel.is_file() else None
+    return Source(work / "data" / "nuscenes", VERSION, synthetic=True,
+                  radar_weight=float(chosen) if chosen is not None else study.PAPER_WEIGHT,
+                  table_split="test" if plan.test_scenes else "val")
+
+
 def run_name(model: str, channel: str, seed: int) -> str:
     return f"s2r-{model}-{channel}-s{seed}"
 
@@ -123,7 +147,7 @@ def config_overrides(study, plan, model: str, seed: int, forward_m: float, sourc
     radar channels are the command's ``--radar-channel``)."""
     from r4dyn.train import load_preset
 
-    base = load_preset(model).to_dict()
+    base = load_preset(study.split_variant(model)[0]).to_dict()
     cfg = study.study_config(plan, model, seed, forward_m).replace(**source.config).to_dict()
     skip = ("preset", "notes", "radar_supervision_channel", "radar_input_channel")
     return [f"{k}={json.dumps(v) if isinstance(v, list) else v}" for k, v in cfg.items()
@@ -173,11 +197,11 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
     from r4dyn.train.loop import steps_per_epoch
     from r4dyn.train.validate import Validator
 
-    todo = [(s, c, m) for s in seeds for c in LABELS for m in MODELS
+    todo = [(s, c, m) for s in seeds for c in LABELS for m in source.models
             if stamps.done(f"train-{run_name(m, c, s)}") is None]
     for s in seeds:
         for c in LABELS:
-            for m in MODELS:
+            for m in source.models:
                 if (s, c, m) not in todo:
                     durations[f"train-{run_name(m, c, s)}"] = (stamps.done(f"train-{run_name(m, c, s)}")["seconds"],
                                                                 True)
@@ -191,7 +215,7 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
         holds every key any of the models reads)."""
         if (channel, seed) not in datasets:
             t = time.perf_counter()
-            cfg = channel_config(study, plan, "r4dyn-li", channel, seed, forward_m, source)
+            cfg = channel_config(study, plan, source.models[1], channel, seed, forward_m, source)
             first = next((d for (c, _), d in datasets.items() if c == channel), None)
             if isinstance(first, CachedItems):
                 datasets[(channel, seed)] = first.with_seed(seed)
@@ -208,7 +232,7 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
         return datasets[(channel, seed)]
 
     # periodic validation on the real channel's input, as the final evaluation
-    val_cfg = channel_config(study, plan, "r4dyn-li", "real", plan.seeds[0], forward_m, source)
+    val_cfg = channel_config(study, plan, source.models[1], "real", plan.seeds[0], forward_m, source)
     val = Validator.from_nuscenes(root, source.version, val_cfg)
     if val is None:
         raise SystemExit(f"sim-to-real: no val key frame with LiDAR in {root} ({source.version})")
@@ -218,7 +242,7 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
         name = run_name(model, channel, seed)
         out = work / "runs" / name
         fork = None
-        if model == "r4dyn-l":  # forks from baseline at the radar start, as in the synthetic study
+        if model == source.models[0]:  # r4dyn-l forks from baseline at the radar start, as in the synthetic study
             step = cfg.radar_start_epoch * spe
             fork = study.fork_checkpoint(work, seed, step)
             if not (out / "checkpoints" / "last.ckpt").is_file():  # a started fork continues without it
@@ -236,8 +260,10 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
         durations[f"train-{name}"] = (secs, False)
 
 
-def evaluate_runs(source: Source, seeds: tuple[int, ...], work: Path, max_samples: int | None = None) -> dict:
-    """``r4dyn eval`` of every run on the val split of the real table set, with the real channel as radar input."""
+def evaluate_runs(source: Source, seeds: tuple[int, ...], work: Path, max_samples: int | None = None,
+                  split: str = "val") -> dict:
+    """``r4dyn eval`` of every run on ``split`` of the real table set, with the real channel as radar input, into
+    ``work/eval[-<split>]/`` (a run whose metrics are there is not evaluated again)."""
     from r4dyn.eval.run import evaluate, open_nuscenes, write_outputs
 
     nusc = open_nuscenes(source.root, source.version)
@@ -245,12 +271,14 @@ def evaluate_runs(source: Source, seeds: tuple[int, ...], work: Path, max_sample
     out = {}
     for seed in seeds:
         for channel in LABELS:
-            for model in MODELS:
+            for model in source.models:
                 name = run_name(model, channel, seed)
-                res = evaluate(work / "runs" / name, source.root, source.version, split="val", nusc=nusc, name=name,
-                               gt_cache=gt_cache, radar_channel=EVAL_CHANNEL, max_samples=max_samples)
-                write_outputs(work / "eval" / name, res)
-                out[name] = res.info["images"]
+                dest = eval_folder(work, split) / name
+                if not (dest / "metrics.json").is_file():
+                    res = evaluate(work / "runs" / name, source.root, source.version, split=split, nusc=nusc,
+                                   name=name, gt_cache=gt_cache, radar_channel=EVAL_CHANNEL, max_samples=max_samples)
+                    write_outputs(dest, res)
+                out[name] = split
     return {"images": out}
 
 
@@ -276,12 +304,17 @@ def recovered_share(loss_sim: list[float], loss_naive: list[float]) -> float:
     return 100.0 * (mn - ms) / mn
 
 
-def load_results(seeds: tuple[int, ...], work: Path) -> dict[tuple[str, str], list]:
-    """``{(model, channel): [Results per seed]}`` (in ``seeds`` order)."""
+def eval_folder(work: Path, split: str) -> Path:
+    return work / ("eval" if split == "val" else f"eval-{split}")
+
+
+def load_results(seeds: tuple[int, ...], work: Path, models: tuple[str, ...] = MODELS,
+                 split: str = "val") -> dict[tuple[str, str], list]:
+    """``{(model, channel): [Results per seed]}`` (in ``seeds`` order) of the evaluations on ``split``."""
     from r4dyn.eval.results import read_results
 
-    return {(m, c): [read_results(work / "eval" / run_name(m, c, s) / "metrics.json") for s in seeds]
-            for m in MODELS for c in LABELS}
+    return {(m, c): [read_results(eval_folder(work, split) / run_name(m, c, s) / "metrics.json") for s in seeds]
+            for m in models for c in LABELS}
 
 
 def fmt_pct(values: list[float]) -> str:
@@ -292,21 +325,24 @@ def fmt_pct(values: list[float]) -> str:
     return f"{mean:+.1f} % ({', '.join(f'{x:+.1f}' for x in values)})"
 
 
-def analysis_rows(study, results: dict, subset: str) -> tuple[list[list[str]], list[list[str]]]:
-    """(metric rows, loss rows) of the report."""
+def analysis_rows(study, results: dict, subset: str, val: dict | None = None
+                  ) -> tuple[list[list[str]], list[list[str]]]:
+    """(metric rows, loss rows) of the report: metrics of ``results``, the scale check of ``val`` (the val split's
+    results of the same runs; default ``results`` themselves)."""
     from r4dyn.eval.results import fmt_value, mean_over_seeds
 
+    val = results if val is None else val
     metric_rows = []
     for (m, c), rs in results.items():
-        passed = [study.scale_check(m, r) for r in rs]
+        passed = [study.scale_check(m, r) for r in val[(m, c)]]
         mean = mean_over_seeds(rs)
         metric_rows.append([m, c] + [fmt_value(mean.value(subset, g), mean.std(subset, g)) for g in GROUPS]
                            + [fmt_value(mean.value("all", "All", "d1"), mean.std("all", "All", "d1")),
                               f"{sum(p for p, _ in passed)}/{len(passed)}"
                               + ("" if all(p for p, _ in passed) else f" ({passed[0][1]})")])
     loss_rows = []
-    for m in MODELS:
-        ok_all = {c: all(study.scale_check(m, r)[0] for r in results[(m, c)]) for c in LABELS}
+    for m in dict.fromkeys(m for m, _ in results):
+        ok_all = {c: all(study.scale_check(m, r)[0] for r in val[(m, c)]) for c in LABELS}
         for g in GROUPS:
             real = [r.value(subset, g, "abs_rel") for r in results[(m, "real")]]
             loss = {c: [relative_loss(r.value(subset, g, "abs_rel"), ref) for r, ref in zip(results[(m, c)], real,
@@ -354,9 +390,10 @@ def write_report(path: Path, study, plan, source: Source, seeds: tuple[int, ...]
                  durations: dict, started: str, argv: list[str], speed_s: float, max_eval: int | None = None) -> None:
     from simradar.io.atomic import atomic_write_text
 
-    results = load_results(seeds, work)
+    val = load_results(seeds, work, source.models)
+    results = load_results(seeds, work, source.models, source.table_split)
     subset = "day-clear" if all(math.isfinite(r.value("day-clear")) for rs in results.values() for r in rs) else "all"
-    metric_rows, loss_rows = analysis_rows(study, results, subset)
+    metric_rows, loss_rows = analysis_rows(study, results, subset, val)
     stats = json.loads((work / "stamps" / "s2r-stats.json").read_text())
     total = sum(s for s, _ in durations.values())
     seed_list = ", ".join(str(s) for s in seeds) + ("" if seeds == plan.seeds else
@@ -384,9 +421,11 @@ def write_report(path: Path, study, plan, source: Source, seeds: tuple[int, ...]
         f"Device: {study.device_line()}. Speed reference: a 3 M-step Python loop took {speed_s:.2f} s in this run.",
         "",
         world + "Simulated: `simradar nuscenes` on its LiDAR (`RADAR_FRONT_SIM`). Naive: `simradar nuscenes --naive` "
-        "(`RADAR_FRONT_NAIVE`). Seeds: " + seed_list + ". Evaluation: val scenes"
+        "(`RADAR_FRONT_NAIVE`). Seeds: " + seed_list + f". Radar loss weight λ3 = {source.radar_weight:g}"
+        + (" (the synthetic study's selection on val)" if source.synthetic and source.radar_weight != 0.2 else
+           " (the paper's)") + f". Tables: {source.table_split} scenes; the scale check: val scenes"
         + ("" if max_eval is None else f" (their first {max_eval} key frames only: a budget cut, --max-eval)")
-        + f", `{EVAL_CHANNEL}` as the radar input "
+        + f"; `{EVAL_CHANNEL}` as the radar input "
         f"of every run, unscaled (metric) AbsRel, subset `{subset}`.",
         "",
         f"Total time of the stages: {total / 60:.1f} min (stages stamped by an earlier run are counted with their "
@@ -434,19 +473,22 @@ def write_report(path: Path, study, plan, source: Source, seeds: tuple[int, ...]
         lines.append(f"r4dyn train --preset baseline --data nuscenes:{root} --version {version} {sets} --out {base}"
                      "   # stopped at the radar start (the study: max_steps)")
     for c, (ch, table_set) in source.channels.items():
-        for m in MODELS:
+        for m in source.models:
             sets = " ".join(f"--set '{o}'" for o in config_overrides(study, plan, m, seeds[0], forward, source))
             fork = ""
-            if m == "r4dyn-l":
+            if m == source.models[0]:
                 cfg = study.study_config(plan, m, seeds[0], forward)
                 done = stamps.done(f"train-{run_name(m, c, seeds[0])}") or {}
                 spe = int(done.get("total", 0)) // cfg.epochs
                 fork = f" --fork-from {study.fork_checkpoint(work, seeds[0], cfg.radar_start_epoch * spe)}"
             run = work / "runs" / run_name(m, c, seeds[0])
-            lines.append(f"r4dyn train --preset {m} --data nuscenes:{root} --version {table_set} --radar-channel {ch} "
-                         f"{sets}{fork} --out {run}")
+            lines.append(f"r4dyn train --preset {study.split_variant(m)[0]} --data nuscenes:{root} "
+                         f"--version {table_set} --radar-channel {ch} {sets}{fork} --out {run}")
             lines.append(f"r4dyn eval {run} --data nuscenes:{root} --version {version} --radar-channel "
-                         f"{EVAL_CHANNEL} --out {work / 'eval' / run.name}")
+                         f"{EVAL_CHANNEL} --out {work / 'eval' / run.name}"
+                         + ("" if source.table_split == "val" else f" && r4dyn eval {run} --data nuscenes:{root} "
+                            f"--version {version} --radar-channel {EVAL_CHANNEL} --split {source.table_split} "
+                            f"--out {eval_folder(work, source.table_split) / run.name}"))
     lines += ["```", ""]
     atomic_write_text(path, "\n".join(lines) + "\n")
 
@@ -488,7 +530,7 @@ def main(argv: list[str] | None = None) -> int:
             ap.error("--version, --plan, --device and --pretrained-path go with --dataroot")
         plan = study.PLANS["quick" if args.quick else "full"]
         work = study.work_folder(args.out or f"/tmp/r4dyn-study-{plan.name}", "sim-to-real")
-        source = Source(work / "data" / "nuscenes", VERSION, synthetic=True)
+        source = synthetic_source(study, plan, work)
         report = study.report_file(args.report or HERE / ("REPORT.md" if plan.name == "full" else
                                                           f"REPORT-{plan.name}.md"), "sim-to-real")
     else:
@@ -543,6 +585,9 @@ def main(argv: list[str] | None = None) -> int:
     stage = "s2r-eval" + ("" if seeds == plan.seeds else f"-{len(seeds)}-seeds") + \
         ("" if args.max_eval is None else f"-max{args.max_eval}")
     study.timed(stamps, stage, lambda: evaluate_runs(source, seeds, work, args.max_eval), durations)
+    if source.table_split != "val":
+        study.timed(stamps, stage.replace("s2r-eval", f"s2r-eval-{source.table_split}"),
+                    lambda: evaluate_runs(source, seeds, work, args.max_eval, source.table_split), durations)
     write_report(report, study, plan, source, seeds, work, stamps, durations, started, argv, speed_s, args.max_eval)
     log(f"report: {report}")
     return 0

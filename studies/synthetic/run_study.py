@@ -1,6 +1,7 @@
 """The synthetic R4Dyn study in one command: world, trainings over seeds, scale check, claims, transfer, REPORT.md.
 
     python studies/synthetic/run_study.py [--quick | --device cuda] [--out DIR] [--workers N] [--redo]
+                                          [--real-scene DATAROOT]
 
 Everything runs in this process through the libraries (``simradar.synth``, ``r4dyn.train``, ``r4dyn.eval``,
 ``transfer.study``); no command of our own tools is spawned. Stages resume: a finished stage leaves a stamp
@@ -10,18 +11,24 @@ another plan into the same ``--out`` stops with one line (use ``--redo`` or anot
 Protocol (see :data:`PLANS`; the report lists every deviation from the paper next to the numbers):
 
 1. A ``simradar synth`` nuScenes-format world (day-clear training scenes; val scenes clear, rain and night in the
-   full plan) and a KITTI-format world of day-clear drives for the transfer.
+   full plan; the last ``test_scenes`` scenes, with the val scenes' conditions, a test split that nothing trains on
+   or is selected with) and a KITTI-format world of day-clear drives for the transfer.
 2. The photometric signal check (:mod:`r4dyn.eval.photometric_check`): true-depth, true-pose warp error per image
-   band at the network size, against the unwarped error.
-3. Per seed: ``monodepth2``, ``baseline``, ``r4dyn-l``, ``r4dyn-li`` and the ablation ``baseline-faithful``
-   (Monodepth2's initialisation), each with the paper's schedule in proportion
-   (:func:`r4dyn.train.config.paper_schedule`: lr halved at every 25 %, radar supervision from 75 % at the paper's
-   radar lr 1e-5) and, except the ablation, the scale-aware initialisation (``init_depth_m``, ``init_forward_m``).
-   ``r4dyn-l`` is forked from ``baseline`` at the radar start (:func:`r4dyn.train.train` ``fork_from``: the same
-   computation as training it from step 0, tested). Periodic validation logs the scale and structure while the
-   runs train. The items are read once into a shared in-memory cache (:class:`r4dyn.data.cache.CachedItems`).
-4. ``r4dyn eval`` of every run on the val scenes (Monodepth2 protocol), the scale check of every run, the claims of
-   the paper with paired per-seed changes, and the transfer of every seed's models to the KITTI-format world.
+   band at the network size, against the unwarped error; and the radar consistency table
+   (:mod:`r4dyn.eval.radar_consistency`: is L_r zero at the true depth?) on the world and, when given
+   (``--real-scene`` or ``$R4DYN_REAL_DATA``), on the real nuScenes scene-0523.
+3. Per seed: ``monodepth2``, ``baseline``, ``r4dyn-l`` at every radar loss weight of the declared grid
+   (:data:`RADAR_WEIGHTS`), ``r4dyn-li`` and the ablation ``baseline-faithful`` (Monodepth2's initialisation), each
+   with the paper's schedule in proportion (:func:`r4dyn.train.config.paper_schedule`: lr halved at every 25 %,
+   radar supervision from 75 % at the paper's radar lr 1e-5) and, except the ablation, the scale-aware
+   initialisation (``init_depth_m``, ``init_forward_m``). The ``r4dyn-l`` runs are forked from ``baseline`` at the
+   radar start (:func:`r4dyn.train.train` ``fork_from``: the same computation as training it from step 0, tested).
+   Periodic validation logs the scale and structure while the runs train. The items are read once into a shared
+   in-memory cache (:class:`r4dyn.data.cache.CachedItems`).
+4. ``r4dyn eval`` of every run on the val scenes and the scale check; the declared selection of lambda_3
+   (:func:`select_radar_weight`, :data:`SELECTION_RULE`), and ``r4dyn-li`` at the selected weight; ``r4dyn eval``
+   of every run on the test scenes, the claims of the paper there with paired per-seed changes, and the transfer of
+   every seed's models to the KITTI-format world.
 5. ``REPORT.md`` (full) or ``REPORT-quick.md`` (``--quick``) or ``REPORT-gpu.md`` (``--device cuda``) next to this
    file, with figures in ``figures-<plan>/``; a person's reading of the numbers goes in ``interpretation-<plan>.md``
    and is embedded.
@@ -59,6 +66,28 @@ D1_MIN = 0.5
 STRUCTURE_MIN = 0.9
 
 
+#: The radar loss weights lambda_3 of the declared grid (issue "R4Dyn learns, second round", fixed before any run):
+#: the paper's 0.2 first. Each is an r4dyn-l fork of every seed's baseline at the radar start.
+RADAR_WEIGHTS = (0.2, 0.06, 0.02, 0.006, 0.002)
+PAPER_WEIGHT = 0.2
+#: The rule, fixed with the grid: the weight with the lowest mean val Cars AbsRel among those whose r4dyn-l passes
+#: the scale check on val in every seed; r4dyn-li then trains with the same weight. It applies only when a model
+#: fails the scale check at the paper's weight; otherwise the paper's weight is kept.
+SELECTION_RULE = ("the lowest mean val Cars AbsRel among the weights whose r4dyn-l passes the scale check on val in "
+                  "every seed; r4dyn-li uses the same weight; applied only when a model fails at the paper's 0.2")
+
+
+def variant(model: str, weight: float = PAPER_WEIGHT) -> str:
+    """The name of ``model`` trained with radar loss weight ``weight`` (the paper's weight keeps the plain name)."""
+    return model if weight == PAPER_WEIGHT else f"{model}-w{weight:g}"
+
+
+def split_variant(name: str) -> tuple[str, float]:
+    """(model, radar loss weight) of a :func:`variant` name."""
+    model, _, w = name.partition("-w")
+    return model, float(w) if w else PAPER_WEIGHT
+
+
 @dataclass(frozen=True)
 class StudyPlan:
     """Sizes of one study variant."""
@@ -66,7 +95,7 @@ class StudyPlan:
     name: str
     scenes: int
     seconds: float
-    conditions: tuple[str, ...]  # per scene, cycled; scene i % 5 == 4 (or the last of < 5) is a val scene
+    conditions: tuple[str, ...]  # per scene, cycled
     synth_preset: str
     kitti_drives: int
     kitti_seconds: float
@@ -83,22 +112,31 @@ class StudyPlan:
     amp: bool = False
     init_depth_m: float = 10.0  # an urban scene's typical depth, a prior (not measured on the data)
     world_seed: int = 0
+    #: the last ``test_scenes`` scenes are the test split (claims only); of the others scene i % 5 == 4 (or the
+    #: last of < 5) is a val scene (scale check and selection), the rest train
+    test_scenes: int = 0
+    radar_weights: tuple[float, ...] = RADAR_WEIGHTS
 
 
+# Full and GPU worlds: the 15 scenes of the first round (train and val unchanged: scene i's seed is
+# world_seed * 1000 + i), then 3 test scenes with the val split's conditions (rain, clear, night).
+_WORLD = ("clear",) * 4 + ("rain",) + ("clear",) * 9 + ("night",) + ("rain", "clear", "night")
 PLANS = {
-    "quick": StudyPlan("quick", scenes=3, seconds=5.0, conditions=("clear",), synth_preset="tiny", kitti_drives=1,
-                       kitti_seconds=4.0, size_wh=(128, 64), batch_size=4, epochs=4, target_stride=1, seeds=(0,),
-                       ablation=False, val_every=10, val_samples=8, transfer_max_frames=16),
-    "full": StudyPlan("full", scenes=15, seconds=6.0,
-                      conditions=("clear",) * 4 + ("rain",) + ("clear",) * 9 + ("night",), synth_preset="study",
+    # every second camera frame a target: the grid's forks and the selected r4dyn-li fit the 10 minutes
+    "quick": StudyPlan("quick", scenes=4, seconds=5.0, conditions=("clear",), synth_preset="tiny", kitti_drives=1,
+                       kitti_seconds=4.0, size_wh=(128, 64), batch_size=4, epochs=4, target_stride=2, seeds=(0,),
+                       ablation=False, val_every=10, val_samples=8, transfer_max_frames=16, test_scenes=1,
+                       radar_weights=(0.2, 0.02)),  # a smoke run of the grid and the selection, within 10 minutes
+    "full": StudyPlan("full", scenes=18, seconds=6.0, conditions=_WORLD, synth_preset="study",
                       kitti_drives=2, kitti_seconds=6.0, size_wh=(128, 64), batch_size=4, epochs=4, target_stride=4,
-                      seeds=(0, 1, 2), ablation=True, val_every=20, val_samples=12, transfer_max_frames=60),
-    # sized for one H100 in <= 10 minutes (not run yet: no GPU was lent to the session that wrote it)
-    "gpu": StudyPlan("gpu", scenes=15, seconds=8.0,
-                     conditions=("clear",) * 4 + ("rain",) + ("clear",) * 9 + ("night",), synth_preset="study",
+                      seeds=(0, 1, 2), ablation=True, val_every=20, val_samples=12, transfer_max_frames=60,
+                      test_scenes=3),
+    # sized for one H100 in <= 10 minutes before the radar weight grid (not run yet: no GPU was lent to the
+    # sessions that wrote it; the grid adds four short forks per seed)
+    "gpu": StudyPlan("gpu", scenes=18, seconds=8.0, conditions=_WORLD, synth_preset="study",
                      kitti_drives=2, kitti_seconds=8.0, size_wh=(320, 192), batch_size=12, epochs=8,
                      target_stride=2, seeds=(0, 1, 2), ablation=True, val_every=50, val_samples=16,
-                     transfer_max_frames=100, device="cuda", amp=True),
+                     transfer_max_frames=100, device="cuda", amp=True, test_scenes=3),
 }
 
 
@@ -184,27 +222,31 @@ def train_until(cfg, items, out: Path, device: str, validator, step: int,
 
 
 def study_config(plan: StudyPlan, model: str, seed: int, forward_m: float):
-    """The TrainConfig of one run (preset + the plan; the ablation is baseline with Monodepth2's initialisation).
+    """The TrainConfig of one run (preset + the plan; the ablation is baseline with Monodepth2's initialisation;
+    a :func:`variant` name sets the radar loss weight).
 
     ``forward_m``: the initial forward translation per frame (the training set's mean odometry translation, see
     :func:`odometry`)."""
     from r4dyn.train import load_preset
     from r4dyn.train.config import paper_schedule
 
+    model, weight = split_variant(model)
     cfg = load_preset("baseline" if model == ABLATION else model)
     init = {} if model == ABLATION else {"init_depth_m": plan.init_depth_m, "init_forward_m": round(forward_m, 4)}
+    radar = {"radar_loss_weight": weight} if cfg.radar_supervision else {}
     return cfg.replace(size_wh=plan.size_wh, batch_size=plan.batch_size, use_sweeps=True,
                        target_stride=plan.target_stride, seed=seed, val_every=plan.val_every,
                        val_samples=plan.val_samples, checkpoint_every=10**9, amp=plan.amp,
                        preset=model if model == ABLATION else cfg.preset,
-                       **paper_schedule(plan.epochs), **init)
+                       **paper_schedule(plan.epochs), **init, **radar)
 
 
 def overrides(plan: StudyPlan, model: str, seed: int, forward_m: float) -> list[str]:
     """The ``--set`` items that turn the preset into :func:`study_config` (for the equivalent CLI commands)."""
     from r4dyn.train import load_preset
 
-    base = load_preset("baseline" if model == ABLATION else model).to_dict()
+    preset = split_variant(model)[0]
+    base = load_preset("baseline" if preset == ABLATION else preset).to_dict()
     cfg = study_config(plan, model, seed, forward_m).to_dict()
     out = []
     for k, v in cfg.items():
@@ -275,7 +317,7 @@ def synth_worlds(plan: StudyPlan, work: Path, workers: int) -> dict:
     from simradar.synth.dataset import synthesize
 
     s = synthesize(work / "data", "nuscenes", plan.scenes, plan.seconds, plan.world_seed, plan.synth_preset,
-                   plan.conditions, workers=workers)
+                   plan.conditions, workers=workers, test_scenes=plan.test_scenes)
     k = synthesize(work / "kitti_world", "kitti", plan.kitti_drives, plan.kitti_seconds, plan.world_seed + 1,
                    "tiny", ("clear",), workers=workers)
     return {"nuscenes": s, "kitti": k}
@@ -317,8 +359,75 @@ def photometric_check(plan: StudyPlan, work: Path) -> dict:
     return {"size_wh": list(plan.size_wh), "items": len(idx), **true_warp_check(ds, idx)}
 
 
-def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forward_m: float) -> None:
-    """Every run of every seed (resuming), in an order that lets r4dyn-l fork from baseline at the radar start."""
+#: The sizes and sweep sets of the radar consistency table (section 1 of the issue): the study's size and the GPU
+#: plan's, the paper's seven sweeps and the reference sweep alone.
+CONSISTENCY_SIZES = ((128, 64), (320, 192))
+ONE_SWEEP = (0,)
+
+
+def radar_consistency(plan: StudyPlan, work: Path, real_root: Path | None) -> dict:
+    """Section 1: does L_r vanish at the true depth? :func:`r4dyn.eval.radar_consistency.measure` on the study
+    world's train key frames (dense ray-cast truth and, as on real data, LiDAR truth) and on a real nuScenes
+    dataroot (its RADAR_FRONT, LiDAR truth), at :data:`CONSISTENCY_SIZES`, with the paper's 7 sweeps and 1 sweep."""
+    from r4dyn.data import NuScenesDepth
+    from r4dyn.eval.radar_consistency import key_frames, measure
+    from r4dyn.radar import SUPERVISION_SWEEP_OFFSETS
+
+    rows = []
+    sources = [("study world", work / "data" / "nuscenes", VERSION, "train", ("dense", "lidar"))]
+    if real_root is not None:
+        sources.append((real_root.name, real_root, "v1.0-mini", "all", ("lidar",)))
+    for label, root, version, split, truths in sources:
+        nusc = None
+        for size in CONSISTENCY_SIZES:
+            ds = NuScenesDepth(root, version, split=split, size_wh=size, radar_supervision=True, nusc=nusc)
+            nusc = ds.nusc
+            tokens = key_frames(ds)
+            for truth in truths:
+                for sweeps in (SUPERVISION_SWEEP_OFFSETS, ONE_SWEEP):
+                    rows.append({"data": label, "size_wh": list(size), "truth": truth, "sweeps": len(sweeps),
+                                 **measure(ds, tokens, truth, sweeps)})
+    return {"rows": rows}
+
+
+def consistency_tables(doc: dict) -> list[str]:
+    """The report's section-1 tables from the ``radar`` stage's record."""
+    rows = doc["rows"]
+
+    def pct(x: float | None) -> str:
+        return "-" if x is None or not math.isfinite(x) else f"{100 * x:.1f}"
+
+    head = ["data", "size", "truth at r_j", "sweeps", "frames", "W = 1 px (with truth)",
+            "parked / oncoming / leading / stopped / pedestrian %", "on no object %",
+            "d_j / truth within 10 % / < 0.8 / > 1.25 (%)"]
+    body = [[r["data"], f"{r['size_wh'][0]}x{r['size_wh'][1]}", r["truth"], str(r["sweeps"]), str(r["frames"]),
+             f"{r['supervised_pixels']} ({r['with_truth']})",
+             " / ".join(pct(r["motion_share"][k]) for k in ("parked", "oncoming", "leading", "stopped", "pedestrian")),
+             pct(r.get("on_no_object_share")),
+             " / ".join(pct(r["ratio_share"][k]) for k in ("within 10 %", "< 0.8", "> 1.25"))] for r in rows]
+    head.append("< 0.8 on parked / oncoming / leading (%)")
+    for r, row in zip(rows, body, strict=True):
+        by = r.get("near_share_by_motion", {})
+        row.append(" / ".join(pct(by.get(k)) for k in ("parked", "oncoming", "leading")))
+    cause_keys = ("r_j is a copy", "surface at r_j: own box", "surface at r_j: other box",
+                  "surface at r_j: static world", "radar point outside its box footprint")
+    causes = [[r["data"], f"{r['size_wh'][0]}x{r['size_wh'][1]}", r["truth"], str(r["sweeps"]), str(r["near_pixels"]),
+               *(pct(r["near_by"][k]) for k in cause_keys)] for r in rows]
+    return [md_table(head, body), "Where the pixels with d_j / truth < 0.8 come from (shares of those pixels, %):",
+            "", md_table(["data", "size", "truth", "sweeps", "pixels < 0.8", *cause_keys], causes)]
+
+
+def first_runs(plan: StudyPlan) -> list[str]:
+    """The variants trained before the selection, in training order per seed: monodepth2, baseline, the r4dyn-l
+    grid (forks of baseline at the radar start), r4dyn-li at the paper's weight, the ablation."""
+    return ["monodepth2", "baseline", *(variant("r4dyn-l", w) for w in plan.radar_weights), "r4dyn-li",
+            *((ABLATION,) if plan.ablation else ())]
+
+
+def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forward_m: float,
+              variants: list[str] | None = None) -> None:
+    """Every run of ``variants`` (default :func:`first_runs`) of every seed (resuming), in an order that lets the
+    r4dyn-l variants fork from baseline at the radar start."""
     import torch
 
     from r4dyn.data import NuScenesDepth
@@ -326,11 +435,11 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
     from r4dyn.train.loop import steps_per_epoch
     from r4dyn.train.validate import Validator
 
-    todo = [(m, s) for s in plan.seeds for m in (*MODELS, *((ABLATION,) if plan.ablation else ()))
-            if stamps.done(f"train-{run_name(m, s)}") is None]
+    variants = list(variants or first_runs(plan))
+    todo = [(m, s) for s in plan.seeds for m in variants if stamps.done(f"train-{run_name(m, s)}") is None]
     if not todo:  # every run is done: nothing to load
         for s in plan.seeds:
-            for m in (*MODELS, *((ABLATION,) if plan.ablation else ())):
+            for m in variants:
                 durations[f"train-{run_name(m, s)}"] = (stamps.done(f"train-{run_name(m, s)}")["seconds"], True)
         return
     torch.manual_seed(0)
@@ -370,22 +479,27 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
 
     for seed in plan.seeds:
         fork_step = study_config(plan, "r4dyn-l", seed, forward_m).radar_start_epoch * spe
-        fork_ckpt = fork_checkpoint(work, seed, fork_step)
-        stage_run("monodepth2", seed)
+        forks = [m for m in variants if split_variant(m)[0] == "r4dyn-l"]
         b_stage = f"train-{run_name('baseline', seed)}"
-        if stamps.done(b_stage) is None and stamps.done(f"part-{b_stage}") is None:
-            t = time.perf_counter()
-            log(f"{b_stage}: steps 1-{fork_step} (r4dyn-l forks there)")
-            train_until(*setup("baseline", seed), fork_step)
-            stamps.mark(f"part-{b_stage}", time.perf_counter() - t)
-        stage_run("r4dyn-l", seed, fork_from=fork_ckpt)
-        stage_run("baseline", seed)  # the rest of its run (a resume: the same as one uninterrupted run)
-        stage_run("r4dyn-li", seed)
-        if plan.ablation:
-            stage_run(ABLATION, seed)
+        for model in variants:
+            if model == "baseline" and forks and stamps.done(b_stage) is None:
+                if stamps.done(f"part-{b_stage}") is None:
+                    t = time.perf_counter()
+                    log(f"{b_stage}: steps 1-{fork_step} (the r4dyn-l variants fork there)")
+                    train_until(*setup("baseline", seed), fork_step)
+                    stamps.mark(f"part-{b_stage}", time.perf_counter() - t)
+                for f in forks:
+                    stage_run(f, seed, fork_from=fork_checkpoint(work, seed, fork_step))
+                stage_run("baseline", seed)  # the rest of its run (a resume: the same as one uninterrupted run)
+            elif model in forks:
+                stage_run(model, seed, fork_from=fork_checkpoint(work, seed, fork_step))
+            else:
+                stage_run(model, seed)
 
 
-def evaluate_all(plan: StudyPlan, work: Path) -> dict:
+def eval_runs(plan: StudyPlan, work: Path, variants: list[str], split: str) -> dict:
+    """``r4dyn eval`` of every seed's run of ``variants`` on ``split`` into ``work/eval[-test]/<run>/`` (a run whose
+    metrics are there is not evaluated again: an interrupted stage resumes)."""
     from r4dyn.eval.run import evaluate, open_nuscenes, write_outputs
 
     root = work / "data" / "nuscenes"
@@ -393,15 +507,67 @@ def evaluate_all(plan: StudyPlan, work: Path) -> dict:
     cache: dict = {}
     out = {}
     for seed in plan.seeds:
-        for model in (*MODELS, *((ABLATION,) if plan.ablation else ())):
+        for model in variants:
             name = run_name(model, seed)
-            res = evaluate(work / "runs" / name, root, VERSION, split="val", nusc=nusc, name=name, gt_cache=cache)
-            write_outputs(work / "eval" / name, res)
-            out[name] = res.info["images"]
-    return {"images": out}
+            dest = eval_dir(work, split) / name
+            if not (dest / "metrics.json").is_file():
+                res = evaluate(work / "runs" / name, root, VERSION, split=split, nusc=nusc, name=name, gt_cache=cache)
+                write_outputs(dest, res)
+            out[name] = split
+    return {"runs": out}
 
 
-def transfer_all(plan: StudyPlan, work: Path) -> dict:
+def eval_dir(work: Path, split: str) -> Path:
+    return work / ("eval" if split == "val" else f"eval-{split}")
+
+
+def select_radar_weight(plan: StudyPlan, work: Path) -> dict:
+    """The declared selection of lambda_3 on val (:data:`SELECTION_RULE`): the grid's r4dyn-l rows (per-seed scale
+    check, mean val AbsRel and Cars AbsRel over all val images), whether the fallback applies (some model fails the
+    scale check at the paper's weight) and the selected weight (None when no weight passes in every seed)."""
+    results = load_results(plan, work, "val", first_runs(plan))
+    grid = {}
+    for w in plan.radar_weights:
+        rs = results[variant("r4dyn-l", w)]
+        checks = [scale_check("r4dyn-l", r) for r in rs]
+        grid[f"{w:g}"] = {"weight": w, "passes": all(ok for ok, _ in checks), "why": [why for _, why in checks],
+                          "d1": [r.value("all", "All", "d1") for r in rs],
+                          "abs_rel": _mean([r.value("all", "All", "abs_rel") for r in rs]),
+                          "cars_abs_rel": _mean([r.value("all", "Cars", "abs_rel") for r in rs])}
+    paper_fails = [m for m in MODELS if not all(scale_check(m, r)[0] for r in results[m])]
+    selected: float | None = PAPER_WEIGHT
+    if paper_fails:
+        passing = [g for g in grid.values() if g["passes"] and math.isfinite(g["cars_abs_rel"])]
+        selected = min(passing, key=lambda g: g["cars_abs_rel"])["weight"] if passing else None  # ties: grid order
+    return {"grid": grid, "paper_fails": paper_fails, "fallback": bool(paper_fails), "selected": selected}
+
+
+def _mean(values: list[float]) -> float:
+    v = [x for x in values if math.isfinite(x)]
+    return sum(v) / len(v) if v else float("nan")
+
+
+def second_runs(selection: dict) -> list[str]:
+    """The variants trained after the selection: r4dyn-li at the selected weight (none when it is the paper's, or
+    when nothing was selected)."""
+    w = selection.get("selected")
+    return [] if w is None or w == PAPER_WEIGHT else [variant("r4dyn-li", w)]
+
+
+def claim_models(selection: dict) -> dict[str, str]:
+    """Claim role -> variant: monodepth2, baseline, and r4dyn-l / r4dyn-li at the selected weight (the paper's when
+    the fallback does not apply or selected nothing)."""
+    w = selection.get("selected")
+    w = PAPER_WEIGHT if w is None else w
+    return {"monodepth2": "monodepth2", "baseline": "baseline", "r4dyn-l": variant("r4dyn-l", w),
+            "r4dyn-li": variant("r4dyn-li", w)}
+
+
+def all_runs(plan: StudyPlan, selection: dict) -> list[str]:
+    return first_runs(plan) + second_runs(selection)
+
+
+def transfer_all(plan: StudyPlan, work: Path, variants: list[str]) -> dict:
     from transfer.radar import default_setting
     from transfer.study import StudyOptions, run_study
 
@@ -410,13 +576,13 @@ def transfer_all(plan: StudyPlan, work: Path) -> dict:
     radar = work / "transfer" / f"s{first}" / "radar" / default_setting(0.03, None, None, 0).name
     for seed in plan.seeds:  # the first seed generates the pseudo-radar, the others read it
         opts = StudyOptions(kitti_root=work / "kitti_world" / "kitti",
-                            checkpoints=[work / "runs" / run_name(m, seed) for m in MODELS],
+                            checkpoints=[work / "runs" / run_name(m, seed) for m in variants],
                             out=work / "transfer" / f"s{seed}", max_frames=plan.transfer_max_frames, density=0.03,
                             figure=3 if seed == first else 0, radar_dir=None if seed == first else radar)
         with open(os.devnull, "w") as sink:
             res = run_study(opts, out=sink)
         out[seed] = res["settings"]["frames"]
-    return {"frames": out}
+    return {"frames": out, "variants": list(variants)}
 
 
 def viz(plan: StudyPlan, work: Path) -> dict:
@@ -430,23 +596,26 @@ def viz(plan: StudyPlan, work: Path) -> dict:
 # ------------------------------------------------------------------------------------------------ analysis
 
 
-def load_results(plan: StudyPlan, work: Path) -> dict[str, list]:
-    """``{model: [Results per seed]}`` of the val evaluations (seed order of the plan)."""
+def load_results(plan: StudyPlan, work: Path, split: str, variants: list[str]) -> dict[str, list]:
+    """``{variant: [Results per seed]}`` of the evaluations on ``split`` (seed order of the plan)."""
     from r4dyn.eval.results import read_results
 
-    models = (*MODELS, *((ABLATION,) if plan.ablation else ()))
-    return {m: [read_results(work / "eval" / run_name(m, s) / "metrics.json").renamed(m) for s in plan.seeds]
-            for m in models}
+    return {m: [read_results(eval_dir(work, split) / run_name(m, s) / "metrics.json").renamed(m) for s in plan.seeds]
+            for m in variants}
 
 
 def load_transfer(plan: StudyPlan, work: Path) -> dict[str, list]:
+    """``{variant: [Results per seed]}`` of the transfer, each entry named by its run folder (``<variant>-s<seed>``)."""
     from r4dyn.eval.results import read_results_set
 
-    out: dict[str, list] = {m: [] for m in MODELS}
+    out: dict[str, list] = {}
     for seed in plan.seeds:
         entries, _, _ = read_results_set(work / "transfer" / f"s{seed}" / "metrics.json")
         for e in entries:
-            out[str(e.info.get("preset"))].append(e.renamed(str(e.info.get("preset"))))
+            ckpt = Path(str(e.info.get("checkpoint")))
+            folder = next((p.name for p in (ckpt, *ckpt.parents) if p.name.endswith(f"-s{seed}")), ckpt.name)
+            name = folder[: -len(f"-s{seed}")]
+            out.setdefault(name, []).append(e.renamed(name))
     return out
 
 
@@ -455,7 +624,7 @@ def scale_check(model: str, res) -> tuple[bool, str]:
     d1 = res.value("all", "All", "d1")
     share = float((res.info.get("structure") or {}).get("top_farther_share", float("nan")))
     problems = []
-    if model in METRIC_MODELS and not d1 >= D1_MIN:
+    if split_variant(model)[0] in METRIC_MODELS and not d1 >= D1_MIN:
         problems.append(f"unscaled d1 {d1:.3f} < {D1_MIN}")
     if not share >= STRUCTURE_MIN:
         problems.append(f"top third farther on {100 * share:.0f} % < {100 * STRUCTURE_MIN:.0f} % of images")
@@ -508,8 +677,12 @@ CLAIMS = (
 TRANSFER_CLAIM = ("r4dyn-li beats monodepth2 on the KITTI-format transfer, AbsRel", 11.5, 0.0)
 
 
-def claim_rows(results: dict[str, list], transfer: dict[str, list], checks: dict[str, bool]) -> list[list[str]]:
+def claim_rows(results: dict[str, list], transfer: dict[str, list], checks: dict[str, bool],
+               roles: dict[str, str] | None = None) -> list[list[str]]:
+    """The claims table; ``roles`` maps the claims' model names to the variants that play them (default: the same
+    names, the paper's weight)."""
     subset = _subset(results)
+    roles = roles or {}
     rows = []
 
     def add(label, paper, threshold, values, needs):
@@ -522,16 +695,17 @@ def claim_rows(results: dict[str, list], transfer: dict[str, list], checks: dict
                      ", ".join(f"{x:+.1f}" for x in values), v])
 
     for label, paper, threshold, (a, b, group) in CLAIMS:
+        a, b = roles.get(a, a), roles.get(b, b)
         if group == "gap":
             values = [c - o for c, o in zip(paired(results[a], results[b], subset, "Cars"),
                                             paired(results[a], results[b], subset, "All"), strict=True)]
         else:
             values = paired(results[a], results[b], subset, group)
         add(f"{label} ({subset})", paper, threshold, values, (a, b))
-    if transfer.get("r4dyn-li") and transfer.get("monodepth2"):
+    li, md = roles.get("r4dyn-li", "r4dyn-li"), roles.get("monodepth2", "monodepth2")
+    if transfer.get(li) and transfer.get(md):
         label, paper, threshold = TRANSFER_CLAIM
-        add(label, paper, threshold, paired(transfer["r4dyn-li"], transfer["monodepth2"], "all", "All"),
-            ("r4dyn-li", "monodepth2"))
+        add(label, paper, threshold, paired(transfer[li], transfer[md], "all", "All"), (li, md))
     return rows
 
 
@@ -556,15 +730,34 @@ def radar_start_records(plan: StudyPlan, work: Path) -> dict[int, dict]:
     return out
 
 
-def pose_rows(plan: StudyPlan, work: Path) -> list[list[str]]:
+def pose_rows(plan: StudyPlan, work: Path, variants: list[str]) -> list[list[str]]:
     rows = []
     for s in plan.seeds:
-        for m in (*MODELS, *((ABLATION,) if plan.ablation else ())):
+        for m in variants:
             recs = [r for r in _val_log(work, run_name(m, s)) if "t_ratio" in r]
             if recs:
                 a, b = recs[0], recs[-1]
                 rows.append([run_name(m, s), f"{a['t_ratio']:.3f} (step {a['step']})",
                              f"{b['t_ratio']:.3f} (step {b['step']})", f"{a['t_pred_m']:.3f} -> {b['t_pred_m']:.3f}"])
+    return rows
+
+
+def velocity_rows(plan: StudyPlan, work: Path, window: int = 50) -> list[list[str]]:
+    """Per seed, baseline's velocity loss L_v (mean |‖t‖ - ego|, metres) over its first and its last ``window``
+    training steps before the radar start, and the pose ‖t‖ / ego at the radar start (is L_v converged when the
+    radar starts?)."""
+    rows = []
+    start = radar_start_records(plan, work)  # the last validation before the radar start: its pose ratio
+    fork = radar_start_step(plan, work)
+    for s in plan.seeds:
+        recs = read_jsonl(work / "runs" / run_name("baseline", s) / "train_log.jsonl")
+        before = [r for r in recs if fork is not None and r["step"] <= fork]
+        if not before:
+            continue
+        first, last = before[:window], before[-window:]
+        t_ratio = start.get(s, {}).get("t_ratio", float("nan"))
+        rows.append([str(s), str(fork), f"{_mean([r['velocity'] for r in first]):.3f}",
+                     f"{_mean([r['velocity'] for r in last]):.3f}", f"{t_ratio:.3f}"])
     return rows
 
 
@@ -574,7 +767,7 @@ def md_table(head: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def curves_png(plan: StudyPlan, work: Path) -> bytes:
+def curves_png(plan: StudyPlan, work: Path, variants: list[str]) -> bytes:
     """Validation curves of every run: depth/LiDAR scale, unscaled d1, median-scaled AbsRel, structure share."""
     import io
 
@@ -586,17 +779,19 @@ def curves_png(plan: StudyPlan, work: Path) -> bytes:
               ("top_farther_share", "share: top third farther than bottom quarter", False))
     fig = Figure(figsize=(11, 7.5), dpi=100)
     FigureCanvasAgg(fig)
-    models = (*MODELS, *((ABLATION,) if plan.ablation else ()))
-    colours = dict(zip(models, ("tab:grey", "tab:blue", "tab:orange", "tab:green", "tab:red"), strict=False))
+    colours = {"monodepth2": "tab:grey", "baseline": "tab:blue", "r4dyn-l": "tab:orange", "r4dyn-li": "tab:green",
+               ABLATION: "tab:red"}
+    styles = dict(zip(plan.radar_weights, ("-", "--", "-.", ":", (0, (1, 3))), strict=False))
     for k, (key, title, logy) in enumerate(panels):
         ax = fig.add_subplot(2, 2, k + 1)
-        for m in models:
+        for m in variants:
+            preset, weight = split_variant(m)
             for i, s in enumerate(plan.seeds):
                 recs = _val_log(work, run_name(m, s))
                 if not recs:
                     continue
-                ax.plot([r["step"] for r in recs], [r.get(key, float("nan")) for r in recs], color=colours[m],
-                        alpha=0.85, lw=1.2, label=m if i == 0 else None)
+                ax.plot([r["step"] for r in recs], [r.get(key, float("nan")) for r in recs], color=colours[preset],
+                        ls=styles.get(weight, "-"), alpha=0.85, lw=1.2, label=m if i == 0 else None)
         if key == "median_ratio":
             ax.axhline(1.0, color="black", lw=0.6, ls="--")
         if key == "d1":
@@ -609,7 +804,8 @@ def curves_png(plan: StudyPlan, work: Path) -> bytes:
         ax.set_xlabel("training step")
         if k == 0:
             ax.legend(fontsize="small")
-    fig.suptitle(f"Validation during training ({len(plan.seeds)} seed(s) per model; dashed: 1.0 / the scale check)")
+    fig.suptitle(f"Validation during training ({len(plan.seeds)} seed(s) per run; line style: radar loss weight; "
+                 "black dashed: 1.0 / the scale check)", fontsize="medium")
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
@@ -715,19 +911,31 @@ def commands(plan: StudyPlan, work: Path, forward_m: float, fork_step: int | Non
     return out
 
 
+def report_order(plan: StudyPlan, selection: dict) -> list[str]:
+    """Every variant of the study in the report's order: the models at the paper's weight, the grid, the selected
+    r4dyn-li, the ablation."""
+    grid = [variant("r4dyn-l", w) for w in plan.radar_weights if w != PAPER_WEIGHT]
+    return [*MODELS, *grid, *second_runs(selection), *((ABLATION,) if plan.ablation else ())]
+
+
 def write_report(path: Path, plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, started: str,
                  argv: list[str], speed_s: float) -> str:
     from r4dyn.eval.results import class_table, condition_table, headline_table, mean_over_seeds
 
-    results = load_results(plan, work)
+    selection = json.loads((work / "stamps" / "select.json").read_text())
+    order = report_order(plan, selection)
+    roles = claim_models(selection)
+    val = load_results(plan, work, "val", order)
+    results = load_results(plan, work, "test", order)  # claims and tables: the test split
     transfer = load_transfer(plan, work) if (work / "transfer").is_dir() else {}
+    radar_doc = work / "stamps" / "radar.json"
     odo = json.loads((work / "stamps" / "odometry.json").read_text())
     forward_m = float(odo["mean_translation_m"])
     means = {m: mean_over_seeds(rs, m) for m, rs in results.items()}
     subset = _subset(results)
     fig_dir = path.parent / f"figures-{plan.name}"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    (fig_dir / "validation.png").write_bytes(curves_png(plan, work))
+    (fig_dir / "validation.png").write_bytes(curves_png(plan, work, order))
     figures = [("Validation curves of every run", "validation.png")]
     for src, dst, title in ((work / "transfer" / f"s{plan.seeds[0]}" / "qualitative.png", "transfer.png",
                              "KITTI-format transfer: image and each model's depth (seed 0)"),):
@@ -741,14 +949,15 @@ def write_report(path: Path, plan: StudyPlan, work: Path, stamps: Stamps, durati
                         "radar mask W | automask", "viz-r4dyn-li.png"))
     from r4dyn.eval.report import class_bar_chart
 
-    per_group = {m: {g: r.metrics.get(("all", g), {}) for g in GROUPS if g != "All"} for m, r in means.items()}
+    charted = [m for m in order if m in (*MODELS, *roles.values(), ABLATION)]
+    per_group = {m: {g: means[m].metrics.get(("all", g), {}) for g in GROUPS if g != "All"} for m in charted}
     (fig_dir / "classes.png").write_bytes(class_bar_chart(per_group, "abs_rel", list(GROUPS[1:]),
-                                                          title="AbsRel per class group, mean over seeds"))
-    figures.append(("AbsRel per class group (mean over seeds; n/a: no such object in the val scenes)", "classes.png"))
+                                                          title="AbsRel per class group, test scenes, mean over seeds"))
+    figures.append(("AbsRel per class group (test scenes, mean over seeds; n/a: no such object there)", "classes.png"))
 
-    checks_per_run = {m: [scale_check(m, r) for r in rs] for m, rs in results.items()}
+    checks_per_run = {m: [scale_check(m, r) for r in rs] for m, rs in val.items()}  # the scale check is on val
     checks = {m: all(ok for ok, _ in c) for m, c in checks_per_run.items()}
-    claim_models_ok = all(checks[m] for m in MODELS)
+    claim_models_ok = all(checks[m] for m in roles.values())
     total = sum(s for s, _ in durations.values())
     photo_path = work / "stamps" / "photometric.json"
     photo = json.loads(photo_path.read_text()) if photo_path.is_file() else None
@@ -769,8 +978,9 @@ def write_report(path: Path, plan: StudyPlan, work: Path, stamps: Stamps, durati
          + ".", "",
          "## Protocol and deviations from the paper", "",
          "- Data: a `simradar synth` world, not nuScenes. Training on its day-clear train scenes (camera sweeps as "
-         f"targets, every {plan.target_stride}. frame), evaluation on its val scenes "
-         f"({', '.join(sorted({c for i, c in enumerate(plan.conditions * plan.scenes) if i < plan.scenes}))}).",
+         f"targets, every {plan.target_stride}. frame); its val scenes decide the scale check and the radar loss "
+         f"weight, its {plan.test_scenes} test scenes (never trained on or selected with; the val split's "
+         "conditions) give every claim and table below the grid.",
          f"- Network input {plan.size_wh[0]}x{plan.size_wh[1]} (paper 576x320), batch {plan.batch_size} (paper 16), "
          f"{plan.epochs} epochs (paper 40) with the paper's schedule in proportion: lr 2e-4 halved at every 25 % of "
          "the run, radar supervision from 75 % with the paper's radar lr 1e-5 (halved after 20 % of the run).",
@@ -796,11 +1006,24 @@ def write_report(path: Path, plan: StudyPlan, work: Path, stamps: Stamps, durati
               md_table(["Band", "warped", "unwarped", "warped / unwarped"],
                        [[b, f"{photo['warped'][b]:.4f}", f"{photo['unwarped'][b]:.4f}", f"{photo['ratio'][b]:.2f}"]
                         for b in ("top", "middle", "road")])]
-    o += ["## Scale check (before any claim is read)", "",
+    if radar_doc.is_file():
+        o += ["## Radar supervision at the true depth", "",
+              "R4Dyn's target D = D_hat + Delta_j has its zero where the prediction at the radar pixel r_j equals "
+              "the radar depth d_j; that is the true depth only when r_j shows the surface the radar hit. On the "
+              "training maps themselves (`r4dyn.eval.radar_consistency`; key frames of the train split, the "
+              "dataset's own W = 1 pixels), d_j against the truth at r_j: the synthetic world's ray-cast depth "
+              "('dense') or the projected LiDAR at r_j or within 1 px ('lidar', the only truth on real data). "
+              "Sweeps 7: the paper's t-3..t+3; 1: the reference sweep alone (a diagnostic). The real excerpt links "
+              "its radar key frames only (2 Hz), so its 7 sweeps span ±1.5 s instead of nuScenes' ±0.23 s. 'study "
+              "world' is this run's train split: the first round's scene seeds and conditions, rendered by the "
+              "current simulator, which this issue did not change (the world was not worse than the real sensor), "
+              "so the old and the new world are the same here.", "",
+              *consistency_tables(json.loads(radar_doc.read_text())), ""]
+    o += ["## Scale check (val, before any claim is read)", "",
           f"Every metric model needs an unscaled δ<1.25 >= {D1_MIN} on the val images, and every model a top "
           f"third farther than its bottom quarter on >= {100 * STRUCTURE_MIN:.0f} % of them, in every seed.", ""]
     rows = []
-    for m, rs in results.items():
+    for m, rs in val.items():
         d1 = [r.value("all", "All", "d1") for r in rs]
         sh = [float((r.info.get("structure") or {}).get("top_farther_share", float("nan"))) for r in rs]
         ratio = [float((r.info.get("structure") or {}).get("top_over_road_median", float("nan"))) for r in rs]
@@ -817,31 +1040,65 @@ def write_report(path: Path, plan: StudyPlan, work: Path, stamps: Stamps, durati
     o += ["Pose translation: the pose net's mean ‖t‖ over the val subset against the ego motion, at the first and "
           "the last validation of each run.", "",
           md_table(["Run", "‖t‖ / ego at the first validation", "at the last", "‖t‖ (m) first -> last"],
-                   pose_rows(plan, work))]
-    if claim_models_ok:
-        o += ["All four models pass: the claims below can be read.", ""]
+                   pose_rows(plan, work, order))]
+    o += ["## The budget: has baseline's velocity loss converged at the radar start?", "",
+          "The velocity supervision is what gives baseline, and so every r4dyn-l fork, its metric scale; the paper "
+          "starts the radar when the scale has been learned. baseline's L_v over its first and its last 50 "
+          "training steps before the radar start (the 40-epoch diagnostic, RADAR-BUDGET.md, reached 0.022 m over "
+          "its whole pre-fork window):", "",
+          md_table(["Seed", "radar start (step)", "L_v, first 50 steps (m)", "L_v, last 50 steps before it (m)",
+                    "pose ‖t‖ / ego there"], velocity_rows(plan, work))]
+    o += ["## The radar loss weight, selected on val", "",
+          f"Declared before any run: grid λ3 in {{{', '.join(f'{w:g}' for w in plan.radar_weights)}}}, each an "
+          "r4dyn-l fork of every seed's baseline at the radar start, everything else the paper's; rule: "
+          f"{SELECTION_RULE}.", "",
+          md_table(["λ3", "unscaled δ<1.25 per seed (val)", "scale check", "val AbsRel", "val Cars AbsRel"],
+                   [[k, ", ".join(f"{x:.3f}" for x in g["d1"]), "pass" if g["passes"] else "FAIL",
+                     f"{g['abs_rel']:.3f}", f"{g['cars_abs_rel']:.3f}"] for k, g in selection["grid"].items()])]
+    sel = selection["selected"]
+    if not selection["fallback"]:
+        o += ["Every model passes at the paper's λ3 = 0.2: the fallback does not apply and the paper's weight is "
+              "kept.", ""]
+    elif sel is None:
+        o += [f"{', '.join(selection['paper_fails'])} fail the scale check at the paper's λ3, so the fallback "
+              "applies, and **no weight of the grid passes in every seed**: nothing is selected, and the claims stay "
+              "unread (this is the protocol's result).", ""]
     else:
-        bad = [m for m in MODELS if not checks[m]]
+        o += [f"{', '.join(selection['paper_fails'])} fail the scale check at the paper's λ3, so the fallback "
+              f"applies: **λ3 = {sel:g} is selected**; r4dyn-li trains with it (`{roles['r4dyn-li']}`), and the "
+              "claims below are read with these two models. The paper's λ3 keeps its rows as a finding.", ""]
+    if claim_models_ok:
+        o += [f"All four claim models ({', '.join(roles.values())}) pass the scale check: their claims can be read.",
+              ""]
+    else:
+        bad = [m for m in roles.values() if not checks[m]]
         o += [f"**{', '.join(bad)} failed the scale check**: claims involving them are not read; see their "
               "validation curves below.", ""]
-    o += ["## The paper's claims", "",
-          "Improvement = AbsRel improvement in % (positive = better), paired per seed. Verdict rule, fixed before "
-          "the runs: 'agrees' when mean − 2 se > threshold, 'disagrees' when mean + 2 se < threshold, else 'within "
-          "the seed spread'" + (" (one seed: the value alone decides)" if one_seed else "") + ".", "",
-          md_table(["Claim", "paper", "threshold", "measured", "per seed", "verdict"],
-                   claim_rows(results, transfer, checks))]
-    order = [m for m in (*MODELS, ABLATION) if m in means]
-    o += [f"## Val scenes, {subset} (mean ± std over seeds)", "",
+    rule = ("Improvement = AbsRel improvement in % on the test scenes (positive = better), paired per seed. Verdict "
+            "rule, fixed before the runs: 'agrees' when mean − 2 se > threshold, 'disagrees' when mean + 2 se < "
+            "threshold, else 'within the seed spread'" + (" (one seed: the value alone decides)" if one_seed else "")
+            + ".")
+    head = ["Claim", "paper", "threshold", "measured", "per seed", "verdict"]
+    if roles["r4dyn-l"] != "r4dyn-l":
+        o += [f"## The paper's claims, test scenes, λ3 = {sel:g} (selected on val)", "", rule, "",
+              md_table(head, claim_rows(results, transfer, checks, roles))]
+    o += ["## The paper's claims, test scenes, the paper's λ3 = 0.2" + (" (a finding)" if roles["r4dyn-l"] !=
+                                                                         "r4dyn-l" else ""), "", rule, "",
+          md_table(head, claim_rows(results, transfer, checks))]
+    means_val = {m: mean_over_seeds(rs, m) for m, rs in val.items()}
+    o += [f"## Test scenes, {subset} (mean ± std over seeds)", "",
           headline_table([means[m] for m in order], subset=subset, baseline="baseline", cars=True), "",
-          "### All val images", "", headline_table([means[m] for m in order], baseline="baseline", cars=True), "",
-          "### AbsRel per class group (all val images)", "",
+          "### All test images", "", headline_table([means[m] for m in order], baseline="baseline", cars=True), "",
+          "### All val images (the split of the scale check and the selection)", "",
+          headline_table([means_val[m] for m in order], baseline="baseline", cars=True), "",
+          "### AbsRel per class group (all test images)", "",
           class_table([means[m] for m in order], GROUPS, ("abs_rel",), baseline="baseline"), "",
           "### Per condition (AbsRel)", "",
           condition_table([means[m] for m in order],
                           [c for c in ("all", "day-clear", "rain", "night") if any(
                               math.isfinite(means[m].value(c)) for m in order)], groups=("All", "Cars")), ""]
     counts = results["baseline"][0].counts
-    o += ["Evaluated images / GT points per group (one seed): " + ", ".join(
+    o += ["Evaluated test images / GT points per group (one seed): " + ", ".join(
         f"{g} {counts[('all', g)][0]}/{counts[('all', g)][1]}" for g in GROUPS if ("all", g) in counts), ""]
     if plan.ablation:
         o += ["## Ablation: Monodepth2's initialisation against the scale-aware one (baseline)", "",
@@ -855,7 +1112,7 @@ def write_report(path: Path, plan: StudyPlan, work: Path, stamps: Stamps, durati
                 tm[m].info.update({k: rs[0].info.get(k) for k in ("supervision", "input")})
         o += ["## Transfer to the KITTI-format world (no fine-tuning, simradar kitti pseudo-radar at 0.03 %)", "",
               "'Cars' includes vans; impr. over monodepth2, as in the paper's table 9.", "",
-              headline_table([tm[m] for m in MODELS if m in tm], baseline="monodepth2",
+              headline_table([tm[m] for m in order if m in tm], baseline="monodepth2",
                              info_columns=(("Supervision", "supervision"), ("Input", "input")), cars=True), ""]
     notes = path.parent / f"interpretation-{plan.name}.md"
     if notes.is_file():  # written by a person after reading the numbers
@@ -884,6 +1141,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--report", default=None, help="report path (default studies/synthetic/REPORT[-plan].md)")
     ap.add_argument("--workers", type=int, default=2, help="simradar synth worker processes (default 2)")
     ap.add_argument("--redo", action="store_true", help="run every stage again even when it is stamped done")
+    ap.add_argument("--real-scene", default=None, metavar="DATAROOT",
+                    help="a real nuScenes dataroot (v1.0-mini tables) for the radar consistency table; default "
+                         "$R4DYN_REAL_DATA/nuscenes-scene-0523 when that exists, else none")
     args = ap.parse_args(argv)
     check_device(ap, args.device)
     if args.workers < 1:
@@ -897,6 +1157,12 @@ def main(argv: list[str] | None = None) -> int:
         if not torch.cuda.is_available():
             raise SystemExit("study: --device cuda needs a CUDA build of torch and a GPU (torch.cuda is unavailable)")
         plan = replace(plan, device=args.device)
+    real = Path(args.real_scene) if args.real_scene else None
+    if real is None and os.environ.get("R4DYN_REAL_DATA"):
+        candidate = Path(os.environ["R4DYN_REAL_DATA"]) / "nuscenes-scene-0523"
+        real = candidate if candidate.is_dir() else None
+    if real is not None and not (real / "v1.0-mini").is_dir():
+        ap.error(f"--real-scene {real}: not a nuScenes dataroot with v1.0-mini tables")
     work = work_folder(args.out or f"/tmp/r4dyn-study-{plan.name}", "study")
     report = report_file(args.report or HERE / ("REPORT.md" if plan.name == "full" else f"REPORT-{plan.name}.md"),
                          "study")
@@ -906,10 +1172,18 @@ def main(argv: list[str] | None = None) -> int:
     durations: dict[str, tuple[float, bool]] = {}
     timed(stamps, "synth", lambda: synth_worlds(plan, work, args.workers), durations)
     odo = timed(stamps, "odometry", lambda: odometry(plan, work), durations)
+    forward_m = float(odo["mean_translation_m"])
     timed(stamps, "photometric", lambda: photometric_check(plan, work), durations)
-    train_all(plan, work, stamps, durations, float(odo["mean_translation_m"]))
-    timed(stamps, "eval", lambda: evaluate_all(plan, work), durations)
-    timed(stamps, "transfer", lambda: transfer_all(plan, work), durations)
+    timed(stamps, "radar", lambda: radar_consistency(plan, work, real), durations)
+    train_all(plan, work, stamps, durations, forward_m, first_runs(plan))
+    timed(stamps, "eval", lambda: eval_runs(plan, work, first_runs(plan), "val"), durations)
+    selection = timed(stamps, "select", lambda: select_radar_weight(plan, work), durations)
+    if second_runs(selection):
+        train_all(plan, work, stamps, durations, forward_m, second_runs(selection))
+        timed(stamps, "eval-selected", lambda: eval_runs(plan, work, second_runs(selection), "val"), durations)
+    timed(stamps, "eval-test", lambda: eval_runs(plan, work, all_runs(plan, selection), "test"), durations)
+    transferred = list(dict.fromkeys([*MODELS, *claim_models(selection).values()]))
+    timed(stamps, "transfer", lambda: transfer_all(plan, work, transferred), durations)
     timed(stamps, "viz", lambda: viz(plan, work), durations)
     write_report(report, plan, work, stamps, durations, started, argv, speed_s)
     log(f"report: {report}")
