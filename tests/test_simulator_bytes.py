@@ -19,8 +19,12 @@ from kitti_fixtures import make_raw_tree
 from simradar.cli.main import main as simradar_main
 
 KITTI_SHA1 = "3d5c305f9354772e207e6ad2acbb4a255235d656"
-NUSCENES_SHA1 = "34d7956e93b47d3ea7d2cb52fe5ddb850af6efd1"
-SYNTH_RADAR_SHA1 = "9338d9443d6617af6624308f94fefb57ec6988c6"
+# The nuScenes conversion and the synthetic world's mesh radar go through numpy's vectorised transcendental functions
+# and open3d's Embree ray casting, whose last bits differ between instruction sets: each has one hash per CPU family
+# it was recorded on (an Intel Xeon with AVX-512; an AMD EPYC without it, 2026-12-21). Any real change of the output
+# changes both. (Issue "Reliability, second round", class D: comparisons with tolerances would replace these.)
+NUSCENES_SHA1 = {"34d7956e93b47d3ea7d2cb52fe5ddb850af6efd1", "187dcf5e4f10fea6427a923b97716cdab587bfac"}
+SYNTH_RADAR_SHA1 = {"9338d9443d6617af6624308f94fefb57ec6988c6", "b0c7842b8fe2fca45c40a961f2cdd4baf9363910"}
 
 
 def _tree_sha1(root: Path, patterns: tuple[str, ...]) -> str:
@@ -64,8 +68,8 @@ def test_nuscenes_conversion_bytes(synth_root, tmp_path):
     out = tmp_path / "sim"
     assert simradar_main(["nuscenes", str(synth_root), "--version", "v1.0-synth", "--out", str(out), "--seed",
                           "5"]) == 0
-    assert _tree_sha1(out, ("samples/RADAR_FRONT_SIM*/*", "sweeps/RADAR_FRONT_SIM*/*")) == NUSCENES_SHA1
+    assert _tree_sha1(out, ("samples/RADAR_FRONT_SIM*/*", "sweeps/RADAR_FRONT_SIM*/*")) in NUSCENES_SHA1
 
 
 def test_synthetic_world_radar_bytes(synth_root):
-    assert _tree_sha1(synth_root, ("samples/RADAR_FRONT/*.pcd", "sweeps/RADAR_FRONT/*.pcd")) == SYNTH_RADAR_SHA1
+    assert _tree_sha1(synth_root, ("samples/RADAR_FRONT/*.pcd", "sweeps/RADAR_FRONT/*.pcd")) in SYNTH_RADAR_SHA1
