@@ -263,7 +263,7 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
 def evaluate_runs(source: Source, seeds: tuple[int, ...], work: Path, max_samples: int | None = None,
                   split: str = "val") -> dict:
     """``r4dyn eval`` of every run on ``split`` of the real table set, with the real channel as radar input, into
-    ``work/eval[-<split>]/`` (a run whose metrics are there is not evaluated again)."""
+    ``work/eval[-<split>]/``."""
     from r4dyn.eval.run import evaluate, open_nuscenes, write_outputs
 
     nusc = open_nuscenes(source.root, source.version)
@@ -273,12 +273,10 @@ def evaluate_runs(source: Source, seeds: tuple[int, ...], work: Path, max_sample
         for channel in LABELS:
             for model in source.models:
                 name = run_name(model, channel, seed)
-                dest = eval_folder(work, split) / name
-                if not (dest / "metrics.json").is_file():
-                    res = evaluate(work / "runs" / name, source.root, source.version, split=split, nusc=nusc,
-                                   name=name, gt_cache=gt_cache, radar_channel=EVAL_CHANNEL, max_samples=max_samples)
-                    write_outputs(dest, res)
-                out[name] = split
+                res = evaluate(work / "runs" / name, source.root, source.version, split=split, nusc=nusc, name=name,
+                               gt_cache=gt_cache, radar_channel=EVAL_CHANNEL, max_samples=max_samples)
+                write_outputs(eval_folder(work, split) / name, res)
+                out[name] = res.info["images"]
     return {"images": out}
 
 

@@ -498,8 +498,7 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
 
 
 def eval_runs(plan: StudyPlan, work: Path, variants: list[str], split: str) -> dict:
-    """``r4dyn eval`` of every seed's run of ``variants`` on ``split`` into ``work/eval[-test]/<run>/`` (a run whose
-    metrics are there is not evaluated again: an interrupted stage resumes)."""
+    """``r4dyn eval`` of every seed's run of ``variants`` on ``split`` into ``work/eval[-test]/<run>/``."""
     from r4dyn.eval.run import evaluate, open_nuscenes, write_outputs
 
     root = work / "data" / "nuscenes"
@@ -509,12 +508,10 @@ def eval_runs(plan: StudyPlan, work: Path, variants: list[str], split: str) -> d
     for seed in plan.seeds:
         for model in variants:
             name = run_name(model, seed)
-            dest = eval_dir(work, split) / name
-            if not (dest / "metrics.json").is_file():
-                res = evaluate(work / "runs" / name, root, VERSION, split=split, nusc=nusc, name=name, gt_cache=cache)
-                write_outputs(dest, res)
-            out[name] = split
-    return {"runs": out}
+            res = evaluate(work / "runs" / name, root, VERSION, split=split, nusc=nusc, name=name, gt_cache=cache)
+            write_outputs(eval_dir(work, split) / name, res)
+            out[name] = res.info["images"]
+    return {"images": out}
 
 
 def eval_dir(work: Path, split: str) -> Path:
