@@ -7,25 +7,31 @@ ambiguous) clusters (PCDs and sidecars, which gained the ``kept`` flag), then fo
 ground as a distributed scatterer, a cell's stronger probe) and the objects the LiDAR misses (nuScenes boxes without
 LiDAR points: PCDs and sidecars), then for `simradar nuscenes`' new default (the count follows detection, with the
 scene's static map: nuScenes only), then for the map and box points' source indices (numbered past the sweep's
-LiDAR points instead of -1: sidecars only)."""
+LiDAR points instead of -1: sidecars only). Since 2026-12-21 the nuScenes conversion is pinned on the real
+scene-0523 instead of the synthetic world, and the synthetic world's ray-cast radar by its figures: ray casting
+differs in the last bits between CPUs, so a hash of it holds on one machine only."""
 
 from __future__ import annotations
 
 import hashlib
 from pathlib import Path
 
+import pytest
 from kitti_fixtures import make_raw_tree
 
 from simradar.cli.main import main as simradar_main
 
 KITTI_SHA1 = "3d5c305f9354772e207e6ad2acbb4a255235d656"
-# The nuScenes conversion and the synthetic world's mesh radar go through numpy's vectorised transcendental functions
-# and open3d's Embree ray casting, whose last bits differ between instruction sets: each has one hash per CPU family
-# it was recorded on (an Intel Xeon with AVX-512; an AMD EPYC without it, 2026-12-21). Any real change of the output
-# changes both. (Issue "Reliability, second round", class D: comparisons with tolerances would replace these.)
-NUSCENES_SHA1 = {"34d7956e93b47d3ea7d2cb52fe5ddb850af6efd1", "187dcf5e4f10fea6427a923b97716cdab587bfac"}
-SYNTH_RADAR_SHA1 = {"9338d9443d6617af6624308f94fefb57ec6988c6", "b0c7842b8fe2fca45c40a961f2cdd4baf9363910"}
-
+#: simradar nuscenes on the real scene-0523 (its own LiDAR): like the KITTI conversion a numpy / scipy computation
+#: from fixed input, the same bytes on an Intel Xeon (AVX-512) and an AMD EPYC, and unchanged with numpy's vectorised
+#: paths switched off (NPY_DISABLE_CPU_FEATURES up to AVX2 / FMA3 / AVX-512).
+NUSCENES_0523_SHA1 = "9140c3e00a0830ff47a1ffcd466303aa959314ae"
+#: The synthetic world's mesh radar is ray cast (open3d / Embree), whose last bits differ between CPUs: no hash is
+#: pinned across machines, only figures that a real change of the radar model moves (recorded 2026-12-21; the
+#: tolerances are far above last-bit differences of a ray hit): sweeps, points, mean range (m), mean RCS (dBsm),
+#: share of dyn_prop 0 (moving), mean |vx_comp| (m/s).
+SYNTH_RADAR_FIGURES = {"sweeps": 39, "points": 4854, "range_m": 27.0846, "rcs_dbsm": -19.0641, "moving": 0.15122,
+                       "abs_vx_comp_mps": 2.19210}
 
 def _tree_sha1(root: Path, patterns: tuple[str, ...]) -> str:
     h = hashlib.sha1()
@@ -64,12 +70,31 @@ def test_depth_completion_layout_holds_the_same_pngs(tmp_path):
     assert not list((tmp_path / "new").glob("**/depth_02"))
 
 
-def test_nuscenes_conversion_bytes(synth_root, tmp_path):
+def test_nuscenes_conversion_bytes(real_data, tmp_path):
     out = tmp_path / "sim"
-    assert simradar_main(["nuscenes", str(synth_root), "--version", "v1.0-synth", "--out", str(out), "--seed",
-                          "5"]) == 0
-    assert _tree_sha1(out, ("samples/RADAR_FRONT_SIM*/*", "sweeps/RADAR_FRONT_SIM*/*")) in NUSCENES_SHA1
+    assert simradar_main(["nuscenes", str(real_data / "nuscenes-scene-0523"), "--version", "v1.0-mini", "--out",
+                          str(out), "--seed", "5"]) == 0
+    assert _tree_sha1(out, ("samples/RADAR_FRONT_SIM*/*", "sweeps/RADAR_FRONT_SIM*/*")) == NUSCENES_0523_SHA1
 
 
-def test_synthetic_world_radar_bytes(synth_root):
-    assert _tree_sha1(synth_root, ("samples/RADAR_FRONT/*.pcd", "sweeps/RADAR_FRONT/*.pcd")) in SYNTH_RADAR_SHA1
+def test_synthetic_world_radar_is_the_same_bytes_on_a_machine_and_the_same_figures_on_every_cpu(synth_root, tmp_path):
+    import numpy as np
+
+    from simradar.io.pcd import read_radar_pcd
+    from simradar.synth.dataset import synthesize
+
+    patterns = ("samples/RADAR_FRONT/*.pcd", "sweeps/RADAR_FRONT/*.pcd")
+    synthesize(tmp_path, "nuscenes", 1, 3.0, 0, "tiny", ("clear",))  # synth_root's world, again
+    assert _tree_sha1(tmp_path / "nuscenes", patterns) == _tree_sha1(synth_root, patterns)
+    files = sorted({p for pat in patterns for p in synth_root.glob(pat)})
+    recs = np.concatenate([read_radar_pcd(p) for p in files])
+    got = {"sweeps": len(files), "points": len(recs), "range_m": float(np.hypot(recs["x"], recs["y"]).mean()),
+           "rcs_dbsm": float(recs["rcs"].mean()), "moving": float((recs["dyn_prop"] == 0).mean()),
+           "abs_vx_comp_mps": float(np.abs(recs["vx_comp"]).mean())}
+    want = SYNTH_RADAR_FIGURES
+    assert got["sweeps"] == want["sweeps"]
+    assert abs(got["points"] - want["points"]) <= 5  # a few detections at a threshold may flip
+    assert got["range_m"] == pytest.approx(want["range_m"], abs=0.05)
+    assert got["rcs_dbsm"] == pytest.approx(want["rcs_dbsm"], abs=0.05)
+    assert got["moving"] == pytest.approx(want["moving"], abs=0.005)
+    assert got["abs_vx_comp_mps"] == pytest.approx(want["abs_vx_comp_mps"], abs=0.01)
