@@ -93,26 +93,18 @@ def test_trace_reproduces_the_training_maps_and_the_truth_is_the_world(synth_roo
     assert n_checked >= 2
     # the 3-D box test of the surface at r_j agrees with the rendered instance map: static where the render shows
     # no body, the supervising box where it shows one at the radar's depth
-    import torch
-
-    from r4dyn.data.transforms import resize_intrinsics
-
     on_static, on_body = [], []
     for tok in keys:
         tr = RC.trace_supervision(ds, tok)
         if not len(tr):
             continue
         truth = RC.dense_truth(ds.nusc, tok, tr.source, ds.size_wh)
-        sd = ds.nusc.get("sample_data", tok)
-        cal = ds.nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
-        K = resize_intrinsics(torch.tensor(cal["camera_intrinsic"], dtype=torch.float64), (sd["width"], sd["height"]),
-                              ds.size_wh).numpy()
-        c = RC.causes(ds.nusc, tr, truth, K)
+        c = RC.causes(ds.nusc, tr, truth)
         on_static += list(c["surface"][truth.instance == 0])
         on_body += list(c["surface"][(truth.instance > 0) & (np.abs(c["ratio"] - 1) < 0.1)])
     assert len(on_static) >= 10 and np.mean([x in ("static", "no truth") for x in on_static]) >= 0.9
     assert len(on_body) >= 100 and np.mean([x == "own box" for x in on_body]) >= 0.9
-    r = RC.measure(ds, keys, "dense")
+    r = RC.measure(ds, keys, ("dense", "lidar"))["dense"]
     assert r["supervised_pixels"] > 100
     assert r["ratio_share"]["within 10 %"] > 0.6
 

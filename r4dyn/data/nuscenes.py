@@ -80,6 +80,15 @@ def _read_boxes_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
     return R.parse_boxes_file(data, str(p))
 
 
+def radar_intrinsics(K: Tensor) -> np.ndarray:
+    """(3,3) float64 K of :mod:`r4dyn.radar` (pixel i covers [i, i+1)) from a network K (pixel centres at integers):
+    c_x, c_y shifted by +0.5, so the radar code's floor(u) is the ground truth's floor(u + 0.5)."""
+    K_radar = K.double().numpy().copy()
+    K_radar[0, 2] += 0.5
+    K_radar[1, 2] += 0.5
+    return K_radar
+
+
 def scene_splits(dataroot: str | os.PathLike, version: str, scene_names: list[str]) -> dict[str, set[str]]:
     """Map 'train'/'val'/'test' to the scene names of this dataroot (see module docstring for the sources)."""
     path = Path(dataroot) / version / "splits.json"
@@ -250,13 +259,24 @@ class NuScenesDepth(DepthDataset):
             if orig_wh is None:
                 orig_wh = self._image(sd)[1]
             return R.detector_boxes_2d(rows, orig_wh, self.size_wh, self.spec.boxes_min_score)
+        return self.annotation_boxes(cam_token, K_radar)[0]
+
+    def annotation_boxes(self, cam_token: str, K_radar: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """((M,4) float64 projected 2-D boxes of the vehicle/pedestrian annotations (radar pixel convention, network
+        size), their M sample_annotation tokens), in ``nusc.get_boxes`` order."""
         boxes = [b for b in self.nusc.get_boxes(cam_token) if R.is_supervision_category(b.name)]
         if not boxes:
-            return np.zeros((0, 4))
+            return np.zeros((0, 4)), []
         corners = np.stack([b.corners().T for b in boxes])  # (M,8,3) global frame
         T_cam_from_global = np.linalg.inv(self.camera_pose(cam_token))
         out, valid = R.project_boxes_2d(corners, T_cam_from_global, K_radar, self.size_wh)
-        return out[valid]
+        return out[valid], [b.token for b, ok in zip(boxes, valid, strict=True) if ok]
+
+    def intrinsics(self, sd: dict, orig_wh: tuple[int, int]) -> Tensor:
+        """(3,3) float32 K of a camera record at the network size (pixel centres at integers, ``spec.half_pixel``)."""
+        cal = self.nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
+        K0 = torch.tensor(cal["camera_intrinsic"], dtype=torch.float64)
+        return resize_intrinsics(K0, orig_wh, self.size_wh, half_pixel=self.spec.half_pixel).float()
 
     def _sweeps(self, ref: str, offsets: tuple[int, ...]) -> list:
         return R.nuscenes_radar_sweeps(self.nusc, ref, offsets, keep_fraction=self.spec.radar_percentage / 100.0,
@@ -266,9 +286,8 @@ class NuScenesDepth(DepthDataset):
                ) -> dict[str, np.ndarray]:
         """Radar keys (un-flipped, numpy) of one item; see :mod:`r4dyn.data.sample`."""
         w, h = self.size_wh
-        K_radar = K.double().numpy().copy()
-        K_radar[0, 2] += 0.5
-        K_radar[1, 2] += 0.5
+        K_radar = radar_intrinsics(K)
+
         def reference(channel: str):
             ref = self.radar_reference(cam_token, channel)
             if ref is None:
@@ -333,9 +352,7 @@ class NuScenesDepth(DepthDataset):
         image, orig_wh = self._image(sd)
         image_prev, _ = self._image(sd_prev)
         image_next, _ = self._image(sd_next)
-        cal = self.nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
-        K0 = torch.tensor(cal["camera_intrinsic"], dtype=torch.float64)
-        K = resize_intrinsics(K0, orig_wh, self.size_wh, half_pixel=self.spec.half_pixel).float()
+        K = self.intrinsics(sd, orig_wh)
         radar = self._radar(token, K, image, orig_wh) if (self.spec.radar_supervision or self.spec.radar_input) else {}
         if self.spec.lidar_supervision:
             radar[LIDAR_DEPTH] = self.lidar_depth(token)

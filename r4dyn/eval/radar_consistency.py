@@ -61,7 +61,8 @@ class SupervisionTrace:
     box: (N,) int64 index of the supervising box in ``annotations``.
     annotations: (M,) sample_annotation tokens of the projected supervision boxes (their order in the maps).
     motion: (M,) the boxes' motion (:func:`box_motion`).
-    T_global_from_cam: (4,4) the camera pose.
+    T_global_from_cam: (4,4) the camera pose; K_network: (3,3) float64 the network-grid intrinsics (pixel centres at
+    integers).
     """
 
     cam_token: str
@@ -75,6 +76,7 @@ class SupervisionTrace:
     annotations: tuple[str, ...]
     motion: tuple[str, ...]
     T_global_from_cam: np.ndarray
+    K_network: np.ndarray
     mask: np.ndarray  # (H,W) bool, the binary map W (equal to the dataset item's radar_mask)
 
     def __len__(self) -> int:
@@ -107,9 +109,7 @@ def trace_supervision(ds, cam_token: str, offsets: tuple[int, ...] = R.SUPERVISI
     ``radar_supervision``, mode 'gradient' or 'binary', annotation boxes) prepares it, with every supervised pixel
     traced to its radar point. The binary map equals the dataset item's ``radar_mask`` (tested). ``offsets``: the
     sweeps accumulated (the paper's t-3..t+3; ``(0,)`` for the reference sweep alone, a diagnostic)."""
-    import torch
-
-    from r4dyn.data.transforms import resize_intrinsics
+    from r4dyn.data.nuscenes import radar_intrinsics
 
     nusc = ds.nusc
     spec = ds.spec
@@ -118,27 +118,17 @@ def trace_supervision(ds, cam_token: str, offsets: tuple[int, ...] = R.SUPERVISI
     w, h = ds.size_wh
     sd = nusc.get("sample_data", cam_token)
     image, orig_wh = ds._image(sd)
-    cal = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
-    K = resize_intrinsics(torch.tensor(cal["camera_intrinsic"], dtype=torch.float64), orig_wh, (w, h),
-                          half_pixel=spec.half_pixel).float()
-    K_radar = K.double().numpy().copy()  # the dataset's radar intrinsics: pixel i covers [i, i+1)
-    K_radar[0, 2] += 0.5
-    K_radar[1, 2] += 0.5
+    K = ds.intrinsics(sd, orig_wh)
+    K_radar = radar_intrinsics(K)
     T_global_from_cam = ds.camera_pose(cam_token)
     T_cam_from_global = invert_transform(T_global_from_cam)
-    boxes3d = [b for b in nusc.get_boxes(cam_token) if R.is_supervision_category(b.name)]
-    tokens: list[str] = []
-    boxes = np.zeros((0, 4))
-    if boxes3d:
-        corners = np.stack([b.corners().T for b in boxes3d])
-        b2, valid = R.project_boxes_2d(corners, T_cam_from_global, K_radar, (w, h))
-        boxes = b2[valid]
-        tokens = [b.token for b, ok in zip(boxes3d, valid, strict=True) if ok]
+    boxes, tokens = ds.annotation_boxes(cam_token, K_radar)
     forward = T_global_from_cam[:3, 2] / max(np.linalg.norm(T_global_from_cam[:3, 2]), 1e-12)
     motion = tuple(box_motion(nusc, t, forward) for t in tokens)
+    K_network = K.double().numpy()
     empty = SupervisionTrace(cam_token, (w, h), np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64), np.zeros(0),
                              np.zeros(0, bool), np.zeros((0, 3)), np.zeros(0, np.int64), tuple(tokens), motion,
-                             T_global_from_cam, np.zeros((h, w), bool))
+                             T_global_from_cam, K_network, np.zeros((h, w), bool))
     ref = ds.radar_reference(cam_token, spec.radar_supervision_channel)
     if ref is None or not len(boxes):
         return empty
@@ -158,7 +148,7 @@ def trace_supervision(ds, cam_token: str, offsets: tuple[int, ...] = R.SUPERVISI
     return SupervisionTrace(cam_token, (w, h), np.stack([cols, rows], axis=1).astype(np.int64),
                             maps.radar_pixel[j].astype(np.int64), maps.depth[j].astype(np.float64), j >= len(idx),
                             apply_transform(T_cam_from_ref, points_ref), bi_d[j].astype(np.int64), tuple(tokens),
-                            motion, T_global_from_cam, maps.mask.copy())
+                            motion, T_global_from_cam, K_network, maps.mask.copy())
 
 
 @dataclass(frozen=True)
@@ -260,15 +250,14 @@ def _in_boxes(nusc, cam_token: str, tokens: tuple[str, ...], points_global_m: np
     return own, other
 
 
-def causes(nusc, trace: SupervisionTrace, truth: Truth, K_network: np.ndarray) -> dict[str, np.ndarray]:
+def causes(nusc, trace: SupervisionTrace, truth: Truth) -> dict[str, np.ndarray]:
     """Per supervised pixel: ``ratio`` d_j / truth at r_j; ``surface`` at r_j: 'own box', 'other box', 'static' or
-    'no truth'; ``point``: 'in footprint' or 'outside' (the radar point against its box's footprint); ``copy``.
-
-    ``K_network`` (3,3): the network-grid intrinsics (pixel centres at integers) that back-project the truth."""
+    'no truth' (the truth back-projected with the trace's network intrinsics); ``point``: 'in footprint' or
+    'outside' (the radar point against its box's footprint); ``copy``."""
     n = len(trace)
     ratio = trace.radar_depth_m / truth.depth_m
     px = truth.pixel.astype(np.float64)
-    rays = np.linalg.solve(np.asarray(K_network, float), np.stack([px[:, 0], px[:, 1], np.ones(n)]))
+    rays = np.linalg.solve(trace.K_network, np.stack([px[:, 0], px[:, 1], np.ones(n)]))
     surf_cam = (rays * truth.depth_m[None, :]).T
     ok = np.isfinite(truth.depth_m)
     surf_g = apply_transform(trace.T_global_from_cam, np.where(ok[:, None], surf_cam, 0.0))
@@ -326,31 +315,28 @@ def consistency_rows(traces: list[SupervisionTrace], per_pixel: list[dict[str, n
     return out
 
 
-def measure(ds, tokens: list[str], truth: str, offsets: tuple[int, ...] = R.SUPERVISION_SWEEP_OFFSETS) -> dict:
-    """:func:`consistency_rows` over the CAM_FRONT records ``tokens`` of ``ds`` with ``truth`` 'dense' or 'lidar'."""
-    import torch
-
-    from r4dyn.data.transforms import resize_intrinsics
-
-    traces, per_pixel, instances = [], [], []
+def measure(ds, tokens: list[str], truths: tuple[str, ...] = ("lidar",),
+            offsets: tuple[int, ...] = R.SUPERVISION_SWEEP_OFFSETS) -> dict[str, dict]:
+    """``{truth: consistency_rows(...)}`` over the CAM_FRONT records ``tokens`` of ``ds`` for each of ``truths``
+    ('dense', 'lidar'); each frame is traced once for all of them."""
+    traces = []
+    per_pixel: dict[str, list] = {t: [] for t in truths}
+    instances: list[np.ndarray] = []
     for tok in tokens:
         tr = trace_supervision(ds, tok, offsets)
-        if not len(tr):
-            traces.append(tr)
-            continue
-        if truth == "dense":
-            tru = dense_truth(ds.nusc, tok, tr.source, ds.size_wh)
-            instances.append(dense_truth(ds.nusc, tok, tr.pixel, ds.size_wh).instance)
-        else:
-            tru = lidar_truth(ds.nusc, tok, tr.source, ds.size_wh)
-        sd = ds.nusc.get("sample_data", tok)
-        cal = ds.nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
-        orig_wh = (int(sd["width"]), int(sd["height"])) if sd.get("width") else ds._image(sd)[1]
-        K = resize_intrinsics(torch.tensor(cal["camera_intrinsic"], dtype=torch.float64), orig_wh, ds.size_wh,
-                              half_pixel=ds.spec.half_pixel).numpy()
         traces.append(tr)
-        per_pixel.append(causes(ds.nusc, tr, tru, K))
-    return consistency_rows(traces, per_pixel, instances if truth == "dense" else None)
+        if not len(tr):
+            continue
+        for truth in truths:
+            if truth == "dense":  # one read for r_j and p
+                both = dense_truth(ds.nusc, tok, np.concatenate([tr.source, tr.pixel]), ds.size_wh)
+                n = len(tr)
+                tru = Truth(both.depth_m[:n], both.pixel[:n], both.instance[:n])
+                instances.append(both.instance[n:])
+            else:
+                tru = lidar_truth(ds.nusc, tok, tr.source, ds.size_wh)
+            per_pixel[truth].append(causes(ds.nusc, tr, tru))
+    return {t: consistency_rows(traces, per_pixel[t], instances if t == "dense" else None) for t in truths}
 
 
 def key_frames(ds) -> list[str]:

@@ -80,15 +80,14 @@ class Source:
     config: dict = field(default_factory=dict)
     #: lambda_3 of every run: the synthetic study's selection on val (its ``select`` stamp) on its world, the
     #: paper's 0.2 on nuScenes
-    radar_weight: float = 0.2
+    radar_weight: float = load_study().PAPER_WEIGHT
     #: the split of the loss table (the scale check is always on val): the world's test scenes when it has them
     table_split: str = "val"
 
     @property
     def models(self) -> tuple[str, ...]:
-        """The run variants (``r4dyn-l``, ``r4dyn-li``, with a ``-w<weight>`` suffix off the paper's weight)."""
-        w = self.radar_weight
-        return tuple(m if w == 0.2 else f"{m}-w{w:g}" for m in MODELS)
+        """The run variants of :data:`MODELS` at ``radar_weight`` (the synthetic study's :func:`variant` names)."""
+        return tuple(load_study().variant(m, self.radar_weight) for m in MODELS)
 
     @property
     def channels(self) -> dict[str, tuple[str, str]]:
@@ -420,8 +419,9 @@ def write_report(path: Path, study, plan, source: Source, seeds: tuple[int, ...]
         "",
         world + "Simulated: `simradar nuscenes` on its LiDAR (`RADAR_FRONT_SIM`). Naive: `simradar nuscenes --naive` "
         "(`RADAR_FRONT_NAIVE`). Seeds: " + seed_list + f". Radar loss weight λ3 = {source.radar_weight:g}"
-        + (" (the synthetic study's selection on val)" if source.synthetic and source.radar_weight != 0.2 else
-           " (the paper's)") + f". Tables: {source.table_split} scenes; the scale check: val scenes"
+        + (" (the synthetic study's selection on val)"
+           if source.synthetic and source.radar_weight != study.PAPER_WEIGHT else " (the paper's)")
+        + f". Tables: {source.table_split} scenes; the scale check: val scenes"
         + ("" if max_eval is None else f" (their first {max_eval} key frames only: a budget cut, --max-eval)")
         + f"; `{EVAL_CHANNEL}` as the radar input "
         f"of every run, unscaled (metric) AbsRel, subset `{subset}`.",

@@ -383,10 +383,12 @@ def radar_consistency(plan: StudyPlan, work: Path, real_root: Path | None) -> di
             ds = NuScenesDepth(root, version, split=split, size_wh=size, radar_supervision=True, nusc=nusc)
             nusc = ds.nusc
             tokens = key_frames(ds)
+            by_sweeps = {sweeps: measure(ds, tokens, truths, sweeps) for sweeps in (SUPERVISION_SWEEP_OFFSETS,
+                                                                                   ONE_SWEEP)}
             for truth in truths:
-                for sweeps in (SUPERVISION_SWEEP_OFFSETS, ONE_SWEEP):
+                for sweeps, figures in by_sweeps.items():
                     rows.append({"data": label, "size_wh": list(size), "truth": truth, "sweeps": len(sweeps),
-                                 **measure(ds, tokens, truth, sweeps)})
+                                 **figures[truth]})
     return {"rows": rows}
 
 
