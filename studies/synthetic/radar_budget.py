@@ -173,14 +173,6 @@ def evaluate_runs(study, work: Path, runs: dict[str, Path], evals: dict[str, Pat
     return rows
 
 
-def loss_means(records: list[dict], first: int, last: int) -> dict[str, float]:
-    """Mean photometric, velocity and radar loss and automask share (of pixels kept) over the logged steps
-    ``first..last`` (inclusive)."""
-    sel = [r for r in records if first <= r["step"] <= last]
-    return {k: sum(r[k] for r in sel) / len(sel) if sel else float("nan")
-            for k in ("photometric", "velocity", "radar", "automask_fraction")}
-
-
 def f3(x) -> str:
     return "-" if x is None else f"{x:.3f}"
 
@@ -255,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
         f, t = steps["fork_step"], steps["total_steps"]
         windows = {"before the fork": (f - 19, f), "radar steps 1-20": (f + 1, f + 20),
                    "radar steps, the last 50": (max(f + 1, t - 49), t)}
-        trade = {m: {w: loss_means(train_log, *span) for w, span in windows.items()}
+        trade = {m: {w: study.loss_means(train_log, *span) for w, span in windows.items()}
                  for m, r in runs.items() if m != study.ABLATION
                  for train_log in [study.read_jsonl(r / "train_log.jsonl")]}  # read once per run
         rows.append({"epochs": epochs, "label": row.label(study_wh), "title": row.label(study_wh, " epochs"),

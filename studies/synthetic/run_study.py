@@ -741,6 +741,14 @@ def pose_rows(plan: StudyPlan, work: Path, variants: list[str]) -> list[list[str
     return rows
 
 
+def loss_means(records: list[dict], first: int, last: int) -> dict[str, float]:
+    """Mean photometric, velocity and radar loss and automask share (of pixels kept) over the logged steps
+    ``first..last`` (inclusive) of a training log's records."""
+    sel = [r for r in records if first <= r["step"] <= last]
+    return {k: sum(r[k] for r in sel) / len(sel) if sel else float("nan")
+            for k in ("photometric", "velocity", "radar", "automask_fraction")}
+
+
 def velocity_rows(plan: StudyPlan, work: Path, window: int = 50) -> list[list[str]]:
     """Per seed, baseline's velocity loss L_v (mean |‖t‖ - ego|, metres) over its first and its last ``window``
     training steps before the radar start, and the pose ‖t‖ / ego at the radar start (is L_v converged when the
@@ -750,13 +758,11 @@ def velocity_rows(plan: StudyPlan, work: Path, window: int = 50) -> list[list[st
     fork = radar_start_step(plan, work)
     for s in plan.seeds:
         recs = read_jsonl(work / "runs" / run_name("baseline", s) / "train_log.jsonl")
-        before = [r for r in recs if fork is not None and r["step"] <= fork]
-        if not before:
+        if fork is None or not recs:
             continue
-        first, last = before[:window], before[-window:]
+        first, last = loss_means(recs, 1, window), loss_means(recs, fork - window + 1, fork)
         t_ratio = start.get(s, {}).get("t_ratio", float("nan"))
-        rows.append([str(s), str(fork), f"{_mean([r['velocity'] for r in first]):.3f}",
-                     f"{_mean([r['velocity'] for r in last]):.3f}", f"{t_ratio:.3f}"])
+        rows.append([str(s), str(fork), f"{first['velocity']:.3f}", f"{last['velocity']:.3f}", f"{t_ratio:.3f}"])
     return rows
 
 
