@@ -22,9 +22,9 @@ from kitti_fixtures import make_raw_tree
 from simradar.cli.main import main as simradar_main
 
 KITTI_SHA1 = "3d5c305f9354772e207e6ad2acbb4a255235d656"
-#: simradar nuscenes on the real scene-0523 (its own LiDAR): like the KITTI conversion a numpy / scipy computation
-#: from fixed input, the same bytes on an Intel Xeon (AVX-512) and an AMD EPYC, and unchanged with numpy's vectorised
-#: paths switched off (NPY_DISABLE_CPU_FEATURES up to AVX2 / FMA3 / AVX-512).
+#: simradar nuscenes on the real scene-0523 (its own LiDAR): like the KITTI conversion (whose hash matched on an Intel
+#: Xeon and an AMD EPYC) a numpy / scipy computation from fixed input; recorded on the AMD EPYC, unchanged there with
+#: numpy's vectorised paths switched off (NPY_DISABLE_CPU_FEATURES up to AVX2 / FMA3 / AVX-512).
 NUSCENES_0523_SHA1 = "9140c3e00a0830ff47a1ffcd466303aa959314ae"
 #: The synthetic world's mesh radar is ray cast (open3d / Embree), whose last bits differ between CPUs: no hash is
 #: pinned across machines, only figures that a real change of the radar model moves (recorded 2026-12-21; the
