@@ -11,7 +11,7 @@ import torch
 from r4dyn.data import NuScenesDepth, sample
 from r4dyn.data.spec import data_spec
 from r4dyn.losses import LossWeights, combine_losses
-from r4dyn.train import load_preset, train
+from r4dyn.train import load_checkpoint, load_preset, train
 from r4dyn.train.loop import lr_factor
 
 SIZE = (192, 96)
@@ -142,6 +142,28 @@ def test_r4dyn_l_logs_radar_loss_and_resume_is_exact(synth_root, radar_ds, tmp_p
           resume=tmp_path / "b" / "checkpoints" / "step_0000002.ckpt")
     assert [r["loss"] for r in _log(tmp_path / "b")] == pytest.approx([r["loss"] for r in log], abs=1e-6)
     assert out["step"] == 4
+
+
+def test_a_sitting_that_ends_mid_run_checkpoints_there_and_the_rerun_is_the_same_run(synth_root, radar_ds, tmp_path):
+    """stop_after_s=0 stops after one step with a checkpoint at it (no periodic checkpoint would fall there); each
+    rerun continues one step; the steps' losses are those of one uninterrupted run."""
+    cfg = _cfg("r4dyn-l", checkpoint_every=10**6)
+
+    def data():
+        return NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg, augment=True), nusc=radar_ds.nusc)
+
+    whole = train(cfg, data(), tmp_path / "whole", max_steps=3, progress=False)
+    assert not whole["stopped"]
+    for step in (1, 2):
+        part = train(cfg, data(), tmp_path / "sat", max_steps=3, progress=False, stop_after_s=0.0)
+        assert part["stopped"] and part["step"] == step
+        assert load_checkpoint(tmp_path / "sat" / "checkpoints" / "last.ckpt")["step"] == step
+    last = train(cfg, data(), tmp_path / "sat", max_steps=3, progress=False, stop_after_s=0.0)
+    assert not last["stopped"] and last["step"] == 3  # the last step ends the run, not the sitting
+    assert [r["loss"] for r in _log(tmp_path / "sat")] == pytest.approx([r["loss"] for r in _log(tmp_path / "whole")],
+                                                                     abs=1e-6)
+    again = train(cfg, data(), tmp_path / "sat", max_steps=3, progress=False, stop_after_s=0.0)
+    assert not again["stopped"] and again["step"] == 3 and again["losses"] == []
 
 
 def test_radar_off_before_start_epoch(synth_root, radar_ds, tmp_path):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import math
 import sys
 from pathlib import Path
@@ -215,6 +216,61 @@ def test_train_resuming_continues_interrupted_runs_and_forks(study, synth_root, 
     assert call(cfg_b, base) == (4, 2) and steps(base) == [1, 2, 3, 4]
 
 
+def test_a_study_in_sittings_trains_every_step_once_and_adds_up_the_time(study, tmp_path):
+    """train_all over sittings that each end after one training step: every call stops with SittingOver at the
+    step it reached (checkpointed), the next continues, and the runs' logs equal those of one uninterrupted call;
+    a run's stamp holds the seconds of all its sittings. A sitting with no time left starts nothing."""
+    from dataclasses import replace
+
+    from simradar.synth.dataset import synthesize
+
+    plan = replace(study.PLANS["quick"], name="sittings", scenes=2, seconds=3.0, seeds=(0,), batch_size=2,
+                   target_stride=8, val_every=0, test_scenes=0, radar_weights=(0.2,))
+    variants = ["baseline", "r4dyn-l"]
+
+    class OneStep(study.Sitting):  # time left for one step of each training call, never for a second
+        def left_s(self) -> float:
+            return 1e-9
+
+    def world(name: str) -> Path:
+        work = tmp_path / name
+        synthesize(work / "data", "nuscenes", plan.scenes, plan.seconds, 0, "tiny", ("clear",))
+        return work
+
+    def stamp_of(work: Path, stage: str) -> dict:
+        return json.loads((work / "stamps" / f"{stage}.json").read_text())
+
+    def logs(work: Path) -> dict[str, list[float]]:
+        return {m: [r["loss"] for r in study.read_jsonl(work / "runs" / f"{m}-s0" / "train_log.jsonl")]
+                for m in variants}
+
+    whole = world("whole")
+    study.train_all(plan, whole, study.Stamps(whole, plan, False), {}, 0.8, variants)
+    total = len(logs(whole)["baseline"])
+    fork = study.radar_start_step(plan, whole)
+    assert total == 4 * stamp_of(whole, "train-baseline-s0")["steps_per_epoch"] and 0 < fork < total
+
+    work = world("sat")
+    with pytest.raises(study.SittingOver) as over:
+        study.train_all(plan, work, study.Stamps(work, plan, False), {}, 0.8, variants, study.Sitting(0.0))
+    assert over.value.stage == "train-baseline-s0" and not (work / "runs").exists()
+    where = []
+    for _ in range(3 * total):
+        try:
+            study.train_all(plan, work, study.Stamps(work, plan, False), {}, 0.8, variants, OneStep())
+            break
+        except study.SittingOver as e:
+            where.append((e.stage, e.step))
+    # one step a call: baseline up to the fork step, the fork to its end, then the rest of baseline (a call that
+    # reaches a run's last step goes on to the next run)
+    b, rest = "train-baseline-s0", range(fork + 1, total)
+    assert where == [(b, s) for s in range(1, fork)] + [("train-r4dyn-l-s0", s) for s in rest] + [(b, s) for s in rest]
+    for m in variants:
+        assert logs(work)[m] == pytest.approx(logs(whole)[m], abs=1e-6)
+    assert stamp_of(work, b)["step"] == total
+    assert 0 < stamp_of(work, f"part-{b}")["seconds"] < stamp_of(work, b)["seconds"]
+
+
 def test_study_commands_refuse_bad_options_before_any_stage(study, tmp_path, capsys):
     a_file = tmp_path / "a-file"
     a_file.write_text("not a folder")
@@ -225,7 +281,10 @@ def test_study_commands_refuse_bad_options_before_any_stage(study, tmp_path, cap
             study.main(argv)
     assert not (tmp_path / "w" / "stamps").exists()  # refused before the first stage
     for argv, needle in ((["--quick", "--workers", "0"], "--workers must be >= 1"),
-                         (["--device", "tpu"], "--device must be cpu, cuda or cuda:N")):
+                         (["--device", "tpu"], "--device must be cpu, cuda or cuda:N"),
+                         (["--plan", "converged", "--quick"], "--plan converged contradicts --quick"),
+                         (["--plan", "gpu"], "--plan gpu runs on CUDA"),
+                         (["--sitting", "0"], "--sitting must be a positive number of minutes")):
         with pytest.raises(SystemExit) as exc:
             study.main(argv)
         assert exc.value.code == 2 and needle in capsys.readouterr().err

@@ -55,6 +55,7 @@ from r4dyn.train.checkpoint import (
     CHECKPOINT_DIR,
     LAST,
     capture_rng_state,
+    checkpoint_path,
     load_checkpoint,
     require_training_state,
     restore_rng_state,
@@ -400,7 +401,8 @@ def _after_step(run: _Run, out, epoch: int, lr: float, batch_size: int, dt: floa
 
 def train(cfg: TrainConfig | None, dataset: Dataset, out_dir: str | Path, max_steps: int | None = None,
           resume: str | Path | None = None, progress: bool = True, device: str | torch.device | None = None,
-          validator: Any = None, fork_from: str | Path | None = None) -> dict[str, Any]:
+          validator: Any = None, fork_from: str | Path | None = None,
+          stop_after_s: float | None = None) -> dict[str, Any]:
     """Train (or resume, or fork) and return a summary.
 
     Args:
@@ -418,18 +420,26 @@ def train(cfg: TrainConfig | None, dataset: Dataset, out_dir: str | Path, max_st
         fork_from: a checkpoint of *another* run whose config differs from ``cfg`` only in :data:`FORK_FIELDS`
             (e.g. baseline -> r4dyn-l at the radar start): training continues from it into ``out_dir`` with
             ``cfg``, and the parent's logs up to the fork step are copied, so the run reads as one from step 0.
+        stop_after_s: stop at the first step that ends this many wall-clock seconds after the call began, with a
+            checkpoint there (a sitting's end: resuming from it is the same computation as not stopping). Single
+            process only (under torchrun the ranks would not agree on the step).
 
     Returns:
         dict with ``step``, ``epoch``, ``loss`` (last step), ``components`` (last step), ``losses`` (per step of
         this call), ``val`` (the validation records of this call), ``checkpoint`` (last written path; None on
         ranks > 0), ``steps_per_epoch``, ``total_steps``, ``seconds_per_step`` (mean wall time per step of this
-        call, excluding the first), ``device``, ``world_size``, ``depth_net`` and ``pose_net`` (unwrapped modules).
+        call, excluding the first), ``device``, ``world_size``, ``depth_net`` and ``pose_net`` (unwrapped modules),
+        ``stopped`` (True when ``stop_after_s`` ended the call before ``total_steps``).
     """
+    if stop_after_s is not None and _world()[0] > 1:
+        raise ValueError("stop_after_s is for a single process: under torchrun the ranks would stop at different steps")
+    deadline = None if stop_after_s is None else time.monotonic() + float(stop_after_s)
+    stopped = False
     run = _start(cfg, dataset, out_dir, max_steps, resume, fork_from, device, progress)
     run.depth_net.train()
     run.pose_net.train()
     try:
-        while run.step < run.total:
+        while run.step < run.total and not stopped:
             epoch, first = divmod(run.step, run.spe)
             dataset.set_epoch(epoch)
             use_radar = radar_active(run.cfg, epoch)
@@ -446,10 +456,14 @@ def train(cfg: TrainConfig | None, dataset: Dataset, out_dir: str | Path, max_st
                 dt, t0 = time.perf_counter() - t0, time.perf_counter()
                 if _after_step(run, out, epoch, lr, batch[S.IMAGE].shape[0], dt, use_radar, validator):
                     t0 = time.perf_counter()
+                if deadline is not None and run.step < run.total and time.monotonic() >= deadline:
+                    stopped = True
+                    break
     finally:
         if run.log is not None:
             run.log.close()
-    if run.rank == 0 and run.last_path is None and not run.resumed:
+    saved_here = run.last_path is not None and run.last_path == checkpoint_path(run.out, run.step)
+    if run.rank == 0 and ((run.last_path is None and not run.resumed) or (stopped and not saved_here)):
         run.last_path = save_checkpoint(run.out, run.state(), run.cfg.keep_last)
     timed = run.times[1:] if len(run.times) > 1 else run.times
     components = {k: v for k, v in run.record.items() if k not in ("step", "epoch", "lr", "samples_per_s")}
@@ -457,7 +471,8 @@ def train(cfg: TrainConfig | None, dataset: Dataset, out_dir: str | Path, max_st
             "components": components, "losses": run.losses, "val": run.vals,
             "checkpoint": str(run.last_path) if run.last_path is not None else None, "steps_per_epoch": run.spe,
             "total_steps": run.total, "seconds_per_step": float(np.mean(timed)) if timed else None,
-            "device": str(run.dev), "world_size": run.world, "depth_net": run.depth_net, "pose_net": run.pose_net}
+            "device": str(run.dev), "world_size": run.world, "depth_net": run.depth_net, "pose_net": run.pose_net,
+            "stopped": stopped}
 
 
 def _wrap_ddp(cfg: TrainConfig, depth_net, pose_net, dev: torch.device, world: int):

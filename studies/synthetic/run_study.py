@@ -1,12 +1,15 @@
 """The synthetic R4Dyn study in one command: world, trainings over seeds, scale check, claims, transfer, REPORT.md.
 
-    python studies/synthetic/run_study.py [--quick | --device cuda] [--out DIR] [--workers N] [--redo]
-                                          [--real-scene DATAROOT]
+    python studies/synthetic/run_study.py [--quick | --plan converged | --device cuda] [--out DIR] [--workers N]
+                                          [--sitting MINUTES] [--redo] [--real-scene DATAROOT]
 
 Everything runs in this process through the libraries (``simradar.synth``, ``r4dyn.train``, ``r4dyn.eval``,
 ``transfer.study``); no command of our own tools is spawned. Stages resume: a finished stage leaves a stamp
 (``OUT/stamps/<stage>.json`` holding the plan), a training resumes from its last checkpoint, and a rerun with
-another plan into the same ``--out`` stops with one line (use ``--redo`` or another ``--out``).
+another plan into the same ``--out`` stops with one line (use ``--redo`` or another ``--out``). ``--sitting M``
+ends a call after M minutes at the next training step or stage boundary (a checkpoint there, exit code 3): a plan
+longer than one sitting (``--plan converged``, about 6 h on 2 cores) runs over several calls into the same
+``--out``, and the report's durations add up every sitting's.
 
 Protocol (see :data:`PLANS`; the report lists every deviation from the paper next to the numbers):
 
@@ -29,7 +32,7 @@ Protocol (see :data:`PLANS`; the report lists every deviation from the paper nex
    (:func:`select_radar_weight`, :data:`SELECTION_RULE`), and ``r4dyn-li`` at the selected weight; ``r4dyn eval``
    of every run on the test scenes, the claims of the paper there with paired per-seed changes, and the transfer of
    every seed's models to the KITTI-format world.
-5. ``REPORT.md`` (full) or ``REPORT-quick.md`` (``--quick``) or ``REPORT-gpu.md`` (``--device cuda``) next to this
+5. ``REPORT.md`` (full) or ``REPORT-<plan>.md`` (``--quick``, ``--plan converged``, ``--device cuda``) next to this
    file, with figures in ``figures-<plan>/``; a person's reading of the numbers goes in ``interpretation-<plan>.md``
    and is embedded.
 """
@@ -75,6 +78,13 @@ PAPER_WEIGHT = 0.2
 #: fails the scale check at the paper's weight; otherwise the paper's weight is kept.
 SELECTION_RULE = ("the lowest mean val Cars AbsRel among the weights whose r4dyn-l passes the scale check on val in "
                   "every seed; r4dyn-li uses the same weight; applied only when a model fails at the paper's 0.2")
+
+
+#: The budget's precondition (issue "R4Dyn learns, second round", section 5; fixed before any run of the converged
+#: plan): baseline's velocity loss L_v, the mean over its last 50 training steps before the radar start, at most
+#: this many metres (1/16 of the world's mean ego motion per frame, 0.80 m; the 4-epoch runs sit flat at 0.14 m,
+#: the 40-epoch diagnostic averaged 0.022 m over its whole pre-fork window).
+LV_CONVERGED_M = 0.05
 
 
 def variant(model: str, weight: float = PAPER_WEIGHT) -> str:
@@ -131,6 +141,13 @@ PLANS = {
                       kitti_drives=2, kitti_seconds=6.0, size_wh=(128, 64), batch_size=4, epochs=4, target_stride=4,
                       seeds=(0, 1, 2), ablation=True, val_every=20, val_samples=12, transfer_max_frames=60,
                       test_scenes=3),
+    # the full plan at the paper's 40 epochs, sized so that baseline's L_v converges before the radar start (the
+    # 40-epoch diagnostic of RADAR-BUDGET.md: 0.022 m); the same number of validations per run as the full plan.
+    # About 6 h of training on 2 cores: run it in sittings (--sitting)
+    "converged": StudyPlan("converged", scenes=18, seconds=6.0, conditions=_WORLD, synth_preset="study",
+                           kitti_drives=2, kitti_seconds=6.0, size_wh=(128, 64), batch_size=4, epochs=40,
+                           target_stride=4, seeds=(0, 1, 2), ablation=True, val_every=200, val_samples=12,
+                           transfer_max_frames=60, test_scenes=3),
     # sized for one H100 in <= 10 minutes before the radar weight grid (not run yet: no GPU was lent to the
     # sessions that wrote it; the grid adds four short forks per seed)
     "gpu": StudyPlan("gpu", scenes=18, seconds=8.0, conditions=_WORLD, synth_preset="study",
@@ -192,18 +209,21 @@ def fork_checkpoint(work: Path, seed: int, step: int) -> Path:
 
 
 def train_resuming(cfg, items, out: Path, device: str, validator, fork_from: Path | None = None,
-                   max_steps: int | None = None) -> dict:
+                   max_steps: int | None = None, stop_after_s: float | None = None) -> dict:
     """Train ``cfg`` on ``items`` into ``out``: continue ``out``'s last checkpoint when it has one (also a fork that
     already started: it is its own run from its first step on), else start fresh, or from ``fork_from``'s weights
-    and step. ``max_steps`` stops there (it is then the summary's ``total``). Returns the summary the stamps hold
-    (``steps_this_call``: the steps this call trained)."""
+    and step. ``max_steps`` stops there (it is then the summary's ``total``); ``stop_after_s`` ends the call earlier
+    with a checkpoint (a sitting's end, :func:`r4dyn.train.train`). Returns the summary the stamps hold
+    (``steps_this_call``: the steps this call trained; ``stopped``: the sitting ended it before ``total``)."""
     from r4dyn.train import train
 
     last = out / "checkpoints" / "last.ckpt"
     kw: dict[str, Any] = {"resume": last} if last.is_file() else ({"fork_from": fork_from} if fork_from else {})
-    res = train(cfg, items, out, max_steps=max_steps, progress=False, device=device, validator=validator, **kw)
+    res = train(cfg, items, out, max_steps=max_steps, progress=False, device=device, validator=validator,
+                stop_after_s=stop_after_s, **kw)
     return {"step": res["step"], "total": res["total_steps"], "steps_per_epoch": res["steps_per_epoch"],
-            "seconds_per_step": res["seconds_per_step"], "steps_this_call": len(res["losses"])}
+            "seconds_per_step": res["seconds_per_step"], "steps_this_call": len(res["losses"]),
+            "stopped": res["stopped"]}
 
 
 def train_until(cfg, items, out: Path, device: str, validator, step: int,
@@ -258,6 +278,36 @@ def overrides(plan: StudyPlan, model: str, seed: int, forward_m: float) -> list[
 # ------------------------------------------------------------------------------------------------ stages
 
 
+class SittingOver(Exception):
+    """The sitting's time ran out before ``stage`` (or in it, at training step ``step``); a rerun resumes there."""
+
+    def __init__(self, stage: str, step: int | None = None, total: int | None = None) -> None:
+        super().__init__(stage)
+        self.stage, self.step, self.total = stage, step, total
+
+    def where(self) -> str:
+        return self.stage + (f" at step {self.step} of {self.total}" if self.step is not None else "")
+
+
+@dataclass(frozen=True)
+class Sitting:
+    """A call's time budget: ``deadline`` on :func:`time.monotonic` (None: no limit)."""
+
+    deadline: float | None = None
+
+    @classmethod
+    def of_minutes(cls, minutes: float | None) -> Sitting:
+        return cls(None if minutes is None else time.monotonic() + 60.0 * minutes)
+
+    def left_s(self) -> float | None:
+        return None if self.deadline is None else max(0.0, self.deadline - time.monotonic())
+
+    def check(self, stage: str) -> None:
+        """SittingOver when the time is up (a stage not yet begun is left to the next sitting)."""
+        if self.left_s() == 0.0:
+            raise SittingOver(stage)
+
+
 class Stamps:
     """Done-marks of the stages, each holding the plan fingerprint (a rerun with another plan is refused)."""
 
@@ -298,11 +348,15 @@ class Stamps:
         return out
 
 
-def timed(stamps: Stamps, stage: str, fn, durations: dict[str, tuple[float, bool]]) -> Any:
+def timed(stamps: Stamps, stage: str, fn, durations: dict[str, tuple[float, bool]],
+          sitting: Sitting = Sitting()) -> Any:
+    """``fn()``'s extra stamp fields for ``stage``: run and stamped, or read from the stamp of an earlier call.
+    A stage is not split: it starts only while the sitting has time left, and then runs to its end."""
     prev = stamps.done(stage)
     if prev is not None:
         durations[stage] = (float(prev["seconds"]), True)
         return prev
+    sitting.check(stage)
     log(f"{stage} ...")
     t0 = time.perf_counter()
     extra = fn() or {}
@@ -427,9 +481,11 @@ def first_runs(plan: StudyPlan) -> list[str]:
 
 
 def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forward_m: float,
-              variants: list[str] | None = None) -> None:
+              variants: list[str] | None = None, sitting: Sitting = Sitting()) -> None:
     """Every run of ``variants`` (default :func:`first_runs`) of every seed (resuming), in an order that lets the
-    r4dyn-l variants fork from baseline at the radar start."""
+    r4dyn-l variants fork from baseline at the radar start. Each run checkpoints at every quarter of its schedule
+    (a crash loses at most a quarter run) and where the ``sitting`` ends (:class:`SittingOver`); a run's stamp holds
+    its seconds summed over the sittings it took (``part-<stage>`` stamps carry them between calls)."""
     import torch
 
     from r4dyn.data import NuScenesDepth
@@ -459,23 +515,34 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
         f"({time.perf_counter() - t0:.0f} s)")
     runs = work / "runs"
 
-    def setup(model: str, seed: int) -> tuple:  # train_resuming's / train_until's leading arguments for one run
-        cfg = study_config(plan, model, seed, forward_m)
+    spe = steps_per_epoch(len(cache), plan.batch_size)
+    quarter = max(1, plan.epochs // 4) * spe  # the fork step (75 %) is one of them: keep_last=3 keeps it to the end
+
+    def setup(model: str, seed: int) -> tuple:  # train_resuming's leading arguments for one run
+        cfg = study_config(plan, model, seed, forward_m).replace(checkpoint_every=quarter)
         validator = Validator(val_items.items, val_items.gts, cfg.min_depth, cfg.max_depth)
         return cfg, cache.with_seed(seed), runs / run_name(model, seed), plan.device, validator
 
-    spe = steps_per_epoch(len(cache), plan.batch_size)
+    def part_s(stage: str) -> float:  # this stage's seconds in earlier sittings
+        part = stamps.done(f"part-{stage}")
+        return float(part["seconds"]) if part else 0.0
+
+    def trained(stage: str, info: dict, secs: float) -> None:  # a sitting's end: carry the time, stop the call
+        if info["stopped"]:
+            stamps.mark(f"part-{stage}", secs, step=info["step"], total=info["total"])
+            raise SittingOver(stage, info["step"], info["total"])
 
     def stage_run(model: str, seed: int, **kw) -> None:
         stage = f"train-{run_name(model, seed)}"
         if stamps.done(stage) is not None:
             durations[stage] = (stamps.done(stage)["seconds"], True)
             return
+        sitting.check(stage)
         t = time.perf_counter()
         log(stage + (" (forked from baseline at the radar start)" if "fork_from" in kw else ""))
-        info = train_resuming(*setup(model, seed), **kw)
-        part = stamps.done(f"part-{stage}")
-        secs = time.perf_counter() - t + (float(part["seconds"]) if part else 0.0)
+        info = train_resuming(*setup(model, seed), stop_after_s=sitting.left_s(), **kw)
+        secs = time.perf_counter() - t + part_s(stage)
+        trained(stage, info, secs)
         stamps.mark(stage, secs, **info)
         durations[stage] = (secs, False)
 
@@ -485,11 +552,16 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
         b_stage = f"train-{run_name('baseline', seed)}"
         for model in variants:
             if model == "baseline" and forks and stamps.done(b_stage) is None:
-                if stamps.done(f"part-{b_stage}") is None:
+                pending = [f for f in forks if stamps.done(f"train-{run_name(f, seed)}") is None]
+                if pending and not fork_checkpoint(work, seed, fork_step).is_file():
+                    sitting.check(b_stage)
                     t = time.perf_counter()
                     log(f"{b_stage}: steps 1-{fork_step} (the r4dyn-l variants fork there)")
-                    train_until(*setup("baseline", seed), fork_step)
-                    stamps.mark(f"part-{b_stage}", time.perf_counter() - t)
+                    info = train_resuming(*setup("baseline", seed), max_steps=fork_step,
+                                          stop_after_s=sitting.left_s())
+                    secs = time.perf_counter() - t + part_s(b_stage)
+                    trained(b_stage, info, secs)
+                    stamps.mark(f"part-{b_stage}", secs, step=info["step"], total=info["total"])
                 for f in forks:
                     stage_run(f, seed, fork_from=fork_checkpoint(work, seed, fork_step))
                 stage_run("baseline", seed)  # the rest of its run (a resume: the same as one uninterrupted run)
@@ -762,7 +834,8 @@ def velocity_rows(plan: StudyPlan, work: Path, window: int = 50) -> list[list[st
             continue
         first, last = loss_means(recs, 1, window), loss_means(recs, fork - window + 1, fork)
         t_ratio = start.get(s, {}).get("t_ratio", float("nan"))
-        rows.append([str(s), str(fork), f"{first['velocity']:.3f}", f"{last['velocity']:.3f}", f"{t_ratio:.3f}"])
+        rows.append([str(s), str(fork), f"{first['velocity']:.3f}", f"{last['velocity']:.3f}", f"{t_ratio:.3f}",
+                     "yes" if last["velocity"] <= LV_CONVERGED_M else "no"])
     return rows
 
 
@@ -1050,9 +1123,16 @@ def write_report(path: Path, plan: StudyPlan, work: Path, stamps: Stamps, durati
           "The velocity supervision is what gives baseline, and so every r4dyn-l fork, its metric scale; the paper "
           "starts the radar when the scale has been learned. baseline's L_v over its first and its last 50 "
           "training steps before the radar start (the 40-epoch diagnostic, RADAR-BUDGET.md, reached 0.022 m over "
-          "its whole pre-fork window):", "",
-          md_table(["Seed", "radar start (step)", "L_v, first 50 steps (m)", "L_v, last 50 steps before it (m)",
-                    "pose ‖t‖ / ego there"], velocity_rows(plan, work))]
+          f"its whole pre-fork window). Declared before the converged plan's run: converged when the last 50 steps' "
+          f"mean is at most {LV_CONVERGED_M:g} m.", ""]
+    vrows = velocity_rows(plan, work)
+    o += [md_table(["Seed", "radar start (step)", "L_v, first 50 steps (m)", "L_v, last 50 steps before it (m)",
+                    "pose ‖t‖ / ego there", f"converged (<= {LV_CONVERGED_M:g} m)"], vrows), ""]
+    if vrows and any(r[-1] == "no" for r in vrows):
+        o += ["**The budget's precondition does not hold** in every seed: the metric scale at the radar start comes "
+              "from the scale-aware initialisation more than from a learned L_v, and every claim below is read "
+              "with that caveat" + ("" if plan.name == "converged" else
+                                     " (the `converged` plan, `--plan converged`, is sized for it)") + ".", ""]
     o += ["## The radar loss weight, selected on val", "",
           f"Declared before any run: grid λ3 in {{{', '.join(f'{w:g}' for w in plan.radar_weights)}}}, each an "
           "r4dyn-l fork of every seed's baseline at the radar start, everything else the paper's; rule: "
@@ -1123,7 +1203,9 @@ def write_report(path: Path, plan: StudyPlan, work: Path, stamps: Stamps, durati
     if notes.is_file():  # written by a person after reading the numbers
         o += ["## Interpretation", "", notes.read_text().strip(), ""]
     o += ["## Durations", "", md_table(["Stage", "seconds", "when"], [
-        [k, f"{s:.0f}", "earlier run" if skipped else "this run"] for k, (s, skipped) in durations.items()]), "",
+        [k, f"{s:.0f}", "an earlier call" if skipped else "this call"] for k, (s, skipped) in durations.items()]),
+        "", "A training run's seconds add up every call (sitting) it took; a stage other than training runs in one "
+        "call.", "",
         "## Equivalent commands (seed 0)", "",
         "The study calls the libraries; these commands reproduce its stages one by one (`r4dyn train` reads the "
         "items itself instead of the study's shared cache, with the same result).", "",
@@ -1141,7 +1223,13 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="the small variant (1 seed, <= 10 min on 2 CPU cores)")
+    ap.add_argument("--plan", choices=sorted(PLANS), default=None,
+                    help="the plan by name (default full; quick = --quick; gpu = --device cuda; converged: full at "
+                         "the paper's 40 epochs, about 6 h on 2 cores, run in sittings)")
     ap.add_argument("--device", default="cpu", help="cpu (default) or cuda: the GPU plan, sized for one H100")
+    ap.add_argument("--sitting", type=float, default=None, metavar="MINUTES",
+                    help="end this call after MINUTES at the next training step or stage boundary (checkpointed; "
+                         "exit code 3); the same command again continues")
     ap.add_argument("--out", default=None, help="work folder (default /tmp/r4dyn-study-<plan>)")
     ap.add_argument("--report", default=None, help="report path (default studies/synthetic/REPORT[-plan].md)")
     ap.add_argument("--workers", type=int, default=2, help="simradar synth worker processes (default 2)")
@@ -1155,7 +1243,15 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--workers must be >= 1, got {args.workers}")
     if args.quick and args.device != "cpu":
         ap.error("--quick is the CPU smoke variant; --device cuda selects the GPU plan")
-    plan = PLANS["quick" if args.quick else ("gpu" if args.device.startswith("cuda") else "full")]
+    if args.sitting is not None and not (math.isfinite(args.sitting) and args.sitting > 0):
+        ap.error(f"--sitting must be a positive number of minutes, got {args.sitting:g}")
+    implied = "quick" if args.quick else ("gpu" if args.device.startswith("cuda") else None)
+    if args.plan is not None and implied is not None and args.plan != implied:
+        ap.error(f"--plan {args.plan} contradicts {'--quick' if args.quick else '--device ' + args.device} "
+                 f"(which selects the {implied} plan)")
+    if args.plan == "gpu" and not args.device.startswith("cuda"):
+        ap.error("--plan gpu runs on CUDA: pass --device cuda")
+    plan = PLANS[args.plan or implied or "full"]
     if plan.device == "cuda":
         import torch
 
@@ -1175,24 +1271,37 @@ def main(argv: list[str] | None = None) -> int:
     speed_s = speed_reference()
     stamps = Stamps(work, plan, args.redo)
     durations: dict[str, tuple[float, bool]] = {}
-    timed(stamps, "synth", lambda: synth_worlds(plan, work, args.workers), durations)
-    odo = timed(stamps, "odometry", lambda: odometry(plan, work), durations)
-    forward_m = float(odo["mean_translation_m"])
-    timed(stamps, "photometric", lambda: photometric_check(plan, work), durations)
-    timed(stamps, "radar", lambda: radar_consistency(plan, work, real), durations)
-    train_all(plan, work, stamps, durations, forward_m, first_runs(plan))
-    timed(stamps, "eval", lambda: eval_runs(plan, work, first_runs(plan), "val"), durations)
-    selection = timed(stamps, "select", lambda: select_radar_weight(plan, work), durations)
-    if second_runs(selection):
-        train_all(plan, work, stamps, durations, forward_m, second_runs(selection))
-        timed(stamps, "eval-selected", lambda: eval_runs(plan, work, second_runs(selection), "val"), durations)
-    timed(stamps, "eval-test", lambda: eval_runs(plan, work, all_runs(plan, selection), "test"), durations)
-    transferred = list(dict.fromkeys([*MODELS, *claim_models(selection).values()]))
-    timed(stamps, "transfer", lambda: transfer_all(plan, work, transferred), durations)
-    timed(stamps, "viz", lambda: viz(plan, work), durations)
+    try:
+        stages(plan, work, stamps, durations, Sitting.of_minutes(args.sitting), args.workers, real)
+    except SittingOver as over:
+        again = "the same command without --redo" if args.redo else "the same command"
+        log(f"the sitting of {args.sitting:g} min ended before {over.where()} (checkpointed): {again} continues "
+            f"there; {len(durations)} stages done so far")
+        return 3
     write_report(report, plan, work, stamps, durations, started, argv, speed_s)
     log(f"report: {report}")
     return 0
+
+
+def stages(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, sitting: Sitting, workers: int,
+           real: Path | None) -> None:
+    """Every stage of the study in order, each skipped when stamped done (:class:`SittingOver` at a sitting's end)."""
+    timed(stamps, "synth", lambda: synth_worlds(plan, work, workers), durations, sitting)
+    odo = timed(stamps, "odometry", lambda: odometry(plan, work), durations, sitting)
+    forward_m = float(odo["mean_translation_m"])
+    timed(stamps, "photometric", lambda: photometric_check(plan, work), durations, sitting)
+    timed(stamps, "radar", lambda: radar_consistency(plan, work, real), durations, sitting)
+    train_all(plan, work, stamps, durations, forward_m, first_runs(plan), sitting)
+    timed(stamps, "eval", lambda: eval_runs(plan, work, first_runs(plan), "val"), durations, sitting)
+    selection = timed(stamps, "select", lambda: select_radar_weight(plan, work), durations, sitting)
+    if second_runs(selection):
+        train_all(plan, work, stamps, durations, forward_m, second_runs(selection), sitting)
+        timed(stamps, "eval-selected", lambda: eval_runs(plan, work, second_runs(selection), "val"), durations,
+              sitting)
+    timed(stamps, "eval-test", lambda: eval_runs(plan, work, all_runs(plan, selection), "test"), durations, sitting)
+    transferred = list(dict.fromkeys([*MODELS, *claim_models(selection).values()]))
+    timed(stamps, "transfer", lambda: transfer_all(plan, work, transferred), durations, sitting)
+    timed(stamps, "viz", lambda: viz(plan, work), durations, sitting)
 
 
 if __name__ == "__main__":
