@@ -516,10 +516,12 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
     runs = work / "runs"
 
     spe = steps_per_epoch(len(cache), plan.batch_size)
-    quarter = max(1, plan.epochs // 4) * spe  # the fork step (75 %) is one of them: keep_last=3 keeps it to the end
+    # the fork step (75 %) is a quarter: keep_last=2 keeps it until the forks are done (baseline's rest trains after
+    # them); two 0.3 GB step files a run at most
+    quarter = max(1, plan.epochs // 4) * spe
 
     def setup(model: str, seed: int) -> tuple:  # train_resuming's leading arguments for one run
-        cfg = study_config(plan, model, seed, forward_m).replace(checkpoint_every=quarter)
+        cfg = study_config(plan, model, seed, forward_m).replace(checkpoint_every=quarter, keep_last=2)
         validator = Validator(val_items.items, val_items.gts, cfg.min_depth, cfg.max_depth)
         return cfg, cache.with_seed(seed), runs / run_name(model, seed), plan.device, validator
 
