@@ -14,8 +14,8 @@ the pose change only for a checkpoint trained with ``radar_input_doppler: false`
 taken to be in the current sweep's frame at the current time (give already aligned sweeps; a warning says so).
 The checkpoint's ``radar_input_minpool`` applies as in training. ``--calib`` is a JSON object
 ``{"K": 3x3 intrinsics at the ORIGINAL image size, "T_cam_from_radar": 4x4}``; K is scaled to the network size as
-the training data does (``resize_intrinsics`` with the half-pixel convention, then the radar pixel convention
-``c + 0.5``), and the radar image is built with :func:`r4dyn.radar.image.radar_input_depth` (min-pooling filter,
+the training data does (``resize_intrinsics`` with the half-pixel convention; pixel centres at integers, as
+everywhere), and the radar image is built with :func:`r4dyn.radar.image.radar_input_depth` (min-pooling filter,
 nearest point per pixel). Without ``--radar`` an all-zero radar image is fed and a one-line warning printed.
 ``--radar`` for an image-only checkpoint is ignored with a warning.
 
@@ -193,9 +193,7 @@ def radar_image_from_pcds(pcds: list[str | Path], K_orig: np.ndarray, T_cam_from
         except UserError as exc:
             raise UserError(f"cannot read radar PCD: {exc}") from None
         sweeps.append((records, T_ref_from_sweep, dt_s))
-    K = resize_intrinsics(torch.as_tensor(K_orig, dtype=torch.float64), orig_wh, size_wh).numpy().copy()
-    K[0, 2] += 0.5  # radar pixel convention: pixel (i, j) covers [i, i+1) x [j, j+1)
-    K[1, 2] += 0.5
+    K = resize_intrinsics(torch.as_tensor(K_orig, dtype=torch.float64), orig_wh, size_wh).numpy()
     return radar_input_depth(sweeps, T_cam_from_radar, K, size_wh, minpool=minpool, doppler=doppler)
 
 

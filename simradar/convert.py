@@ -91,19 +91,22 @@ def reference_view_for(calib, T_velo_from_radar: np.ndarray, reference_wh: tuple
 
 def depth_png_bytes(records: np.ndarray, calib, T_velo_from_radar: np.ndarray) -> bytes:
     """KITTI depth-completion PNG: uint16 depth_m * 256 at the projected pixels of the clusters the devkit's default
-    filters keep (the sensor's flagged ones are left out), nearest wins."""
-    from simradar.geometry import project_points
+    filters keep (the sensor's flagged ones are left out), nearest wins. Pixel: :func:`simradar.geometry.pixel_index`
+    (centres at integers, as OpenCV and r4dyn's ground truth count them)."""
+    from simradar.geometry import in_image, pixel_index, project_points
     from simradar.io.pcd import default_filter_mask
 
     records = records[default_filter_mask(records)]
     W, H = calib.image_wh
     xyz = np.column_stack([records["x"], records["y"], records["z"]]).astype(np.float64)
-    uv, z, inside = project_points(xyz, calib.T_cam2_from_velo @ T_velo_from_radar, calib.K_cam2, (W, H))
+    uv, z, _ = project_points(xyz, calib.T_cam2_from_velo @ T_velo_from_radar, calib.K_cam2, (W, H))
+    front = np.flatnonzero(z > 0.1)
+    pix = pixel_index(uv[front])
+    keep = in_image(pix, (W, H))
+    idx, pix = front[keep], pix[keep]
     img = np.zeros((H, W), np.uint16)
-    order = np.argsort(-z[inside])  # far first, so nearer points overwrite
-    u = uv[inside, 0].astype(int)[order]
-    v = uv[inside, 1].astype(int)[order]
-    img[v, u] = np.clip(np.round(z[inside][order] * 256.0), 1, 65535).astype(np.uint16)
+    order = np.argsort(-z[idx], kind="stable")  # far first, so nearer points overwrite
+    img[pix[order, 1], pix[order, 0]] = np.clip(np.round(z[idx][order] * 256.0), 1, 65535).astype(np.uint16)
     return encode_image(img)
 
 

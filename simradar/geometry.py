@@ -91,6 +91,28 @@ def project_points(points_src: np.ndarray, T_cam_from_src: np.ndarray, K: np.nda
     return uv, z, inside
 
 
+# ---------------------------------------------------------------------------------------------- pixels
+#: The toolkit's pixel convention (OpenCV's, and the nuScenes devkit's): pixel (i, j), column i and row j, has its
+#: centre at the continuous image coordinates (u, v) = (i, j) and covers [i - 0.5, i + 0.5) x [j - 0.5, j + 0.5);
+#: a W x H image spans [-0.5, W - 0.5) x [-0.5, H - 0.5). :func:`pixel_index` is the one rasteriser of r4dyn (the
+#: LiDAR ground truth, the radar input image, the radar supervision maps and their boxes). simradar's own camera
+#: renderer, :func:`project_points`' ``inside`` and the seeing-through test still count pixel i over [i, i + 1)
+#: (moving them changes the simulator's output; see the README's "Pixel convention").
+PIXEL_CENTRE = "pixel (i, j) is centred at (u, v) = (i, j) and covers [i - 0.5, i + 0.5) x [j - 0.5, j + 0.5)"
+
+
+def pixel_index(uv: np.ndarray) -> np.ndarray:
+    """(..., 2) int64 pixel (column, row) of continuous image coordinates ``uv`` (..., 2): ``floor(uv + 0.5)``
+    (:data:`PIXEL_CENTRE`; a coordinate half-way between two centres goes to the right / lower pixel)."""
+    return np.floor(np.asarray(uv, dtype=np.float64) + 0.5).astype(np.int64)
+
+
+def in_image(pixels: np.ndarray, size_wh: tuple[int, int]) -> np.ndarray:
+    """(...,) bool: integer ``pixels`` (..., 2) (from :func:`pixel_index`) inside a ``size_wh`` = (W, H) image."""
+    p = np.asarray(pixels)
+    return (p[..., 0] >= 0) & (p[..., 0] < int(size_wh[0])) & (p[..., 1] >= 0) & (p[..., 1] < int(size_wh[1]))
+
+
 def crop_resize_intrinsics(K: np.ndarray, crop_xywh: tuple[float, float, float, float],
                            out_wh: tuple[int, int]) -> np.ndarray:
     """Intrinsics after cropping the window (x0, y0, w, h) and resizing it to out_wh.

@@ -117,10 +117,10 @@ def _acc(points_cam: list[tuple[float, float, float]]) -> R.AccumulatedRadar:
 
 
 def test_raw_and_box_modes_supervise_single_pixels():
-    # pixels: (x/z*100 + 64, y/z*100 + 32): (74.5, 42.5) inside the box's lower centre, (10.5, 5.5) background,
-    # (74.5, 42.5) again but 5 m farther (clutter: d >= d_min + 2 m)
-    acc = _acc([(1.05, 1.05, 10.0), (-5.35, -2.65, 10.0), (1.575, 1.575, 15.0)])
-    box = np.array([[60.0, 20.0, 90.0, 50.0]])
+    # pixels (x/z*100 + 64, y/z*100 + 32), centres at integers: (74, 42) inside the box's lower centre, (10, 5)
+    # background, (74, 42) again but 5 m farther (clutter: d >= d_min + 2 m)
+    acc = _acc([(1.0, 1.0, 10.0), (-5.4, -2.7, 10.0), (1.5, 1.5, 15.0)])
+    box = np.array([[59.5, 19.5, 89.5, 49.5]])  # columns 60..89, rows 20..49
     intensity = np.zeros((64, 128), np.float32)
     raw = R.prepare_supervision(acc, np.eye(4), K_TOY, box, intensity, mode="raw")
     assert raw.mask.sum() == 2  # all three points, two share a pixel: the nearest wins
@@ -306,8 +306,9 @@ def test_detector_boxes_file(ds, tmp_path):
     it0, it1, it2 = det[0], det[1], det[2]
     w, h = SIZE
     assert int(it0[sample.BOXES_VALID].sum()) == 1
-    assert it0[sample.BOXES][0].tolist() == pytest.approx([0.0, h / 2, w / 2, h])
-    assert it1[sample.BOXES][0].tolist() == pytest.approx([w / 4, h / 4, w / 2, h / 2])
+    # the file's pixel-edge coordinates, scaled, then -0.5 px into the toolkit's convention (centres at integers)
+    assert it0[sample.BOXES][0].tolist() == pytest.approx([-0.5, h / 2 - 0.5, w / 2 - 0.5, h - 0.5])
+    assert it1[sample.BOXES][0].tolist() == pytest.approx([w / 4 - 0.5, h / 4 - 0.5, w / 2 - 0.5, h / 2 - 0.5])
     assert int(it2[sample.BOXES_VALID].sum()) == 0 and not it2[sample.RADAR_MASK].any()
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({token: [[0, 0, 1, "car", 0.5]]}))

@@ -151,7 +151,8 @@ def test_project_boxes_2d():
 
     boxes, valid = project_boxes_2d(np.stack([cube(4, 6), cube(-2, 4), cube(-5, -3)]), np.eye(4), K, (100, 100))
     np.testing.assert_allclose(boxes[0], [25, 25, 75, 75])
-    np.testing.assert_allclose(boxes[1], [0, 0, 100, 100])  # cut at the near plane, clipped to the image
+    np.testing.assert_allclose(boxes[1], [-0.5, -0.5, 99.5, 99.5])  # cut at the near plane, clipped to the image's
+    # extent (pixel centres at integers: 100 pixels span [-0.5, 99.5])
     np.testing.assert_array_equal(valid, [True, True, False])
     assert is_supervision_category("vehicle.bus.rigid") and is_supervision_category("human.pedestrian.adult")
     assert not is_supervision_category("movable_object.barrier") and not is_supervision_category("animal")
@@ -179,8 +180,8 @@ def test_domain_sigmas():
 def test_bilateral_weights_constant_image():
     H, W = 160, 400
     intensity = np.full((H, W), 0.5, np.float32)
-    boxes = np.array([[100.0, 20.0, 300.0, 120.0]])
-    maps = bilateral_association([[200.0, 100.0]], [15.0], [0], boxes, intensity)
+    boxes = np.array([[99.5, 19.5, 299.5, 119.5]])  # edges between pixels (centres at integers)
+    maps = bilateral_association([[199.5, 99.5]], [15.0], [0], boxes, intensity)
     assert maps.weight[100, 200] == pytest.approx(1.0)  # own pixel
     # sigma = (120, 60) px: offset (du, dv) = (60, -30) -> exp(-3600/28800 - 900/7200) = exp(-0.25)
     assert maps.weight[70, 260] == pytest.approx(math.exp(-0.25), rel=1e-5)
@@ -205,22 +206,22 @@ def test_bilateral_range_term_and_argmax():
     intensity = np.full((H, W), 0.5, np.float32)
     intensity[:, 250:] = 0.55  # delta I = 0.05 -> range exponent 0.05^2 / (2 * 0.1^2) = 0.125 (defaults)
     intensity[:, 100:120] = 0.9  # delta I = 0.4 -> exponent 8: excluded from W
-    boxes = np.array([[100.0, 20.0, 300.0, 120.0], [300.0, 20.0, 400.0, 120.0]])
-    maps = bilateral_association([[200.0, 100.0]], [15.0], [0], boxes, intensity)
+    boxes = np.array([[99.5, 19.5, 299.5, 119.5], [299.5, 19.5, 399.5, 119.5]])  # edges between pixels
+    maps = bilateral_association([[199.5, 99.5]], [15.0], [0], boxes, intensity)
     assert maps.weight[100, 260] == pytest.approx(math.exp(-3600 / 28800 - 0.125), rel=1e-5)
     assert not maps.mask[:, 100:120].any() and maps.weight[100, 110] == pytest.approx(
         math.exp(-90.0**2 / 28800 - 8.0), rel=1e-4)
     # the same with an explicit scale: only sigma_r / intensity_scale matters
-    alt = bilateral_association([[200.0, 100.0]], [15.0], [0], boxes, intensity, sigma_r=0.1, intensity_scale=1.0)
+    alt = bilateral_association([[199.5, 99.5]], [15.0], [0], boxes, intensity, sigma_r=0.1, intensity_scale=1.0)
     np.testing.assert_allclose(alt.weight, maps.weight, rtol=1e-5)
     # two points in one box: each pixel goes to the larger w; the second box's pixels stay empty
-    two = bilateral_association([[150.0, 100.0], [250.0, 100.0]], [15.0, 14.0], [0, 0], boxes,
+    two = bilateral_association([[149.5, 99.5], [249.5, 99.5]], [15.0, 14.0], [0, 0], boxes,
                                 np.full((H, W), 0.5, np.float32))
     assert two.assoc[100, 160] == 0 and two.assoc[100, 240] == 1
     assert two.radar_depth[100, 240] == 14.0 and not two.mask[:, 300:].any()
     # RGB input: squared L2 over the channels
     rgb = np.stack([intensity] * 3, axis=-1)
-    col = bilateral_association([[200.0, 100.0]], [15.0], [0], boxes, rgb)
+    col = bilateral_association([[199.5, 99.5]], [15.0], [0], boxes, rgb)
     assert col.weight[100, 260] == pytest.approx(math.exp(-3600 / 28800 - 3 * 0.125), rel=1e-5)
 
 
@@ -303,19 +304,20 @@ def test_minpool_filter_depth_tolerance():
 def test_minpool_filter_any_window_flags():
     # col 7 lies in windows starting at 0, 3 and 6; only the one at 0 also holds the near point at col 0:
     # that single window flags it, so it is removed (ANY rule). Col 9 (windows 3, 6, 9) never meets it.
-    uv = np.array([[0.5, 10.0], [7.5, 300.0], [9.5, 200.0]])
+    uv = np.array([[0.0, 9.5], [7.0, 299.5], [9.0, 199.5]])  # pixels (0, 10), (7, 300), (9, 200): floor(uv + 0.5)
     depth = np.array([10.0, 14.0, 14.0])
     np.testing.assert_array_equal(minpool_filter(uv, depth, SIZE), [True, False, True])
     # with a 4 px wide window the near point at col 0 and col 7 never share one
     np.testing.assert_array_equal(minpool_filter(uv, depth, SIZE, window_hw=(320, 4)), [True, True, True])
     # images taller than the window: rows slide too; 400 rows apart never share a 320-row window
-    uv2 = np.array([[5.5, 10.0], [5.5, 410.0], [5.5, 300.0]])
+    uv2 = np.array([[5.0, 9.5], [5.0, 409.5], [5.0, 299.5]])
     np.testing.assert_array_equal(minpool_filter(uv2, [10.0, 14.0, 14.0], (576, 500)), [True, True, False])
 
 
 def test_sparse_depth_image():
-    uv = np.array([[10.2, 5.7], [10.9, 5.1], [0.0, 0.0], [575.9, 319.9], [600.0, 10.0]])
-    img = sparse_depth_image(uv, [12.0, 9.0, 3.0, 40.0, 5.0], SIZE)
+    # pixel floor(uv + 0.5): (10, 5) twice (the nearer wins), (0, 0), (575, 319); 575.5 and -0.6 fall outside
+    uv = np.array([[9.7, 5.2], [10.4, 4.6], [-0.5, -0.5], [575.4, 319.4], [575.5, 10.0], [-0.6, 3.0]])
+    img = sparse_depth_image(uv, [12.0, 9.0, 3.0, 40.0, 5.0, 6.0], SIZE)
     assert img.shape == (320, 576) and img.dtype == np.float32
     assert img[5, 10] == 9.0 and img[0, 0] == 3.0 and img[319, 575] == 40.0
     assert np.count_nonzero(img) == 3

@@ -62,11 +62,12 @@ def test_radar_mask_nonempty_consistent_and_inside_boxes(radar_ds, items):
         if not m.any():
             continue
         assert len(boxes) > 0
-        assert (boxes[:, 0] >= 0).all() and (boxes[:, 2] <= w).all() and (boxes[:, 1] >= 0).all()
-        assert (boxes[:, 3] <= h).all() and (boxes[:, 2] > boxes[:, 0]).all()
+        # pixel centres at integers: the image spans [-0.5, W - 0.5], a box covers the pixels it overlaps
+        assert (boxes[:, 0] >= -0.5).all() and (boxes[:, 2] <= w - 0.5).all() and (boxes[:, 1] >= -0.5).all()
+        assert (boxes[:, 3] <= h - 0.5).all() and (boxes[:, 2] > boxes[:, 0]).all()
         rows, cols = np.nonzero(m.numpy())
-        c0, r0 = np.floor(boxes[:, 0]), np.floor(boxes[:, 1])
-        c1, r1 = np.ceil(boxes[:, 2]), np.ceil(boxes[:, 3])
+        c0, r0 = np.floor(boxes[:, 0] + 0.5), np.floor(boxes[:, 1] + 0.5)
+        c1, r1 = np.ceil(boxes[:, 2] + 0.5), np.ceil(boxes[:, 3] + 0.5)
         inside = ((cols[:, None] >= c0) & (cols[:, None] < c1) & (rows[:, None] >= r0) & (rows[:, None] < r1))
         assert inside.any(axis=1).all()
         # the source radar pixels lie inside a box too
@@ -103,7 +104,7 @@ def test_flip_mirrors_radar_maps_and_boxes(radar_ds, items):
             v = ref[sample.BOXES_VALID]
             assert torch.equal(it[sample.BOXES_VALID], v)
             b, b_ref = it[sample.BOXES][v], ref[sample.BOXES][v]
-            torch.testing.assert_close(b[:, [0, 2]], w - b_ref[:, [2, 0]])
+            torch.testing.assert_close(b[:, [0, 2]], (w - 1) - b_ref[:, [2, 0]])  # u -> W - 1 - u
             torch.testing.assert_close(b[:, [1, 3]], b_ref[:, [1, 3]])
         if flipped:
             break

@@ -9,7 +9,9 @@ LiDAR points: PCDs and sidecars), then for `simradar nuscenes`' new default (the
 scene's static map: nuScenes only), then for the map and box points' source indices (numbered past the sweep's
 LiDAR points instead of -1: sidecars only). Since 2026-12-21 the nuScenes conversion is pinned on the real
 scene-0523 instead of the synthetic world, and the synthetic world's ray-cast radar by its figures: ray casting
-differs in the last bits between CPUs, so a hash of it holds on one machine only."""
+differs in the last bits between CPUs, so a hash of it holds on one machine only. Since 2026-12-24 the depth PNGs
+put a point on pixel floor(uv + 0.5) (the toolkit's one pixel convention, centres at integers; floor(uv) before):
+KITTI depth PNGs only, the PCDs and sidecars are unchanged (compared)."""
 
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ from kitti_fixtures import make_raw_tree
 
 from simradar.cli.main import main as simradar_main
 
-KITTI_SHA1 = "3d5c305f9354772e207e6ad2acbb4a255235d656"
+KITTI_SHA1 = "a80e3d070964782e895b6acb323b8b0cd45aa34a"
 #: simradar nuscenes on the real scene-0523 (its own LiDAR): like the KITTI conversion (whose hash matched on an Intel
 #: Xeon and an AMD EPYC) a numpy / scipy computation from fixed input; recorded on the AMD EPYC, unchanged there with
 #: numpy's vectorised paths switched off (NPY_DISABLE_CPU_FEATURES up to AVX2 / FMA3 / AVX-512).

@@ -131,11 +131,9 @@ class KittiDepth(DepthDataset):
             T_ref_from_sweep = invert_transform(T_w_r0) @ poses[k] @ T_vr
             dt = float(d.timestamps_s[names[frame]] - d.timestamps_s[names[k]])
             sweeps.append((read_radar_pcd(pcd), T_ref_from_sweep, dt))
-        K_radar = K.double().numpy().copy()
-        K_radar[:2, 2] += 0.5  # the radar code counts pixel i as covering [i, i+1)
         if not sweeps:
             return np.zeros((1, self.size_wh[1], self.size_wh[0]), np.float32)
-        img = radar_input_depth(sweeps, d.calib.T_cam2_from_velo @ T_vr, K_radar, self.size_wh,
+        img = radar_input_depth(sweeps, d.calib.T_cam2_from_velo @ T_vr, K.double().numpy(), self.size_wh,
                                 minpool=self.spec.input_minpool, doppler=self.spec.input_doppler)
         return img[None].astype(np.float32)
 

@@ -22,10 +22,10 @@ frames) is the reference; the sweeps
 t-3..t+3 (supervision) and t-3..t0 (input) are read with :func:`r4dyn.radar.nuscenes_radar_sweeps` (fewer at
 scene ends) and accumulated, Doppler-compensated, in that radar frame. The supervising boxes are the
 ``vehicle.*`` / ``human.pedestrian.*`` boxes of ``nusc.get_boxes(cam_token)`` (interpolated for camera sweeps),
-projected with :func:`r4dyn.radar.project_boxes_2d` at the network resolution. ``K`` follows the
-``r4dyn.geometry`` convention (pixel centres at integers) while :mod:`r4dyn.radar` lets pixel ``i`` cover
-``[i, i+1)``, so the radar code gets ``K`` with ``c_x, c_y`` shifted by +0.5. Everything is computed on the
-un-flipped geometry and mirrored afterwards together with the images.
+projected with :func:`r4dyn.radar.project_boxes_2d` at the network resolution. The radar maps, the boxes and the
+ground truth share one pixel convention (centres at integers, :data:`simradar.geometry.PIXEL_CENTRE`) and the
+network ``K``. Everything is computed on the un-flipped geometry and mirrored afterwards together with the
+images.
 
 Ablations (R4Dyn tables 2-4, switched by :func:`r4dyn.train.loop.configure_dataset` from the TrainConfig; the
 defaults are the full method): ``supervision_mode`` (:data:`r4dyn.radar.SUPERVISION_MODES`; ``bilateral`` adds
@@ -78,15 +78,6 @@ def _read_boxes_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"boxes file {p} is not valid JSON: {exc}") from None
     return R.parse_boxes_file(data, str(p))
-
-
-def radar_intrinsics(K: Tensor) -> np.ndarray:
-    """(3,3) float64 K of :mod:`r4dyn.radar` (pixel i covers [i, i+1)) from a network K (pixel centres at integers):
-    c_x, c_y shifted by +0.5, so the radar code's floor(u) is the ground truth's floor(u + 0.5)."""
-    K_radar = K.double().numpy().copy()
-    K_radar[0, 2] += 0.5
-    K_radar[1, 2] += 0.5
-    return K_radar
 
 
 def scene_splits(dataroot: str | os.PathLike, version: str, scene_names: list[str]) -> dict[str, set[str]]:
@@ -241,9 +232,10 @@ class NuScenesDepth(DepthDataset):
                 cur = rec[key]
         return best
 
-    def supervision_boxes(self, cam_token: str, K_radar: np.ndarray, orig_wh: tuple[int, int] | None = None
+    def supervision_boxes(self, cam_token: str, K: np.ndarray, orig_wh: tuple[int, int] | None = None
                           ) -> np.ndarray:
-        """(M,4) float64 2-D boxes (radar pixel convention) of the vehicles/pedestrians at the network size.
+        """(M,4) float64 2-D boxes of the vehicles/pedestrians at the network size (``K`` (3,3) there; pixel centres
+        at integers, :data:`simradar.geometry.PIXEL_CENTRE`).
 
         Projected annotation boxes, or with a detector file loaded the file's rows for ``cam_token`` (else the
         sample token for key frames) scaled from ``orig_wh`` (the original image size, read from the image
@@ -259,17 +251,17 @@ class NuScenesDepth(DepthDataset):
             if orig_wh is None:
                 orig_wh = self._image(sd)[1]
             return R.detector_boxes_2d(rows, orig_wh, self.size_wh, self.spec.boxes_min_score)
-        return self.annotation_boxes(cam_token, K_radar)[0]
+        return self.annotation_boxes(cam_token, K)[0]
 
-    def annotation_boxes(self, cam_token: str, K_radar: np.ndarray) -> tuple[np.ndarray, list[str]]:
-        """((M,4) float64 projected 2-D boxes of the vehicle/pedestrian annotations (radar pixel convention, network
-        size), their M sample_annotation tokens), in ``nusc.get_boxes`` order."""
+    def annotation_boxes(self, cam_token: str, K: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """((M,4) float64 projected 2-D boxes of the vehicle/pedestrian annotations (network size, ``K`` (3,3)
+        there), their M sample_annotation tokens), in ``nusc.get_boxes`` order."""
         boxes = [b for b in self.nusc.get_boxes(cam_token) if R.is_supervision_category(b.name)]
         if not boxes:
             return np.zeros((0, 4)), []
         corners = np.stack([b.corners().T for b in boxes])  # (M,8,3) global frame
         T_cam_from_global = np.linalg.inv(self.camera_pose(cam_token))
-        out, valid = R.project_boxes_2d(corners, T_cam_from_global, K_radar, self.size_wh)
+        out, valid = R.project_boxes_2d(corners, T_cam_from_global, K, self.size_wh)
         return out[valid], [b.token for b, ok in zip(boxes, valid, strict=True) if ok]
 
     def intrinsics(self, sd: dict, orig_wh: tuple[int, int]) -> Tensor:
@@ -286,7 +278,7 @@ class NuScenesDepth(DepthDataset):
                ) -> dict[str, np.ndarray]:
         """Radar keys (un-flipped, numpy) of one item; see :mod:`r4dyn.data.sample`."""
         w, h = self.size_wh
-        K_radar = radar_intrinsics(K)
+        K_net = K.double().numpy()  # the network K: the radar maps share the ground truth's pixels
 
         def reference(channel: str):
             ref = self.radar_reference(cam_token, channel)
@@ -297,7 +289,7 @@ class NuScenesDepth(DepthDataset):
         out: dict[str, np.ndarray] = {}
         if self.spec.radar_supervision:
             ref, T_cam_from_ref = reference(self.spec.radar_supervision_channel)
-            boxes = self.supervision_boxes(cam_token, K_radar, orig_wh)
+            boxes = self.supervision_boxes(cam_token, K_net, orig_wh)
             src = np.full((h, w), -1, dtype=np.int64)
             dep = np.zeros((h, w), dtype=np.float32)
             mask = np.zeros((h, w), dtype=bool)
@@ -306,7 +298,7 @@ class NuScenesDepth(DepthDataset):
                 sweeps = self._sweeps(ref, R.SUPERVISION_SWEEP_OFFSETS)
                 if sweeps:
                     intensity = R.rgb_to_intensity(image.permute(1, 2, 0).numpy())
-                    maps = R.prepare_supervision(sweeps, T_cam_from_ref, K_radar, boxes.reshape(-1, 4), intensity,
+                    maps = R.prepare_supervision(sweeps, T_cam_from_ref, K_net, boxes.reshape(-1, 4), intensity,
                                                  mode=self.spec.supervision_mode)
                     src, dep, mask = maps.source_pixel.astype(np.int64), maps.radar_depth, maps.mask
                     weight = np.where(mask, maps.weight, 0.0).astype(np.float32)
@@ -325,7 +317,7 @@ class NuScenesDepth(DepthDataset):
             if ref is not None:
                 sweeps = self._sweeps(ref, tuple(range(1 - self.spec.input_sweeps, 1)))
                 if sweeps:
-                    img = R.radar_input_depth(sweeps, T_cam_from_ref, K_radar, self.size_wh,
+                    img = R.radar_input_depth(sweeps, T_cam_from_ref, K_net, self.size_wh,
                                               minpool=self.spec.input_minpool, doppler=self.spec.input_doppler)
             out[S.RADAR_IMAGE] = img[None].astype(np.float32)
         return out

@@ -33,7 +33,8 @@ key                      shape         dtype    meaning (frame, units)
 ``radar_mask``           (H, W)        bool     binary association map ``W(p)`` of the weak supervision
 ``boxes``                (M_max, 4)    float32  2-D boxes ``[u0, v0, u1, v1]`` of the supervising objects
                                                 (vehicle.*, human.pedestrian.*) at the network resolution, pixel
-                                                ``(i, j)`` covering ``[i, i+1) x [j, j+1)``; zero rows = padding
+                                                ``(i, j)`` centred at ``(i, j)`` (the toolkit's one convention,
+                                                :data:`simradar.geometry.PIXEL_CENTRE`); zero rows = padding
 ``boxes_valid``          (M_max,)      bool     which rows of ``boxes`` hold a box (``M_max = 32`` by default)
 ``radar_image``          (1, H, W)     float32  sparse radar depth input (4 sweeps t-3..t0, min-pooled), metres,
                                                 0 = no radar point
@@ -42,7 +43,7 @@ key                      shape         dtype    meaning (frame, units)
 The supervision maps use 7 RADAR_FRONT sweeps t-3..t+3 around the radar record nearest in time to the target
 camera record (fewer at scene ends), accumulated in that radar frame, projected with ``K`` and filtered with the
 boxes (:func:`r4dyn.radar.prepare_supervision` on the un-jittered target intensities). With a horizontal flip all
-radar maps and the boxes are mirrored with the images (``col -> W - 1 - col``, ``u -> W - u``).
+radar maps and the boxes are mirrored with the images (``col -> W - 1 - col``, ``u -> W - 1 - u``).
 
 ``H, W`` are the network resolution (default 576x320, width x height). With a horizontal flip the images are
 mirrored, ``c_x -> W - 1 - c_x`` and the x component of both translations changes sign (mirrored world);
@@ -79,7 +80,7 @@ MAX_BOXES = 32
 #: How a horizontal flip (``col -> W - 1 - col``) changes each key (the dataset base applies these,
 #: :func:`r4dyn.data.transforms.flip_item`): ``mirror`` the last axis; ``intrinsics`` ``c_x -> W - 1 - c_x``;
 #: ``translation`` negate x (mirrored world); ``source_pixel`` remap the flat index of the mirrored pixel;
-#: ``boxes`` ``u -> W - u`` on the valid rows; keys not listed are unchanged.
+#: ``boxes`` ``u -> W - 1 - u`` on the valid rows; keys not listed are unchanged.
 FLIP_RULES = {
     IMAGE: "mirror", IMAGE_PREV: "mirror", IMAGE_NEXT: "mirror", K: "intrinsics",
     TRANSLATION_PREV: "translation", TRANSLATION_NEXT: "translation",

@@ -200,6 +200,6 @@ def flip_item(item: dict, width: int) -> dict:
         elif rule == "boxes":
             valid = item[S.BOXES_VALID].bool()
             b = v.clone()
-            b[valid, 0], b[valid, 2] = width - v[valid, 2], width - v[valid, 0]
+            b[valid, 0], b[valid, 2] = (width - 1) - v[valid, 2], (width - 1) - v[valid, 0]  # centres at integers
             out[key] = b
     return out

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from r4dyn.eval.metrics import MAX_DEPTH, MIN_DEPTH
+from simradar.geometry import in_image, pixel_index
 from simradar.io.nuscenes import T_global_from_sensor, read_lidar_top
 
 __all__ = ["UNLABELLED", "GroundTruth", "lidar_ground_truth", "native_ground_truth", "project_to_grid"]
@@ -117,10 +118,9 @@ def project_to_grid(points_cam: np.ndarray, K: np.ndarray, size_wh: tuple[int, i
     z = pts[:, 2]
     idx = np.flatnonzero(np.isfinite(z) & (z > min_depth) & (z < max_depth))
     proj = pts[idx] @ np.asarray(K, dtype=np.float64).T
-    u = np.floor(proj[:, 0] / proj[:, 2] + 0.5).astype(np.int64)
-    v = np.floor(proj[:, 1] / proj[:, 2] + 0.5).astype(np.int64)
-    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    idx, u, v = idx[inside], u[inside], v[inside]
+    pix = pixel_index(proj[:, :2] / proj[:, 2:3])
+    inside = in_image(pix, (w, h))
+    idx, u, v = idx[inside], pix[inside, 0], pix[inside, 1]
     order = np.lexsort((idx, z[idx]))  # nearest first, ties by lower point index
     idx, u, v = idx[order], u[order], v[order]
     _, first = np.unique(v * w + u, return_index=True)

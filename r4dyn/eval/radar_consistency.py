@@ -109,8 +109,6 @@ def trace_supervision(ds, cam_token: str, offsets: tuple[int, ...] = R.SUPERVISI
     ``radar_supervision``, mode 'gradient' or 'binary', annotation boxes) prepares it, with every supervised pixel
     traced to its radar point. The binary map equals the dataset item's ``radar_mask`` (tested). ``offsets``: the
     sweeps accumulated (the paper's t-3..t+3; ``(0,)`` for the reference sweep alone, a diagnostic)."""
-    from r4dyn.data.nuscenes import radar_intrinsics
-
     nusc = ds.nusc
     spec = ds.spec
     if spec.supervision_mode not in ("gradient", "binary") or ds.detector_boxes is not None:
@@ -118,14 +116,12 @@ def trace_supervision(ds, cam_token: str, offsets: tuple[int, ...] = R.SUPERVISI
     w, h = ds.size_wh
     sd = nusc.get("sample_data", cam_token)
     image, orig_wh = ds._image(sd)
-    K = ds.intrinsics(sd, orig_wh)
-    K_radar = radar_intrinsics(K)
+    K_network = ds.intrinsics(sd, orig_wh).double().numpy()
     T_global_from_cam = ds.camera_pose(cam_token)
     T_cam_from_global = invert_transform(T_global_from_cam)
-    boxes, tokens = ds.annotation_boxes(cam_token, K_radar)
+    boxes, tokens = ds.annotation_boxes(cam_token, K_network)
     forward = T_global_from_cam[:3, 2] / max(np.linalg.norm(T_global_from_cam[:3, 2]), 1e-12)
     motion = tuple(box_motion(nusc, t, forward) for t in tokens)
-    K_network = K.double().numpy()
     empty = SupervisionTrace(cam_token, (w, h), np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64), np.zeros(0),
                              np.zeros(0, bool), np.zeros((0, 3)), np.zeros(0, np.int64), tuple(tokens), motion,
                              T_global_from_cam, K_network, np.zeros((h, w), bool))
@@ -137,7 +133,7 @@ def trace_supervision(ds, cam_token: str, offsets: tuple[int, ...] = R.SUPERVISI
         return empty
     T_cam_from_ref = T_cam_from_global @ T_global_from_sensor(nusc, ref)
     acc = R.accumulate_sweeps(sweeps)
-    proj = R.project_radar(acc.points, T_cam_from_ref, K_radar, (w, h))
+    proj = R.project_radar(acc.points, T_cam_from_ref, K_network, (w, h))
     idx, box_index = R.filter_radar(proj.uv, proj.depth, boxes)
     uv_d, d_d, bi_d, src = R.duplicate_points(proj.uv[idx], proj.depth[idx], box_index, boxes)
     intensity = R.rgb_to_intensity(image.permute(1, 2, 0).numpy())

@@ -29,7 +29,9 @@ import numpy as np
 
 from simradar.geometry import (
     apply_transform,
+    in_image,
     invert_transform,
+    pixel_index,
     project_points,
     rotate_vectors,
 )
@@ -134,8 +136,8 @@ def accumulate_sweeps(sweeps: Sequence[Sweep], use_default_filter: bool = True, 
 class ProjectedRadar:
     """Radar points that project into the image.
 
-    uv: (N,2) float64 continuous pixel coordinates (u column, v row; pixel (i, j) covers
-        [i, i+1) x [j, j+1), so its integer index is floor(uv)).
+    uv: (N,2) float64 continuous pixel coordinates (u column, v row; pixel (i, j) is centred at (i, j), so its
+        integer index is :func:`simradar.geometry.pixel_index` ``floor(uv + 0.5)``).
     depth: (N,) float64 camera z in metres (> min_depth_m).
     index: (N,) int64 row of each point in the array given to project_radar.
     """
@@ -152,11 +154,12 @@ def project_radar(points_ref: np.ndarray, T_cam_from_ref: np.ndarray, K: np.ndar
                   min_depth_m: float = 0.1) -> ProjectedRadar:
     """Project (N,3) reference-frame points (metres) into a size_wh = (W, H) image with intrinsics K (3,3).
 
-    Keeps the points in front of the camera (z > min_depth_m) that land in [0,W) x [0,H).
+    Keeps the points in front of the camera (z > min_depth_m) whose pixel lies in the image.
     """
     pts = np.asarray(points_ref, dtype=np.float64).reshape(-1, 3)
-    uv, z, inside = project_points(pts, T_cam_from_ref, K, size_wh, min_depth_m=min_depth_m)
-    idx = np.flatnonzero(inside)
+    uv, z, _ = project_points(pts, T_cam_from_ref, K, size_wh, min_depth_m=min_depth_m)
+    front = np.flatnonzero(z > min_depth_m)
+    idx = front[in_image(pixel_index(uv[front]), size_wh)]
     return ProjectedRadar(uv=uv[idx], depth=z[idx], index=idx.astype(np.int64))
 
 

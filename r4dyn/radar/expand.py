@@ -24,9 +24,11 @@ width. Only sigma_r / intensity_scale matters. gamma defaults to 0.5: a pixel is
 is more likely linked to some radar point than not (w is read as a link probability in the paper);
 with the range term equal, this covers |du| < 1.18 sigma_dx on the row of r.
 
-Pixels: pixel (i, j) (column i, row j) covers [i, i+1) x [j, j+1) of the continuous uv coordinates;
-a radar point's pixel is floor(uv). A box [u0, v0, u1, v1] covers the pixels it overlaps: columns
-floor(u0) .. ceil(u1) - 1 and rows floor(v0) .. ceil(v1) - 1, clipped to the image.
+Pixels (:data:`simradar.geometry.PIXEL_CENTRE`): pixel (i, j) (column i, row j) is centred at (i, j) and covers
+[i - 0.5, i + 0.5) x [j - 0.5, j + 0.5) of the continuous uv coordinates; a radar point's pixel is
+:func:`simradar.geometry.pixel_index`, floor(uv + 0.5). A box [u0, v0, u1, v1] covers the pixels it overlaps:
+columns floor(u0 + 0.5) .. ceil(u1 + 0.5) - 1 and rows floor(v0 + 0.5) .. ceil(v1 + 0.5) - 1, clipped to the
+image.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ import numpy as np
 
 from r4dyn.radar.accumulate import AccumulatedRadar, Sweep, accumulate_sweeps, project_radar
 from r4dyn.radar.filters import CLUTTER_BETA_M, SIDE_FRACTION, TOP_FRACTION, filter_radar
+from simradar.geometry import in_image, pixel_index
 
 # Duplication rows as fractions of the box height from its top: the middle and the lower third.
 DUPLICATE_ROW_FRACTIONS: tuple[float, ...] = (0.5, 2.0 / 3.0)
@@ -114,7 +117,8 @@ def box_pixel_ranges(boxes: np.ndarray, size_wh: tuple[int, int]) -> np.ndarray:
     """(M,4) int64 [c0, r0, c1, r1] half-open pixel ranges the boxes overlap, clipped to the image."""
     b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
     w, h = size_wh
-    out = np.stack([np.floor(b[:, 0]), np.floor(b[:, 1]), np.ceil(b[:, 2]), np.ceil(b[:, 3])], axis=1)
+    c = b + 0.5  # pixel i covers [i - 0.5, i + 0.5): it overlaps [u0, u1] when i > u0 - 0.5 and i < u1 + 0.5
+    out = np.stack([np.floor(c[:, 0]), np.floor(c[:, 1]), np.ceil(c[:, 2]), np.ceil(c[:, 3])], axis=1)
     out[:, [0, 2]] = np.clip(out[:, [0, 2]], 0, w)
     out[:, [1, 3]] = np.clip(out[:, [1, 3]], 0, h)
     return out.astype(np.int64)
@@ -163,7 +167,7 @@ def bilateral_association(uv: np.ndarray, depth: np.ndarray, box_index: np.ndarr
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     d = np.asarray(depth, dtype=np.float64).reshape(-1)
     bi = np.asarray(box_index, dtype=np.int64).reshape(-1)
-    pix = np.floor(uv).astype(np.int64)
+    pix = pixel_index(uv)
     pix[:, 0] = np.clip(pix[:, 0], 0, w_img - 1)
     pix[:, 1] = np.clip(pix[:, 1], 0, h_img - 1)
     sig = domain_sigmas(uv, bi, boxes, c) if len(uv) else np.zeros((0, 2))
@@ -217,7 +221,8 @@ def bilateral_association(uv: np.ndarray, depth: np.ndarray, box_index: np.ndarr
 def point_maps(uv: np.ndarray, depth: np.ndarray, size_wh: tuple[int, int]) -> AssociationMaps:
     """Association maps in which every radar point supervises only its own pixel (ablation rows L2, L3).
 
-    uv (J,2) pixels (pixel floor(uv); points outside [0,W) x [0,H) are ignored), depth (J,) metres,
+    uv (J,2) pixels (pixel :func:`simradar.geometry.pixel_index`; points whose pixel is outside the image are
+    ignored), depth (J,) metres,
     size_wh = (W, H). On a pixel hit by several points the nearest wins (ties: the lower index). weight is
     1.0 on the hit pixels, mask = weight > 0, source_pixel the pixel itself, radar_depth the point's depth;
     box_index is -1 and sigma 0 (no boxes involved).
@@ -225,8 +230,8 @@ def point_maps(uv: np.ndarray, depth: np.ndarray, size_wh: tuple[int, int]) -> A
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     d = np.asarray(depth, dtype=np.float64).reshape(-1)
     w_img, h_img = size_wh
-    pix = np.floor(uv).astype(np.int64) if len(uv) else np.zeros((0, 2), np.int64)
-    ok = (pix[:, 0] >= 0) & (pix[:, 0] < w_img) & (pix[:, 1] >= 0) & (pix[:, 1] < h_img) & np.isfinite(d) & (d > 0)
+    pix = pixel_index(uv)
+    ok = in_image(pix, size_wh) & np.isfinite(d) & (d > 0)
     j = np.flatnonzero(ok)
     flat = pix[j, 1] * w_img + pix[j, 0]
     order = np.lexsort((j, d[j], flat))  # by pixel, then nearest, then index

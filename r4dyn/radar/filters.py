@@ -1,7 +1,8 @@
 """Box-based radar noise filtering for the weak supervision (R4Dyn section 3.2, "Addressing Radar Noise").
 
 Image conventions used throughout r4dyn.radar: uv (N,2) are continuous pixel coordinates (u column,
-v row, v growing downwards); pixel (i, j) covers [i, i+1) x [j, j+1). 2-D boxes are (M,4) float
+v row, v growing downwards); pixel (i, j) is centred at (i, j) and covers [i - 0.5, i + 0.5) x [j - 0.5, j + 0.5)
+(:data:`simradar.geometry.PIXEL_CENTRE`, the ground truth's too). 2-D boxes are (M,4) float
 arrays [u0, v0, u1, v1] in the same coordinates with u0 < u1, v0 < v1; a point is inside a box when
 u0 <= u < u1 and v0 <= v < v1 (half-open, so boxes that only touch do not overlap). Depths are
 camera z in metres.
@@ -117,9 +118,9 @@ def project_boxes_2d(corners: np.ndarray, T_cam_from_frame: np.ndarray, K: np.nd
     corners: (M,8,3) metres in some frame (any corner order); T_cam_from_frame (4,4); K (3,3);
     size_wh = (W, H). Parts of a box behind the plane z = min_depth_m are cut off first (the
     segments between corners are clipped to that plane), so boxes reaching behind the camera get
-    the extent of their visible part. Returns (boxes (M,4) float64 [u0, v0, u1, v1] clipped to
-    [0, W] x [0, H], valid (M,) bool: some part in front of the camera and both sides of the clipped
-    box at least min_size_px).
+    the extent of their visible part. Returns (boxes (M,4) float64 [u0, v0, u1, v1] clipped to the image's
+    extent [-0.5, W - 0.5] x [-0.5, H - 0.5] (pixel centres at integers, :data:`simradar.geometry.PIXEL_CENTRE`),
+    valid (M,) bool: some part in front of the camera and both sides of the clipped box at least min_size_px).
     """
     c = np.asarray(corners, dtype=np.float64).reshape(-1, 8, 3)
     m = len(c)
@@ -142,8 +143,8 @@ def project_boxes_2d(corners: np.ndarray, T_cam_from_frame: np.ndarray, K: np.nd
     if any_ok.any():
         uo, vo = u[any_ok], v[any_ok]
         out[any_ok] = np.stack([np.nanmin(uo, 1), np.nanmin(vo, 1), np.nanmax(uo, 1), np.nanmax(vo, 1)], axis=1)
-    out[:, [0, 2]] = np.clip(out[:, [0, 2]], 0.0, float(w_img))
-    out[:, [1, 3]] = np.clip(out[:, [1, 3]], 0.0, float(h_img))
+    out[:, [0, 2]] = np.clip(out[:, [0, 2]], -0.5, w_img - 0.5)
+    out[:, [1, 3]] = np.clip(out[:, [1, 3]], -0.5, h_img - 0.5)
     valid = any_ok & (out[:, 2] - out[:, 0] >= min_size_px) & (out[:, 3] - out[:, 1] >= min_size_px)
     return out, valid
 
@@ -190,9 +191,11 @@ def detector_boxes_2d(rows: np.ndarray, orig_wh: tuple[int, int], size_wh: tuple
     """(M,4) float64 supervising boxes [u0, v0, u1, v1] at the network size from detector rows.
 
     rows: (N,6) [x0, y0, x1, y1, class, score] at the original image size orig_wh = (W0, H0), pixels.
-    Keeps supervising classes (is_detector_supervision_class) with score >= min_score, scales by
-    (W / W0, H / H0) (pixel edges map to pixel edges), clips to [0, W] x [0, H] and drops boxes
-    narrower or lower than 1 px after clipping.
+    rows' coordinates count pixel i over [i, i+1) (COCO's and most detectors' convention, see
+    :func:`parse_boxes_file`). Keeps supervising classes (is_detector_supervision_class) with score >= min_score,
+    scales by (W / W0, H / H0) (pixel edges map to pixel edges) and shifts by -0.5 px into the toolkit's
+    convention (pixel centres at integers), clips to [-0.5, W - 0.5] x [-0.5, H - 0.5] and drops boxes narrower or
+    lower than 1 px after clipping.
     """
     r = np.asarray(rows, dtype=object).reshape(-1, 6)
     if len(r) == 0:
@@ -202,6 +205,6 @@ def detector_boxes_2d(rows: np.ndarray, orig_wh: tuple[int, int], size_wh: tuple
     b = r[keep, :4].astype(np.float64).reshape(-1, 4)
     sx, sy = size_wh[0] / orig_wh[0], size_wh[1] / orig_wh[1]
     b = b * np.array([sx, sy, sx, sy])
-    b[:, [0, 2]] = np.clip(b[:, [0, 2]], 0.0, float(size_wh[0]))
-    b[:, [1, 3]] = np.clip(b[:, [1, 3]], 0.0, float(size_wh[1]))
+    b[:, [0, 2]] = np.clip(b[:, [0, 2]], 0.0, float(size_wh[0])) - 0.5
+    b[:, [1, 3]] = np.clip(b[:, [1, 3]], 0.0, float(size_wh[1])) - 0.5
     return b[(b[:, 2] - b[:, 0] >= 1.0) & (b[:, 3] - b[:, 1] >= 1.0)]

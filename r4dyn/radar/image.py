@@ -5,7 +5,7 @@ in fixed windows slid over the projected points: 320 px tall, 8 px wide, stride 
 (paper section 4.1). Windows are placed at column starts 0, 3, 6, ... plus one flush with the right
 image edge when the stride does not reach it (and likewise for rows when the image is taller than the
 window; a window taller or wider than the image is cut to the image). A point lies in a window when
-its pixel floor(uv) does.
+its pixel (:func:`simradar.geometry.pixel_index`, floor(uv + 0.5)) does.
 
 Multi-window rule: a point is noise when ANY window containing it flags it (d >= d_min(window) +
 beta), i.e. it must be within beta of the nearest point of every window that covers it. This is the
@@ -20,6 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from r4dyn.radar.accumulate import AccumulatedRadar, Sweep, accumulate_sweeps, project_radar
+from simradar.geometry import in_image, pixel_index
 
 WINDOW_HW: tuple[int, int] = (320, 8)  # (height, width) pixels
 WINDOW_STRIDE: int = 3
@@ -56,8 +57,9 @@ def minpool_filter(uv: np.ndarray, depth: np.ndarray, size_wh: tuple[int, int], 
     d = np.asarray(depth, dtype=np.float64).reshape(-1)
     w_img, h_img = size_wh
     wh, ww = min(window_hw[0], h_img), min(window_hw[1], w_img)
-    col = np.clip(np.floor(uv[:, 0]).astype(np.int64), 0, w_img - 1)
-    row = np.clip(np.floor(uv[:, 1]).astype(np.int64), 0, h_img - 1)
+    pix = pixel_index(uv)
+    col = np.clip(pix[:, 0], 0, w_img - 1)
+    row = np.clip(pix[:, 1], 0, h_img - 1)
     cs, rs = window_starts(w_img, ww, stride), window_starts(h_img, wh, stride)
     keep = np.ones(len(d), dtype=bool)
     for i0 in range(0, len(d), chunk):
@@ -71,16 +73,16 @@ def minpool_filter(uv: np.ndarray, depth: np.ndarray, size_wh: tuple[int, int], 
 def sparse_depth_image(uv: np.ndarray, depth: np.ndarray, size_wh: tuple[int, int]) -> np.ndarray:
     """(H,W) float32 depth image in metres, 0 = no point; on shared pixels the nearest point wins.
 
-    uv (N,2) pixels (pixel floor(uv); points outside [0,W) x [0,H) are ignored), depth (N,) metres.
+    uv (N,2) pixels (pixel :func:`simradar.geometry.pixel_index`; points whose pixel is outside the image are
+    ignored), depth (N,) metres.
     """
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     d = np.asarray(depth, dtype=np.float64).reshape(-1)
     w_img, h_img = size_wh
-    col = np.floor(uv[:, 0])
-    row = np.floor(uv[:, 1])
-    ok = (col >= 0) & (col < w_img) & (row >= 0) & (row < h_img) & np.isfinite(d) & (d > 0)
+    pix = pixel_index(uv)
+    ok = in_image(pix, size_wh) & np.isfinite(d) & (d > 0)
     img = np.full((h_img, w_img), np.inf)
-    np.minimum.at(img, (row[ok].astype(np.int64), col[ok].astype(np.int64)), d[ok])
+    np.minimum.at(img, (pix[ok, 1], pix[ok, 0]), d[ok])
     img[np.isinf(img)] = 0.0
     return img.astype(np.float32)
 
