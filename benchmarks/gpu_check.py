@@ -115,8 +115,8 @@ def check_resume(cfg, device: torch.device, work: Path) -> dict:
         return {r["step"]: r["loss"] for r in recs}
 
     a, b = losses(straight), losses(split)
-    wa = torch.load(straight / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)["depth_net"]
-    wb = torch.load(split / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)["depth_net"]
+    wa = torch.load(straight / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)["depth_net"]
+    wb = torch.load(split / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)["depth_net"]
     max_w = max(float((wa[k].float() - wb[k].float()).abs().max()) for k in wa)
     same_losses = all(a.get(s) == b.get(s) for s in (3, 4))
     return {"check": "resume continues exactly", "device": str(device), "losses_straight": [a.get(3), a.get(4)],

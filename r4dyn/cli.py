@@ -303,6 +303,14 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("checkpoint", help="checkpoint file or run directory")
     x.add_argument("--out", required=True, help="output file")
     x.add_argument("--with-pose", action="store_true", help="also keep the pose network")
+    u = sub.add_parser("upgrade-checkpoint", help="convert a checkpoint of an older r4dyn to the safe layout",
+                       description="Checkpoints are read with torch.load(weights_only=True): tensors and plain values "
+                                   "only, so a crafted file cannot run code. Older r4dyn stored its RNG state as "
+                                   "pickled numpy objects; this rewrites such a file in place (atomically) in the "
+                                   "safe layout. It runs the file's pickle once: only for files you trust.",
+                       epilog="example:\n  r4dyn upgrade-checkpoint runs/old/checkpoints/step_0001000.ckpt",
+                       formatter_class=HelpFormatter)
+    u.add_argument("checkpoint", help="checkpoint file or run directory (its last.ckpt)")
     v = sub.add_parser("viz", help="per key frame PNG: image | depth | error | radar | radar mask | automask",
                        formatter_class=HelpFormatter,
                        description="One labelled panel grid per key frame: image, depth, AbsRel error against LiDAR, "
@@ -477,6 +485,14 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _upgrade(args: argparse.Namespace) -> int:
+    from r4dyn.train.checkpoint import upgrade_checkpoint
+
+    path, rewritten = upgrade_checkpoint(args.checkpoint)
+    print(f"r4dyn: {path}: " + ("rewritten in the safe layout" if rewritten else "already loads safely, unchanged"))
+    return 0
+
+
 def _predict(args: argparse.Namespace) -> int:
     from r4dyn.predict import image_files, predict, predict_many
 
@@ -531,7 +547,8 @@ def main(argv: list[str] | None = None) -> int:
             return run_transfer(args)
 
         return run_with_boundary("r4dyn transfer", transfer, interrupted=INTERRUPTED)
-    handlers = {"predict": _predict, "eval": _eval, "train": _train, "viz": _viz, "export": _export}
+    handlers = {"predict": _predict, "eval": _eval, "train": _train, "viz": _viz, "export": _export,
+                "upgrade-checkpoint": _upgrade}
     return run_with_boundary("r4dyn", lambda: handlers[args.command](args), interrupted=INTERRUPTED_LINES[args.command])
 
 
@@ -543,6 +560,7 @@ INTERRUPTED_LINES = {
     "eval": "interrupted; its files are written whole or not at all: rerun it",
     "viz": "interrupted; the panels already written are kept",
     "export": "interrupted; its file is written whole or not at all: rerun it",
+    "upgrade-checkpoint": "interrupted; the file is rewritten whole or not at all: rerun it",
 }
 
 

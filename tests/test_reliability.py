@@ -566,3 +566,50 @@ def test_cuda_on_a_cpu_only_torch_names_the_build(synth_root, tmp_path, capsys, 
     assert r4dyn_main(["train", "--data", f"nuscenes:{synth_root}", "--out", str(tmp_path / "r"), "--quiet",
                        "--max-steps", "1", "--split", "all", "--device", "cuda"]) == 2
     assert "CPU-only build" in one_error(capsys, "r4dyn")
+
+
+class _WritesAFile:
+    """A pickle payload: unpickling it calls ``Path.write_text`` (what a crafted checkpoint could do)."""
+
+    def __init__(self, target: Path) -> None:
+        self.target = target
+
+    def __reduce__(self):
+        return (Path.write_text, (self.target, "pwned"))
+
+
+def test_E_a_checkpoint_carrying_a_pickle_payload_is_refused_and_runs_nothing(ckpt, tmp_path, capsys):
+    state = torch.load(ckpt, map_location="cpu", weights_only=True)  # ours load safely
+    assert isinstance(state["rng"]["numpy"]["keys"], torch.Tensor)
+    target = tmp_path / "written-on-load"
+    bad = tmp_path / "bad.ckpt"
+    torch.save({**state, "extra": _WritesAFile(target)}, bad)
+    for argv in (["predict", str(bad), str(tmp_path / "none.png"), "--out", str(tmp_path / "p")],
+                 ["export", str(bad), "--out", str(tmp_path / "w.pt")]):
+        assert r4dyn_main(argv) == 2
+        assert "refused: the checkpoint holds pickled objects" in one_error(capsys, "r4dyn")
+        assert not target.exists()
+
+
+def test_E_an_old_checkpoint_loads_after_one_named_conversion(ckpt, tmp_path, capsys):
+    """A checkpoint of the old layout (numpy / Python RNG state pickled) is refused with the command that converts
+    it; `r4dyn upgrade-checkpoint` rewrites it once, and resuming from it restores the same RNG states."""
+    import random
+
+    from r4dyn.train.checkpoint import load_checkpoint, restore_rng_state
+
+    state = torch.load(ckpt, map_location="cpu", weights_only=True)
+    restore_rng_state(state["rng"])
+    want = (np.random.random(), random.random(), torch.rand(1).item())  # noqa: NPY002
+    restore_rng_state(state["rng"])
+    old = tmp_path / "old.ckpt"
+    torch.save({**state, "rng": {"torch": state["rng"]["torch"], "numpy": np.random.get_state(),  # noqa: NPY002
+                                 "python": random.getstate()}}, old)
+    assert r4dyn_main(["export", str(old), "--out", str(tmp_path / "w.pt")]) == 2
+    assert f"r4dyn upgrade-checkpoint {old}" in one_error(capsys, "r4dyn")
+    assert r4dyn_main(["upgrade-checkpoint", str(old)]) == 0
+    assert "rewritten in the safe layout" in capsys.readouterr().out
+    restore_rng_state(load_checkpoint(old)["rng"])
+    assert (np.random.random(), random.random(), torch.rand(1).item()) == want  # noqa: NPY002
+    assert r4dyn_main(["upgrade-checkpoint", str(old)]) == 0
+    assert "already loads safely, unchanged" in capsys.readouterr().out

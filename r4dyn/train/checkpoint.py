@@ -2,13 +2,15 @@
 
 Layout under a run directory: ``checkpoints/step_XXXXXXX.ckpt`` (7-digit global step) and ``checkpoints/last.ckpt``
 (a copy of the newest). Files are written to a temporary name first and renamed, so a crash never leaves a
-truncated checkpoint behind. They hold numpy RNG state, so they are loaded with ``weights_only=False``: load only
-checkpoints you wrote yourself.
+truncated checkpoint behind. They hold tensors and plain values only (the RNG states too) and are loaded with
+``torch.load(weights_only=True)``, so a crafted file cannot run code on load; a checkpoint of an older r4dyn
+(pickled numpy RNG state) is refused with the one command that converts it, :func:`upgrade_checkpoint`.
 """
 
 from __future__ import annotations
 
 import os
+import pickle
 import random
 import shutil
 from pathlib import Path
@@ -31,15 +33,30 @@ def checkpoint_path(out_dir: str | Path, step: int) -> Path:
     return Path(out_dir) / CHECKPOINT_DIR / f"step_{step:07d}.ckpt"
 
 
+def _plain_rng(torch_state: torch.Tensor, numpy_state: tuple, python_state: tuple) -> dict[str, Any]:
+    """RNG states as tensors and plain values only (what ``torch.load(weights_only=True)`` reads)."""
+    kind, keys, pos, has_gauss, gauss = numpy_state
+    version, internal, gauss_next = python_state
+    return {"torch": torch_state,
+            "numpy": {"kind": str(kind), "keys": torch.from_numpy(np.asarray(keys, np.int64)), "pos": int(pos),
+                      "has_gauss": int(has_gauss), "cached_gaussian": float(gauss)},
+            "python": {"version": int(version), "state": torch.tensor(internal, dtype=torch.int64),
+                       "gauss_next": gauss_next}}
+
+
 def capture_rng_state() -> dict[str, Any]:
+    """The torch, numpy and Python RNG states, as tensors and plain values only, so that a checkpoint loads with
+    ``torch.load(weights_only=True)`` (no pickled numpy or Python objects)."""
     # the legacy global numpy RNG is saved on purpose: third-party code may draw from it
-    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}  # noqa: NPY002
+    return _plain_rng(torch.get_rng_state(), np.random.get_state(), random.getstate())  # noqa: NPY002
 
 
 def restore_rng_state(state: dict[str, Any]) -> None:
     torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])  # noqa: NPY002 (the legacy global state is what we save)
-    random.setstate(state["python"])
+    n, py = state["numpy"], state["python"]
+    np.random.set_state((n["kind"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"],  # noqa: NPY002
+                         n["cached_gaussian"]))
+    random.setstate((py["version"], tuple(int(x) for x in py["state"].tolist()), py["gauss_next"]))
 
 
 def _save_durable(obj: Any, path: Path) -> None:
@@ -124,15 +141,51 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     p = _checkpoint_file(path)
     if not p.is_file():
         raise UserError(f"no checkpoint at {p}")
-    try:
-        ckpt = torch.load(p, map_location="cpu", weights_only=False)
+    try:  # weights_only: tensors and plain values only, so a crafted file cannot run code on load
+        ckpt = torch.load(p, map_location="cpu", weights_only=True)
     except OSError as exc:  # permission, I/O: the file is there but cannot be read
         raise UserError(f"cannot read checkpoint ({exc.strerror or type(exc).__name__})", p) from None
-    except Exception:  # UnpicklingError, EOFError, RuntimeError (zip), ...: said in user terms, not pickle's
+    except Exception as exc:  # UnpicklingError, EOFError, RuntimeError (zip), ...: said in user terms, not pickle's
+        unsafe = (isinstance(exc, pickle.UnpicklingError) and "Weights only load failed" in str(exc)
+                  and _is_torch_archive(p))  # a whole torch file that holds objects beyond tensors and values
+        if unsafe and "numpy" in str(exc):  # an older r4dyn's pickled numpy RNG state
+            raise UserError("written by an older r4dyn (its RNG state is a pickled numpy object, which a safe load "
+                            "refuses); if you trust the file, convert it once with `r4dyn upgrade-checkpoint "
+                            f"{p}`", p) from None
+        if unsafe:
+            raise UserError("refused: the checkpoint holds pickled objects beyond tensors and plain values (a safe "
+                            "load does not run them)", p) from None
         raise UserError(f"cannot read checkpoint: not an r4dyn checkpoint ({_unreadable_why(p)})", p) from None
     if not isinstance(ckpt, dict) or "config" not in ckpt or "depth_net" not in ckpt:
         raise UserError("not an r4dyn checkpoint (a torch file without config / depth_net)", p)
     return ckpt
+
+
+def upgrade_checkpoint(path: str | Path) -> tuple[Path, bool]:
+    """Rewrite, in place and atomically, a checkpoint of an older r4dyn whose RNG state is pickled numpy / Python
+    objects into the safe layout (:func:`capture_rng_state`'s); returns (the file, whether it was rewritten: False
+    when it already loads safely). This is the one load that runs the file's pickle (``weights_only=False``): call
+    it only on files you trust. A run directory means the step file its ``last.ckpt`` points at."""
+    p = _checkpoint_file(path).resolve()
+    if not p.is_file():
+        raise UserError(f"no checkpoint at {p}")
+    try:
+        load_checkpoint(p)
+        return p, False
+    except UserError:
+        pass
+    try:
+        ckpt = torch.load(p, map_location="cpu", weights_only=False)
+    except Exception:
+        raise UserError(f"cannot read checkpoint: not an r4dyn checkpoint ({_unreadable_why(p)})", p) from None
+    if not isinstance(ckpt, dict) or "config" not in ckpt or "depth_net" not in ckpt:
+        raise UserError("not an r4dyn checkpoint (a torch file without config / depth_net)", p)
+    rng = ckpt.get("rng")
+    if isinstance(rng, dict) and isinstance(rng.get("numpy"), tuple):
+        ckpt["rng"] = _plain_rng(rng["torch"], rng["numpy"], rng["python"])
+    _save_durable(ckpt, p)
+    load_checkpoint(p)  # safe now (a UserError if it still holds other objects)
+    return p, True
 
 
 def require_training_state(ckpt: dict[str, Any], path: str | Path, verb: str) -> dict[str, Any]:
@@ -141,6 +194,11 @@ def require_training_state(ckpt: dict[str, Any], path: str | Path, verb: str) ->
     if "optimizer" not in ckpt:
         raise UserError(f"{path} holds exported weights, not a training state: training cannot {verb} from it")
     return ckpt
+
+
+def _is_torch_archive(path: Path) -> bool:
+    with open(path, "rb") as f:
+        return f.read(4) == b"PK\x03\x04"
 
 
 def _unreadable_why(path: Path) -> str:
