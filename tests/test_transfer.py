@@ -17,7 +17,7 @@ from simradar.errors import UserError
 from transfer.eval_kitti import main
 from transfer.frames import parse_split_lines, subsample, usable_frames
 from transfer.groundtruth import kitti_categories, kitti_ground_truth, native_crop_intrinsics, network_intrinsics
-from transfer.radar import default_setting
+from transfer.radar import KNOBS, default_config, knob_value, setting_name, with_knob
 from transfer.run import GT_KEY, load_models, markdown_rows
 from transfer.sweep import parse_sweep
 
@@ -223,11 +223,29 @@ def test_parsers():
     for bad in (["foo=1"], ["ghosts"], ["ghosts=1.5"], ["density=0"], ["ghosts="], ["ghosts=0", "ghosts=0.1"]):
         with pytest.raises(UserError):
             parse_sweep(bad)
+    # the knobs are SimConfig fields, checked by simradar's own ranges (density <= 1 %, fractions in [0, 1])
+    with pytest.raises(UserError, match="density.density_percent must be in"):
+        parse_sweep(["density=2%"])
+    assert parse_sweep(["ghosts=1"]) == {"ghosts": [1.0]}
     text = f"{DATE}/{DATE}_drive_0001_sync 0000000005 l\n\n{DATE}/{DATE}_drive_0001_sync 12 l\n"
     assert parse_split_lines(text) == [(f"{DATE}_drive_0001_sync", 5), (f"{DATE}_drive_0001_sync", 12)]
     with pytest.raises(UserError, match="only 'l'"):
         parse_split_lines(f"{DATE}/{DATE}_drive_0001_sync 5 r\n", "x.txt")
-    assert default_setting().name == "density0.03_ghosts0.25_seethrough0.1_seed0"
+    assert setting_name(default_config()) == "density0.03_ghosts0.25_seethrough0.1_seed0"
+
+
+def test_a_transfer_setting_is_a_simconfig():
+    from simradar.config import SimConfig
+
+    cfg = default_config(0.06, 0.1, None, 3)
+    assert isinstance(cfg, SimConfig) and cfg.seed == 3 and cfg.density.points_in_view is None
+    assert (cfg.density.density_percent, cfg.artefacts.ghost_fraction) == (0.06, 0.1)
+    assert cfg.artefacts.see_through_fraction == SimConfig().artefacts.see_through_fraction
+    assert {k: knob_value(cfg, k) for k in KNOBS} == {"density": 0.06, "ghosts": 0.1, "see-through": 0.1}
+    moved = with_knob(cfg, "see-through", 0.3)
+    assert moved.artefacts.see_through_fraction == 0.3 and moved.density == cfg.density
+    with pytest.raises(UserError, match="artefacts.ghost_fraction must be in"):
+        with_knob(cfg, "ghosts", -0.1)
 
 
 def test_cli_end_to_end_table_metrics_figure(study, tmp_path, capsys):
@@ -255,7 +273,7 @@ def test_cli_end_to_end_table_metrics_figure(study, tmp_path, capsys):
     a0, a1 = (r["results"]["all"]["All"]["abs_rel"] for r in doc["entries"])
     assert f"| {100 * (a0 - a1) / a0:+.1f} % |" in rows[1]
     assert doc["improvements"]["r4dyn-li"]["all"]["All"]["abs_rel"] == pytest.approx(100 * (a0 - a1) / a0)
-    radar = out / "radar" / default_setting().name / DATE / f"{DATE}_drive_0001_sync" / "radar_sim" / "data"
+    radar = out / "radar" / setting_name(default_config()) / DATE / f"{DATE}_drive_0001_sync" / "radar_sim" / "data"
     assert len(list(radar.glob("*.pcd"))) == 10  # the whole drive, generated on the fly
     assert (out / "qualitative.png").read_bytes().startswith(PNG)
     assert not (out / "sweep.json").exists()
@@ -276,7 +294,8 @@ def test_cli_sweep_with_radar_dir_and_files(study, tmp_path, capsys):
     assert doc["settings"]["frames"] == 2 and doc["settings"]["radar_generated"] is False
     assert doc["settings"]["density"] == pytest.approx(0.03)  # read from the in-tree radar_sim/meta.json
     sweep = json.loads((out / "sweep.json").read_text())
-    assert sweep["settings"]["density_percent"] == 0.03
+    assert sweep["settings"]["config"]["density"]["density_percent"] == 0.03
+    assert sweep["settings"]["name"] == "density0.03_ghosts0.25_seethrough0.1_seed0"
     entries = sweep["sweep"]["r4dyn-li"]["density"]
     assert list(sweep["sweep"]) == ["r4dyn-li"] and [e["value"] for e in entries] == [0.03, 0.12]
     # the in-tree radar (simradar defaults) and the on-the-fly 0.03 % setting are the same pseudo-radar

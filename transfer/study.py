@@ -14,9 +14,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from simradar.config import SimConfig
 from simradar.errors import UserError
 from transfer.frames import parse_split_lines, select_frames, split_file, subsample, usable_frames
-from transfer.radar import RadarSetting, default_setting, ensure_pseudo_radar, setting_from_meta
+from transfer.radar import config_from_meta, default_config, ensure_pseudo_radar, knob_value, setting_name
 from transfer.run import (
     CARS,
     Model,
@@ -103,10 +104,10 @@ def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None,
     if opts.sweep and not radar_models:
         raise UserError("--sweep needs at least one radar-input checkpoint (e.g. preset r4dyn-li)")
     drives = list({f.drive.name: f.drive for f in frames}.values())
-    base = default_setting(opts.density, opts.ghosts, opts.see_through, opts.seed)
+    base = default_config(opts.density, opts.ghosts, opts.see_through, opts.seed)
     radar_base = Path(opts.out) / "radar"
 
-    table_setting: RadarSetting | None = base
+    table_setting: SimConfig | None = base
     radar_root: Path | None = None
     if radar_models:
         if opts.radar_dir is not None:
@@ -115,9 +116,9 @@ def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None,
             from r4dyn.data.kitti import radar_dir_for
 
             radar_root = Path(opts.radar_dir)
-            table_setting = setting_from_meta(radar_dir_for(opts.kitti_root, drives[0].path, radar_root) / "meta.json")
+            table_setting = config_from_meta(radar_dir_for(opts.kitti_root, drives[0].path, radar_root) / "meta.json")
         else:
-            _log(f"pseudo-radar {base.name} for {len(drives)} drive(s)")
+            _log(f"pseudo-radar {setting_name(base)} for {len(drives)} drive(s)")
             radar_root = ensure_pseudo_radar(opts.kitti_root, radar_base, base, drives, opts.workers)
 
     tokens = figure_tokens([f.token for f in frames], opts.figure)
@@ -137,9 +138,9 @@ def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None,
         "kitti_root": str(Path(opts.kitti_root).resolve()), "frames": len(frames), "selection": selection,
         "max_frames": opts.max_frames, "radar_dir": None if radar_root is None else str(radar_root),
         "radar_generated": bool(radar_models) and opts.radar_dir is None,
-        "density": None if table_setting is None else table_setting.density_percent,
-        "ghosts": None if table_setting is None else table_setting.ghosts,
-        "see_through": None if table_setting is None else table_setting.see_through,
+        "density": None if table_setting is None else knob_value(table_setting, "density"),
+        "ghosts": None if table_setting is None else knob_value(table_setting, "ghosts"),
+        "see_through": None if table_setting is None else knob_value(table_setting, "see-through"),
         "seed": None if table_setting is None else table_setting.seed,
     }
     out_dir = Path(opts.out)
@@ -147,7 +148,8 @@ def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None,
     paths = {"table": out_dir / "table.md", "metrics": out_dir / "metrics.json"}
     radar_note = "no radar input"
     if radar_models:
-        radar_note = f"pseudo-radar {table_setting.name}" if table_setting else f"pseudo-radar from {radar_root}"
+        radar_note = (f"pseudo-radar {setting_name(table_setting)}" if table_setting
+                      else f"pseudo-radar from {radar_root}")
     title = (f"## nuScenes -> KITTI transfer (no fine-tuning): {len(frames)} frames, {radar_note}\n\n"
              "'Cars' includes KITTI vans; impr. = improvement over the first row (positive = better).\n\n")
     table = title + markdown_rows(rows)
@@ -162,10 +164,10 @@ def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None,
     if opts.sweep:
         names = [m.name for m in radar_models]
 
-        def evaluate(setting: RadarSetting) -> dict[str, dict[str, float | None]]:
+        def evaluate(setting: SimConfig) -> dict[str, dict[str, float | None]]:
             if setting == table_setting and opts.radar_dir is None:
                 return {n: _summary(results[n]) for n in names}
-            _log(f"sweep: pseudo-radar {setting.name}")
+            _log(f"sweep: pseudo-radar {setting_name(setting)}")
             root = ensure_pseudo_radar(opts.kitti_root, radar_base, setting, drives, opts.workers)
             res = {}
             for m in radar_models:

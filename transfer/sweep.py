@@ -16,8 +16,9 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from simradar.config import SimConfig
 from simradar.errors import UserError
-from transfer.radar import KNOBS, RadarSetting
+from transfer.radar import KNOBS, setting_name, with_knob
 
 __all__ = ["KNOB_ALIASES", "parse_sweep", "run_sweep", "sweep_json", "sweep_markdown", "sweep_png"]
 
@@ -37,10 +38,10 @@ def _value(knob: str, text: str) -> float:
         raise UserError(f"bad --sweep value {text!r} for {knob}: not a number") from None
     if not math.isfinite(v):
         raise UserError(f"bad --sweep value {text!r} for {knob}: not finite")
-    if knob == "density" and not v > 0:
-        raise UserError(f"bad --sweep value {text!r} for density: must be > 0 (percent)")
-    if knob != "density" and not 0.0 <= v < 1.0:
-        raise UserError(f"bad --sweep value {text!r} for {knob}: a fraction in [0, 1)")
+    try:  # simradar's own range for the SimConfig field the knob sets
+        with_knob(SimConfig(), knob, v)
+    except UserError as exc:
+        raise UserError(f"bad --sweep value {text!r} for {knob}: {exc}") from None
     return v
 
 
@@ -62,23 +63,25 @@ def parse_sweep(specs: Sequence[str]) -> dict[str, list[float]]:
     return out
 
 
-def run_sweep(names: Sequence[str], base: RadarSetting, knobs: dict[str, list[float]],
-              evaluate: Callable[[RadarSetting], dict[str, dict[str, float | None]]]) -> dict[str, Any]:
+def run_sweep(names: Sequence[str], base: SimConfig, knobs: dict[str, list[float]],
+              evaluate: Callable[[SimConfig], dict[str, dict[str, float | None]]]) -> dict[str, Any]:
     """The sweep document's "sweep" part: {name: {knob: [{"value", "setting", "All", "Cars"}]}}.
 
-    ``evaluate(setting) -> {name: {"All": abs_rel, "Cars": abs_rel}}`` evaluates every swept checkpoint under one
-    setting; results are cached per setting, so the base setting shared by several knobs runs once.
+    ``evaluate(cfg) -> {name: {"All": abs_rel, "Cars": abs_rel}}`` evaluates every swept checkpoint under one
+    setting (``base`` with one knob changed, :func:`transfer.radar.with_knob`); results are cached per setting, so
+    the base setting shared by several knobs runs once.
     """
-    cache: dict[RadarSetting, dict[str, dict[str, float | None]]] = {}
+    cache: dict[str, dict[str, dict[str, float | None]]] = {}
     out: dict[str, Any] = {n: {} for n in names}
     for knob, values in knobs.items():
         for v in values:
-            setting = base.with_knob(knob, v)
-            if setting not in cache:
-                cache[setting] = evaluate(setting)
+            cfg = with_knob(base, knob, v)
+            name = setting_name(cfg)
+            if name not in cache:
+                cache[name] = evaluate(cfg)
             for n in names:
-                res = cache[setting].get(n, {})
-                out[n].setdefault(knob, []).append({"value": float(v), "setting": setting.name,
+                res = cache[name].get(n, {})
+                out[n].setdefault(knob, []).append({"value": float(v), "setting": name,
                                                     "All": res.get("All"), "Cars": res.get("Cars")})
     return out
 
@@ -93,20 +96,22 @@ def _clean(x):
     return x
 
 
-def sweep_json(base: RadarSetting, sweep: dict[str, Any]) -> str:
-    """sweep.json text (sorted keys, NaN -> null)."""
-    return json.dumps(_clean({"settings": base.as_dict(), "sweep": sweep}), indent=2, sort_keys=True) + "\n"
+def sweep_json(base: SimConfig, sweep: dict[str, Any]) -> str:
+    """sweep.json text (sorted keys, NaN -> null); "settings" is the base SimConfig (its own field names) and its
+    setting name."""
+    settings = {"name": setting_name(base), "config": base.to_dict()}
+    return json.dumps(_clean({"settings": settings, "sweep": sweep}), indent=2, sort_keys=True) + "\n"
 
 
 def _fmt(v: float | None, digits: int = 4) -> str:
     return "-" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
 
 
-def sweep_markdown(sweep: dict[str, Any], base: RadarSetting) -> str:
+def sweep_markdown(sweep: dict[str, Any], base: SimConfig) -> str:
     """One markdown table per knob: rows = values, columns = '<checkpoint> AbsRel' and '<checkpoint> AbsRel Cars'."""
     names = list(sweep)
     knobs = list(dict.fromkeys(k for n in names for k in sweep[n]))
-    parts = [f"Base setting: {base.name}\n"]
+    parts = [f"Base setting: {setting_name(base)}\n"]
     for knob in knobs:
         header = [knob] + [f"{n} {c}" for n in names for c in ("AbsRel", "AbsRel Cars")]
         lines = [f"### {knob}", "", "| " + " | ".join(header) + " |", "|" + "|".join(["---:"] * len(header)) + "|"]

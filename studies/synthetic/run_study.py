@@ -641,12 +641,12 @@ def all_runs(plan: StudyPlan, selection: dict) -> list[str]:
 
 
 def transfer_all(plan: StudyPlan, work: Path, variants: list[str]) -> dict:
-    from transfer.radar import default_setting
+    from transfer.radar import default_config, setting_name
     from transfer.study import StudyOptions, run_study
 
     out = {}
     first = plan.seeds[0]
-    radar = work / "transfer" / f"s{first}" / "radar" / default_setting(0.03, None, None, 0).name
+    radar = work / "transfer" / f"s{first}" / "radar" / setting_name(default_config(0.03))
     for seed in plan.seeds:  # the first seed generates the pseudo-radar, the others read it
         opts = StudyOptions(kitti_root=work / "kitti_world" / "kitti",
                             checkpoints=[work / "runs" / run_name(m, seed) for m in variants],
