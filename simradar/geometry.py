@@ -95,9 +95,10 @@ def project_points(points_src: np.ndarray, T_cam_from_src: np.ndarray, K: np.nda
 #: The toolkit's pixel convention (OpenCV's, and the nuScenes devkit's): pixel (i, j), column i and row j, has its
 #: centre at the continuous image coordinates (u, v) = (i, j) and covers [i - 0.5, i + 0.5) x [j - 0.5, j + 0.5);
 #: a W x H image spans [-0.5, W - 0.5) x [-0.5, H - 0.5). :func:`pixel_index` is the one rasteriser of r4dyn (the
-#: LiDAR ground truth, the radar input image, the radar supervision maps and their boxes). simradar's own camera
-#: renderer, :func:`project_points`' ``inside`` and the seeing-through test still count pixel i over [i, i + 1)
-#: (moving them changes the simulator's output; see the README's "Pixel convention").
+#: LiDAR ground truth, the radar input image, the radar supervision maps and their boxes), of simradar's depth PNGs,
+#: and the synthetic camera casts pixel (i, j) through (i, j). Two internal tests of simradar keep counting pixel i
+#: over [i, i + 1): :func:`project_points`' ``inside`` (the image edge, half a pixel) and the see-through z-buffer
+#: (a grid of its own, written and read the same way); neither is a pixel a user sees.
 PIXEL_CENTRE = "pixel (i, j) is centred at (u, v) = (i, j) and covers [i - 0.5, i + 0.5) x [j - 0.5, j + 0.5)"
 
 

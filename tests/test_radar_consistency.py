@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from r4dyn.eval import radar_consistency as RC
+from simradar.geometry import apply_transform
 
 
 def test_truth_near_takes_the_pixel_then_the_4_neighbours_then_the_diagonals():
@@ -26,8 +27,9 @@ def test_truth_near_takes_the_pixel_then_the_4_neighbours_then_the_diagonals():
 
 def test_native_index_is_the_ray_nearest_to_the_network_pixel_centre():
     # 1600 px native, 128 px network (s = 0.08): network pixel 0's centre is native x = 0.5 / 0.08 - 0.5 = 5.75; the
-    # synthetic camera casts native pixel i through i + 0.5, so the nearest ray is pixel 5 (through 5.5)
-    np.testing.assert_array_equal(RC._native_index(np.array([0, 1, 127]), 0.08, 1600), [5, 18, 1593])
+    # synthetic camera casts native pixel i through i (centres at integers), so the nearest ray is pixel 6; pixel 1
+    # at 18.25 -> 18, pixel 127 at 1593.25 -> 1593
+    np.testing.assert_array_equal(RC._native_index(np.array([0, 1, 127]), 0.08, 1600), [6, 18, 1593])
     np.testing.assert_array_equal(RC._native_index(np.array([0, 3]), 1.0, 4), [0, 3])  # same size: itself
 
 
@@ -92,7 +94,8 @@ def test_trace_reproduces_the_training_maps_and_the_truth_is_the_world(synth_roo
             n_checked += 1
     assert n_checked >= 2
     # the 3-D box test of the surface at r_j agrees with the rendered instance map: static where the render shows
-    # no body, the supervising box where it shows one at the radar's depth
+    # no body (or, for the ground seen under or beside a car inside its 3-D box, own box on the ground), the
+    # supervising box where it shows one at the radar's depth
     on_static, on_body = [], []
     for tok in keys:
         tr = RC.trace_supervision(ds, tok)
@@ -100,9 +103,15 @@ def test_trace_reproduces_the_training_maps_and_the_truth_is_the_world(synth_roo
             continue
         truth = RC.dense_truth(ds.nusc, tok, tr.source, ds.size_wh)
         c = RC.causes(ds.nusc, tr, truth)
-        on_static += list(c["surface"][truth.instance == 0])
+        px = truth.pixel.astype(np.float64)
+        rays = np.linalg.solve(tr.K_network, np.stack([px[:, 0], px[:, 1], np.ones(len(px))]))
+        surface_z_m = apply_transform(tr.T_global_from_cam, (rays * truth.depth_m[None, :]).T)[:, 2]  # ground z = 0
+        bg = truth.instance == 0
+        on_static += [x if not (x == "own box" and z < 0.2) else "ground in box"
+                      for x, z in zip(c["surface"][bg], surface_z_m[bg], strict=True)]
         on_body += list(c["surface"][(truth.instance > 0) & (np.abs(c["ratio"] - 1) < 0.1)])
-    assert len(on_static) >= 10 and np.mean([x in ("static", "no truth") for x in on_static]) >= 0.9
+    assert len(on_static) >= 10 and np.mean([x in ("static", "no truth", "ground in box") for x in on_static]) >= 0.9
+    assert np.mean([x in ("static", "no truth") for x in on_static]) >= 0.5
     assert len(on_body) >= 100 and np.mean([x == "own box" for x in on_body]) >= 0.9
     r = RC.measure(ds, keys, ("dense", "lidar"))["dense"]
     assert r["supervised_pixels"] > 100

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from simradar.geometry import invert_transform, project_points
+from simradar.geometry import in_image, invert_transform, pixel_index, project_points
 from simradar.synth import camera
 from simradar.synth.camera import CameraFrame, depth_colormap, pixel_rays, preview_overlay, render_camera
 from simradar.synth.scene import Body, FrameGeometry, Scene, Trajectory
@@ -112,12 +112,13 @@ def test_pixel_centre_convention(wall_scene, wall_frame):
     fg = FrameGeometry(wall_scene, 0.0)
     origin, dirs = pixel_rays(_cam(), K, (W, H))
     hits = fg.cast(origin, dirs.reshape(-1, 3))
-    uv, z, inside = project_points(hits.point_world_m, invert_transform(_cam()), K, (W, H))
+    uv, z, _ = project_points(hits.point_world_m, invert_transform(_cam()), K, (W, H))
     uu, vv = np.meshgrid(np.arange(W), np.arange(H))
     ok = hits.hit
-    assert inside[ok].all()
-    assert (np.floor(uv[ok, 0]).astype(int) == uu.reshape(-1)[ok]).all()
-    assert (np.floor(uv[ok, 1]).astype(int) == vv.reshape(-1)[ok]).all()
+    pix = pixel_index(uv[ok])  # the toolkit's one rasteriser: pixel centres at integers
+    assert in_image(pix, (W, H)).all()
+    assert (pix[:, 0] == uu.reshape(-1)[ok]).all() and (pix[:, 1] == vv.reshape(-1)[ok]).all()
+    np.testing.assert_allclose(uv[ok], np.column_stack([uu.reshape(-1)[ok], vv.reshape(-1)[ok]]), atol=1e-3)
     np.testing.assert_allclose(wall_frame.depth_m.reshape(-1)[ok], z[ok], rtol=1e-5, atol=1e-4)
     assert (wall_frame.instance.reshape(-1) == hits.instance).all()
 
@@ -286,7 +287,8 @@ def test_generated_street_smoke():
 
 def test_preview_overlay():
     img = np.zeros((50, 60, 3), np.uint8)
-    uv = np.array([[10.2, 20.7], [30.0, 5.0], [40.5, 40.5], [40.5, 40.5], [-5.0, 3.0], [np.nan, 1.0]])
+    # pixels floor(uv + 0.5): (10, 20), (30, 5), (40, 40) twice
+    uv = np.array([[10.2, 20.3], [30.0, 5.0], [39.6, 40.4], [39.6, 40.4], [-5.0, 3.0], [np.nan, 1.0]])
     depth = np.array([5.0, 50.0, 50.0, 6.0, 1.0, 1.0])
     out = preview_overlay(img, uv, depth, boxes_uv=[(1, 1, 45, 30)])
     assert out.shape == img.shape and out.dtype == np.uint8 and not img.any()

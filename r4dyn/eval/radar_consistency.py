@@ -163,9 +163,9 @@ def _native_index(coord: np.ndarray, scale: float, native: int) -> np.ndarray:
 
     A network pixel centre c (integer, centres-at-integers) sits at native coordinate x = (c + 0.5) / s - 0.5 (the
     half-pixel resize of :func:`r4dyn.geometry.resize_intrinsics`); the synthetic camera casts native pixel i
-    through x = i + 0.5 (:mod:`simradar.synth.camera`), so the nearest ray is floor(x)."""
+    through x = i (:mod:`simradar.synth.camera`, pixel centres at integers), so the nearest ray is floor(x + 0.5)."""
     x = (coord.astype(np.float64) + 0.5) / scale - 0.5
-    return np.clip(np.floor(x).astype(np.int64), 0, native - 1)
+    return np.clip(np.floor(x + 0.5).astype(np.int64), 0, native - 1)
 
 
 def dense_truth(nusc, cam_token: str, pixels: np.ndarray, size_wh: tuple[int, int]) -> Truth:

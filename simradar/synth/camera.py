@@ -7,8 +7,10 @@ lamps and headlights at night; wet-road sheen and droplet streaks in rain), and 
 It also returns the camera z-depth, instance and body maps of the pixel-centre rays.
 
 Camera frame: x right, y down, z forward (OpenCV); `T_world_from_cam` maps camera points into the
-z-up world. Pixel (u, v) covers [u, u+1) x [v, v+1) in the continuous image coordinates that
-`simradar.geometry.project_points` returns, so its ray goes through (u + 0.5, v + 0.5).
+z-up world. Pixel (i, j) is centred at the continuous image coordinates (i, j) that
+`simradar.geometry.project_points` returns (the toolkit's one convention, `simradar.geometry.PIXEL_CENTRE`, as
+OpenCV and the nuScenes devkit count pixels), so its ray goes through (i, j) and a point projected to (u, v) lies
+in pixel `simradar.geometry.pixel_index` (floor(u + 0.5), floor(v + 0.5)).
 
 Textures: each kind (asphalt, marking, concrete, brick, foliage, bark, paint, skin, cloth, metal)
 is a periodic 512 x 512 tile baked once from hash-based lattice value noise (several octaves, plus
@@ -35,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from simradar.geometry import pixel_index
 from simradar.synth.scene import FrameGeometry
 
 __all__ = ["CameraFrame", "TEXTURE_KINDS", "camera_on_ego", "depth_colormap", "pixel_rays", "preview_overlay",
@@ -322,12 +325,13 @@ def _sample_macro(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def pixel_rays(T_world_from_cam: np.ndarray, K: np.ndarray, size_wh: tuple[int, int], supersample: int = 1
                ) -> tuple[np.ndarray, np.ndarray]:
     """Camera origin (3,) and world ray directions (H*s, W*s, 3) float32 through the sample
-    positions (u + (i + 0.5)/s, v + (j + 0.5)/s); each direction has camera z = 1, so a ray's hit
-    distance in units of its direction is the camera z-depth."""
+    positions (u - 0.5 + (i + 0.5)/s, v - 0.5 + (j + 0.5)/s) of pixel (u, v) (centred at (u, v): with s = 1 the ray
+    goes through the centre); each direction has camera z = 1, so a ray's hit distance in units of its direction
+    is the camera z-depth."""
     W, H = size_wh
     s = int(supersample)
-    us = (np.arange(W * s) + 0.5) / s
-    vs = (np.arange(H * s) + 0.5) / s
+    us = (np.arange(W * s) + 0.5) / s - 0.5
+    vs = (np.arange(H * s) + 0.5) / s - 0.5
     M = np.asarray(T_world_from_cam, float)[:3, :3] @ np.linalg.inv(np.asarray(K, float))  # world dir = M (u,v,1)
     d = np.empty((H * s, W * s, 3), np.float32)
     for i in range(3):
@@ -788,8 +792,7 @@ def preview_overlay(rgb: np.ndarray, points_uv: np.ndarray, point_depth_m: np.nd
     uv, depth = uv[ok], depth[ok]
     if len(uv):
         order = np.argsort(-depth, kind="stable")  # far first, near drawn last (on top)
-        u = np.floor(uv[order, 0]).astype(np.int64)
-        v = np.floor(uv[order, 1]).astype(np.int64)
+        u, v = pixel_index(uv[order]).T
         col = depth_colormap(1.0 - depth[order] / max_depth_m)
         for dv in range(-radius_px, radius_px + 1):
             for du in range(-radius_px, radius_px + 1):
