@@ -26,7 +26,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("r4dyn.losses", "r4dyn.radar", "r4dyn.eval.metrics", "r4dyn.eval.classes", "r4dyn.eval.upsample",
      "r4dyn.eval.structure"),
     ("r4dyn.eval.groundtruth", "r4dyn.eval.results", "r4dyn.eval.conditions"),
-    ("r4dyn.eval.report",),
+    ("r4dyn.eval.report", "r4dyn.eval.score"),
     ("r4dyn.data",),
     ("r4dyn.train",),
     ("r4dyn.predict",),
@@ -37,12 +37,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 )
 
 #: Upward imports that exist today, each (importer, imported) with why it is there; fix them, then drop the entry.
-KNOWN_UPWARD: dict[tuple[str, str], str] = {
-    ("simradar.io.derived_tables", "simradar.sources.nuscenes"):
-        "the derived radar tables read sweeps through the nuScenes source (io is the ground floor)",
-    ("r4dyn.train.validate", "r4dyn.eval.run"):
-        "periodic validation predicts through eval.run's prediction helper",
-}
+KNOWN_UPWARD: dict[tuple[str, str], str] = {}
 
 
 def _module(path: Path) -> str:

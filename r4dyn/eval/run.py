@@ -30,12 +30,13 @@ from pathlib import Path
 
 import numpy as np
 
-from r4dyn.eval.classes import GROUPS, group_masks
+from r4dyn.eval.classes import GROUPS
 from r4dyn.eval.conditions import CONDITIONS
 from r4dyn.eval.groundtruth import GroundTruth, native_ground_truth
 from r4dyn.eval.metrics import ALL, MetricAccumulator
 from r4dyn.eval.report import class_bar_chart
 from r4dyn.eval.results import Results, class_table, condition_table, headline_table, write_results
+from r4dyn.eval.score import add_prediction
 from r4dyn.eval.structure import StructureTally
 from r4dyn.eval.upsample import upsample_depth
 from simradar.errors import UserError
@@ -62,20 +63,6 @@ def net_predictor(net, cfg) -> Callable[[dict], np.ndarray]:
         return run_depth_net(net, cfg, item[S.IMAGE].unsqueeze(0), radar)[0, 0].numpy()
 
     return predict
-
-
-def add_prediction(acc: MetricAccumulator, gt: GroundTruth, depth: np.ndarray, subsets=("all",),
-                   structure: StructureTally | None = None) -> None:
-    """Score one predicted depth map ``(H, W)`` metres (any size; upsampled to ``gt.size_wh`` by
-    :func:`upsample_depth`) at its GT pixels, with the class-group masks of the GT points, into ``acc`` under
-    ``subsets``; ``structure`` (optional) tallies the map at its own size."""
-    depth = np.asarray(depth, dtype=np.float64)
-    if depth.ndim != 2:
-        raise ValueError(f"prediction must be an (H, W) depth map, got shape {depth.shape}")
-    if structure is not None:
-        structure.add(depth)
-    full = upsample_depth(depth, gt.size_wh)
-    acc.add(gt.depth, full[gt.uv[:, 1], gt.uv[:, 0]], group_masks(gt.categories, gt.attributes), subsets=subsets)
 
 
 def results_from_accumulator(name: str, acc: MetricAccumulator, info: dict | None = None) -> Results:

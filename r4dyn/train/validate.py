@@ -12,7 +12,7 @@ unless named so:
   ego-pose translation between the same frames (metres per frame), and their ratio;
 * ``top_farther_share``, ``top_over_road_median``: the structure figures of :mod:`r4dyn.eval.structure`.
 
-Scoring is that of ``r4dyn eval`` (:func:`r4dyn.eval.run.add_prediction`: prediction upsampled to the GT).
+Scoring is that of ``r4dyn eval`` (:func:`r4dyn.eval.score.add_prediction`: prediction upsampled to the GT).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import torch
 from r4dyn.data import sample as S
 from r4dyn.eval.groundtruth import GroundTruth, native_ground_truth
 from r4dyn.eval.metrics import ALL, MetricAccumulator
-from r4dyn.eval.run import add_prediction
+from r4dyn.eval.score import add_prediction
 from r4dyn.eval.structure import StructureTally
 from r4dyn.models import disp_to_depth, neighbour_poses
 

@@ -7,7 +7,7 @@ settable): every table of ``<version>`` copied unchanged, plus
 - ``sensor``: one row ``{channel: RADAR_FRONT_SIM, modality: radar}``;
 - ``calibrated_sensor``: for every RADAR_FRONT calibration of the dataset, a copy for the new sensor (the simulated
   sweeps are written in the RADAR_FRONT frame of the same sample; a sample without RADAR_FRONT falls back to the
-  rig's default mount, :data:`simradar.sources.nuscenes.NUSCENES_T_EGO_FROM_RADAR_FRONT`);
+  rig's default mount, :data:`simradar.io.nuscenes.NUSCENES_T_EGO_FROM_RADAR_FRONT`);
 - ``sample_data``: one row per simulated sweep, with the LiDAR sweep's sample, ego pose, timestamp and key-frame
   flag (the sweep is simulated at the LiDAR time, from the LiDAR points), ``fileformat: pcd``, and ``prev`` /
   ``next`` chaining the channel's sweeps of each scene in time.
@@ -114,7 +114,7 @@ def write_sim_channel_tables(dataroot: str | Path, version: str, files: dict[str
     the mount the sweeps were simulated at (``simradar nuscenes --mount``); it becomes the channel's one
     calibration instead of the copies of RADAR_FRONT's.
     """
-    from simradar.sources.nuscenes import NUSCENES_T_EGO_FROM_RADAR_FRONT
+    from simradar.io.nuscenes import NUSCENES_T_EGO_FROM_RADAR_FRONT
 
     root = Path(dataroot)
     src = root / version

@@ -16,6 +16,16 @@ import numpy as np
 from simradar.errors import UserError
 from simradar.geometry import transform_from_quaternion
 
+# nuScenes RADAR_FRONT and LIDAR_TOP calibration (calibrated_sensor.json, ego frame = rear axle on the ground), used
+# when a dataset carries no radar calibration of its own (facts of the nuScenes rig, so they live with its tables).
+NUSCENES_T_EGO_FROM_RADAR_FRONT = transform_from_quaternion(
+    [0.9999974259839071, 0.0, 0.0, -0.0022689260808398757], [3.412, 0.0, 0.5]
+)
+NUSCENES_T_EGO_FROM_LIDAR_TOP = transform_from_quaternion(
+    [0.706749235646644, -0.015300993788500868, 0.01739745181256607, -0.7070846669051719],
+    [0.985793, 0.0, 1.84019],
+)
+
 __all__ = ["LIDARSEG_INDEX", "LIDARSEG_NAMES", "T_ego_from_sensor", "T_from_pose_record", "T_global_from_ego",
            "T_global_from_sensor", "missing_version_message", "open_nuscenes", "read_lidar_top", "table_versions"]
 

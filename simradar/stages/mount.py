@@ -4,18 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from simradar.geometry import apply_transform, invert_transform, rotate_vectors, transform_from_quaternion
+from simradar.geometry import apply_transform, invert_transform, rotate_vectors
+from simradar.io.nuscenes import NUSCENES_T_EGO_FROM_LIDAR_TOP, NUSCENES_T_EGO_FROM_RADAR_FRONT
 from simradar.sweep import LidarSweep, RadarPoints
 
-# nuScenes RADAR_FRONT and LIDAR_TOP calibration (calibrated_sensor.json, ego frame = rear axle on
-# the ground), used when a dataset carries no radar calibration of its own.
-NUSCENES_T_EGO_FROM_RADAR_FRONT = transform_from_quaternion(
-    [0.9999974259839071, 0.0, 0.0, -0.0022689260808398757], [3.412, 0.0, 0.5]
-)
-NUSCENES_T_EGO_FROM_LIDAR_TOP = transform_from_quaternion(
-    [0.706749235646644, -0.015300993788500868, 0.01739745181256607, -0.7070846669051719],
-    [0.985793, 0.0, 1.84019],
-)
+__all__ = ["KITTI_RADAR_IN_VELO_XYZ_M", "KITTI_VELODYNE_HEIGHT_M", "NUSCENES_T_EGO_FROM_LIDAR_TOP",
+           "NUSCENES_T_EGO_FROM_RADAR_FRONT", "kitti_default_T_velo_from_radar", "nuscenes_default_T_radar_from_lidar"]
 
 # KITTI: the HDL-64E sits 1.73 m above the road. A bumper radar 0.5 m above the road (as on
 # nuScenes), 2.4 m ahead of the velodyne (approximate front bumper of the VW Passat), facing forward.
