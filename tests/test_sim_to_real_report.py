@@ -76,6 +76,11 @@ def test_rows_read_only_after_the_scale_check(s2r):
     assert li_cars[4].startswith("+20.0 %") and li_cars[5] == "67 %" and li_cars[6] == "agrees"
     _, loss_rows = s2r.analysis_rows(study, _results(s2r, False), "day-clear")
     assert all(r[6].startswith("not read:") and "failed the scale check" in r[6] for r in loss_rows)
+    # one seed of three fails: the bracket gives that seed's reason (not the first seed's "passes")
+    mixed = _results(s2r, True)
+    mixed[("r4dyn-l", "sim")][1] = _res({"All": 0.21, "Cars": 0.33, "Pedestrians": 0.21}, d1=0.49)
+    metric_rows, _ = s2r.analysis_rows(study, mixed, "day-clear")
+    assert {(r[0], r[1]): r[-1] for r in metric_rows}[("r4dyn-l", "sim")] == "2/3 (unscaled d1 0.490 < 0.5)"
 
 
 def _tree_hashes(folder: Path) -> dict[str, str]:

@@ -336,7 +336,7 @@ def analysis_rows(study, results: dict, subset: str, val: dict | None = None
         metric_rows.append([m, c] + [fmt_value(mean.value(subset, g), mean.std(subset, g)) for g in GROUPS]
                            + [fmt_value(mean.value("all", "All", "d1"), mean.std("all", "All", "d1")),
                               f"{sum(p for p, _ in passed)}/{len(passed)}"
-                              + ("" if all(p for p, _ in passed) else f" ({passed[0][1]})")])
+                              + ("" if all(p for p, _ in passed) else f" ({next(w for p, w in passed if not p)})")])
     loss_rows = []
     for m in dict.fromkeys(m for m, _ in results):
         ok_all = {c: all(study.scale_check(m, r)[0] for r in val[(m, c)]) for c in LABELS}
