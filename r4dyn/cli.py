@@ -306,11 +306,14 @@ def build_parser() -> argparse.ArgumentParser:
     u = sub.add_parser("upgrade-checkpoint", help="convert a checkpoint of an older r4dyn to the safe layout",
                        description="Checkpoints are read with torch.load(weights_only=True): tensors and plain values "
                                    "only, so a crafted file cannot run code. Older r4dyn stored its RNG state as "
-                                   "pickled numpy objects; this rewrites such a file in place (atomically) in the "
-                                   "safe layout. It runs the file's pickle once: only for files you trust.",
-                       epilog="example:\n  r4dyn upgrade-checkpoint runs/old/checkpoints/step_0001000.ckpt",
+                                   "pickled numpy objects; this writes such a file's content, in the safe layout, to a "
+                                   "new file (the old one is not touched). It runs the old file's pickle once: only "
+                                   "for files you trust.",
+                       epilog="example:\n  r4dyn upgrade-checkpoint runs/old/checkpoints/step_0001000.ckpt "
+                              "--out runs/old/checkpoints/step_0001000.safe.ckpt",
                        formatter_class=HelpFormatter)
     u.add_argument("checkpoint", help="checkpoint file or run directory (its last.ckpt)")
+    u.add_argument("--out", required=True, help="the new file to write (refused when it exists)")
     v = sub.add_parser("viz", help="per key frame PNG: image | depth | error | radar | radar mask | automask",
                        formatter_class=HelpFormatter,
                        description="One labelled panel grid per key frame: image, depth, AbsRel error against LiDAR, "
@@ -488,8 +491,9 @@ def _export(args: argparse.Namespace) -> int:
 def _upgrade(args: argparse.Namespace) -> int:
     from r4dyn.train.checkpoint import upgrade_checkpoint
 
-    path, rewritten = upgrade_checkpoint(args.checkpoint)
-    print(f"r4dyn: {path}: " + ("rewritten in the safe layout" if rewritten else "already loads safely, unchanged"))
+    out = upgrade_checkpoint(args.checkpoint, args.out)
+    print(f"r4dyn: {args.checkpoint}: " + (f"written in the safe layout to {out}" if out is not None
+                                           else "already loads safely, nothing written"))
     return 0
 
 
@@ -560,7 +564,7 @@ INTERRUPTED_LINES = {
     "eval": "interrupted; its files are written whole or not at all: rerun it",
     "viz": "interrupted; the panels already written are kept",
     "export": "interrupted; its file is written whole or not at all: rerun it",
-    "upgrade-checkpoint": "interrupted; the file is rewritten whole or not at all: rerun it",
+    "upgrade-checkpoint": "interrupted; the new file is written whole or not at all: rerun it",
 }
 
 

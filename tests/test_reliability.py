@@ -593,7 +593,8 @@ def test_E_a_checkpoint_carrying_a_pickle_payload_is_refused_and_runs_nothing(ck
 
 def test_E_an_old_checkpoint_loads_after_one_named_conversion(ckpt, tmp_path, capsys):
     """A checkpoint of the old layout (numpy / Python RNG state pickled) is refused with the command that converts
-    it; `r4dyn upgrade-checkpoint` rewrites it once, and resuming from it restores the same RNG states."""
+    it; `r4dyn upgrade-checkpoint OLD --out NEW` writes a new file (the old one untouched, an existing --out refused),
+    and resuming from it restores the same RNG states."""
     import random
 
     from r4dyn.train.checkpoint import load_checkpoint, restore_rng_state
@@ -606,10 +607,16 @@ def test_E_an_old_checkpoint_loads_after_one_named_conversion(ckpt, tmp_path, ca
     torch.save({**state, "rng": {"torch": state["rng"]["torch"], "numpy": np.random.get_state(),  # noqa: NPY002
                                  "python": random.getstate()}}, old)
     assert r4dyn_main(["export", str(old), "--out", str(tmp_path / "w.pt")]) == 2
-    assert f"r4dyn upgrade-checkpoint {old}" in one_error(capsys, "r4dyn")
-    assert r4dyn_main(["upgrade-checkpoint", str(old)]) == 0
-    assert "rewritten in the safe layout" in capsys.readouterr().out
-    restore_rng_state(load_checkpoint(old)["rng"])
+    assert f"r4dyn upgrade-checkpoint {old} --out NEW.ckpt" in one_error(capsys, "r4dyn")
+    before = old.read_bytes()
+    new = tmp_path / "new.ckpt"
+    assert r4dyn_main(["upgrade-checkpoint", str(old), "--out", str(new)]) == 0
+    assert "written in the safe layout" in capsys.readouterr().out
+    assert old.read_bytes() == before  # the old file is not touched
+    restore_rng_state(load_checkpoint(new)["rng"])
     assert (np.random.random(), random.random(), torch.rand(1).item()) == want  # noqa: NPY002
-    assert r4dyn_main(["upgrade-checkpoint", str(old)]) == 0
-    assert "already loads safely, unchanged" in capsys.readouterr().out
+    assert r4dyn_main(["upgrade-checkpoint", str(old), "--out", str(new)]) == 2  # never over an existing file
+    assert "exists: --out names a new file" in one_error(capsys, "r4dyn")
+    assert r4dyn_main(["upgrade-checkpoint", str(new), "--out", str(tmp_path / "again.ckpt")]) == 0
+    assert "already loads safely, nothing written" in capsys.readouterr().out
+    assert not (tmp_path / "again.ckpt").exists()

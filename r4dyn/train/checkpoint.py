@@ -4,7 +4,8 @@ Layout under a run directory: ``checkpoints/step_XXXXXXX.ckpt`` (7-digit global 
 (a copy of the newest). Files are written to a temporary name first and renamed, so a crash never leaves a
 truncated checkpoint behind. They hold tensors and plain values only (the RNG states too) and are loaded with
 ``torch.load(weights_only=True)``, so a crafted file cannot run code on load; a checkpoint of an older r4dyn
-(pickled numpy RNG state) is refused with the one command that converts it, :func:`upgrade_checkpoint`.
+(pickled numpy RNG state) is refused with the one command that converts it into a new file,
+:func:`upgrade_checkpoint`.
 """
 
 from __future__ import annotations
@@ -151,7 +152,7 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         if unsafe and "numpy" in str(exc):  # an older r4dyn's pickled numpy RNG state
             raise UserError("written by an older r4dyn (its RNG state is a pickled numpy object, which a safe load "
                             "refuses); if you trust the file, convert it once with `r4dyn upgrade-checkpoint "
-                            f"{p}`", p) from None
+                            f"{p} --out NEW.ckpt`", p) from None
         if unsafe:
             raise UserError("refused: the checkpoint holds pickled objects beyond tensors and plain values (a safe "
                             "load does not run them)", p) from None
@@ -161,17 +162,20 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     return ckpt
 
 
-def upgrade_checkpoint(path: str | Path) -> tuple[Path, bool]:
-    """Rewrite, in place and atomically, a checkpoint of an older r4dyn whose RNG state is pickled numpy / Python
-    objects into the safe layout (:func:`capture_rng_state`'s); returns (the file, whether it was rewritten: False
-    when it already loads safely). This is the one load that runs the file's pickle (``weights_only=False``): call
-    it only on files you trust. A run directory means the step file its ``last.ckpt`` points at."""
-    p = _checkpoint_file(path).resolve()
+def upgrade_checkpoint(path: str | Path, out: str | Path) -> Path | None:
+    """Write to ``out`` (a new file, atomically) the checkpoint ``path`` of an older r4dyn, whose RNG state is pickled
+    numpy / Python objects, in the safe layout (:func:`capture_rng_state`'s); returns ``out``, or None when ``path``
+    already loads safely (nothing written). ``path`` is never touched and an existing ``out`` is refused. This is the
+    one load that runs the file's pickle (``weights_only=False``): call it only on files you trust. A run directory
+    means its ``last.ckpt``."""
+    p, o = _checkpoint_file(path), Path(out)
     if not p.is_file():
         raise UserError(f"no checkpoint at {p}")
+    if o.exists():
+        raise UserError("exists: --out names a new file (the upgrade never writes over one)", o)
     try:
         load_checkpoint(p)
-        return p, False
+        return None
     except UserError:
         pass
     try:
@@ -183,9 +187,10 @@ def upgrade_checkpoint(path: str | Path) -> tuple[Path, bool]:
     rng = ckpt.get("rng")
     if isinstance(rng, dict) and isinstance(rng.get("numpy"), tuple):
         ckpt["rng"] = _plain_rng(rng["torch"], rng["numpy"], rng["python"])
-    _save_durable(ckpt, p)
-    load_checkpoint(p)  # safe now (a UserError if it still holds other objects)
-    return p, True
+    o.parent.mkdir(parents=True, exist_ok=True)
+    _save_durable(ckpt, o)
+    load_checkpoint(o)  # safe now (a UserError if it still holds other objects)
+    return o
 
 
 def require_training_state(ckpt: dict[str, Any], path: str | Path, verb: str) -> dict[str, Any]:
