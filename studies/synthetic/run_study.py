@@ -8,7 +8,7 @@ Everything runs in this process through the libraries (``simradar.synth``, ``r4d
 (``OUT/stamps/<stage>.json`` holding the plan), a training resumes from its last checkpoint, and a rerun with
 another plan into the same ``--out`` stops with one line (use ``--redo`` or another ``--out``). ``--sitting M``
 ends a call after M minutes at the next training step or stage boundary (a checkpoint there, exit code 3): a plan
-longer than one sitting (``--plan converged``, about 6 h on 2 cores) runs over several calls into the same
+longer than one sitting (``--plan converged``, about 3.5 h on 2 cores) runs over several calls into the same
 ``--out``, and the report's durations add up every sitting's.
 
 Protocol (see :data:`PLANS`; the report lists every deviation from the paper next to the numbers):
@@ -143,7 +143,7 @@ PLANS = {
                       test_scenes=3),
     # the full plan at the paper's 40 epochs, sized so that baseline's L_v converges before the radar start (the
     # 40-epoch diagnostic of RADAR-BUDGET.md: 0.022 m); the same number of validations per run as the full plan.
-    # About 6 h of training on 2 cores: run it in sittings (--sitting)
+    # About 3.5 h on 2 cores (a seed ~58 min, measured 2026-12-24): run it in sittings (--sitting)
     "converged": StudyPlan("converged", scenes=18, seconds=6.0, conditions=_WORLD, synth_preset="study",
                            kitti_drives=2, kitti_seconds=6.0, size_wh=(128, 64), batch_size=4, epochs=40,
                            target_stride=4, seeds=(0, 1, 2), ablation=True, val_every=200, val_samples=12,
@@ -1227,7 +1227,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="the small variant (1 seed, <= 10 min on 2 CPU cores)")
     ap.add_argument("--plan", choices=sorted(PLANS), default=None,
                     help="the plan by name (default full; quick = --quick; gpu = --device cuda; converged: full at "
-                         "the paper's 40 epochs, about 6 h on 2 cores, run in sittings)")
+                         "the paper's 40 epochs, about 3.5 h on 2 cores, run in sittings)")
     ap.add_argument("--device", default="cpu", help="cpu (default) or cuda: the GPU plan, sized for one H100")
     ap.add_argument("--sitting", type=float, default=None, metavar="MINUTES",
                     help="end this call after MINUTES at the next training step or stage boundary (checkpointed; "
