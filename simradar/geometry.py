@@ -103,7 +103,8 @@ PIXEL_CENTRE = "pixel (i, j) is centred at (u, v) = (i, j) and covers [i - 0.5, 
 
 
 def pixel_index(uv: np.ndarray) -> np.ndarray:
-    """(..., 2) int64 pixel (column, row) of continuous image coordinates ``uv`` (..., 2): ``floor(uv + 0.5)``
+    """(..., 2) int64 pixel (column, row) of continuous image coordinates ``uv`` (..., 2) (elementwise, so one axis's
+    coordinates alone work too): ``floor(uv + 0.5)``
     (:data:`PIXEL_CENTRE`; a coordinate half-way between two centres goes to the right / lower pixel)."""
     return np.floor(np.asarray(uv, dtype=np.float64) + 0.5).astype(np.int64)
 

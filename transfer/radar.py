@@ -53,9 +53,9 @@ def setting_name(cfg: SimConfig) -> str:
 
 def default_config(density_percent: float | None = None, ghosts: float | None = None,
                    see_through: float | None = None, seed: int = 0) -> SimConfig:
-    """simradar's default :class:`SimConfig` with the density (points_in_view cleared), ghost and see-through
-    fractions and seed given (None keeps the default)."""
-    cfg = SimConfig.from_dict({"seed": seed, "density": {"points_in_view": None}})
+    """simradar's default :class:`SimConfig` (density by percent, points_in_view None) with the density, ghost and
+    see-through fractions and seed given (None keeps the default)."""
+    cfg = SimConfig.from_dict({"seed": seed})
     for knob, value in (("density", density_percent), ("ghosts", ghosts), ("see-through", see_through)):
         if value is not None:
             cfg = with_knob(cfg, knob, value)

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from r4dyn import radar as R
-from simradar.geometry import apply_transform, invert_transform
+from simradar.geometry import apply_transform, invert_transform, pixel_index
 from simradar.io.nuscenes import T_global_from_sensor
 
 __all__ = ["RATIO_BINS", "SupervisionTrace", "Truth", "box_motion", "causes", "consistency_rows", "dense_truth",
@@ -165,7 +165,7 @@ def _native_index(coord: np.ndarray, scale: float, native: int) -> np.ndarray:
     half-pixel resize of :func:`r4dyn.geometry.resize_intrinsics`); the synthetic camera casts native pixel i
     through x = i (:mod:`simradar.synth.camera`, pixel centres at integers), so the nearest ray is floor(x + 0.5)."""
     x = (coord.astype(np.float64) + 0.5) / scale - 0.5
-    return np.clip(np.floor(x + 0.5).astype(np.int64), 0, native - 1)
+    return np.clip(pixel_index(x), 0, native - 1)
 
 
 def dense_truth(nusc, cam_token: str, pixels: np.ndarray, size_wh: tuple[int, int]) -> Truth:
