@@ -32,7 +32,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_train import make_batch  # noqa: E402
 
 from r4dyn.data import sample as S  # noqa: E402
-from r4dyn.data.spec import data_spec  # noqa: E402
 from r4dyn.train import load_preset, train, train_step  # noqa: E402
 from r4dyn.train.loop import build_models  # noqa: E402
 
@@ -44,10 +43,10 @@ class RandomItems(torch.utils.data.Dataset):
     """``n`` fixed random training items with every key r4dyn-li needs, and the spec ``train`` checks."""
 
     def __init__(self, cfg, n: int) -> None:
-        w, h = cfg.size_wh
+        w, h = cfg.data.size_wh
         batch = make_batch(n, w, h, torch.device("cpu"), channels_last=False)
         self.items = [{k: v[i].clone() for k, v in batch.items()} for i in range(n)]
-        self.spec = data_spec(cfg)
+        self.spec = cfg.data
 
     def __len__(self) -> int:
         return len(self.items)
@@ -69,7 +68,7 @@ def step_loss(cfg, depth, pose, batch, dtype) -> torch.Tensor:
 
 
 def check_precisions(cfg, device: torch.device) -> list[dict]:
-    w, h = cfg.size_wh
+    w, h = cfg.data.size_wh
     torch.manual_seed(0)
     depth_cpu, pose_cpu = build_models(cfg)
     batch_cpu = make_batch(2, w, h, torch.device("cpu"), channels_last=False)
@@ -89,7 +88,7 @@ def check_precisions(cfg, device: torch.device) -> list[dict]:
                "relative_difference": rel, "tolerance": TOL[name], "pass": rel <= TOL[name]}
         if name == "fp16" and device.type == "cuda":
             params = list(depth.parameters()) + list(pose.parameters())
-            opt = torch.optim.Adam(params, lr=cfg.lr)
+            opt = torch.optim.Adam(params, lr=cfg.optim.lr)
             scaler = torch.amp.GradScaler("cuda")
             for _ in range(2):
                 opt.zero_grad(set_to_none=True)
@@ -146,12 +145,13 @@ def check_cpu_load(cfg, device: torch.device, work: Path) -> dict:
 
     net_cpu, _ = load_depth_model(work / "straight")  # written by the device run of check_resume
     net_dev = copy.deepcopy(net_cpu).to(device).eval()
-    w, h = cfg.size_wh
+    w, h = cfg.data.size_wh
     b = make_batch(1, w, h, torch.device("cpu"), channels_last=False)
     with torch.no_grad():
-        d_cpu = disp_to_depth(net_cpu(b[S.IMAGE], b[S.RADAR_IMAGE])[("disp", 0)], cfg.min_depth, cfg.max_depth)[1]
+        d_cpu = disp_to_depth(net_cpu(b[S.IMAGE], b[S.RADAR_IMAGE])[("disp", 0)], cfg.model.min_depth,
+                              cfg.model.max_depth)[1]
         d_dev = disp_to_depth(net_dev(b[S.IMAGE].to(device), b[S.RADAR_IMAGE].to(device))[("disp", 0)],
-                              cfg.min_depth, cfg.max_depth)[1].cpu()
+                              cfg.model.min_depth, cfg.model.max_depth)[1].cpu()
     rel = float(((d_cpu - d_dev).abs() / d_cpu).max())
     return {"check": "checkpoint written on the device loads on the CPU", "device": str(device),
             "max_relative_depth_difference": rel, "pass": rel <= 1e-3}

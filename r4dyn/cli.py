@@ -46,11 +46,6 @@ def _pick_version(root: Path, version: str | None) -> str:
     raise UserError(f"cannot choose a version in {root} (found {found or 'none'}): pass --version")
 
 
-#: Config fields a resumed run may change (how long and how it logs, not what it trains).
-RESUME_FIELDS = frozenset({"epochs", "num_workers", "checkpoint_every", "keep_last", "log_every", "image_every",
-                           "val_every", "val_samples", "tensorboard", "notes"})
-
-
 def _parse_overrides(items: list[str]) -> dict:
     import yaml
 
@@ -70,7 +65,7 @@ def _train(args: argparse.Namespace) -> int:
     from r4dyn.data import NuScenesDepth
     from r4dyn.train import TrainConfig, load_checkpoint, load_preset, train
     from r4dyn.train.checkpoint import require_training_state
-    from r4dyn.train.config import PRESETS, note_overrides
+    from r4dyn.train.config import PRESETS, RESUME_FIELDS, canonical_key, note_overrides
 
     check_output_dir(args.out)
     kind, root = _parse_data(args.data)
@@ -88,32 +83,34 @@ def _train(args: argparse.Namespace) -> int:
                 raise UserError(f"--preset {args.preset} does not match the checkpoint's preset {cfg.preset}")
         else:
             cfg = load_preset(args.preset or "baseline")
-        changes = _parse_overrides(args.set)
+        changes = {canonical_key(k): v for k, v in _parse_overrides(args.set).items()}
         if args.val_every is not None:
-            changes["val_every"] = args.val_every
-        for name in ("epochs", "batch_size", "num_workers"):
+            changes["run.val_every"] = args.val_every
+        for name, key in (("epochs", "schedule.epochs"), ("batch_size", "optim.batch_size"),
+                          ("num_workers", "run.num_workers")):
             if getattr(args, name) is not None:
-                changes[name] = getattr(args, name)
+                changes[key] = getattr(args, name)
         if args.radar_channel is not None:
-            changes.update(radar_supervision_channel=args.radar_channel, radar_input_channel=args.radar_channel)
+            changes.update({"data.radar_supervision_channel": args.radar_channel,
+                            "data.radar_input_channel": args.radar_channel})
         if ckpt is not None:
-            fixed = sorted(k for k in changes if k not in RESUME_FIELDS and changes[k] != getattr(cfg, k, None))
+            stored = cfg.flat()
+            fixed = sorted(k for k in changes if k not in RESUME_FIELDS and changes[k] != stored.get(k))
             if fixed:
                 raise UserError(f"--resume continues the checkpoint's run: {', '.join(fixed)} cannot change (the "
                                 f"networks and the data were built for the stored values); start a new run, or fork "
                                 f"with --fork-from")
-        cfg = cfg.replace(**changes)
+        cfg = cfg.replace(changes)
         if args.preset is not None or ckpt is None:  # a file preset's base chain is read again from the file
             cfg = note_overrides(cfg, load_preset(args.preset or "baseline"))
         elif cfg.preset in PRESETS:
             cfg = note_overrides(cfg, load_preset(cfg.preset))
-        if cfg.pretrained == "imagenet":  # fetch (or find cached) before any data is read; offline: one line
+        if cfg.model.pretrained == "imagenet":  # fetch (or find cached) before any data is read; offline: one line
             from r4dyn.models.resnet import imagenet_weights_path
 
             imagenet_weights_path()
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from None
-    from r4dyn.data.spec import data_spec
     from r4dyn.train.loop import check_dataset
 
     try:  # config, detector boxes file, device: fail here with one line, not inside the loop
@@ -121,11 +118,11 @@ def _train(args: argparse.Namespace) -> int:
         if kind == "kitti":
             from r4dyn.data import KittiDepth
 
-            if cfg.radar_supervision or cfg.lidar_supervision:
+            if cfg.data.radar_supervision or cfg.data.lidar_supervision:
                 raise UserError("KITTI has no radar or LiDAR supervision: those presets need nuscenes data")
-            dataset = KittiDepth(root, data_spec(cfg))
+            dataset = KittiDepth(root, cfg.data)
         else:
-            dataset = NuScenesDepth(root, version, split=args.split, spec=data_spec(cfg))
+            dataset = NuScenesDepth(root, version, split=args.split, spec=cfg.data)
         print(f"r4dyn: {dataset.summary()}", file=sys.stderr)
         if len(dataset) == 0:
             raise UserError(f"no training items in {root} ({version or kind}, split {args.split})")
@@ -140,7 +137,7 @@ def _train(args: argparse.Namespace) -> int:
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
         raise UserError(str(exc)) from None
     validator = None
-    if cfg.val_every > 0:
+    if cfg.run.val_every > 0:
         if kind != "nuscenes":
             print("r4dyn: warning: --val-every needs nuscenes data (LiDAR ground truth); no validation",
                   file=sys.stderr)
@@ -152,7 +149,8 @@ def _train(args: argparse.Namespace) -> int:
                 print(f"r4dyn: warning: split {args.val_split} has no key frame with LiDAR: no validation",
                       file=sys.stderr)
             else:
-                print(f"r4dyn: validation every {cfg.val_every} steps on {len(validator)} {args.val_split} key frames",
+                print(f"r4dyn: validation every {cfg.run.val_every} steps on {len(validator)} {args.val_split} "
+                      "key frames",
                       file=sys.stderr)
     if args.fork_from is not None and args.resume is not None:
         raise UserError("--fork-from and --resume exclude each other")
@@ -221,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field, value parsed as YAML (e.g. size_wh=[128,64])")
     t.add_argument("--val-every", type=int, default=None, metavar="N",
-                   help="every N steps (and at the end) score cfg.val_samples val key frames against LiDAR: depth "
+                   help="every N steps (and at the end) score cfg.run.val_samples val key frames against LiDAR: depth "
                         "scale, AbsRel, d1, |t| against the ego motion, structure (val_log.jsonl, TensorBoard val/, "
                         "one stderr line each); default: the config's val_every (0 = off)")
     t.add_argument("--val-split", choices=("train", "val", "all"), default="val",

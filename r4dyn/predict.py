@@ -70,7 +70,7 @@ def load_depth_model(checkpoint: str | Path) -> tuple[Any, Any]:
         cfg = TrainConfig.from_dict(ckpt["config"])
     except (ValueError, TypeError) as exc:
         raise UserError(f"bad config in checkpoint {checkpoint}: {exc}") from None
-    net = DepthNet(radar_input=cfg.radar_input)
+    net = DepthNet(radar_input=cfg.data.radar_input)
     try:
         net.load_state_dict(ckpt["depth_net"])
     except RuntimeError as exc:
@@ -82,7 +82,7 @@ def load_depth_model(checkpoint: str | Path) -> tuple[Any, Any]:
 def run_depth_net(net, cfg, image, radar_image=None):
     """Depth ``(B, 1, H, W)`` metres (torch, no grad) of ``image`` ``(B, 3, H, W)`` in [0, 1].
 
-    Radar-input presets (``cfg.radar_input``) also take ``radar_image`` ``(B, 1, H, W)`` metres (0 = no point);
+    Radar-input presets (``cfg.data.radar_input``) also take ``radar_image`` ``(B, 1, H, W)`` metres (0 = no point);
     disparity becomes depth with the config's ``min_depth`` / ``max_depth`` (``disp_to_depth``), scale 0.
     """
     import torch
@@ -91,7 +91,7 @@ def run_depth_net(net, cfg, image, radar_image=None):
 
     with torch.no_grad():
         out = net(image, radar_image)
-        _, depth = disp_to_depth(out[("disp", 0)], cfg.min_depth, cfg.max_depth)
+        _, depth = disp_to_depth(out[("disp", 0)], cfg.model.min_depth, cfg.model.max_depth)
     return depth
 
 
@@ -301,10 +301,10 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
         raise UserError("--radar-poses goes with --radar (one pose per radar file)")
     poses = load_radar_poses(radar_poses, len(radar)) if radar_poses is not None else None
     net, cfg = model if model is not None else load_depth_model(checkpoint)
-    img, orig_wh = read_image(image, cfg.size_wh)
-    w, h = cfg.size_wh
+    img, orig_wh = read_image(image, cfg.data.size_wh)
+    w, h = cfg.data.size_wh
     n_radar = 0
-    if cfg.radar_input:
+    if cfg.data.radar_input:
         if radar:
             if K_T is None:
                 raise UserError("--radar needs --calib JSON with K and T_cam_from_radar")
@@ -315,8 +315,8 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
             if len(radar) > 1 and poses is None:
                 warn(f"r4dyn: warning: {len(radar)} radar sweeps without --radar-poses are taken as already aligned "
                      "to the current sweep (no ego-motion or Doppler compensation)")
-            rimg = radar_image_from_pcds(radar, K_T[0], K_T[1], orig_wh, cfg.size_wh, poses,
-                                         minpool=cfg.radar_input_minpool, doppler=cfg.radar_input_doppler)
+            rimg = radar_image_from_pcds(radar, K_T[0], K_T[1], orig_wh, cfg.data.size_wh, poses,
+                                         minpool=cfg.data.input_minpool, doppler=cfg.data.input_doppler)
         else:
             warn(f"r4dyn: warning: preset {cfg.preset} takes radar input but no --radar given; "
                  "feeding an all-zero radar image")
@@ -324,7 +324,7 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
         n_radar = int(np.count_nonzero(rimg))
     elif radar:
         warn(f"r4dyn: warning: preset {cfg.preset} takes no radar input; --radar ignored")
-    radar_t = torch.from_numpy(rimg)[None, None] if cfg.radar_input else None
+    radar_t = torch.from_numpy(rimg)[None, None] if cfg.data.radar_input else None
     depth = run_depth_net(net, cfg, img.unsqueeze(0), radar_t)[0, 0].numpy().astype(np.float32)
     return _finish(depth, orig_wh, resolution, Path(image).stem, Path(out_dir), save_disp, n_radar)
 

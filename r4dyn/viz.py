@@ -440,8 +440,8 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
     if n == 0:
         raise UserError(f"no samples to visualize in {dataroot} ({version}, split {split})")
     out = Path(out_dir) if out_dir is not None else (ckpt_path.parent if ckpt_path.is_file() else ckpt_path) / "viz"
-    median_scaling = bool(cfg.median_scaling)
-    scale = panel_scale(cfg.size_wh) if scale is None else int(scale)
+    median_scaling = bool(cfg.eval.median_scaling)
+    scale = panel_scale(cfg.data.size_wh) if scale is None else int(scale)
     if scale < 1:
         raise UserError(f"panel scale must be >= 1, got {scale}")
     paths: list[Path] = []
@@ -452,7 +452,7 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
         radar = item.get(S.RADAR_IMAGE)
         depth_t = run_depth_net(net, cfg, target, None if radar is None else radar.unsqueeze(0))
         depth = depth_t[0, 0].numpy().astype(np.float64)
-        gt = lidar_ground_truth(nusc, item[S.SAMPLE_TOKEN], cfg.size_wh)
+        gt = lidar_ground_truth(nusc, item[S.SAMPLE_TOKEN], cfg.data.size_wh)
         img = image_panel(item[S.IMAGE].numpy())
         mask = None
         if pose_net is not None:
@@ -466,7 +466,7 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
             error_panel(abs_rel_map(depth, gt.uv, gt.depth, median_scaling)),
             radar_overlay_panel(img, in_uv, in_d, sup_uv, sup_d),
             mask_panel(item[S.RADAR_MASK].numpy()),
-            automask_panel(mask, cfg.size_wh),
+            automask_panel(mask, cfg.data.size_wh),
         ]
         path = out / f"{item[S.SAMPLE_TOKEN]}.png"
         panel_grid = grid(panels, PANEL_LABELS, scale=scale)

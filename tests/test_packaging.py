@@ -35,7 +35,7 @@ def test_wheel_in_a_fresh_venv(tmp_path):
     work = tmp_path / "work"
     work.mkdir()
     out = _run([py, "-c", "import r4dyn, simradar; from r4dyn.train import load_preset; "
-                          "c = load_preset('r4dyn-li'); print(r4dyn.__file__, simradar.__file__, c.radar_input)"],
+                          "c = load_preset('r4dyn-li'); print(r4dyn.__file__, simradar.__file__, c.data.radar_input)"],
                work).stdout.split()
     assert str(site) in out[0] and str(site) in out[1] and out[2] == "True", out  # the wheel's copy, not the repo's
     _run([venv / "bin" / "simradar", "demo", "--out", work / "demo", "--frames", "4"], work)

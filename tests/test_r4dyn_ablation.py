@@ -12,7 +12,6 @@ from r4dyn import radar as R
 from r4dyn.cli import main
 from r4dyn.data import NuScenesDepth, sample
 from r4dyn.data.nuscenes import LIDAR_DEPTH, RADAR_WEIGHT
-from r4dyn.data.spec import data_spec
 from r4dyn.losses import disp_to_depth, lidar_l1_loss, radar_loss
 from r4dyn.models import PoseNet
 from r4dyn.train import PRESETS, TrainConfig, load_preset, train, train_step
@@ -51,27 +50,30 @@ def test_ablation_presets_match_the_paper_tables():
     assert _core(load_preset("l1")) == _core(base) == _core(load_preset("i1"))
     assert _core(load_preset("l6")) == _core(rl)
     assert _core(load_preset("i6")) == _core(li)
-    assert [load_preset(f"l{i}").radar_supervision_mode for i in range(2, 7)] == list(R.SUPERVISION_MODES)
-    assert all(load_preset(f"l{i}").radar_supervision and not load_preset(f"l{i}").radar_input for i in range(2, 8))
+    assert [load_preset(f"l{i}").data.supervision_mode for i in range(2, 7)] == list(R.SUPERVISION_MODES)
+    rows = [load_preset(f"l{i}").data for i in range(2, 8)]
+    assert all(d.radar_supervision and not d.radar_input for d in rows)
     l7 = load_preset("l7")
-    assert _core(l7.replace(box_source="annotations")) == _core(rl)
+    assert _core(l7.replace({"data.box_source": "annotations"})) == _core(rl)
     with pytest.raises(ValueError, match="boxes file"):
         l7.check_runnable()
     inputs = {f"i{i}": load_preset(f"i{i}") for i in range(2, 7)}
-    assert [(c.radar_input_sweeps, c.radar_input_doppler, c.radar_input_minpool, c.radar_supervision)
+    assert [(c.data.input_sweeps, c.data.input_doppler, c.data.input_minpool, c.data.radar_supervision)
             for c in inputs.values()] == [(1, True, False, False), (1, True, False, True), (4, False, False, True),
                                           (4, True, False, True), (4, True, True, True)]
-    assert all(c.radar_input for c in inputs.values())
+    assert all(c.data.radar_input for c in inputs.values())
     lid = load_preset("lidar-supervised")
-    assert lid.lidar_supervision and lid.radar_input and not lid.radar_supervision and not lid.velocity_loss
+    assert lid.data.lidar_supervision and lid.data.radar_input and not lid.data.radar_supervision
+    assert not lid.loss.velocity
     # defaults are the full method, so the main presets are unchanged
-    assert (rl.radar_supervision_mode, rl.radar_percentage, rl.box_source) == ("gradient", 100.0, "annotations")
+    assert (rl.data.supervision_mode, rl.data.radar_percentage, rl.data.box_source) == ("gradient", 100.0,
+                                                                                        "annotations")
     with pytest.raises(ValueError):
-        TrainConfig(radar_supervision_mode="nope")
+        TrainConfig().replace({"data.supervision_mode": "nope"})
     with pytest.raises(ValueError):
-        TrainConfig(radar_percentage=101)
+        TrainConfig().replace({"data.radar_percentage": 101})
     with pytest.raises(ValueError):
-        TrainConfig(lidar_supervision=True, radar_supervision=True)
+        TrainConfig().replace({"data.lidar_supervision": True, "data.radar_supervision": True})
 
 
 # ----------------------------------------------------------------------------------------- radar switches
@@ -191,7 +193,7 @@ def _batch(w=64, h=32):
 def test_lidar_supervised_step_is_the_hand_computed_l1():
     cfg = load_preset("lidar-supervised")
     net = _ConstDepth(0.5)
-    depth = float(disp_to_depth(torch.tensor(0.5), cfg.min_depth, cfg.max_depth)[1])  # 1 / (0.01 + 9.99 * 0.5)
+    depth = float(disp_to_depth(torch.tensor(0.5), cfg.model.min_depth, cfg.model.max_depth)[1])
     assert depth == pytest.approx(1.0 / (0.01 + 9.99 * 0.5))
     batch = _batch()
     gt = torch.zeros(1, 1, 32, 64)
@@ -283,10 +285,10 @@ def test_dataset_input_switches_and_radar_percentage(ds):
     assert all(torch.equal(a[sample.RADAR_MASK], b[sample.RADAR_MASK]) for a, b in zip(half, again, strict=True))
     # the config's data spec carries the switches, and a dataset built for other switches is refused
     cfg = load_preset("i4").replace(radar_percentage=25.0, seed=3, size_wh=SIZE)
-    spec = data_spec(cfg)
+    spec = cfg.data
     assert (spec.input_sweeps, spec.input_doppler, spec.input_minpool, spec.radar_percentage,
             spec.effective_radar_seed) == (4, False, False, 25.0, 3)
-    with pytest.raises(ValueError, match="input_doppler, input_minpool, radar_percentage"):
+    with pytest.raises(ValueError, match="data.input_doppler, data.input_minpool, data.radar_percentage"):
         check_dataset(ds, cfg)
     check_dataset(NuScenesDepth(ds.dataroot, ds.version, spec=spec, nusc=ds.nusc), cfg)
 
@@ -302,7 +304,7 @@ def test_detector_boxes_file(ds, tmp_path):
     path = tmp_path / "boxes.json"
     path.write_text(json.dumps(data))
     det = NuScenesDepth(ds.dataroot, "v1.0-synth", size_wh=SIZE, nusc=ds.nusc, radar_supervision=True,
-                        boxes_file=path, boxes_min_score=0.5)
+                        box_source="detector", boxes_file=path, boxes_min_score=0.5)
     it0, it1, it2 = det[0], det[1], det[2]
     w, h = SIZE
     assert int(it0[sample.BOXES_VALID].sum()) == 1
@@ -313,12 +315,14 @@ def test_detector_boxes_file(ds, tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({token: [[0, 0, 1, "car", 0.5]]}))
     with pytest.raises(ValueError, match="malformed box"):
-        NuScenesDepth(ds.dataroot, "v1.0-synth", size_wh=SIZE, nusc=ds.nusc, radar_supervision=True, boxes_file=bad)
+        NuScenesDepth(ds.dataroot, "v1.0-synth", size_wh=SIZE, nusc=ds.nusc, radar_supervision=True,
+                      box_source="detector", boxes_file=bad)
     with pytest.raises(FileNotFoundError):
-        NuScenesDepth(ds.dataroot, "v1.0-synth", size_wh=SIZE, nusc=ds.nusc, boxes_file=tmp_path / "missing.json")
-    cfg = load_preset("l7").replace(boxes_file=str(path), size_wh=SIZE)
-    assert data_spec(cfg).boxes_file == str(path)
-    with_boxes = NuScenesDepth(ds.dataroot, "v1.0-synth", spec=data_spec(cfg), nusc=ds.nusc)
+        NuScenesDepth(ds.dataroot, "v1.0-synth", size_wh=SIZE, nusc=ds.nusc, box_source="detector",
+                      boxes_file=tmp_path / "missing.json")
+    cfg = load_preset("l7").replace({"data.boxes_file": str(path), "data.size_wh": SIZE})
+    assert cfg.data.boxes_file == str(path)
+    with_boxes = NuScenesDepth(ds.dataroot, "v1.0-synth", spec=cfg.data, nusc=ds.nusc)
     assert with_boxes.detector_boxes is not None
     check_dataset(with_boxes, cfg)
 
@@ -359,7 +363,7 @@ def test_tensorboard_images_amp_warning_and_lidar_run(synth_root, ds, tmp_path, 
 
     cfg = load_preset("r4dyn-l").replace(size_wh=(64, 64), batch_size=1, radar_start_epoch=0, image_every=1,
                                          log_every=1, amp=True, augment=False)
-    data = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg), nusc=ds.nusc)
+    data = NuScenesDepth(synth_root, "v1.0-synth", spec=cfg.data, nusc=ds.nusc)
     out = train(cfg, data, tmp_path / "tb", max_steps=1, progress=False, device="cpu")
     assert out["step"] == 1 and out["device"] == "cpu" and out["world_size"] == 1
     assert "amp needs CUDA" in capsys.readouterr().err
@@ -374,7 +378,7 @@ def test_tensorboard_images_amp_warning_and_lidar_run(synth_root, ds, tmp_path, 
     assert [e.value for e in acc.Scalars("loss/loss")] == pytest.approx([r["loss"] for r in log], rel=1e-6)
 
     lcfg = load_preset("lidar-supervised").replace(size_wh=(64, 64), batch_size=1, tensorboard=False)
-    ldata = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(lcfg, augment=True), nusc=ds.nusc)
+    ldata = NuScenesDepth(synth_root, "v1.0-synth", spec=lcfg.data.replace(augment=True), nusc=ds.nusc)
     lout = train(lcfg, ldata, tmp_path / "lidar", max_steps=1, progress=False)
     assert lout["components"]["lidar"] > 0 and lout["components"]["photometric"] == 0.0
     assert lout["depth_net"].radar_input and not (tmp_path / "lidar" / "tensorboard").exists()

@@ -210,11 +210,11 @@ def test_predict_with_radar_poses_builds_the_training_radar_input(scene, tmp_pat
     K, T = load_calib(tmp_path / "calib.json")
     wh = (int(cam["width"]), int(cam["height"]))
     expected = ds[ds.items.index(next(i for i in ds.items if i[0] == cam_token))][S.RADAR_IMAGE][0].numpy()
-    got = radar_image_from_pcds(pcds, K, T, wh, cfg.size_wh, load_radar_poses(tmp_path / "poses.json", 4))
+    got = radar_image_from_pcds(pcds, K, T, wh, cfg.data.size_wh, load_radar_poses(tmp_path / "poses.json", 4))
     assert np.count_nonzero(expected) > 0
     np.testing.assert_allclose(got, expected, atol=1e-5)
     # the unaligned stack differs (the ego moved between the sweeps)
-    assert not np.allclose(radar_image_from_pcds(pcds, K, T, wh, cfg.size_wh), expected, atol=1e-5)
+    assert not np.allclose(radar_image_from_pcds(pcds, K, T, wh, cfg.data.size_wh), expected, atol=1e-5)
     # the CLI: with poses no warning; without, one warning line; a pose count mismatch is one error line
     image = root / cam["filename"]
     base = ["predict", str(runs["r4dyn-li"]), str(image), "--radar", *map(str, pcds), "--calib",

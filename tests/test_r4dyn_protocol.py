@@ -6,17 +6,17 @@ from __future__ import annotations
 import json
 import math
 import urllib.error
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 from r4dyn.cli import main
-from r4dyn.data.spec import data_spec
 from r4dyn.models import DepthNet, PoseNet, disp_to_depth, neighbour_poses
 from r4dyn.models.init import depth_to_sigmoid, init_depth_bias, init_forward_translation
 from r4dyn.train import TrainConfig, load_checkpoint, load_preset, train
-from r4dyn.train.config import paper_schedule
+from r4dyn.train.config import RadarLossConfig, paper_schedule
 from r4dyn.train.loop import build_models, check_fork, lr_factor
 
 VERSION = "v1.0-synth"
@@ -62,8 +62,8 @@ def test_init_forward_translation_gives_the_asked_motion():
 
 
 def test_config_fields_and_build_models():
-    cfg = TrainConfig(init_depth_m="10", init_forward_m=0.5, size_wh=(128, 64))
-    assert cfg.init_depth_m == 10.0 and TrainConfig.from_yaml(cfg.to_yaml()) == cfg
+    cfg = TrainConfig().replace({"model.init_depth_m": "10", "model.init_forward_m": 0.5, "data.size_wh": (128, 64)})
+    assert cfg.model.init_depth_m == 10.0 and TrainConfig.from_yaml(cfg.to_yaml()) == cfg
     torch.manual_seed(0)
     depth, pose = build_models(cfg)
     assert float(depth.decoder.dispconv["0"].bias.detach()) == pytest.approx(math.log(depth_to_sigmoid(10.0) /
@@ -71,28 +71,29 @@ def test_config_fields_and_build_models():
     assert float(pose.decoder.out.bias[5].detach()) == pytest.approx(-50.0)
     faithful = build_models(TrainConfig())[1]
     assert abs(float(faithful.decoder.out.bias[5].detach())) < 1.0  # default: Monodepth2's random heads
-    for bad in ({"init_depth_m": 200.0}, {"init_forward_m": -1.0}, {"pretrained": "coco"},
-                {"pretrained": "imagenet", "pretrained_path": "x.pth"}, {"val_every": -1}):
+    for bad in ({"model.init_depth_m": 200.0}, {"model.init_forward_m": -1.0}, {"model.pretrained": "coco"},
+                {"model.pretrained": "imagenet", "model.pretrained_path": "x.pth"}, {"run.val_every": -1}):
         with pytest.raises(ValueError):
-            TrainConfig(**bad)
-    assert load_preset("monodepth2").median_scaling and not load_preset("baseline").median_scaling
+            TrainConfig().replace(bad)
+    assert load_preset("monodepth2").eval.median_scaling and not load_preset("baseline").eval.median_scaling
     # configs stored before the median_scaling field existed keep monodepth2's M* protocol
-    old = {k: v for k, v in load_preset("monodepth2").to_dict().items() if k != "median_scaling"}
-    assert TrainConfig.from_dict(old).median_scaling
+    old = TrainConfig.load(Path(__file__).parent / "data" / "config-flat-monodepth2-before-median-scaling.yaml")
+    assert old.eval.median_scaling and old == load_preset("monodepth2")
 
 
 def test_paper_schedule_in_proportion():
-    assert paper_schedule(40) == {"epochs": 40, "lr_step_epochs": 10, "radar_start_epoch": 30,
-                                  "radar_lr_step_epochs": 8}
-    assert paper_schedule(8) == {"epochs": 8, "lr_step_epochs": 2, "radar_start_epoch": 6, "radar_lr_step_epochs": 2}
+    assert paper_schedule(40) == {"schedule.epochs": 40, "schedule.lr_step_epochs": 10,
+                                  "schedule.radar_start_epoch": 30, "schedule.radar_lr_step_epochs": 8}
+    assert paper_schedule(8) == {"schedule.epochs": 8, "schedule.lr_step_epochs": 2, "schedule.radar_start_epoch": 6,
+                                 "schedule.radar_lr_step_epochs": 2}
     with pytest.raises(ValueError):
         paper_schedule(6)
-    base = load_preset("baseline").replace(**paper_schedule(8))
-    radar = load_preset("r4dyn-l").replace(**paper_schedule(8))
+    base = load_preset("baseline").replace(paper_schedule(8))
+    radar = load_preset("r4dyn-l").replace(paper_schedule(8))
     assert [lr_factor(base, e) for e in range(8)] == [1, 1, 0.5, 0.5, 0.25, 0.25, 0.125, 0.125]
     # radar from 75 %: the paper's 1e-5 (= 0.05 x 2e-4), halved after radar_lr_step_epochs
     assert [lr_factor(radar, e) for e in range(8)] == pytest.approx([1, 1, 0.5, 0.5, 0.25, 0.25, 0.05, 0.05])
-    long = load_preset("r4dyn-l").replace(**paper_schedule(16))
+    long = load_preset("r4dyn-l").replace(paper_schedule(16))
     assert [lr_factor(long, e) for e in range(12, 16)] == pytest.approx([0.05, 0.05, 0.05, 0.025])
     paper = load_preset("r4dyn-l")
     assert lr_factor(paper, 29) == 0.25 and lr_factor(paper, 30) == pytest.approx(0.05)  # 5e-5, then 1e-5
@@ -109,7 +110,7 @@ def test_fork_continues_exactly_like_a_run_from_scratch(synth_root, tmp_path):
     from r4dyn.data import NuScenesDepth
 
     def data():  # one spec for both runs: the radar keys are there from step 1 in each
-        return NuScenesDepth(synth_root, VERSION, spec=data_spec(_radar_cfg()))
+        return NuScenesDepth(synth_root, VERSION, spec=_radar_cfg().data)
 
     whole = train(_radar_cfg(), data(), tmp_path / "whole", progress=False)
     spe = whole["steps_per_epoch"]
@@ -126,14 +127,14 @@ def test_fork_continues_exactly_like_a_run_from_scratch(synth_root, tmp_path):
     log = [json.loads(x) for x in (tmp_path / "fork" / "train_log.jsonl").read_text().splitlines()]
     assert [r["step"] for r in log] == list(range(1, 2 * spe + 1))  # the parent's steps are carried over
     assert [r["radar_weight"] > 0 for r in log] == [False] * spe + [True] * spe
-    with pytest.raises(ValueError, match="differ in lr"):
+    with pytest.raises(ValueError, match="differ in optim.lr"):
         check_fork(parent_cfg, _radar_cfg(lr=1e-3), spe, spe)
     with pytest.raises(ValueError, match="radar supervision starts"):
         check_fork(parent_cfg, _radar_cfg(), 2 * spe, spe)
     # another radar channel: free for the supervision (it starts after the fork) and for an input no run has
     sim = {"radar_supervision_channel": "RADAR_FRONT_SIM", "radar_input_channel": "RADAR_FRONT_SIM"}
     check_fork(parent_cfg, _radar_cfg(**sim), spe, spe)
-    with pytest.raises(ValueError, match="differ in radar_input, radar_input_channel"):
+    with pytest.raises(ValueError, match="differ in data.radar_input, data.radar_input_channel"):
         check_fork(parent_cfg.replace(radar_input=True), _radar_cfg(**sim), spe, spe)
 
 
@@ -162,7 +163,7 @@ def test_validator_known_answers(synth_root):
     from r4dyn.data import sample as S
     from r4dyn.train.validate import VAL_KEYS, Validator
 
-    cfg = TrainConfig(size_wh=(128, 64), val_samples=3)
+    cfg = TrainConfig().replace({"data.size_wh": (128, 64), "run.val_samples": 3})
     val = Validator.from_nuscenes(synth_root, VERSION, cfg, split="all")
     assert val is not None and len(val) == 3
     out = val(_ConstantDepth(12.0), _ForwardPose(0.7))
@@ -191,7 +192,7 @@ def test_cli_train_validates_while_it_runs(synth_root, tmp_path, capsys):
     recs = [json.loads(x) for x in (run / "val_log.jsonl").read_text().splitlines()]
     assert [r["step"] for r in recs] == [1, 2]
     assert 0.2 < recs[0]["median_ratio"] < 5.0  # scale-aware start: metres, not centimetres
-    assert TrainConfig.load(run / "config.yaml").val_every == 1
+    assert TrainConfig.load(run / "config.yaml").run.val_every == 1
 
 
 def test_imagenet_download_failure_is_one_line(synth_root, tmp_path, monkeypatch, capsys):
@@ -279,7 +280,7 @@ def test_radar_loss_readings_known_answers():
     depths = [float(disp_to_depth(torch.tensor(0.05 * (s + 1)))[1]) for s in range(4)]
     _, every = total_loss(img, [img], [eye], disps, K, radar_depth=tgt, radar_mask=m, automask=False)
     _, full = total_loss(img, [img], [eye], disps, K, radar_depth=tgt, radar_mask=m, automask=False,
-                         radar_scales="full")
+                         radar=RadarLossConfig(scales="full"))
     assert float(every["radar"]) == pytest.approx(np.mean([abs(d - 5.0) for d in depths]), rel=1e-5)
     assert float(full["radar"]) == pytest.approx(abs(depths[0] - 5.0), rel=1e-5)
 
@@ -288,7 +289,7 @@ def test_radar_reset_optimizer_starts_a_fresh_adam(synth_root, tmp_path):
     from r4dyn.data import NuScenesDepth
 
     cfg = _radar_cfg(radar_reset_optimizer=True)
-    ds = NuScenesDepth(synth_root, VERSION, spec=data_spec(cfg))
+    ds = NuScenesDepth(synth_root, VERSION, spec=cfg.data)
     out = train(cfg, ds, tmp_path / "r", progress=False)
     spe = out["steps_per_epoch"]
     state = load_checkpoint(tmp_path / "r")["optimizer"]["state"]
@@ -301,7 +302,7 @@ def test_init_from_monodepth2_gives_the_same_networks(tmp_path):
     from r4dyn.models.monodepth2 import FILES, monodepth2_state_dicts
 
     torch.manual_seed(5)
-    src_depth, src_pose = build_models(TrainConfig(size_wh=(64, 64)))
+    src_depth, src_pose = build_models(TrainConfig().replace({"data.size_wh": (64, 64)}))
     folder = tmp_path / "mono_640x192"
     folder.mkdir()
     for name, state in monodepth2_state_dicts(src_depth, src_pose).items():
@@ -310,7 +311,8 @@ def test_init_from_monodepth2_gives_the_same_networks(tmp_path):
     assert "decoder.0.conv.conv.weight" in torch.load(folder / "depth.pth") and "net.3.bias" in torch.load(
         folder / "pose.pth")
     torch.manual_seed(6)  # another random start: everything must come from the files
-    depth, pose = build_models(TrainConfig(size_wh=(64, 64), init_from=f"monodepth2:{folder}"))
+    depth, pose = build_models(TrainConfig().replace({"data.size_wh": (64, 64),
+                                                         "model.init_from": f"monodepth2:{folder}"}))
     image = torch.rand(1, 3, 64, 64)
     for net in (src_depth, depth, src_pose, pose):
         net.eval()
@@ -319,9 +321,9 @@ def test_init_from_monodepth2_gives_the_same_networks(tmp_path):
         assert torch.equal(src_pose(image, image)[1], pose(image, image)[1])
     (folder / "pose.pth").unlink()
     with pytest.raises(Exception, match="pose.pth"):
-        build_models(TrainConfig(init_from=f"monodepth2:{folder}"))
+        build_models(TrainConfig().replace({"model.init_from": f"monodepth2:{folder}"}))
     with pytest.raises(ValueError, match="monodepth2:DIR"):
-        TrainConfig(init_from="mono")
+        TrainConfig().replace({"model.init_from": "mono"})
 
 
 def test_checkpoints_keep_last_link_and_export(synth_root, tmp_path, capsys):

@@ -9,7 +9,6 @@ import pytest
 import torch
 
 from r4dyn.data import NuScenesDepth, sample
-from r4dyn.data.spec import data_spec
 from r4dyn.losses import LossWeights, combine_losses
 from r4dyn.train import load_checkpoint, load_preset, train
 from r4dyn.train.loop import lr_factor
@@ -113,7 +112,7 @@ def test_flip_mirrors_radar_maps_and_boxes(radar_ds, items):
 
 def test_lr_schedule_follows_the_paper():
     cfg = load_preset("r4dyn-l")
-    lrs = [cfg.lr * lr_factor(cfg, e) for e in range(40)]
+    lrs = [cfg.optim.lr * lr_factor(cfg, e) for e in range(40)]
     assert lrs[0] == pytest.approx(2e-4) and lrs[10] == pytest.approx(1e-4) and lrs[29] == pytest.approx(5e-5)
     assert lrs[30] == pytest.approx(1e-5) and lrs[37] == pytest.approx(1e-5) and lrs[38] == pytest.approx(5e-6)
 
@@ -124,21 +123,21 @@ def _cfg(preset, **kw):
 
 def test_r4dyn_l_logs_radar_loss_and_resume_is_exact(synth_root, radar_ds, tmp_path):
     cfg = _cfg("r4dyn-l", checkpoint_every=2)
-    ds = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg, augment=True), nusc=radar_ds.nusc)
+    ds = NuScenesDepth(synth_root, "v1.0-synth", spec=cfg.data.replace(augment=True), nusc=radar_ds.nusc)
     out = train(cfg, ds, tmp_path / "a", max_steps=4, progress=False)
     assert ds.spec.radar_supervision and not ds.spec.radar_input
     log = _log(tmp_path / "a")
     assert len(log) == 4
     assert all(r["radar"] > 0 and r["radar_weight"] == 0.2 and r["lr"] == pytest.approx(1e-5) for r in log)
-    w = LossWeights(cfg.smoothness_weight, cfg.velocity_weight, 0.2)
+    w = LossWeights(cfg.loss.smoothness_weight, cfg.loss.velocity_weight, 0.2)
     for r in log:
         assert r["loss"] == pytest.approx(
             combine_losses(r["photometric"], r["smoothness"], r["velocity"], r["radar"], w), rel=1e-5)
         without = combine_losses(r["photometric"], r["smoothness"], r["velocity"], 0.0, w)
         assert r["loss"] - without == pytest.approx(0.2 * r["radar"], rel=1e-4)
-    ds_b = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg, augment=True), nusc=radar_ds.nusc)
+    ds_b = NuScenesDepth(synth_root, "v1.0-synth", spec=cfg.data.replace(augment=True), nusc=radar_ds.nusc)
     train(cfg, ds_b, tmp_path / "b", max_steps=2, progress=False)
-    ds_c = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg, augment=True), nusc=radar_ds.nusc)
+    ds_c = NuScenesDepth(synth_root, "v1.0-synth", spec=cfg.data.replace(augment=True), nusc=radar_ds.nusc)
     train(None, ds_c, tmp_path / "b", max_steps=4, progress=False,
           resume=tmp_path / "b" / "checkpoints" / "step_0000002.ckpt")
     assert [r["loss"] for r in _log(tmp_path / "b")] == pytest.approx([r["loss"] for r in log], abs=1e-6)
@@ -151,7 +150,7 @@ def test_a_sitting_that_ends_mid_run_checkpoints_there_and_the_rerun_is_the_same
     cfg = _cfg("r4dyn-l", checkpoint_every=10**6)
 
     def data():
-        return NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg, augment=True), nusc=radar_ds.nusc)
+        return NuScenesDepth(synth_root, "v1.0-synth", spec=cfg.data.replace(augment=True), nusc=radar_ds.nusc)
 
     whole = train(cfg, data(), tmp_path / "whole", max_steps=3, progress=False)
     assert not whole["stopped"]
@@ -169,7 +168,7 @@ def test_a_sitting_that_ends_mid_run_checkpoints_there_and_the_rerun_is_the_same
 
 def test_radar_off_before_start_epoch(synth_root, radar_ds, tmp_path):
     cfg = _cfg("r4dyn-l").replace(radar_start_epoch=30)
-    ds = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg), nusc=radar_ds.nusc)
+    ds = NuScenesDepth(synth_root, "v1.0-synth", spec=cfg.data, nusc=radar_ds.nusc)
     train(cfg, ds, tmp_path / "off", max_steps=1, progress=False)
     (rec,) = _log(tmp_path / "off")
     assert rec["radar"] == 0.0 and rec["radar_weight"] == 0.0 and rec["lr"] == pytest.approx(2e-4)
@@ -188,9 +187,9 @@ def test_r4dyn_li_feeds_the_radar_image(synth_root, radar_ds, tmp_path, monkeypa
 
     monkeypatch.setattr(DepthNet, "forward", spy)
     cfg = _cfg("r4dyn-li")
-    ds = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg), nusc=radar_ds.nusc)
+    ds = NuScenesDepth(synth_root, "v1.0-synth", spec=cfg.data, nusc=radar_ds.nusc)
     out = train(cfg, ds, tmp_path / "li", max_steps=2, progress=False)
     assert out["depth_net"].radar_input and ds.spec.radar_input
-    assert seen and all(r.shape == (2, 1, *cfg.size_wh[::-1]) for r in seen)
+    assert seen and all(r.shape == (2, 1, *cfg.data.size_wh[::-1]) for r in seen)
     assert any(float(r.max()) > 0 for r in seen)
     assert all(r["radar"] > 0 for r in _log(tmp_path / "li"))

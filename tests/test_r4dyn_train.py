@@ -9,10 +9,10 @@ import pytest
 import torch
 
 from r4dyn.cli import main
-from r4dyn.data.spec import data_spec
 from r4dyn.train import PRESETS, TrainConfig, load_checkpoint, load_preset, train
+from r4dyn.train.config import canonical_key
 
-FAST = ["--batch-size", "2", "--set", "size_wh=[128,64]", "--set", "checkpoint_every=3", "--quiet"]
+FAST = ["--batch-size", "2", "--set", "data.size_wh=[128,64]", "--set", "run.checkpoint_every=3", "--quiet"]
 
 
 def _log(run):
@@ -24,19 +24,19 @@ def test_presets_and_yaml_round_trip():
         cfg = load_preset(name)
         assert cfg.preset == name
         assert TrainConfig.from_yaml(cfg.to_yaml()) == cfg
-        assert (cfg.lr, cfg.betas, cfg.batch_size, cfg.epochs, cfg.lr_step_epochs, cfg.lr_gamma) == (
-            2e-4, (0.9, 0.999), 16, 40, 10, 0.5)
-        assert cfg.size_wh == (576, 320)
-    assert not load_preset("monodepth2").velocity_loss and load_preset("baseline").velocity_loss
-    assert load_preset("r4dyn-l").radar_supervision and not load_preset("r4dyn-l").radar_input
+        assert (cfg.optim.lr, cfg.optim.betas, cfg.optim.batch_size) == (2e-4, (0.9, 0.999), 16)
+        assert (cfg.schedule.epochs, cfg.schedule.lr_step_epochs, cfg.schedule.lr_gamma) == (40, 10, 0.5)
+        assert cfg.data.size_wh == (576, 320)
+    assert not load_preset("monodepth2").loss.velocity and load_preset("baseline").loss.velocity
+    assert load_preset("r4dyn-l").data.radar_supervision and not load_preset("r4dyn-l").data.radar_input
     li = load_preset("r4dyn-li")
-    assert li.radar_input and "radar input" in li.notes["summary"]
+    assert li.data.radar_input and "radar input" in li.notes["summary"]
     with pytest.raises(ValueError):
         load_preset("nope")
     with pytest.raises(ValueError):
         TrainConfig.from_dict({"lr": 1e-3, "bogus": 1})
     with pytest.raises(ValueError):
-        TrainConfig(size_wh=(100, 64))
+        TrainConfig().replace({"data.size_wh": (100, 64)})
 
 
 def test_cli_train_checkpoints_loss_falls_and_resume_is_exact(synth_root, tmp_path, capsys):
@@ -45,8 +45,8 @@ def test_cli_train_checkpoints_loss_falls_and_resume_is_exact(synth_root, tmp_pa
     assert main(["train", "--preset", "baseline", "--data", data, "--max-steps", "6", "--out", str(a), *FAST]) == 0
     assert (a / "config.yaml").is_file()
     cfg = TrainConfig.load(a / "config.yaml")
-    assert cfg.batch_size == 2 and cfg.size_wh == (128, 64) and cfg.velocity_loss
-    assert "batch_size: 16 -> 2" in cfg.notes["overrides"] and "size_wh" in cfg.notes["overrides"]
+    assert cfg.optim.batch_size == 2 and cfg.data.size_wh == (128, 64) and cfg.loss.velocity
+    assert "optim.batch_size: 16 -> 2" in cfg.notes["overrides"] and "data.size_wh" in cfg.notes["overrides"]
     assert cfg.notes["summary"] == load_preset("baseline").notes["summary"]
     for step in (3, 6):
         assert (a / "checkpoints" / f"step_{step:07d}.ckpt").is_file()
@@ -103,7 +103,7 @@ def test_radar_input_preset_runs_one_step(synth_root, tmp_path):
     from r4dyn.data import NuScenesDepth
 
     cfg = load_preset("r4dyn-li").replace(size_wh=(64, 64), batch_size=2)
-    ds = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg, augment=True))
+    ds = NuScenesDepth(synth_root, "v1.0-synth", spec=cfg.data.replace(augment=True))
     out = train(cfg, ds, tmp_path / "li", max_steps=1, progress=False)
     assert out["step"] == 1 and out["components"]["radar"] == 0.0
     assert out["depth_net"].radar_input
@@ -197,7 +197,7 @@ def test_cli_r4dyn_li_end_to_end_radar_loss_falls_and_resumes(synth_root, tmp_pa
     losses = [r["loss"] for r in log]
     assert sum(losses[-2:]) < sum(losses[:2])
     ck = load_checkpoint(a / "checkpoints" / "last.ckpt")
-    assert ck["step"] == 6 and ck["config"]["radar_input"] and ck["config"]["preset"] == "r4dyn-li"
+    assert ck["step"] == 6 and ck["config"]["data"]["radar_input"] and ck["config"]["preset"] == "r4dyn-li"
     b = tmp_path / "b"
     assert main([*args, "--max-steps", "3", "--out", str(b)]) == 0
     assert main(["train", "--data", data, "--max-steps", "6", "--out", str(b), "--quiet",
@@ -223,10 +223,11 @@ def test_numbers_from_yaml_strings_are_coerced():
     import yaml
 
     cfg = TrainConfig.from_dict({"radar_lr": yaml.safe_load("5e-05"), "epochs": "3", "lr": 1})
-    assert cfg.radar_lr == 5e-5 and isinstance(cfg.radar_lr, float)
-    assert cfg.epochs == 3 and cfg.lr == 1.0 and isinstance(cfg.lr, float)
-    for bad, needle in (({"radar_lr": "abc"}, "radar_lr must be a number"), ({"epochs": 2.5}, "must be an integer"),
-                        ({"lr": True}, "lr must be a number")):
+    assert cfg.optim.radar_lr == 5e-5 and isinstance(cfg.optim.radar_lr, float)
+    assert cfg.schedule.epochs == 3 and cfg.optim.lr == 1.0 and isinstance(cfg.optim.lr, float)
+    for bad, needle in (({"radar_lr": "abc"}, "optim.radar_lr must be a finite number"),
+                        ({"epochs": 2.5}, "must be an integer"),
+                        ({"optim": {"lr": True}}, "optim.lr must be a finite")):
         with pytest.raises(ValueError, match=needle):
             TrainConfig.from_dict(bad)
 
@@ -246,40 +247,46 @@ def test_train_and_sim_configs_refuse_a_bad_value_in_the_same_words():
         *section, field = sim_key.split(".")
         with pytest.raises(UserError) as sim_err:
             SimConfig.from_dict({section[0]: {field: value}} if section else {field: value})
-        assert str(train_err.value) == f"{train_key} {words}, got {value!r}"
+        assert str(train_err.value) == f"{canonical_key(train_key)} {words}, got {value!r}"
         assert str(sim_err.value) == f"{sim_key} {words}, got {value!r}"
 
 
 def test_config_rejects_non_finite_out_of_range_and_non_bool_values(synth_root, tmp_path, capsys):
-    for changes, needle in (({"lr": float("nan")}, "lr must be a finite number, got nan"),
-                            ({"lr": float("inf")}, "lr must be a finite number, got inf"),
-                            ({"lr_gamma": float("nan")}, "lr_gamma must be a finite number"),
-                            ({"lr_gamma": 1.5}, "lr_gamma must be in (0, 1]"), ({"lr_gamma": 0}, "lr_gamma"),
-                            ({"radar_lr": float("nan")}, "radar_lr must be a finite number"),
-                            ({"radar_loss_weight": float("nan")}, "radar_loss_weight must be a finite number"),
-                            ({"smoothness_weight": -1}, "smoothness_weight must be >= 0"),
-                            ({"velocity_weight": -0.1}, "velocity_weight must be >= 0"),
-                            ({"betas": [1.5, 0.9]}, "betas must be two numbers in [0, 1)"),
-                            ({"betas": [0.9, float("nan")]}, "betas must be two numbers in [0, 1)"),
-                            ({"radar_supervision": "maybe"}, "radar_supervision must be true or false, got 'maybe'"),
-                            ({"augment": 1}, "augment must be true or false"),
-                            ({"radar_input_channel": 5}, "radar_input_channel must be a string")):
+    for changes, needle in (({"optim": {"lr": float("nan")}}, "optim.lr must be a finite number, got nan"),
+                            ({"lr": float("inf")}, "optim.lr must be a finite number, got inf"),
+                            ({"lr_gamma": float("nan")}, "schedule.lr_gamma must be a finite number"),
+                            ({"lr_gamma": 1.5}, "schedule.lr_gamma must be in (0, 1]"), ({"lr_gamma": 0}, "schedule"),
+                            ({"radar_lr": float("nan")}, "optim.radar_lr must be a finite number"),
+                            ({"loss": {"radar": {"weight": float("nan")}}},
+                             "loss.radar.weight must be a finite number"),
+                            ({"smoothness_weight": -1}, "loss.smoothness_weight must be >= 0"),
+                            ({"velocity_weight": -0.1}, "loss.velocity_weight must be >= 0"),
+                            ({"betas": [1.5, 0.9]}, "optim.betas must be two numbers in [0, 1)"),
+                            ({"betas": [0.9, float("nan")]}, "optim.betas must be two numbers in [0, 1)"),
+                            ({"radar_supervision": "maybe"},
+                             "data.radar_supervision must be true or false, got 'maybe'"),
+                            ({"augment": 1}, "data.augment must be true or false"),
+                            ({"data": {"radar_input_channel": 5}}, "data.radar_input_channel must be a string")):
         with pytest.raises(ValueError, match=f"^{re.escape(needle)}"):
             TrainConfig.from_dict(changes)
-    assert TrainConfig(lr_gamma=1.0, betas=(0.0, 0.5), smoothness_weight=0.0).betas == (0.0, 0.5)
+    ok = TrainConfig().replace({"schedule.lr_gamma": 1.0, "optim.betas": (0.0, 0.5), "loss.smoothness_weight": 0.0})
+    assert ok.optim.betas == (0.0, 0.5)
     # a preset file's bad field, unknown key or unknown base is reported against the file
-    for text, needle in (("base: r4dyn-li\nradar_supervision: \"maybe\"\n", "radar_supervision must be true or false"),
-                         ("base: baseline\nbatch_size: sixteen\n", "batch_size must be a number, got 'sixteen'"),
+    for text, needle in (("base: r4dyn-li\nradar_supervision: \"maybe\"\n",
+                          "data.radar_supervision must be true or false"),
+                         ("base: baseline\noptim: {batch_size: sixteen}\n",
+                          "optim.batch_size must be an integer, got 'sixteen'"),
                          ("base: baseline\nbogus_field: 3\n", "unknown config keys: bogus_field"),
+                         ("base: baseline\nloss: {bogus: 3}\n", "unknown config keys: loss.bogus"),
                          ("base: nosuch\n", "base nosuch: unknown preset 'nosuch'"),
-                         ("base: baseline\nmin_depth: .nan\n", "min_depth must be a finite number")):
+                         ("base: baseline\nmin_depth: .nan\n", "model.min_depth must be a finite number")):
         bad = tmp_path / "bad.yaml"
         bad.write_text(text)
         with pytest.raises(ValueError, match=f"^preset {re.escape(str(bad))}: {re.escape(needle)}"):
             load_preset(bad)
     # and through the CLI: one line, exit 2, before any training
-    for item, needle in (("lr=.nan", "lr must be a finite number, got nan"),
-                         ("betas=[1.5,0.9]", "betas must be two numbers in [0, 1)")):
+    for item, needle in (("optim.lr=.nan", "optim.lr must be a finite number, got nan"),
+                         ("betas=[1.5,0.9]", "optim.betas must be two numbers in [0, 1)")):
         assert main(["train", "--data", f"nuscenes:{synth_root}", "--set", item, "--out", str(tmp_path / "x")]) == 2
         err = capsys.readouterr().err
         lines = err.strip().splitlines()
@@ -294,15 +301,16 @@ def test_presets_inherit_and_files_work(tmp_path):
     assert sum(len(f.read_text().splitlines()) for f in files) < 300
     assert all("base:" in f.read_text() for f in files if f.name != "baseline.yaml")
     li = load_preset("r4dyn-li")
-    assert (li.radar_input, li.radar_supervision, li.velocity_loss, li.preset) == (True, True, True, "r4dyn-li")
-    assert load_preset("i3").radar_input_sweeps == 1 and load_preset("i3").radar_supervision  # i3 -> i2 -> baseline
+    assert (li.data.radar_input, li.data.radar_supervision, li.loss.velocity, li.preset) == (True, True, True,
+                                                                                             "r4dyn-li")
+    assert load_preset("i3").data.input_sweeps == 1 and load_preset("i3").data.radar_supervision  # i3 -> i2 -> baseline
     mine = tmp_path / "mine.yaml"
-    mine.write_text("base: r4dyn-li\nlr: 1.0e-4\nsize_wh: [128, 64]\n")
+    mine.write_text("base: r4dyn-li\noptim: {lr: 1.0e-4}\ndata: {size_wh: [128, 64]}\n")
     cfg = load_preset(mine)
-    assert cfg.preset == "mine" and cfg.lr == 1e-4 and cfg.size_wh == (128, 64) and cfg.radar_input
+    assert cfg.preset == "mine" and cfg.optim.lr == 1e-4 and cfg.data.size_wh == (128, 64) and cfg.data.radar_input
     child = tmp_path / "child.yaml"
-    child.write_text("base: mine\nepochs: 4\n")  # a base next to the file
-    assert load_preset(str(child)).epochs == 4 and load_preset(child).lr == 1e-4
+    child.write_text("base: mine\nepochs: 4\n")  # a base next to the file; a flat key of a config before the tree
+    assert load_preset(str(child)).schedule.epochs == 4 and load_preset(child).optim.lr == 1e-4
     loop = tmp_path / "loop.yaml"
     loop.write_text("base: loop\n")
     for bad, match in ((loop, "loops"), (tmp_path / "none.yaml", "not found"), ("nope", "unknown preset")):
@@ -321,7 +329,7 @@ def test_cli_train_takes_a_preset_file(synth_root, tmp_path):
     assert main(["train", "--preset", str(preset), "--data", f"nuscenes:{synth_root}", "--out", str(run),
                  "--max-steps", "1", "--quiet"]) == 0
     cfg = TrainConfig.load(run / "config.yaml")
-    assert cfg.preset == "tiny" and cfg.batch_size == 2 and cfg.velocity_loss
+    assert cfg.preset == "tiny" and cfg.optim.batch_size == 2 and cfg.loss.velocity
 
 
 def test_note_overrides_lists_what_differs_from_the_preset():
@@ -329,9 +337,9 @@ def test_note_overrides_lists_what_differs_from_the_preset():
 
     base = load_preset("r4dyn-l")
     assert "overrides" not in note_overrides(base, base).notes
-    cfg = note_overrides(base.replace(radar_loss_weight=0.5, epochs=8), base)
-    assert cfg.notes["overrides"].startswith("epochs: 40 -> 8; radar_loss_weight: 0.2 -> 0.5")
-    again = note_overrides(cfg.replace(epochs=40), base)  # recomputed, not appended: exact after a change back
-    assert again.notes["overrides"].startswith("radar_loss_weight: 0.2 -> 0.5 (")
+    cfg = note_overrides(base.replace({"loss.radar.weight": 0.5, "schedule.epochs": 8}), base)
+    assert cfg.notes["overrides"].startswith("schedule.epochs: 40 -> 8; loss.radar.weight: 0.2 -> 0.5")
+    again = note_overrides(cfg.replace({"schedule.epochs": 40}), base)  # recomputed, not appended: exact after
+    assert again.notes["overrides"].startswith("loss.radar.weight: 0.2 -> 0.5 (")
     assert again.notes["summary"] == base.notes["summary"]
 

@@ -168,7 +168,8 @@ def test_automask_identical_frames_with_checkpoint(scene):
     item = items[0]
     img = item["image"][None]
     with torch.no_grad():
-        _, depth = disp_to_depth(net(img, item["radar_image"][None])[("disp", 0)], cfg.min_depth, cfg.max_depth)
+        _, depth = disp_to_depth(net(img, item["radar_image"][None])[("disp", 0)], cfg.model.min_depth,
+                                 cfg.model.max_depth)
     poses = predict_poses(pose_net, img, img, img)
     assert all(T.shape == (1, 4, 4) for T in poses)
     assert not automask_map(img, [img, img], poses, depth, item["K"]).any()  # t-1 = t = t+1: all masked out

@@ -96,7 +96,7 @@ def test_train_on_simulated_radar_and_evaluate_on_the_real_channel(sim_root, tmp
                        "--batch-size", "1", "--set", "size_wh=[64,64]", "--set", "radar_start_epoch=0", "--quiet",
                        "--out", str(run)]) == 0
     cfg = TrainConfig.load(run / "config.yaml")
-    assert cfg.radar_input_channel == cfg.radar_supervision_channel == SIM
+    assert cfg.data.radar_input_channel == cfg.data.radar_supervision_channel == SIM
     assert "radar_input_channel: RADAR_FRONT -> RADAR_FRONT_SIM" in cfg.notes["overrides"]
     log = [json.loads(x) for x in (run / "train_log.jsonl").read_text().splitlines()]
     assert all(r["radar"] > 0 for r in log)  # the simulated radar supervises

@@ -33,12 +33,13 @@ def test_channel_configs_differ_from_the_synthetic_study_only_in_the_channel(s2r
     study = s2r.load_study()
     plan = study.PLANS["full"]
     for model in s2r.MODELS:
-        base = study.study_config(plan, model, 1, 0.8).to_dict()
+        base = study.study_config(plan, model, 1, 0.8).flat()
         for label, (channel, _) in s2r.channels(s2r.VERSION).items():
             cfg = s2r.channel_config(study, plan, model, label, 1, 0.8)
-            assert cfg.radar_supervision_channel == cfg.radar_input_channel == channel
-            changed = {k for k, v in cfg.to_dict().items() if v != base[k]}
-            assert changed == (set() if label == "real" else {"radar_supervision_channel", "radar_input_channel"})
+            assert cfg.data.radar_supervision_channel == cfg.data.radar_input_channel == channel
+            changed = {k for k, v in cfg.flat().items() if v != base[k]}
+            assert changed == (set() if label == "real" else {"data.radar_supervision_channel",
+                                                               "data.radar_input_channel"})
     # every channel's r4dyn-l can fork from the one baseline checkpoint
     from r4dyn.train.loop import check_fork
 
@@ -191,9 +192,9 @@ def test_the_synthetic_source_follows_the_synthetic_studys_selection_and_test_sp
     src = s2r.synthetic_source(study, plan, tmp_path)
     assert src.models == ("r4dyn-l-w0.02", "r4dyn-li-w0.02")
     cfg = s2r.channel_config(study, plan, src.models[0], "sim", 0, 0.8, src)
-    assert cfg.radar_loss_weight == 0.02 and cfg.radar_supervision_channel == "RADAR_FRONT_SIM"
+    assert cfg.loss.radar.weight == 0.02 and cfg.data.radar_supervision_channel == "RADAR_FRONT_SIM"
     assert s2r.run_name(src.models[1], "naive", 2) == "s2r-r4dyn-li-w0.02-naive-s2"
-    assert "radar_loss_weight=0.02" in s2r.config_overrides(study, plan, src.models[0], 0, 0.8, src)
+    assert "loss.radar.weight=0.02" in s2r.config_overrides(study, plan, src.models[0], 0, 0.8, src)
     # the scale check reads val: passing test numbers with failing val runs stay unread
     _, rows = s2r.analysis_rows(study, _results(s2r, True), "day-clear", _results(s2r, False))
     assert all(r[6].startswith("not read:") for r in rows)

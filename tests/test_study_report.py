@@ -33,17 +33,19 @@ def _res(all_abs: float, cars_abs: float, d1: float = 0.8, share: float = 1.0) -
 def test_study_configs_follow_the_plan(study):
     plan = study.PLANS["full"]
     li = study.study_config(plan, "r4dyn-li", 2, 0.8)
-    assert (li.epochs, li.lr_step_epochs, li.radar_start_epoch, li.radar_lr) == (4, 1, 3, 1e-5)  # paper in proportion
-    assert li.seed == 2 and li.size_wh == plan.size_wh and li.init_depth_m == plan.init_depth_m
-    assert li.init_forward_m == 0.8
-    assert li.radar_input and li.target_stride == plan.target_stride and li.use_sweeps
+    s = li.schedule  # the paper's schedule in proportion
+    assert (s.epochs, s.lr_step_epochs, s.radar_start_epoch, li.optim.radar_lr) == (4, 1, 3, 1e-5)
+    assert li.seed == 2 and li.data.size_wh == plan.size_wh and li.model.init_depth_m == plan.init_depth_m
+    assert li.model.init_forward_m == 0.8
+    assert li.data.radar_input and li.data.target_stride == plan.target_stride and li.data.use_sweeps
     ab = study.study_config(plan, study.ABLATION, 0, 0.8)
-    assert ab.init_depth_m is None and ab.init_forward_m is None and ab.velocity_loss and not ab.radar_supervision
+    assert ab.model.init_depth_m is None and ab.model.init_forward_m is None
+    assert ab.loss.velocity and not ab.data.radar_supervision
     md = study.study_config(plan, "monodepth2", 0, 0.8)
-    assert md.median_scaling and not md.velocity_loss
+    assert md.eval.median_scaling and not md.loss.velocity
     sets = study.overrides(plan, "baseline", 0, 0.8)
-    assert "epochs=4" in sets and "init_depth_m=10.0" in sets and "init_forward_m=0.8" in sets
-    assert "size_wh=[128, 64]" in sets
+    assert "schedule.epochs=4" in sets and "model.init_depth_m=10.0" in sets and "model.init_forward_m=0.8" in sets
+    assert "data.size_wh=[128, 64]" in sets
     # the r4dyn-l fork is legal: baseline and r4dyn-l differ only in fork fields
     from r4dyn.train.loop import check_fork
 
@@ -171,7 +173,7 @@ def test_radar_budget_refuses_bad_rows_before_training(budget, tmp_path, capsys)
     for argv, needle in ((["--radar-weights", "0"], "--radar-weights must be positive"),
                          (["--epochs", "6"], "--epochs: multiples of 4"),
                          (["--sizes", "128x64"], "128x64 is the study's own input size"),
-                         (["--sizes", "100x64"], "--sizes: size_wh must be multiples of 32"),
+                         (["--sizes", "100x64"], "--sizes: data.size_wh must be multiples of 32"),
                          (["--sizes", "wide"], "size must look like 576x320")):
         with pytest.raises(SystemExit) as exc:
             budget.main(["--work", str(work), "--report", str(tmp_path / "r.md"), *argv])
@@ -189,13 +191,12 @@ def test_train_resuming_continues_interrupted_runs_and_forks(study, synth_root, 
     checkpoint continues it (a fork that started is its own run), a new one starts fresh or from its fork; every
     step is trained once."""
     from r4dyn.data import NuScenesDepth
-    from r4dyn.data.spec import data_spec
     from r4dyn.train import load_preset
 
     cfg_l = load_preset("r4dyn-l").replace(size_wh=(64, 64), batch_size=2, epochs=2, radar_start_epoch=1,
                                            tensorboard=False, use_sweeps=True, target_stride=8)
     cfg_b = cfg_l.replace(radar_supervision=False, preset="baseline")
-    data = NuScenesDepth(synth_root, "v1.0-synth", spec=data_spec(cfg_l))  # 5 items: 2 steps per epoch
+    data = NuScenesDepth(synth_root, "v1.0-synth", spec=cfg_l.data)  # 5 items: 2 steps per epoch
 
     def steps(run: Path) -> list[int]:
         return [r["step"] for r in study.read_jsonl(run / "train_log.jsonl")]
@@ -296,9 +297,9 @@ def test_variants_set_the_radar_weight_and_fork_from_baseline(study):
     assert study.split_variant("r4dyn-li-w0.006") == ("r4dyn-li", 0.006)
     assert study.split_variant(study.ABLATION) == (study.ABLATION, 0.2)
     cfg = study.study_config(plan, "r4dyn-l-w0.006", 1, 0.8)
-    assert cfg.radar_loss_weight == 0.006 and cfg.preset == "r4dyn-l" and cfg.seed == 1
-    assert study.study_config(plan, "r4dyn-l", 1, 0.8).radar_loss_weight == 0.2
-    assert "radar_loss_weight=0.006" in study.overrides(plan, "r4dyn-l-w0.006", 0, 0.8)
+    assert cfg.loss.radar.weight == 0.006 and cfg.preset == "r4dyn-l" and cfg.seed == 1
+    assert study.study_config(plan, "r4dyn-l", 1, 0.8).loss.radar.weight == 0.2
+    assert "loss.radar.weight=0.006" in study.overrides(plan, "r4dyn-l-w0.006", 0, 0.8)
     from r4dyn.train.loop import check_fork
 
     check_fork(study.study_config(plan, "baseline", 1, 0.8), cfg, 30, 10)  # every grid fork is legal

@@ -59,13 +59,12 @@ def study(tmp_path_factory, _one_thread):
 
 def _radar_checkpoint() -> dict:
     """An untrained r4dyn-li checkpoint: what `load_depth_model` reads (KITTI cannot train radar supervision)."""
-    import dataclasses
 
     from r4dyn.models import RadarDepthNet
     from r4dyn.train.config import load_preset
 
     torch.manual_seed(0)
-    cfg = dataclasses.replace(load_preset("r4dyn-li"), size_wh=SIZE)
+    cfg = load_preset("r4dyn-li").replace({"data.size_wh": SIZE})
     return {"config": cfg.to_dict(), "depth_net": RadarDepthNet().state_dict()}
 
 
@@ -355,8 +354,6 @@ def test_r4dyn_transfer_subcommand_is_the_script(study, tmp_path, capsys):
 
 
 def test_supervision_labels_follow_the_paper():
-    import dataclasses
-
     from r4dyn.train.config import load_preset
     from transfer.run import supervision_label
 
@@ -364,9 +361,7 @@ def test_supervision_labels_follow_the_paper():
     assert supervision_label(load_preset("baseline"), False) == "Mv"
     assert supervision_label(load_preset("r4dyn-l"), False) == "Mvr"
     assert supervision_label(load_preset("r4dyn-li"), False) == "Mvr"
-    lidar = dataclasses.replace(load_preset("baseline"))
-    object.__setattr__(lidar, "lidar_supervision", True)  # the field other presets may not have yet
-    assert supervision_label(lidar, False) == "GT"
+    assert supervision_label(load_preset("lidar-supervised"), False) == "GT"
 
 
 def test_script_runs_from_the_repo_root():

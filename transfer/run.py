@@ -63,11 +63,11 @@ class Model:
 
     @property
     def radar_input(self) -> bool:
-        return bool(self.cfg.radar_input)
+        return bool(self.cfg.data.radar_input)
 
     @property
     def median_scaling(self) -> bool:
-        return bool(self.cfg.median_scaling)
+        return bool(self.cfg.eval.median_scaling)
 
     @property
     def supervision(self) -> str:
@@ -80,10 +80,10 @@ class Model:
 
 def supervision_label(cfg, median_scaling: bool) -> str:
     """Paper notation: 'GT' (LiDAR-supervised), else 'M' + '*' (median scaling) + 'v' (velocity) + 'r' (radar)."""
-    if getattr(cfg, "lidar_supervision", False):
+    if cfg.data.lidar_supervision:
         return "GT"
-    return "M" + ("*" if median_scaling else "") + ("v" if cfg.velocity_loss else "") + \
-        ("r" if cfg.radar_supervision else "")
+    return "M" + ("*" if median_scaling else "") + ("v" if cfg.loss.velocity else "") + \
+        ("r" if cfg.data.radar_supervision else "")
 
 
 def _names(checkpoints: Sequence[Path], presets: Sequence[str]) -> list[str]:
@@ -164,7 +164,7 @@ def evaluate_model(model: Model, frames: Sequence[Frame], kitti_root: str | Path
     from r4dyn.data import sample as S
     from simradar.progress import Progress
 
-    size_wh = tuple(int(v) for v in model.cfg.size_wh)
+    size_wh = tuple(int(v) for v in model.cfg.data.size_wh)
     if median_scaling is None:
         median_scaling = model.median_scaling
     if predict_fn is None:

@@ -294,7 +294,7 @@ class NuScenesDepth(DepthDataset):
             dep = np.zeros((h, w), dtype=np.float32)
             mask = np.zeros((h, w), dtype=bool)
             weight = np.zeros((h, w), dtype=np.float32)
-            if ref is not None and (len(boxes) or self.spec.supervision_mode == "raw"):
+            if ref is not None and (len(boxes) or R.MODES[self.spec.supervision_mode].stage == "raw"):
                 sweeps = self._sweeps(ref, R.SUPERVISION_SWEEP_OFFSETS)
                 if sweeps:
                     intensity = R.rgb_to_intensity(image.permute(1, 2, 0).numpy())
@@ -309,7 +309,7 @@ class NuScenesDepth(DepthDataset):
             valid[:n] = True
             out.update({S.RADAR_SOURCE_PIXEL: src, S.RADAR_DEPTH: dep.astype(np.float32), S.RADAR_MASK: mask,
                         S.BOXES: box_arr, S.BOXES_VALID: valid})
-            if self.spec.supervision_mode == "bilateral":
+            if R.MODES[self.spec.supervision_mode].weighted:
                 out[RADAR_WEIGHT] = weight
         if self.spec.radar_input:
             img = np.zeros((h, w), dtype=np.float32)

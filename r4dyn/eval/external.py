@@ -187,7 +187,7 @@ def evaluate_predictions(folder: str | Path, kind: str, dataroot: str | Path, ve
     if median_scaling is None:
         median_scaling = kind == "disp"
     # The items' images are not used; the smallest network size keeps reading them cheap.
-    cfg = TrainConfig(size_wh=(64, 64), radar_input=False)
+    cfg = TrainConfig().replace({"data.size_wh": (64, 64), "data.radar_input": False})
     res = evaluate(folder, dataroot, version, split=split, max_samples=max_samples, predict_fn=predict,
                    median_scaling=median_scaling, nusc=nusc, name=name or Path(folder).stem, model=(None, cfg),
                    progress=progress)

@@ -107,7 +107,7 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
             raise UserError(str(exc)) from None
     net, cfg = model
     if median_scaling is None:
-        median_scaling = bool(cfg.median_scaling)
+        median_scaling = bool(cfg.eval.median_scaling)
     if predict_fn is None:
         predict_fn = net_predictor(net, cfg)
     if nusc is None:
@@ -138,10 +138,10 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
         bar.update()
     bar.close()
     info = {"preset": cfg.preset, "median_scaling": bool(median_scaling), "samples": n, "images": len(acc.ratios),
-            "split": split, "version": version, "size_wh": list(cfg.size_wh), "gt_resolution": "native",
+            "split": split, "version": version, "size_wh": list(cfg.data.size_wh), "gt_resolution": "native",
             "structure": structure.result()}
-    if cfg.radar_input:  # which sensor the radar input came from (a model trained on another channel)
-        info["radar_input_channel"] = radar_channel or cfg.radar_input_channel
+    if cfg.data.radar_input:  # which sensor the radar input came from (a model trained on another channel)
+        info["radar_input_channel"] = radar_channel or cfg.data.radar_input_channel
     return results_from_accumulator(name, acc, info)
 
 

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torch import Tensor
 
-__all__ = ["radar_loss"]
+__all__ = ["radar_loss", "radar_term"]
 
 
 def radar_loss(depth_pred: Tensor, radar_depth_target: Tensor, mask: Tensor, weight: Tensor | None = None,
@@ -45,3 +47,12 @@ def radar_loss(depth_pred: Tensor, radar_depth_target: Tensor, mask: Tensor, wei
     if normalisation != "supervised":
         raise ValueError(f"normalisation must be 'supervised' or 'image', got {normalisation!r}")
     return diff.sum() / mask.sum().clamp(min=1).to(depth_pred.dtype)
+
+
+def radar_term(depth_pred: Tensor, radar_depth_target: Tensor, mask: Tensor, weight: Tensor | None,
+               settings: Any = None) -> Tensor:
+    """``L_r`` of one decoder scale under the settings of a training config's ``loss.radar`` section
+    (:class:`r4dyn.train.config.RadarLossConfig`; None = its defaults): ``normalisation``. A variant of ``L_r``
+    is a value of that section read here, so the trainer passes the section through unchanged."""
+    normalisation = getattr(settings, "normalisation", "supervised")
+    return radar_loss(depth_pred, radar_depth_target, mask, weight, normalisation)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -29,7 +30,7 @@ from torch import Tensor
 
 from r4dyn.geometry import warp
 from r4dyn.losses.photometric import min_reprojection, photometric_error
-from r4dyn.losses.radar import radar_loss
+from r4dyn.losses.radar import radar_term
 from r4dyn.losses.smoothness import smoothness
 from r4dyn.losses.velocity import velocity_loss
 from r4dyn.models.depth_decoder import disp_to_depth
@@ -74,8 +75,7 @@ def total_loss(
     radar_depth: Tensor | None = None,
     radar_mask: Tensor | None = None,
     radar_weight: Tensor | None = None,
-    radar_normalisation: str = "supervised",
-    radar_scales: str = "all",
+    radar: Any = None,
     weights: LossWeights | None = None,
     min_depth: float = 0.1,
     max_depth: float = 100.0,
@@ -101,9 +101,11 @@ def total_loss(
         radar_mask: ``(B, 1, H, W)`` bool association map ``W``; required with ``radar_depth``.
         radar_weight: optional ``(B, 1, H, W)`` association value ``w`` weighting ``L_r`` on ``radar_mask``
             (ablation without the binary map, see :func:`r4dyn.losses.radar_loss`).
-        radar_normalisation: ``supervised`` (mean over W, default) or ``image`` (:func:`r4dyn.losses.radar_loss`).
-        radar_scales: ``all`` (every decoder scale, upsampled, averaged; default) or ``full`` (the full-resolution
-            scale only): the paper states the multi-scale scheme for ``L_p`` and ``L_s``, not for ``L_r``.
+        radar: the settings of ``L_r``, a training config's ``loss.radar`` section
+            (:class:`r4dyn.train.config.RadarLossConfig`; None = its defaults, the paper's reading): ``scales``
+            ``all`` (every decoder scale, upsampled, averaged) or ``full`` (the full-resolution scale only; the
+            paper states the multi-scale scheme for ``L_p`` and ``L_s``, not for ``L_r``); the rest is read by
+            :func:`r4dyn.losses.radar.radar_term`.
         weights: :class:`LossWeights` (paper defaults).
         min_depth, max_depth: depth range of the disparity decoding, metres.
         automask: Monodepth2 automasking with identity reprojection errors.
@@ -126,6 +128,9 @@ def total_loss(
         raise ValueError("total_loss needs at least one disparity scale")
     if (radar_depth is None) != (radar_mask is None):
         raise ValueError("radar_depth and radar_mask must be given together")
+    radar_scales = getattr(radar, "scales", "all")
+    if radar_scales not in ("all", "full"):
+        raise ValueError(f"radar scales must be 'all' or 'full', got {radar_scales!r}")
     h, w_img = target.shape[-2:]
     K_inv = torch.linalg.inv(K.to(target.dtype))
 
@@ -158,7 +163,7 @@ def total_loss(
         l_s = l_s + smoothness(scaled_disp, img_s) / (2**scale)
 
         if radar_depth is not None and radar_mask is not None and (radar_scales == "all" or scale == 0):
-            l_r = l_r + radar_loss(depth_full, radar_depth, radar_mask, radar_weight, radar_normalisation)
+            l_r = l_r + radar_term(depth_full, radar_depth, radar_mask, radar_weight, radar)
     n = len(disps)
     l_p, l_s, mask_frac = l_p / n, l_s / n, mask_frac / n
     l_r = l_r / (n if radar_scales == "all" else 1)

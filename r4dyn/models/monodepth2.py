@@ -7,7 +7,7 @@ the ``height``, ``width`` and ``use_stereo`` entries of its training size), ``de
 ``pose_encoder.pth`` (the 6-channel pose encoder, same names) and ``pose.pth`` (``net.0`` squeeze, ``net.1`` and
 ``net.2`` the 3x3 convs, ``net.3`` the output conv). The names are those of Monodepth2's published layout; the
 mapping is checked against files built by its inverse (no network here to fetch a released model). A radar
-branch, when the config has one, keeps its random start. Use it with ``--set init_from=monodepth2:DIR``.
+branch, when the config has one, keeps its random start. Use it with ``--set model.init_from=monodepth2:DIR``.
 """
 
 from __future__ import annotations

@@ -251,5 +251,5 @@ def imagenet_weights_path(url: str = IMAGENET_URL) -> Path:
     except Exception as exc:  # URLError, HTTPError, timeouts, hash mismatch: all mean "no usable download"
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise UserError(f"cannot download the ImageNet ResNet-18 weights from {url} ({first}); download "
-                         f"{name} elsewhere and pass --set pretrained_path=FILE") from None
+                         f"{name} elsewhere and pass --set model.pretrained_path=FILE") from None
     return path

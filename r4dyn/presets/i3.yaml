@@ -1,3 +1,4 @@
 base: i2
-radar_supervision: true
+data:
+  radar_supervision: true
 notes: {summary: 'table 3 I3: I2 + weak radar supervision L_r'}

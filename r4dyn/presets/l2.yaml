@@ -1,3 +1,4 @@
 base: r4dyn-l
-radar_supervision_mode: raw
+data:
+  supervision_mode: raw
 notes: {summary: 'table 2 L2: L1 + L_r with raw points (every projected point of the 7 sweeps at its pixel)'}

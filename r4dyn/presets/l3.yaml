@@ -1,3 +1,4 @@
 base: r4dyn-l
-radar_supervision_mode: box
+data:
+  supervision_mode: box
 notes: {summary: 'table 2 L3: L2 + points filtered with the GT boxes, at their pixel'}

@@ -1,3 +1,4 @@
 base: r4dyn-l
-radar_supervision_mode: binary
+data:
+  supervision_mode: binary
 notes: {summary: 'table 2 L5: L4 + binary map W, target = radar depth'}

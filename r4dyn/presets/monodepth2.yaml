@@ -1,4 +1,6 @@
 base: baseline
-velocity_loss: false
-median_scaling: true
+loss:
+  velocity: false
+eval:
+  median_scaling: true
 notes: {summary: 'Monodepth2 protocol: photometric + smoothness, no velocity loss, median-scaled evaluation (M*)'}

@@ -1,3 +1,4 @@
 base: r4dyn-l
-radar_input: true
+data:
+  radar_input: true
 notes: {summary: 'R4Dyn-L + radar input (late fusion; 4 sweeps t-3..t0, min-pooled)'}

@@ -25,7 +25,6 @@ from r4dyn.radar.accumulate import (
     project_radar,
 )
 from r4dyn.radar.expand import (
-    SUPERVISION_MODES,
     AssociationMaps,
     bilateral_association,
     domain_sigmas,
@@ -48,6 +47,7 @@ from r4dyn.radar.filters import (
     project_boxes_2d,
 )
 from r4dyn.radar.image import minpool_filter, radar_input_depth, sparse_depth_image, window_starts
+from r4dyn.radar.modes import MODES, SUPERVISION_MODES, SupervisionMode, supervision_mode
 
 __all__ = [
     "DETECTOR_SUPERVISION_CLASSES",
@@ -55,7 +55,10 @@ __all__ = [
     "NUM_INPUT_SWEEPS",
     "NUM_SUPERVISION_SWEEPS",
     "SUPERVISION_CATEGORY_PREFIXES",
+    "MODES",
     "SUPERVISION_MODES",
+    "SupervisionMode",
+    "supervision_mode",
     "SUPERVISION_SWEEP_OFFSETS",
     "AccumulatedRadar",
     "AssociationMaps",

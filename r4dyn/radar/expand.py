@@ -40,6 +40,7 @@ import numpy as np
 
 from r4dyn.radar.accumulate import AccumulatedRadar, Sweep, accumulate_sweeps, project_radar
 from r4dyn.radar.filters import CLUTTER_BETA_M, SIDE_FRACTION, TOP_FRACTION, filter_radar
+from r4dyn.radar.modes import supervision_mode
 from simradar.geometry import in_image, pixel_index
 
 # Duplication rows as fractions of the box height from its top: the middle and the lower third.
@@ -49,15 +50,6 @@ SIGMA_R: float = 1e-5  # supplementary: sigma_r = 1e-5 (on intensity * intensity
 INTENSITY_SCALE: float = 1e-4  # our choice: sigma_r / intensity_scale = 0.1 grey levels in [0, 1]
 GAMMA: float = 0.5  # our choice of the binary-map threshold
 _MIN_SIGMA_PX: float = 1e-3  # floor for sigma_d (a point on the box top/side edge: s = 0)
-
-#: Weak-supervision variants of the paper's ablation (table 2), each one step more than the previous:
-#: ``raw`` (L2: every projected radar point supervises its own pixel), ``box`` (L3: only the points kept by the
-#: box filters, at their own pixel), ``bilateral`` (L4: + duplication and bilateral expansion, the loss weighted
-#: by the association value w, no threshold), ``binary`` (L5: + binary map W = [w > gamma]), ``gradient`` (L6 =
-#: R4Dyn-L: + depth-gradient-preserving target, applied in the trainer). The maps of ``binary`` and
-#: ``gradient`` are the same; the modes differ in r4dyn.train.loop.
-SUPERVISION_MODES: tuple[str, ...] = ("raw", "box", "bilateral", "binary", "gradient")
-
 
 def rgb_to_intensity(image: np.ndarray) -> np.ndarray:
     """(H,W) float32 intensity in [0, 1] from an (H,W,3) RGB image (uint8 0..255, or float in [0, 1]).
@@ -266,21 +258,20 @@ def prepare_supervision(radar: Sequence[Sweep] | AccumulatedRadar, T_cam_from_re
     text's "via duplication and accumulation we obtain R_d", filtered to R_df, would duplicate first;
     then copies of upper-half points would survive the object focus, so we follow the figure.)
 
-    mode (one of SUPERVISION_MODES, the ablation rows of paper table 2): ``raw`` stops after the
+    mode (a name of :data:`r4dyn.radar.modes.MODES`, the ablation rows of paper table 2): ``raw`` stops after the
     projection (:func:`point_maps` of all projected points, boxes unused), ``box`` after the filters
     (:func:`point_maps` of R_df), ``bilateral`` runs the association with gamma = 0 (mask = w > 0, the
     caller weights the loss by ``weight``), ``binary`` and ``gradient`` are the full pipeline.
     """
-    if mode not in SUPERVISION_MODES:
-        raise ValueError(f"unknown supervision mode {mode!r} (choose from {', '.join(SUPERVISION_MODES)})")
+    row = supervision_mode(mode)
     acc = radar if isinstance(radar, AccumulatedRadar) else accumulate_sweeps(radar)
     h, w = np.asarray(intensity).shape[:2]
     proj = project_radar(acc.points, T_cam_from_ref, K, (w, h), min_depth_m=min_depth_m)
-    if mode == "raw":
+    if row.stage == "raw":
         return point_maps(proj.uv, proj.depth, (w, h))
     idx, box_index = filter_radar(proj.uv, proj.depth, boxes, beta_m, top_fraction, side_fraction)
-    if mode == "box":
+    if row.stage == "box":
         return point_maps(proj.uv[idx], proj.depth[idx], (w, h))
     uv_d, d_d, bi_d, _ = duplicate_points(proj.uv[idx], proj.depth[idx], box_index, boxes, row_fractions)
     return bilateral_association(uv_d, d_d, bi_d, boxes, intensity, sigma_r, intensity_scale,
-                                 0.0 if mode == "bilateral" else gamma, c)
+                                 gamma if row.gamma else 0.0, c)

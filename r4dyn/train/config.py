@@ -1,66 +1,58 @@
-"""Training configuration: a frozen dataclass with a YAML round trip, the paper presets and its ablation rows.
+"""Training configuration: a tree of frozen sections with a YAML round trip, the paper presets and its ablation rows.
+
+``TrainConfig`` holds ``preset``, ``seed``, ``notes`` and the sections ``data`` (the
+:class:`r4dyn.data.spec.DataSpec` the dataset is built with), ``optim``, ``schedule``, ``loss`` (with ``loss.radar``
+for ``L_r``), ``model``, ``eval`` and ``run``. A key is addressed by its dotted path (``--set loss.radar.weight=0.02``);
+the flat names of configs written before 2026-12-24 (``radar_loss_weight``) are read through :data:`LEGACY_KEYS`.
+Which fields a fork or a resumed run may change is field metadata (:mod:`r4dyn.settings`), not a list.
 
 Paper section 4.1: Adam (0.9, 0.999), batch 16, 40 epochs, lr 2e-4 halved every 10 epochs, 576x320 input,
 neighbours t-1 / t+1, loss weights lambda_1 = 1e-3, lambda_2 = 0.02, lambda_3 = 0.2; radar supervision from
 epoch 30 with lr 1e-5 halved after 8 epochs.
 
-Radar (wired in :func:`r4dyn.train.loop.train`, see :mod:`r4dyn.train.loop`):
+Radar (wired in :func:`r4dyn.train.loop.train`):
 
-* ``radar_supervision``: weak radar loss ``L_r`` (weight ``radar_loss_weight``, paper lambda_3 = 0.2) from epoch
-  ``radar_start_epoch`` (paper 30; 0 in tests) on; from then the lr is ``radar_lr`` (1e-5) multiplied by
-  ``lr_gamma`` every ``radar_lr_step_epochs`` (8) epochs. The dataset produces the association maps
-  (``NuScenesDepth(radar_supervision=True)``, switched on by ``train``).
-* ``radar_input``: :class:`r4dyn.models.RadarDepthNet` (r4dyn-li) fed the sample's ``radar_image`` (sparse radar
-  depth of 4 sweeps t-3..t0, metres, 0 = no radar point).
+* ``data.radar_supervision``: weak radar loss ``L_r`` (weight ``loss.radar.weight``, paper lambda_3 = 0.2) from epoch
+  ``schedule.radar_start_epoch`` (paper 30; 0 in tests) on; from then the lr is ``optim.radar_lr`` (1e-5) multiplied
+  by ``schedule.lr_gamma`` every ``schedule.radar_lr_step_epochs`` (8) epochs. The dataset produces the association
+  maps from the first epoch on.
+* ``data.radar_input``: :class:`r4dyn.models.RadarDepthNet` (r4dyn-li) fed the sample's ``radar_image`` (sparse
+  radar depth of 4 sweeps t-3..t0, metres, 0 = no radar point).
 
-Ablations (paper tables 2-4; defaults are the full method, so the four main presets are unaffected):
-
-* ``radar_supervision_mode`` (table 2, L2-L6), one of :data:`r4dyn.radar.SUPERVISION_MODES`: ``raw`` (L2,
-  every projected point of the 7 accumulated sweeps supervises its own pixel), ``box`` (L3, only the
-  box-filtered points), ``bilateral`` (L4, + duplication and bilateral expansion, ``L_r`` weighted by the
-  association value), ``binary`` (L5, + binary map W), ``gradient`` (L6 = R4Dyn-L, + depth-gradient
-  preservation). The target is the radar depth itself in every mode but ``gradient``.
-* ``box_source: detector`` + ``boxes_file`` (L7): detector boxes JSON read instead of the projected annotation
-  boxes (layout in :func:`r4dyn.radar.parse_boxes_file`; boxes below ``boxes_min_score`` are dropped). The
-  ``l7`` preset names no file: pass one with ``--set boxes_file=PATH``.
-* ``radar_input_sweeps`` / ``radar_input_doppler`` / ``radar_input_minpool`` (table 3, I2-I6): sweeps
-  t-(n-1)..t0 of the input (I2, I3: 1), Doppler compensation of the accumulation (I4: off), sliding-window
-  min-pooling (I2-I5: off).
-* ``radar_supervision_channel`` / ``radar_input_channel``: the nuScenes sample_data channel the radar supervision
-  and the radar input are read from (default ``RADAR_FRONT``; ``RADAR_FRONT_SIM`` is the simulated radar of a
-  ``simradar nuscenes`` derived table set, ``--version V-simradar``); ``r4dyn train --radar-channel`` sets both.
-* ``radar_percentage`` (table 4): percentage of the radar detections kept in the dataset, both for the input
-  and the supervision (:func:`r4dyn.radar.detection_keep_mask`, seeded by ``seed``; 0 = no radar at all).
-* ``lidar_supervision`` (the paper's Lin et al. row, preset ``lidar-supervised``): the network is trained
-  with the L1 loss :func:`r4dyn.losses.lidar_l1_loss` on the projected LiDAR sweep of the key frame only
-  (no photometric, smoothness, velocity or radar term; needs ``use_sweeps: false``).
+Ablations (paper tables 2-4; defaults are the full method): ``data.supervision_mode`` (table 2, L2-L6, the registry
+:data:`r4dyn.radar.MODES`), ``data.box_source: detector`` + ``data.boxes_file`` (L7: detector boxes JSON instead of
+the projected annotation boxes, layout in :func:`r4dyn.radar.parse_boxes_file`; the ``l7`` preset names no file:
+pass one with ``--set data.boxes_file=PATH``), ``data.input_sweeps`` / ``input_doppler`` / ``input_minpool`` (table 3,
+I2-I6), ``data.radar_supervision_channel`` / ``radar_input_channel`` (``RADAR_FRONT``, or ``RADAR_FRONT_SIM`` of a
+``simradar nuscenes`` derived table set; ``r4dyn train --radar-channel`` sets both), ``data.radar_percentage``
+(table 4, seeded by ``seed``; 0 = no radar), ``data.lidar_supervision`` (the paper's Lin et al. row: the L1 to the
+projected LiDAR of key frames only, :func:`r4dyn.losses.lidar_l1_loss`; needs ``data.use_sweeps: false``).
 
 Readings the paper leaves open (defaults: this implementation's first choice; the synthetic study reports both):
-``radar_loss_normalisation`` (``supervised``: ``L_r`` is the mean over the supervised pixels W, as the text's "each
-of the N image pixels p where W is positive" reads; ``image``: over every pixel, as the equation's sum over I
-reads), ``radar_loss_scales`` (``all`` decoder scales like ``L_p``, or the ``full``-resolution one only) and
-``radar_reset_optimizer`` (a fresh Adam at the radar start instead of the moments of the earlier epochs).
+``loss.radar.normalisation`` (``supervised``: ``L_r`` is the mean over the supervised pixels W, as the text's "each of
+the N image pixels p where W is positive" reads; ``image``: over every pixel, as the equation's sum over I reads),
+``loss.radar.scales`` (``all`` decoder scales like ``L_p``, or the ``full``-resolution one only) and
+``optim.radar_reset`` (a fresh Adam at the
+radar start instead of the moments of the earlier epochs).
 
-Initialisation (:mod:`r4dyn.models.init`; defaults = Monodepth2's, the paper's setting):
+Initialisation (``model``; :mod:`r4dyn.models.init`; defaults = Monodepth2's, the paper's setting): ``init_depth_m``
+(the decoder's disparity biases start every scale near this depth, metres), ``init_forward_m`` (the pose head's
+translation bias starts as this forward motion, metres per frame along the optical axis), ``init_from:
+monodepth2:DIR`` (depth and pose networks from a Monodepth2 model folder, :mod:`r4dyn.models.monodepth2`; a radar
+branch keeps its random start), ``pretrained: imagenet`` (torchvision's ImageNet ResNet-18 through ``torch.hub``, one
+clear line when offline) or ``pretrained_path`` (a local copy). The paper's numbers assume ImageNet weights.
+``model.min_depth`` / ``max_depth``: the disparity decoding range (metres).
 
-* ``init_depth_m``: the depth decoder's disparity biases start every scale near this depth (metres);
-* ``init_forward_m``: the pose head's translation bias starts as this forward motion (metres per frame at the
-  camera rate, along the optical axis);
-* ``init_from: monodepth2:DIR`` starts the depth and pose networks from a Monodepth2 model folder
-  (:mod:`r4dyn.models.monodepth2`; a radar branch keeps its random start; the bias options above still apply after);
-* ``pretrained: imagenet`` loads torchvision's ImageNet ResNet-18 into the encoders through ``torch.hub`` (one
-  clear line when offline); ``pretrained_path`` loads a local copy. The paper's numbers assume ImageNet weights.
+Schedule: :func:`paper_schedule` gives the paper's epochs, lr steps and radar start in proportion to a shorter run
+(radar from 75 %, lr halved at every 25 %); the radar lr stays the paper's 1e-5.
 
-Schedule: :func:`paper_schedule` gives the paper's epochs, lr steps and radar start in proportion to a shorter
-run (radar from 75 %, lr halved at every 25 %); the radar lr stays the paper's 1e-5.
-
-Evaluation and validation: ``median_scaling`` (per-image median scaling, the paper's M*; true for monodepth2,
-read by ``r4dyn eval --median-scaling auto``); ``val_every`` / ``val_samples`` (periodic validation,
+Evaluation and validation: ``eval.median_scaling`` (per-image median scaling, the paper's M*; true for monodepth2,
+read by ``r4dyn eval --median-scaling auto``); ``run.val_every`` / ``run.val_samples`` (periodic validation,
 :mod:`r4dyn.train.validate`; 0 = off).
 
-Trainer (see :mod:`r4dyn.train.loop`): ``amp`` (autocast on CUDA with ``amp_dtype`` ``bf16`` or ``fp16``, the
-latter with a GradScaler; a no-op with a warning on the CPU), ``tensorboard`` / ``log_every`` / ``image_every``
-(TensorBoard scalars and images under ``<run>/tensorboard``).
+Trainer (``run``, see :mod:`r4dyn.train.loop`): ``amp`` (autocast on CUDA with ``amp_dtype`` ``bf16`` or ``fp16``,
+the latter with a GradScaler; a no-op with a warning on the CPU), ``tensorboard`` / ``log_every`` / ``image_every``
+(TensorBoard scalars and images under ``<run>/tensorboard``), ``num_workers``, ``checkpoint_every``, ``keep_last``.
 """
 
 from __future__ import annotations
@@ -68,229 +60,232 @@ from __future__ import annotations
 import dataclasses
 import importlib.resources
 import math
-import typing
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from simradar.typed import checked_value
+from r4dyn.data.spec import DataSpec
+from r4dyn.settings import FORK, RESUME, build, changeable, check_section, flatten, merged, to_plain, updated
 
-__all__ = ["PRESET_DIR", "PRESETS", "TrainConfig", "load_preset", "note_overrides", "paper_schedule", "preset_names"]
+__all__ = ["LEGACY_KEYS", "PRESET_DIR", "PRESETS", "EvalConfig", "LossConfig", "ModelConfig", "OptimConfig",
+           "RadarLossConfig", "RunConfig", "ScheduleConfig", "TrainConfig", "canonical_key", "load_preset",
+           "note_overrides", "paper_schedule", "preset_names"]
 
-#: The preset YAML files, package data of r4dyn (``r4dyn/presets/``).
+#: The preset YAML files, package data of r4dyn (``r4dyn/presets/``); the presets are the files found there.
 PRESET_DIR = importlib.resources.files("r4dyn") / "presets"
-PRESETS = ("monodepth2", "baseline", "r4dyn-l", "r4dyn-li", "lidar-supervised",
-           "l1", "l2", "l3", "l4", "l5", "l6", "l7", "i1", "i2", "i3", "i4", "i5", "i6")
-#: Mirrors r4dyn.radar.SUPERVISION_MODES (kept here so the config does not import the radar stack).
-SUPERVISION_MODES = ("raw", "box", "bilateral", "binary", "gradient")
+PRESETS = tuple(sorted(p.name.removesuffix(".yaml") for p in PRESET_DIR.iterdir() if p.name.endswith(".yaml")))
 AMP_DTYPES = ("bf16", "fp16")
-BOX_SOURCES = ("annotations", "detector")
-#: ``pretrained`` values: None (random init, or ``pretrained_path``) or the torchvision ImageNet weights.
+#: ``model.pretrained`` values: None (random init, or ``pretrained_path``) or the torchvision ImageNet weights.
 PRETRAINED = (None, "imagenet")
+RADAR_NORMALISATIONS = ("supervised", "image")
+RADAR_SCALES = ("all", "full")
+
+
+def _at_least(section, minimum: int, *names: str) -> None:
+    for name in names:
+        if getattr(section, name) < minimum:
+            raise ValueError(f"{name} must be >= {minimum}, got {getattr(section, name)}")
+
+
+def _one_of(section, name: str, choices: tuple) -> None:
+    if getattr(section, name) not in choices:
+        raise ValueError(f"{name} must be one of {', '.join(map(str, choices))}, got {getattr(section, name)!r}")
 
 
 @dataclass(frozen=True)
-class TrainConfig:
-    """All settings of one training run (stored as ``config.yaml`` and inside every checkpoint)."""
+class OptimConfig:
+    """Adam (paper 4.1): ``lr`` 2e-4, ``betas`` (0.9, 0.999), ``batch_size`` 16 per process; ``radar_lr`` 1e-5 from
+    the radar start, with a fresh Adam there when ``radar_reset``."""
 
-    preset: str = "baseline"
-    # optimisation (paper 4.1)
     lr: float = 2e-4
     betas: tuple[float, float] = (0.9, 0.999)
     batch_size: int = 16
-    epochs: int = 40
+    radar_lr: float = field(default=1e-5, metadata=FORK)
+    radar_reset: bool = field(default=False, metadata=FORK)
+
+    def __post_init__(self) -> None:
+        v = self.betas
+        if not isinstance(v, list | tuple) or len(v) != 2 or not all(
+                isinstance(x, int | float) and not isinstance(x, bool) for x in v):
+            raise ValueError(f"betas must be two numbers, e.g. betas=[0.9,0.999], got {v!r}")
+        object.__setattr__(self, "betas", tuple(float(b) for b in v))
+        if not all(math.isfinite(b) and 0.0 <= b < 1.0 for b in self.betas):
+            raise ValueError(f"betas must be two numbers in [0, 1) (Adam's moment decays), got {list(self.betas)}")
+        check_section(self)
+        _at_least(self, 1, "batch_size")
+        if self.lr <= 0 or self.radar_lr <= 0:
+            raise ValueError(f"lr and radar_lr must be positive, got {self.lr}, {self.radar_lr}")
+
+
+@dataclass(frozen=True)
+class ScheduleConfig:
+    """Epochs and the per-epoch learning-rate schedule (:func:`r4dyn.train.loop.lr_factor`): the lr times ``lr_gamma``
+    every ``lr_step_epochs``; from ``radar_start_epoch`` (with radar supervision) ``optim.radar_lr`` times
+    ``lr_gamma`` every ``radar_lr_step_epochs``."""
+
+    epochs: int = field(default=40, metadata=RESUME)
     lr_step_epochs: int = 10
     lr_gamma: float = 0.5
-    # losses
-    velocity_loss: bool = True
+    radar_start_epoch: int = 30
+    radar_lr_step_epochs: int = field(default=8, metadata=FORK)
+
+    def __post_init__(self) -> None:
+        check_section(self)
+        _at_least(self, 1, "epochs", "lr_step_epochs", "radar_lr_step_epochs")
+        _at_least(self, 0, "radar_start_epoch")
+        if not 0.0 < self.lr_gamma <= 1.0:  # the lr is multiplied by it every lr_step_epochs: a decay
+            raise ValueError(f"lr_gamma must be in (0, 1] (the lr decay factor of each step), got {self.lr_gamma}")
+
+
+@dataclass(frozen=True)
+class RadarLossConfig:
+    """``L_r`` (paper Eq. radar_loss, :func:`r4dyn.losses.radar_loss`): ``weight`` lambda_3 (0.2), and the readings
+    the paper leaves open (module docstring): ``normalisation``, ``scales``. A fork may change all."""
+
+    weight: float = field(default=0.2, metadata=FORK)
+    normalisation: str = field(default="supervised", metadata=FORK)
+    scales: str = field(default="all", metadata=FORK)
+
+    def __post_init__(self) -> None:
+        check_section(self)
+        if self.weight < 0:
+            raise ValueError(f"weight must be >= 0 (a loss weight), got {self.weight}")
+        _one_of(self, "normalisation", RADAR_NORMALISATIONS)
+        _one_of(self, "scales", RADAR_SCALES)
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    """The self-supervised objective: ``smoothness_weight`` lambda_1 (1e-3, times 1/2^s per scale), ``velocity``
+    (the weak velocity loss on) with ``velocity_weight`` lambda_2 (0.02), Monodepth2's ``automask``, and ``radar``."""
+
     smoothness_weight: float = 1e-3
+    velocity: bool = True
     velocity_weight: float = 0.02
+    automask: bool = True
+    radar: RadarLossConfig = field(default_factory=RadarLossConfig)
+
+    def __post_init__(self) -> None:
+        check_section(self)
+        for name in ("smoothness_weight", "velocity_weight"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0 (a loss weight), got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The networks: the disparity decoding range ``min_depth`` / ``max_depth`` (metres) and the initialisation
+    (module docstring; None = Monodepth2's random heads, the paper's setting)."""
+
     min_depth: float = 0.1
     max_depth: float = 100.0
-    automask: bool = True
-    # radar (see module docstring)
-    radar_input: bool = False
-    radar_supervision: bool = False
-    radar_loss_weight: float = 0.2
-    radar_start_epoch: int = 30
-    radar_lr: float = 1e-5
-    radar_lr_step_epochs: int = 8
-    # readings of the paper's text it leaves open (defaults: the ones this implementation chose first)
-    radar_loss_normalisation: str = "supervised"
-    radar_loss_scales: str = "all"
-    radar_reset_optimizer: bool = False
-    # ablations (module docstring; defaults = the full method)
-    radar_supervision_mode: str = "gradient"
-    box_source: str = "annotations"
-    boxes_file: str | None = None
-    boxes_min_score: float = 0.0
-    radar_input_sweeps: int = 4
-    radar_input_doppler: bool = True
-    radar_input_minpool: bool = True
-    radar_percentage: float = 100.0
-    lidar_supervision: bool = False
-    # radar channels (e.g. RADAR_FRONT_SIM of a `simradar nuscenes` derived table set)
-    radar_supervision_channel: str = "RADAR_FRONT"
-    radar_input_channel: str = "RADAR_FRONT"
-    # data
-    size_wh: tuple[int, int] = (576, 320)
-    augment: bool = True
-    day_clear_only: bool = True
-    use_sweeps: bool = False
-    target_stride: int = 1
-    # initialisation (module docstring): None = Monodepth2's (random heads; the paper's setting)
     init_depth_m: float | None = None
     init_forward_m: float | None = None
     pretrained: str | None = None
-    init_from: str | None = None
-    # evaluation: median scaling of predictions (the paper's M* rows, e.g. monodepth2)
-    median_scaling: bool = False
-    # run
-    seed: int = 0
-    num_workers: int = 0
-    checkpoint_every: int = 1000
-    keep_last: int = 3
     pretrained_path: str | None = None
-    amp: bool = False
-    amp_dtype: str = "bf16"
-    tensorboard: bool = True
-    val_every: int = 0
-    val_samples: int = 16
-    log_every: int = 10
-    image_every: int = 200
-    notes: dict[str, str] = field(default_factory=dict)
-
-    def _coerce_scalars(self) -> None:
-        """Numbers given as strings become numbers of the field's type: YAML 1.1 reads ``5e-05`` (no dot) as a
-        string, and ``--set radar_lr=5e-05`` must still mean 5e-5. Anything else raises a one-line ValueError."""
-        for f in fields(self):
-            optional = str(f.type).endswith(" | None")
-            kind = {"float": float, "int": int}.get(str(f.type).removesuffix(" | None"))
-            v = getattr(self, f.name)
-            if optional and v is None:
-                continue
-            if kind is None or isinstance(v, bool):
-                if kind is not None:
-                    raise ValueError(f"{f.name} must be a number, got {v!r}")
-                continue
-            if isinstance(v, str) or (kind is float and isinstance(v, int)):
-                try:
-                    object.__setattr__(self, f.name, kind(float(v)) if kind is float else int(v))
-                except ValueError:
-                    raise ValueError(f"{f.name} must be a number, got {v!r}") from None
-            elif kind is int and isinstance(v, float):
-                if not v.is_integer():
-                    raise ValueError(f"{f.name} must be an integer, got {v!r}")
-                object.__setattr__(self, f.name, int(v))
-
-    def _check_types(self) -> None:
-        """Every field against its annotation (:func:`simradar.typed.checked_value`, SimConfig's check): bool fields
-        take only YAML true/false (a string such as "maybe" would read as true), every float is finite (NaN passes
-        every ``<`` check below and would reach the optimiser)."""
-        hints = typing.get_type_hints(type(self))
-        for f in fields(self):
-            if f.name in ("betas", "size_wh", "notes"):  # checked with their own messages
-                continue
-            v = getattr(self, f.name)
-            try:
-                checked_value(v, hints[f.name])
-            except ValueError as e:
-                raise ValueError(f"{f.name} must be {e}, got {v!r}") from None
-        if not all(math.isfinite(b) and 0.0 <= b < 1.0 for b in self.betas):
-            raise ValueError(f"betas must be two numbers in [0, 1) (Adam's moment decays), got {list(self.betas)}")
+    init_from: str | None = None
 
     def __post_init__(self) -> None:
-        self._coerce_scalars()
-        for name in ("betas", "size_wh"):
-            v = getattr(self, name)
-            if not isinstance(v, list | tuple) or len(v) != 2 or not all(
-                    isinstance(x, int | float) and not isinstance(x, bool) for x in v):
-                raise ValueError(f"{name} must be two numbers, e.g. {name}=[576,320], got {v!r}")
-        object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
-        self._check_types()
-        if any(float(x) != int(x) for x in self.size_wh):
-            raise ValueError(f"size_wh must be whole pixels, got {self.size_wh!r}")
-        object.__setattr__(self, "size_wh", tuple(int(s) for s in self.size_wh))
-        if not isinstance(self.notes, dict):
-            raise ValueError(f"notes must be a mapping, got {self.notes!r}")
-        object.__setattr__(self, "notes", dict(self.notes))
-        w, h = self.size_wh
-        if w % 32 or h % 32 or min(w, h) < 64 or max(w, h) > 4096:
-            raise ValueError(f"size_wh must be multiples of 32 between 64 and 4096 (the 1/32 encoder map needs two "
-                             f"pixels a side), got {self.size_wh}")
-        for name in ("batch_size", "epochs", "lr_step_epochs", "checkpoint_every", "radar_input_sweeps", "log_every",
-                     "image_every", "target_stride"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.keep_last < 0:
-            raise ValueError(f"keep_last must be >= 0 (0 keeps every step checkpoint), got {self.keep_last}")
-        if self.num_workers < 0:
-            raise ValueError("num_workers must be >= 0")
+        check_section(self)
         if not 0.0 < self.min_depth < self.max_depth:
             raise ValueError(f"need 0 < min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
-        if self.lr <= 0:
-            raise ValueError(f"lr must be positive, got {self.lr}")
-        if self.radar_lr <= 0 or self.radar_lr_step_epochs < 1 or self.radar_start_epoch < 0:
-            raise ValueError("need radar_lr > 0, radar_lr_step_epochs >= 1 and radar_start_epoch >= 0")
-        if not 0.0 < self.lr_gamma <= 1.0:  # the lr is multiplied by it every lr_step_epochs: a decay
-            raise ValueError(f"lr_gamma must be in (0, 1] (the lr decay factor of each step), got {self.lr_gamma}")
-        for name in ("radar_loss_weight", "smoothness_weight", "velocity_weight"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0 (a loss weight), got {getattr(self, name)}")
-        if (self.radar_loss_normalisation not in ("supervised", "image")
-                or self.radar_loss_scales not in ("all", "full")):
-            raise ValueError(f"radar_loss_normalisation must be supervised|image and radar_loss_scales all|full, got "
-                             f"{self.radar_loss_normalisation!r}, {self.radar_loss_scales!r}")
-        if self.radar_supervision_mode not in SUPERVISION_MODES:
-            raise ValueError(f"radar_supervision_mode must be one of {', '.join(SUPERVISION_MODES)}, "
-                             f"got {self.radar_supervision_mode!r}")
-        if not 0.0 <= self.radar_percentage <= 100.0:
-            raise ValueError(f"radar_percentage must be in [0, 100], got {self.radar_percentage}")
-        if self.box_source not in BOX_SOURCES:
-            raise ValueError(f"box_source must be one of {', '.join(BOX_SOURCES)}, got {self.box_source!r}")
-        if self.amp_dtype not in AMP_DTYPES:
-            raise ValueError(f"amp_dtype must be one of {', '.join(AMP_DTYPES)}, got {self.amp_dtype!r}")
         if self.init_depth_m is not None and not self.min_depth < self.init_depth_m < self.max_depth:
             raise ValueError(f"init_depth_m must lie in (min_depth, max_depth) = ({self.min_depth}, "
                              f"{self.max_depth}) m, got {self.init_depth_m}")
         if self.init_forward_m is not None and not 0.0 <= self.init_forward_m < 1e3:
             raise ValueError(f"init_forward_m must be a translation in [0, 1000) m per frame, got "
                              f"{self.init_forward_m}")
-        if self.pretrained not in PRETRAINED:
-            raise ValueError(f"pretrained must be one of {', '.join(map(str, PRETRAINED))}, got {self.pretrained!r}")
+        _one_of(self, "pretrained", PRETRAINED)
         if self.pretrained is not None and self.pretrained_path is not None:
             raise ValueError("set pretrained or pretrained_path, not both")
-        if self.init_from is not None and not (isinstance(self.init_from, str) and self.init_from.startswith(
-                "monodepth2:") and len(self.init_from) > len("monodepth2:")):
+        if self.init_from is not None and not (self.init_from.startswith("monodepth2:")
+                                               and len(self.init_from) > len("monodepth2:")):
             raise ValueError(f"init_from must be monodepth2:DIR (a Monodepth2 model folder), got {self.init_from!r}")
-        if self.val_every < 0 or self.val_samples < 1:
-            raise ValueError(f"need val_every >= 0 and val_samples >= 1, got {self.val_every}, {self.val_samples}")
-        if self.lidar_supervision and (self.radar_supervision or self.use_sweeps):
-            raise ValueError("lidar_supervision excludes radar_supervision and use_sweeps (LiDAR only on key frames)")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """How the run's predictions are scored: ``median_scaling`` (per-image median scaling, the paper's M* rows)."""
+
+    median_scaling: bool = False
+
+    def __post_init__(self) -> None:
+        check_section(self)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """The trainer: workers, checkpoints, logging, validation, mixed precision; none changes what is trained except
+    ``amp``, so a resumed run may change the others."""
+
+    num_workers: int = field(default=0, metadata=RESUME)
+    checkpoint_every: int = field(default=1000, metadata=RESUME)
+    keep_last: int = field(default=3, metadata=RESUME)
+    amp: bool = False
+    amp_dtype: str = "bf16"
+    tensorboard: bool = field(default=True, metadata=RESUME)
+    val_every: int = field(default=0, metadata=RESUME)
+    val_samples: int = field(default=16, metadata=RESUME)
+    log_every: int = field(default=10, metadata=RESUME)
+    image_every: int = field(default=200, metadata=RESUME)
+
+    def __post_init__(self) -> None:
+        check_section(self)
+        _at_least(self, 1, "checkpoint_every", "log_every", "image_every", "val_samples")
+        if self.keep_last < 0:
+            raise ValueError(f"keep_last must be >= 0 (0 keeps every step checkpoint), got {self.keep_last}")
+        _at_least(self, 0, "num_workers", "val_every")
+        _one_of(self, "amp_dtype", AMP_DTYPES)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """All settings of one training run (stored as ``config.yaml`` and inside every checkpoint)."""
+
+    preset: str = field(default="baseline", metadata=FORK)
+    seed: int = 0
+    data: DataSpec = field(default_factory=lambda: DataSpec(augment=True))
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+    notes: dict[str, str] = field(default_factory=dict, metadata=RESUME)
+
+    def __post_init__(self) -> None:
+        check_section(self)
+        # the dataset's augmentation and radar-percentage draws are the run's seed (not keys of the data section)
+        object.__setattr__(self, "data", self.data.replace(seed=self.seed, radar_seed=None))
+        w, h = self.data.size_wh
+        if w % 32 or h % 32 or min(w, h) < 64 or max(w, h) > 4096:
+            raise ValueError(f"data.size_wh must be multiples of 32 between 64 and 4096 (the 1/32 encoder map needs "
+                             f"two pixels a side), got {self.data.size_wh}")
+        if self.data.lidar_supervision and (self.data.radar_supervision or self.data.use_sweeps):
+            raise ValueError("data.lidar_supervision excludes data.radar_supervision and data.use_sweeps (LiDAR only "
+                             "on key frames)")
 
     def check_runnable(self) -> None:
         """ValueError for settings that load but cannot train (e.g. ``box_source: detector`` without a file)."""
-        if self.box_source == "detector" and not self.boxes_file:
-            raise ValueError(f"preset {self.preset}: box_source 'detector' needs a detector boxes file "
-                             "(--set boxes_file=PATH)")
+        if self.data.box_source == "detector" and not self.data.boxes_file:
+            raise ValueError(f"preset {self.preset}: data.box_source 'detector' needs a detector boxes file "
+                             "(--set data.boxes_file=PATH)")
 
     def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["betas"] = list(self.betas)
-        d["size_wh"] = list(self.size_wh)
-        return d
+        """The nested mapping stored in ``config.yaml`` and in checkpoints."""
+        return to_plain(self)
+
+    def flat(self) -> dict[str, Any]:
+        """``{dotted key: value}`` of every field (``notes`` whole)."""
+        return flatten(self.to_dict())
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown config keys: {', '.join(unknown)}")
-        if "median_scaling" not in data and data.get("preset") == "monodepth2":
-            data = {**data, "median_scaling": True}  # configs written before the field existed
-        return cls(**data)
+        """A config from its nested mapping, or from the flat mapping of a config written before the tree
+        (:data:`LEGACY_KEYS`). ValueError (one line, the dotted key) for an unknown key or a bad value."""
+        return build(cls, _nested(data))
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
@@ -309,11 +304,86 @@ class TrainConfig:
     def load(cls, path: str | Path) -> TrainConfig:
         return cls.from_yaml(Path(path).read_text())
 
-    def replace(self, **changes: Any) -> TrainConfig:
-        unknown = sorted(set(changes) - {f.name for f in fields(self)})
-        if unknown:
-            raise ValueError(f"unknown config keys: {', '.join(unknown)}")
-        return dataclasses.replace(self, **changes)
+    def replace(self, changes: dict[str, Any] | None = None, **fields_: Any) -> TrainConfig:
+        """This config with ``changes`` (``{dotted key: value}``, as ``--set`` gives them: ``{"loss.radar.weight":
+        0.02}``) and keyword fields applied: a top-level field or a whole section (``replace(seed=1)``,
+        ``replace(loss=LossConfig(...))``), or a legacy flat key (``replace(radar_loss_weight=0.02)``). Every
+        section is checked again; ValueError (one line) for an unknown key."""
+        top = {f.name for f in dataclasses.fields(self)}
+        whole = {k: v for k, v in fields_.items() if k in top and not isinstance(v, dict | list) or k == "notes"}
+        paths = {canonical_key(k): v for k, v in {**(changes or {}), **{k: v for k, v in fields_.items()
+                                                                          if k not in whole}}.items()}
+        out = dataclasses.replace(self, **whole) if whole else self
+        return updated(out, paths) if paths else out
+
+
+#: Fields a fork (``train(fork_from=...)``) may change: the radar supervision and the trainer switches (metadata).
+FORK_FIELDS: frozenset[str] = changeable(TrainConfig, "fork")
+#: Fields a resumed run may change: how long and how it logs, not what it trains (metadata).
+RESUME_FIELDS: frozenset[str] = changeable(TrainConfig, "resume")
+
+#: The flat key of every field in configs written before the tree (2026-12-24) -> its dotted key now.
+LEGACY_KEYS: dict[str, str] = {
+    "lr": "optim.lr", "betas": "optim.betas", "batch_size": "optim.batch_size", "radar_lr": "optim.radar_lr",
+    "radar_reset_optimizer": "optim.radar_reset",
+    "epochs": "schedule.epochs", "lr_step_epochs": "schedule.lr_step_epochs", "lr_gamma": "schedule.lr_gamma",
+    "radar_start_epoch": "schedule.radar_start_epoch", "radar_lr_step_epochs": "schedule.radar_lr_step_epochs",
+    "velocity_loss": "loss.velocity", "smoothness_weight": "loss.smoothness_weight",
+    "velocity_weight": "loss.velocity_weight", "automask": "loss.automask", "radar_loss_weight": "loss.radar.weight",
+    "radar_loss_normalisation": "loss.radar.normalisation", "radar_loss_scales": "loss.radar.scales",
+    "min_depth": "model.min_depth", "max_depth": "model.max_depth", "init_depth_m": "model.init_depth_m",
+    "init_forward_m": "model.init_forward_m", "pretrained": "model.pretrained",
+    "pretrained_path": "model.pretrained_path", "init_from": "model.init_from",
+    "radar_input": "data.radar_input", "radar_supervision": "data.radar_supervision",
+    "radar_supervision_mode": "data.supervision_mode", "box_source": "data.box_source",
+    "boxes_file": "data.boxes_file", "boxes_min_score": "data.boxes_min_score",
+    "radar_input_sweeps": "data.input_sweeps", "radar_input_doppler": "data.input_doppler",
+    "radar_input_minpool": "data.input_minpool", "radar_percentage": "data.radar_percentage",
+    "lidar_supervision": "data.lidar_supervision", "radar_supervision_channel": "data.radar_supervision_channel",
+    "radar_input_channel": "data.radar_input_channel", "size_wh": "data.size_wh", "augment": "data.augment",
+    "day_clear_only": "data.day_clear_only", "use_sweeps": "data.use_sweeps", "target_stride": "data.target_stride",
+    "median_scaling": "eval.median_scaling",
+    "num_workers": "run.num_workers", "checkpoint_every": "run.checkpoint_every", "keep_last": "run.keep_last",
+    "amp": "run.amp", "amp_dtype": "run.amp_dtype", "tensorboard": "run.tensorboard", "val_every": "run.val_every",
+    "val_samples": "run.val_samples", "log_every": "run.log_every", "image_every": "run.image_every",
+}
+
+
+def canonical_key(key: str) -> str:
+    """The dotted key of ``key`` (a dotted key, or a flat one of :data:`LEGACY_KEYS`)."""
+    return LEGACY_KEYS.get(key, key)
+
+
+def _put(tree: dict[str, Any], path: str, value: Any) -> None:
+    *heads, leaf = path.split(".")
+    node = tree
+    for h in heads:
+        node = node.setdefault(h, {})
+        if not isinstance(node, dict):
+            raise ValueError(f"{h} must be a mapping of config keys, got {node!r}")
+    node[leaf] = value
+
+
+def _nested(data: dict[str, Any]) -> dict[str, Any]:
+    """A config mapping in the tree's shape: flat legacy keys moved to their sections (a mapping may mix both, as a
+    preset written before the tree with a base written after it does); a monodepth2 config written before
+    ``median_scaling`` existed scores with median scaling."""
+    if not isinstance(data, dict):
+        raise ValueError(f"a config must be a mapping, got {data!r}")
+    legacy = [k for k in data if k in LEGACY_KEYS]
+    out: dict[str, Any] = {}
+    for k, v in data.items():
+        if k in LEGACY_KEYS:
+            continue
+        if isinstance(v, dict) and k != "notes":
+            out[k] = {**v}
+        else:
+            out[k] = v
+    for k in legacy:
+        _put(out, LEGACY_KEYS[k], data[k])
+    if legacy and "median_scaling" not in data and data.get("preset") == "monodepth2":
+        _put(out, "eval.median_scaling", True)  # configs written before the field existed
+    return out
 
 
 #: The paper's schedule (section 4.1): 40 epochs, lr halved every 10, radar supervision from epoch 30 with its own
@@ -322,7 +392,8 @@ PAPER_EPOCHS, PAPER_LR_STEP, PAPER_RADAR_START, PAPER_RADAR_LR_STEP = 40, 10, 30
 
 
 def paper_schedule(epochs: int) -> dict[str, int]:
-    """The paper's schedule in proportion to a run of ``epochs`` epochs (a multiple of 4), as config fields.
+    """The paper's schedule in proportion to a run of ``epochs`` epochs (a multiple of 4), as dotted config keys
+    (``cfg.replace(paper_schedule(8))``).
 
     ``lr_step_epochs = epochs / 4`` (halving at 25 %, 50 %, 75 % of the run), ``radar_start_epoch = 3 epochs / 4``,
     ``radar_lr_step_epochs = max(1, round(epochs / 5))`` (8 of 40); ``epochs = 40`` gives the paper's numbers. The
@@ -330,9 +401,9 @@ def paper_schedule(epochs: int) -> dict[str, int]:
     """
     if epochs < 4 or epochs % 4:
         raise ValueError(f"the paper's schedule in proportion needs a multiple of 4 epochs, got {epochs}")
-    return {"epochs": epochs, "lr_step_epochs": epochs * PAPER_LR_STEP // PAPER_EPOCHS,
-            "radar_start_epoch": epochs * PAPER_RADAR_START // PAPER_EPOCHS,
-            "radar_lr_step_epochs": max(1, round(epochs * PAPER_RADAR_LR_STEP / PAPER_EPOCHS))}
+    return {"schedule.epochs": epochs, "schedule.lr_step_epochs": epochs * PAPER_LR_STEP // PAPER_EPOCHS,
+            "schedule.radar_start_epoch": epochs * PAPER_RADAR_START // PAPER_EPOCHS,
+            "schedule.radar_lr_step_epochs": max(1, round(epochs * PAPER_RADAR_LR_STEP / PAPER_EPOCHS))}
 
 
 def preset_names() -> tuple[str, ...]:
@@ -373,7 +444,11 @@ def _preset_fields(ref: str | Path, chain: tuple[str, ...] = ()) -> dict[str, An
     if not isinstance(data, dict):
         raise ValueError(f"preset {ref}: the YAML must be a mapping")
     base = data.pop("base", None)
-    fields_ = {}
+    try:
+        data = _nested(data)
+    except ValueError as exc:
+        raise ValueError(f"preset {ref}: {exc}") from None
+    fields_: dict[str, Any] = {}
     if base is not None:
         try:
             fields_ = _preset_fields(_base_ref(str(base), folder), (*chain, str(ref)))
@@ -381,7 +456,7 @@ def _preset_fields(ref: str | Path, chain: tuple[str, ...] = ()) -> dict[str, An
             if folder is None or str(exc).startswith(f"preset {ref}"):
                 raise
             raise ValueError(f"preset {ref}: base {base}: {exc}") from None
-    fields_.update(data)
+    fields_ = merged(fields_, data)
     if "preset" not in data:
         fields_["preset"] = name
     return fields_
@@ -407,7 +482,7 @@ def note_overrides(cfg: TrainConfig, preset: TrainConfig) -> TrainConfig:
     """``cfg`` with ``notes["overrides"]`` listing every field that differs from its ``preset`` (``key: preset value
     -> value``), so that the preset's prose ``summary`` in the notes does not go stale after ``--set``; no key when
     nothing differs. Recomputed from the preset each time, so a resumed run's notes stay exact."""
-    base, mine = preset.to_dict(), cfg.to_dict()
+    base, mine = preset.flat(), cfg.flat()
     diff = [f"{k}: {base[k]} -> {v}" for k, v in mine.items() if k not in ("notes", "preset") and base.get(k) != v]
     notes = {k: v for k, v in cfg.notes.items() if k != "overrides"}
     if diff:

@@ -4,9 +4,10 @@ Each step is :class:`r4dyn.train.model.R4DynModel` ``forward(batch) -> StepOutpu
 components; this module owns the rest: data order, optimiser and schedule, devices, resume and forks, logging
 (:mod:`r4dyn.train.runlog`), validation and checkpoints.
 
-Schedule: ``cfg.lr`` halved (``cfg.lr_gamma``) every ``cfg.lr_step_epochs`` epochs; with radar supervision the
-weak radar loss is on from ``cfg.radar_start_epoch`` and the learning rate is then ``cfg.radar_lr`` multiplied by
-``cfg.lr_gamma`` every ``cfg.radar_lr_step_epochs`` epochs (paper: 1e-5 from epoch 30, halved after 8 epochs). One
+Schedule: ``cfg.optim.lr`` halved (``cfg.schedule.lr_gamma``) every ``cfg.schedule.lr_step_epochs`` epochs; with
+radar supervision the weak radar loss is on from ``cfg.schedule.radar_start_epoch`` and the learning rate is then
+``cfg.optim.radar_lr`` multiplied by ``cfg.schedule.lr_gamma`` every ``cfg.schedule.radar_lr_step_epochs`` epochs
+(paper: 1e-5 from epoch 30, halved after 8 epochs). One
 ``LambdaLR`` of :func:`lr_factor` serves every config, so a resumed run restores it from the epoch counter and a
 fork (a run continued from another's checkpoint with the radar switched on) changes only the factor function.
 
@@ -18,17 +19,17 @@ Reproducibility: the sample order of epoch ``e`` is a permutation drawn from ``(
 (``steps_per_epoch = len(dataset) // batch_size``, last partial batch dropped). A resumed run therefore continues
 bit-identically on the same machine (CPU, same thread count).
 
-Devices: ``train(device=None)`` picks CUDA when available, else the CPU. ``cfg.amp`` runs the forward pass and the
-loss under ``torch.autocast`` (``cfg.amp_dtype`` bf16, or fp16 with a ``GradScaler`` whose state is checkpointed);
+Devices: ``train(device=None)`` picks CUDA when available, else the CPU. ``cfg.run.amp`` runs the forward pass and the
+loss under ``torch.autocast`` (``cfg.run.amp_dtype`` bf16, or fp16 with a ``GradScaler`` whose state is checkpointed);
 on the CPU it is a no-op with a warning. Multi-GPU / multi-node: start with ``torchrun``; when ``WORLD_SIZE > 1``
 the process group is initialised (NCCL on CUDA, else gloo), each process uses ``cuda:LOCAL_RANK``, the networks are
-wrapped in ``DistributedDataParallel`` and every rank draws its batches of ``cfg.batch_size`` (so the global batch
+wrapped in ``DistributedDataParallel`` and every rank draws its batches of ``cfg.optim.batch_size`` (so the global batch
 is ``WORLD_SIZE * batch_size``) from a ``DistributedSampler`` seeded by ``cfg.seed``, epoch by epoch. Only rank 0
 writes logs, TensorBoard and checkpoints; the logged losses are rank 0's. Exact resume is guaranteed for the
 single-process CPU path only.
 
 Outputs under ``out_dir``: ``config.yaml``, ``train_log.jsonl``, ``val_log.jsonl``, ``checkpoints/step_XXXXXXX.ckpt``
-and ``checkpoints/last.ckpt``, and with ``cfg.tensorboard`` a ``tensorboard/`` event directory.
+and ``checkpoints/last.ckpt``, and with ``cfg.run.tensorboard`` a ``tensorboard/`` event directory.
 """
 
 from __future__ import annotations
@@ -47,10 +48,10 @@ import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, default_collate
 
 from r4dyn.data import sample as S
-from r4dyn.data.spec import data_spec
 from r4dyn.models import DepthNet, PoseNet
 from r4dyn.models.init import init_depth_bias, init_forward_translation
 from r4dyn.models.resnet import imagenet_weights_path
+from r4dyn.settings import flatten
 from r4dyn.train.checkpoint import (
     CHECKPOINT_DIR,
     LAST,
@@ -61,7 +62,7 @@ from r4dyn.train.checkpoint import (
     restore_rng_state,
     save_checkpoint,
 )
-from r4dyn.train.config import TrainConfig
+from r4dyn.train.config import FORK_FIELDS, TrainConfig
 from r4dyn.train.model import R4DynModel, train_step
 from r4dyn.train.runlog import LOG_NAME, TENSORBOARD_DIR, VAL_LOG_NAME, RunLog, step_record
 from simradar.errors import UserError
@@ -112,66 +113,49 @@ def rank_batches(n_items: int, batch_size: int, seed: int, epoch: int, world_siz
 
 
 def radar_active(cfg: TrainConfig, epoch: int) -> bool:
-    """Whether the weak radar supervision is on in ``epoch`` (``cfg.radar_supervision`` and the start epoch)."""
-    return bool(cfg.radar_supervision) and int(epoch) >= cfg.radar_start_epoch
+    """Whether the weak radar supervision is on in ``epoch`` (``cfg.data.radar_supervision`` and the start epoch)."""
+    return bool(cfg.data.radar_supervision) and int(epoch) >= cfg.schedule.radar_start_epoch
 
 
 def lr_factor(cfg: TrainConfig, epoch: int) -> float:
-    """Learning rate of ``epoch`` divided by ``cfg.lr`` (the ``LambdaLR`` factor of radar-supervised runs)."""
+    """Learning rate of ``epoch`` divided by ``cfg.optim.lr`` (the ``LambdaLR`` factor of radar-supervised runs)."""
     if radar_active(cfg, epoch):
-        k = (int(epoch) - cfg.radar_start_epoch) // cfg.radar_lr_step_epochs
-        return cfg.radar_lr / cfg.lr * cfg.lr_gamma**k
-    return cfg.lr_gamma ** (int(epoch) // cfg.lr_step_epochs)
+        k = (int(epoch) - cfg.schedule.radar_start_epoch) // cfg.schedule.radar_lr_step_epochs
+        return cfg.optim.radar_lr / cfg.optim.lr * cfg.schedule.lr_gamma**k
+    return cfg.schedule.lr_gamma ** (int(epoch) // cfg.schedule.lr_step_epochs)
 
 
 def check_dataset(dataset: Dataset, cfg: TrainConfig) -> None:
     """ValueError (one line) unless ``dataset`` yields what ``cfg`` trains on.
 
-    Datasets are configured once, at construction, by their :class:`r4dyn.data.spec.DataSpec` (build it with
-    :func:`r4dyn.data.spec.data_spec`); nothing is switched on later, so the batch keys never change during a
-    run. A dataset may carry more keys than the config uses (e.g. a cache shared by several presets).
+    Datasets are configured once, at construction, by their :class:`r4dyn.data.spec.DataSpec` (the config's
+    ``data`` section); nothing is switched on later, so the batch keys never change during a run. A dataset may
+    carry more keys than the config uses (e.g. a cache shared by several presets): :meth:`DataSpec.mismatches`.
     """
     cfg.check_runnable()
-    spec = dataset.spec
-    want = data_spec(cfg)
-    problems = []
-    if cfg.radar_supervision:
-        fields = ["radar_supervision", "supervision_mode", "boxes_file", "boxes_min_score", "radar_percentage",
-                  "radar_supervision_channel"]
-        problems += [f for f in fields if getattr(spec, f) != getattr(want, f)]
-    if cfg.radar_input:
-        fields = ["radar_input", "input_sweeps", "input_doppler", "input_minpool", "radar_percentage",
-                  "radar_input_channel"]
-        problems += [f for f in fields if getattr(spec, f) != getattr(want, f)]
-    if (cfg.radar_supervision or cfg.radar_input) and spec.radar_percentage < 100.0 and \
-            spec.effective_radar_seed != want.effective_radar_seed:
-        problems.append("radar_seed")
-    if cfg.lidar_supervision and not spec.lidar_supervision:
-        problems.append("lidar_supervision")
-    if tuple(spec.size_wh) != tuple(cfg.size_wh):
-        problems.append("size_wh")
+    problems = dataset.spec.mismatches(cfg.data)
     if problems:
         raise ValueError(f"preset {cfg.preset}: the dataset was built for other settings "
-                         f"({', '.join(sorted(set(problems)))}); build it with r4dyn.data.spec.data_spec(cfg)")
+                         f"({', '.join('data.' + p for p in problems)}); build it with the config's data section")
 
 
 def build_models(cfg: TrainConfig) -> tuple[torch.nn.Module, PoseNet]:
     """Depth and pose networks of a config: encoders from ``pretrained`` / ``pretrained_path`` (ImageNet) or random,
     a Monodepth2 model (``init_from``), then the optional scale-aware head biases (``init_depth_m``,
     ``init_forward_m``; :mod:`r4dyn.models.init`)."""
-    weights = cfg.pretrained_path
-    if cfg.pretrained == "imagenet":
+    weights = cfg.model.pretrained_path
+    if cfg.model.pretrained == "imagenet":
         weights = str(imagenet_weights_path())
-    depth = DepthNet(weights, radar_input=cfg.radar_input)
+    depth = DepthNet(weights, radar_input=cfg.data.radar_input)
     pose = PoseNet(weights)
-    if cfg.init_from is not None:
+    if cfg.model.init_from is not None:
         from r4dyn.models.monodepth2 import load_monodepth2
 
-        load_monodepth2(depth, pose, cfg.init_from.split(":", 1)[1])
-    if cfg.init_depth_m is not None:
-        init_depth_bias(depth.decoder, cfg.init_depth_m, cfg.min_depth, cfg.max_depth)
-    if cfg.init_forward_m is not None:
-        init_forward_translation(pose.decoder, cfg.init_forward_m)
+        load_monodepth2(depth, pose, cfg.model.init_from.split(":", 1)[1])
+    if cfg.model.init_depth_m is not None:
+        init_depth_bias(depth.decoder, cfg.model.init_depth_m, cfg.model.min_depth, cfg.model.max_depth)
+    if cfg.model.init_forward_m is not None:
+        init_forward_translation(pose.decoder, cfg.model.init_forward_m)
     return depth, pose
 
 
@@ -200,33 +184,24 @@ def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
 
 
 def _autocast(cfg: TrainConfig, device: torch.device):
-    if cfg.amp and device.type == "cuda":
-        return torch.autocast("cuda", dtype=torch.bfloat16 if cfg.amp_dtype == "bf16" else torch.float16)
+    if cfg.run.amp and device.type == "cuda":
+        return torch.autocast("cuda", dtype=torch.bfloat16 if cfg.run.amp_dtype == "bf16" else torch.float16)
     return nullcontext()
-
-
-#: Config fields a fork (:func:`train` ``fork_from``) may change: the radar supervision and logging switches.
-FORK_FIELDS = frozenset({"preset", "radar_supervision", "radar_loss_weight", "radar_lr", "radar_lr_step_epochs",
-                         "radar_loss_normalisation", "radar_loss_scales", "radar_reset_optimizer", "epochs",
-                         "radar_supervision_mode", "radar_supervision_channel", "box_source", "boxes_file",
-                         "boxes_min_score", "notes",
-                         "checkpoint_every", "keep_last", "log_every", "image_every", "val_every", "val_samples",
-                         "tensorboard",
-                         "num_workers"})
 
 
 def check_fork(parent: TrainConfig, child: TrainConfig, step: int, steps_per_epoch_: int) -> None:
     """ValueError unless ``child`` continues ``parent`` exactly: only :data:`FORK_FIELDS` differ and the fork step
     lies before the child's radar supervision starts (so up to there both runs are the same computation). The radar
     input channel may change only where neither run has a radar input."""
-    a, b = parent.to_dict(), child.to_dict()
-    free = FORK_FIELDS | ({"radar_input_channel"} if not (parent.radar_input or child.radar_input) else set())
+    a, b = parent.flat(), child.flat()
+    free = FORK_FIELDS | ({"data.radar_input_channel"} if not (parent.data.radar_input or child.data.radar_input)
+                          else set())
     differ = sorted(k for k in a if a[k] != b[k] and k not in free)
     if differ:
         raise ValueError(f"cannot fork: the configs differ in {', '.join(differ)}")
-    if child.radar_supervision and step > child.radar_start_epoch * steps_per_epoch_:
+    if child.data.radar_supervision and step > child.schedule.radar_start_epoch * steps_per_epoch_:
         raise ValueError(f"cannot fork at step {step}: radar supervision starts at step "
-                         f"{child.radar_start_epoch * steps_per_epoch_}")
+                         f"{child.schedule.radar_start_epoch * steps_per_epoch_}")
     trained = -(-step // steps_per_epoch_)  # epochs the parent trained in, the current partial one included
     if any(lr_factor(parent, e) != lr_factor(child, e) for e in range(trained)):
         raise ValueError(f"cannot fork at step {step}: the learning-rate schedules differ before it")
@@ -235,7 +210,7 @@ def check_fork(parent: TrainConfig, child: TrainConfig, step: int, steps_per_epo
 def _optimiser(cfg: TrainConfig, params) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LambdaLR]:
     """Adam and the per-epoch learning-rate schedule :func:`lr_factor` (a LambdaLR for every config, so a fork that
     switches radar supervision on changes only the factor function)."""
-    opt = torch.optim.Adam(params, lr=cfg.lr, betas=cfg.betas)
+    opt = torch.optim.Adam(params, lr=cfg.optim.lr, betas=cfg.optim.betas)
     return opt, torch.optim.lr_scheduler.LambdaLR(opt, lambda e: lr_factor(cfg, e))
 
 
@@ -251,7 +226,7 @@ def _restore(ckpt: dict[str, Any], cfg: TrainConfig, depth_net, pose_net, opt, s
     restore_rng_state(ckpt["rng"])
     step = int(ckpt["step"])
     for group in opt.param_groups:
-        group["lr"] = cfg.lr * lr_factor(cfg, step // spe)
+        group["lr"] = cfg.optim.lr * lr_factor(cfg, step // spe)
     return step
 
 
@@ -310,7 +285,8 @@ def _existing_run(cfg: TrainConfig | None, out_dir: str | Path, resume, fork_fro
     if fork_from is not None:
         raise UserError(f"{what} {where}: a fork needs a new --out (or pass --resume {out_dir} to continue it)")
     if cfg is not None and cfg.to_dict() != stored:
-        differ = sorted(k for k, v in cfg.to_dict().items() if stored.get(k) != v and k != "notes")
+        flat_stored = flatten(stored)
+        differ = sorted(k for k, v in cfg.flat().items() if flat_stored.get(k) != v and k != "notes")
         why = f"; differs in {', '.join(differ[:6])}" if differ else ""
         raise UserError(f"{what} of another config {where[:-1]}{why}): pass --resume {out_dir} to continue it or "
                         f"choose another --out")
@@ -338,10 +314,10 @@ def _start(cfg, dataset, out_dir, max_steps, resume, fork_from, device, progress
     if world > 1 and not torch.distributed.is_initialized():
         torch.distributed.init_process_group("nccl" if torch.cuda.is_available() and device != "cpu" else "gloo")
     dev = _pick_device(device, world, local_rank)
-    if cfg.amp and dev.type != "cuda" and rank == 0:
+    if cfg.run.amp and dev.type != "cuda" and rank == 0:
         print(f"r4dyn: warning: amp needs CUDA, training in float32 on {dev}", file=sys.stderr)
-    spe = len(rank_batches(len(dataset), cfg.batch_size, cfg.seed, 0, world, rank))
-    total = cfg.epochs * spe if max_steps is None else min(int(max_steps), cfg.epochs * spe)
+    spe = len(rank_batches(len(dataset), cfg.optim.batch_size, cfg.seed, 0, world, rank))
+    total = cfg.schedule.epochs * spe if max_steps is None else min(int(max_steps), cfg.schedule.epochs * spe)
     if fork_from is not None:
         check_fork(TrainConfig.from_dict(ckpt["config"]), cfg, int(ckpt["step"]), spe)
     torch.manual_seed(cfg.seed)
@@ -351,7 +327,7 @@ def _start(cfg, dataset, out_dir, max_steps, resume, fork_from, device, progress
     depth_net.to(dev)
     pose_net.to(dev)
     opt, sched = _optimiser(cfg, list(depth_net.parameters()) + list(pose_net.parameters()))
-    scaler = torch.amp.GradScaler("cuda", enabled=cfg.amp and dev.type == "cuda" and cfg.amp_dtype == "fp16")
+    scaler = torch.amp.GradScaler("cuda", enabled=cfg.run.amp and dev.type == "cuda" and cfg.run.amp_dtype == "fp16")
     step = 0 if ckpt is None else _restore(ckpt, cfg, depth_net, pose_net, opt, sched, scaler, spe)
     model = R4DynModel(cfg, *_wrap_ddp(cfg, depth_net, pose_net, dev, world))
     carry = None if fork_from is None else (Path(fork_from).parent.parent if Path(fork_from).is_file()
@@ -389,13 +365,13 @@ def _after_step(run: _Run, out, epoch: int, lr: float, batch_size: int, dt: floa
     validated = False
     if run.log is not None:
         run.log.step(run.record, out.maps, use_radar)
-        if validator is not None and run.cfg.val_every > 0 and (run.step % run.cfg.val_every == 0
+        if validator is not None and run.cfg.run.val_every > 0 and (run.step % run.cfg.run.val_every == 0
                                                                 or run.step == run.total):
             run.vals.append({"step": run.step, "epoch": epoch, **validator(run.depth_net, run.pose_net)})
             run.log.val(run.vals[-1])
             validated = True
-    if run.rank == 0 and (run.step % run.cfg.checkpoint_every == 0 or run.step == run.total):
-        run.last_path = save_checkpoint(run.out, run.state(), run.cfg.keep_last)
+    if run.rank == 0 and (run.step % run.cfg.run.checkpoint_every == 0 or run.step == run.total):
+        run.last_path = save_checkpoint(run.out, run.state(), run.cfg.run.keep_last)
     return validated
 
 
@@ -411,12 +387,12 @@ def train(cfg: TrainConfig | None, dataset: Dataset, out_dir: str | Path, max_st
             (:func:`check_dataset`) and ``set_epoch``.
         out_dir: run directory (created). One that already holds a run's ``last.ckpt`` is continued when its stored
             config equals ``cfg`` (a rerun resumes) and refused otherwise (UserError), as is a fork into it.
-        max_steps: stop after this global step (default: ``cfg.epochs`` full epochs).
+        max_steps: stop after this global step (default: ``cfg.schedule.epochs`` full epochs).
         resume: a checkpoint file (or run directory) of this run to continue from.
         progress: show a tqdm bar (rank 0; losses and samples per second).
         device: ``"cpu"``, ``"cuda"``, ...; None = CUDA when available (``cuda:LOCAL_RANK`` under torchrun).
         validator: ``validator(depth_net, pose_net) -> {key: value}`` (:class:`r4dyn.train.validate.Validator`),
-            run every ``cfg.val_every`` steps and at the last step when ``cfg.val_every > 0``; rank 0 only.
+            run every ``cfg.run.val_every`` steps and at the last step when ``cfg.run.val_every > 0``; rank 0 only.
         fork_from: a checkpoint of *another* run whose config differs from ``cfg`` only in :data:`FORK_FIELDS`
             (e.g. baseline -> r4dyn-l at the radar start): training continues from it into ``out_dir`` with
             ``cfg``, and the parent's logs up to the fork step are copied, so the run reads as one from step 0.
@@ -443,11 +419,11 @@ def train(cfg: TrainConfig | None, dataset: Dataset, out_dir: str | Path, max_st
             epoch, first = divmod(run.step, run.spe)
             dataset.set_epoch(epoch)
             use_radar = radar_active(run.cfg, epoch)
-            if use_radar and run.cfg.radar_reset_optimizer and epoch == run.cfg.radar_start_epoch and first == 0:
+            if use_radar and run.cfg.optim.radar_reset and epoch == run.cfg.schedule.radar_start_epoch and first == 0:
                 run.opt.state.clear()  # a fresh Adam for the radar phase: no moments of the photometric-only phase
-            batches = rank_batches(len(dataset), run.cfg.batch_size, run.cfg.seed, epoch, run.world, run.rank)
+            batches = rank_batches(len(dataset), run.cfg.optim.batch_size, run.cfg.seed, epoch, run.world, run.rank)
             loader = DataLoader(dataset, batch_sampler=batches[first: first + (run.total - run.step)],
-                                num_workers=run.cfg.num_workers, collate_fn=default_collate,
+                                num_workers=run.cfg.run.num_workers, collate_fn=default_collate,
                                 pin_memory=run.dev.type == "cuda")
             t0 = time.perf_counter()
             for batch in loader:
@@ -464,7 +440,7 @@ def train(cfg: TrainConfig | None, dataset: Dataset, out_dir: str | Path, max_st
             run.log.close()
     saved_here = run.last_path is not None and run.last_path == checkpoint_path(run.out, run.step)
     if run.rank == 0 and ((run.last_path is None and not run.resumed) or (stopped and not saved_here)):
-        run.last_path = save_checkpoint(run.out, run.state(), run.cfg.keep_last)
+        run.last_path = save_checkpoint(run.out, run.state(), run.cfg.run.keep_last)
     timed = run.times[1:] if len(run.times) > 1 else run.times
     components = {k: v for k, v in run.record.items() if k not in ("step", "epoch", "lr", "samples_per_s")}
     return {"step": run.step, "epoch": run.step // run.spe, "loss": run.losses[-1] if run.losses else None,
@@ -482,5 +458,5 @@ def _wrap_ddp(cfg: TrainConfig, depth_net, pose_net, dev: torch.device, world: i
     from torch.nn.parallel import DistributedDataParallel as DDP
 
     ids = [dev.index] if dev.type == "cuda" else None
-    pose = pose_net if cfg.lidar_supervision else DDP(pose_net, device_ids=ids)  # no pose gradient under LiDAR
+    pose = pose_net if cfg.data.lidar_supervision else DDP(pose_net, device_ids=ids)  # no pose gradient under LiDAR
     return DDP(depth_net, device_ids=ids), pose

@@ -3,8 +3,9 @@
 ``train_log.jsonl``: one JSON object per step (``step``, ``epoch``, ``lr``, the loss components, ``radar_weight``,
 ``samples_per_s``); ``val_log.jsonl``: one per validation (:mod:`r4dyn.train.validate`); a resumed run keeps the
 lines up to its checkpoint (a torn last line is dropped), a fork carries its parent's. TensorBoard under
-``tensorboard/``: scalars ``loss/<component>``, ``lr``, ``samples_per_s`` every ``cfg.log_every`` steps, ``val/<key>``,
-and images (normalised inverse depth, automask, radar mask, LiDAR depth) every ``cfg.image_every`` steps.
+``tensorboard/``: scalars ``loss/<component>``, ``lr``, ``samples_per_s`` every ``cfg.run.log_every`` steps,
+``val/<key>``, and images (normalised inverse depth, automask, radar mask, LiDAR depth) every
+``cfg.run.image_every`` steps.
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ class RunLog:
             atomic_write_text(out / name, "".join(line + "\n" for line in old))
             self.files[name] = (out / name).open("a")
         self.writer = None
-        if cfg.tensorboard:
+        if cfg.run.tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
             self.writer = SummaryWriter(str(out / TENSORBOARD_DIR), purge_step=step + 1 if resumed else None)
@@ -95,7 +96,7 @@ class RunLog:
         self.bar = Progress(total, f"r4dyn train {cfg.preset}", "step", initial=step, enabled=progress)
 
     def wants_images(self, step: int) -> bool:
-        return self.writer is not None and ((step + 1) % self.cfg.image_every == 0 or step == 0)
+        return self.writer is not None and ((step + 1) % self.cfg.run.image_every == 0 or step == 0)
 
     def step(self, rec: dict[str, Any], maps: dict[str, torch.Tensor] | None, radar: bool) -> None:
         """Log one step's record (:func:`step_record`)."""
@@ -103,7 +104,7 @@ class RunLog:
         self.files[LOG_NAME].write(json.dumps(rec) + "\n")
         self.files[LOG_NAME].flush()
         if self.writer is not None:
-            if step % self.cfg.log_every == 0 or step == 1:
+            if step % self.cfg.run.log_every == 0 or step == 1:
                 for key, value in rec.items():
                     if key not in ("step", "epoch", "lr", "samples_per_s"):
                         self.writer.add_scalar(f"loss/{key}", value, step)
@@ -114,7 +115,7 @@ class RunLog:
         post = {"loss": f"{rec['loss']:.4f}", "photo": f"{rec['photometric']:.4f}"}
         if radar:
             post["radar"] = f"{rec['radar']:.3f}"
-        if self.cfg.lidar_supervision:
+        if self.cfg.data.lidar_supervision:
             post["lidar"] = f"{rec['lidar']:.3f}"
         post["samples/s"] = f"{rec['samples_per_s']:.2f}"
         self.bar.update(1, **post)

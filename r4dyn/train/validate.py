@@ -1,7 +1,7 @@
 """Periodic validation during training: is the run learning the metric scale and the scene's structure?
 
-A run that is not learning must be visible while it runs. Every ``cfg.val_every`` steps the trainer calls a
-:class:`Validator` on a fixed subset of val key frames (``cfg.val_samples``, evenly spaced over the val split, with
+A run that is not learning must be visible while it runs. Every ``cfg.run.val_every`` steps the trainer calls a
+:class:`Validator` on a fixed subset of val key frames (``cfg.run.val_samples``, evenly spaced over the val split, with
 their LiDAR ground truth at the native camera resolution, loaded once) and logs, without any median scaling
 unless named so:
 
@@ -66,13 +66,14 @@ class Validator:
 
     @classmethod
     def from_nuscenes(cls, dataroot: str | Path, version: str, cfg, nusc=None, split: str = "val") -> Validator | None:
-        """Validator on ``cfg.val_samples`` key frames of ``split`` (None when the split has no key frame with GT)."""
+        """Validator on ``cfg.run.val_samples`` key frames of ``split`` (None when the split has no key frame with
+        GT)."""
         from r4dyn.data import NuScenesDepth
         from r4dyn.data.spec import eval_spec
 
         ds = NuScenesDepth(dataroot, version, split=split, spec=eval_spec(cfg), nusc=nusc)
         items, gts = [], []
-        for i in val_indices(len(ds), cfg.val_samples):
+        for i in val_indices(len(ds), cfg.run.val_samples):
             item = ds[i]
             gt = native_ground_truth(ds.nusc, item[S.SAMPLE_TOKEN], classes=False)
             if len(gt):
@@ -80,7 +81,7 @@ class Validator:
                 gts.append(gt)
         if not items:
             return None
-        return cls(items, gts, cfg.min_depth, cfg.max_depth)
+        return cls(items, gts, cfg.model.min_depth, cfg.model.max_depth)
 
     @torch.no_grad()
     def __call__(self, depth_net: torch.nn.Module, pose_net: torch.nn.Module | None = None) -> dict[str, float]:

@@ -106,10 +106,10 @@ def _nuscenes_plan(name: str, **kw):
 NUSCENES_PLANS = {
     "paper": (_nuscenes_plan("nuscenes-paper", size_wh=(576, 320), batch_size=16, epochs=40, target_stride=1,
                              seeds=(0, 1, 2), val_every=1000, val_samples=32, device="cuda", amp=True),
-              {"use_sweeps": False, "pretrained": "imagenet"}),
+              {"data.use_sweeps": False, "model.pretrained": "imagenet"}),
     "smoke": (_nuscenes_plan("nuscenes-smoke", size_wh=(64, 64), batch_size=2, epochs=4, target_stride=20,
                              seeds=(0,), val_every=0, val_samples=4),
-              {"use_sweeps": False}),
+              {"data.use_sweeps": False}),
 }
 
 
@@ -137,8 +137,8 @@ def channel_config(study, plan, model: str, channel: str, seed: int, forward_m: 
     extra fields; default source: the synthetic world)."""
     extra = {} if source is None else source.config
     ch = channels(VERSION)[channel][0]
-    return study.study_config(plan, model, seed, forward_m).replace(radar_supervision_channel=ch,
-                                                                     radar_input_channel=ch, **extra)
+    return study.study_config(plan, model, seed, forward_m).replace(
+        {"data.radar_supervision_channel": ch, "data.radar_input_channel": ch, **extra})
 
 
 def config_overrides(study, plan, model: str, seed: int, forward_m: float, source: Source) -> list[str]:
@@ -146,9 +146,9 @@ def config_overrides(study, plan, model: str, seed: int, forward_m: float, sourc
     radar channels are the command's ``--radar-channel``)."""
     from r4dyn.train import load_preset
 
-    base = load_preset(study.split_variant(model)[0]).to_dict()
-    cfg = study.study_config(plan, model, seed, forward_m).replace(**source.config).to_dict()
-    skip = ("preset", "notes", "radar_supervision_channel", "radar_input_channel")
+    base = load_preset(study.split_variant(model)[0]).flat()
+    cfg = study.study_config(plan, model, seed, forward_m).replace(source.config).flat()
+    skip = ("preset", "notes", "data.radar_supervision_channel", "data.radar_input_channel")
     return [f"{k}={json.dumps(v) if isinstance(v, list) else v}" for k, v in cfg.items()
             if v != base[k] and k not in skip]
 
@@ -192,7 +192,6 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
     config's ``num_workers`` loader processes (one dataset per channel, sharing the devkit tables of its set)."""
     from r4dyn.data import NuScenesDepth
     from r4dyn.data.cache import CachedItems
-    from r4dyn.data.spec import data_spec
     from r4dyn.train.loop import steps_per_epoch
     from r4dyn.train.validate import Validator
 
@@ -219,7 +218,7 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
             if isinstance(first, CachedItems):
                 datasets[(channel, seed)] = first.with_seed(seed)
                 return datasets[(channel, seed)]
-            ds = NuScenesDepth(root, source.channels[channel][1], split="train", spec=data_spec(cfg),
+            ds = NuScenesDepth(root, source.channels[channel][1], split="train", spec=cfg.data,
                                nusc=None if first is None else first.nusc)
             if len(ds) == 0:
                 raise SystemExit(f"sim-to-real: no training items in {root} ({ds.summary()})")
@@ -242,18 +241,20 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
         out = work / "runs" / name
         fork = None
         if model == source.models[0]:  # r4dyn-l forks from baseline at the radar start, as in the synthetic study
-            step = cfg.radar_start_epoch * spe
+            step = cfg.schedule.radar_start_epoch * spe
             fork = study.fork_checkpoint(work, seed, step)
             if not (out / "checkpoints" / "last.ckpt").is_file():  # a started fork continues without it
-                bcfg = study.study_config(plan, "baseline", seed, forward_m).replace(**source.config)
+                bcfg = study.study_config(plan, "baseline", seed, forward_m).replace(source.config)
                 note = functools.partial(log, f"baseline-s{seed}: steps 1-{step} (the radar-start checkpoint)")
                 study.train_until(bcfg, data_for("real", seed), work / "runs" / study.run_name("baseline", seed),
-                                  plan.device, Validator(val.items, val.gts, bcfg.min_depth, bcfg.max_depth), step,
+                                  plan.device, Validator(val.items, val.gts, bcfg.model.min_depth,
+                                                                   bcfg.model.max_depth), step,
                                   before=note)
         log(f"train {name}" + (" (forked from baseline at the radar start)" if fork else ""))
         t = time.perf_counter()
         info = study.train_resuming(cfg, data_for(channel, seed), out, plan.device,
-                                    Validator(val.items, val.gts, cfg.min_depth, cfg.max_depth), fork_from=fork)
+                                    Validator(val.items, val.gts, cfg.model.min_depth, cfg.model.max_depth),
+                                    fork_from=fork)
         secs = time.perf_counter() - t
         stamps.mark(f"train-{name}", secs, **info)
         durations[f"train-{name}"] = (secs, False)
@@ -477,8 +478,8 @@ def write_report(path: Path, study, plan, source: Source, seeds: tuple[int, ...]
             if m == source.models[0]:
                 cfg = study.study_config(plan, m, seeds[0], forward)
                 done = stamps.done(f"train-{run_name(m, c, seeds[0])}") or {}
-                spe = int(done.get("total", 0)) // cfg.epochs
-                fork = f" --fork-from {study.fork_checkpoint(work, seeds[0], cfg.radar_start_epoch * spe)}"
+                spe = int(done.get("total", 0)) // cfg.schedule.epochs
+                fork = f" --fork-from {study.fork_checkpoint(work, seeds[0], cfg.schedule.radar_start_epoch * spe)}"
             run = work / "runs" / run_name(m, c, seeds[0])
             lines.append(f"r4dyn train --preset {study.split_variant(m)[0]} --data nuscenes:{root} "
                          f"--version {table_set} --radar-channel {ch} {sets}{fork} --out {run}")
@@ -549,10 +550,11 @@ def main(argv: list[str] | None = None) -> int:
                 raise SystemExit(f"sim-to-real: plan {args.plan} runs on {device}, and torch.cuda is unavailable "
                                  "(pass --device cpu to run it on the CPU anyway)")
         workers = args.loader_workers if args.loader_workers is not None else (8 if device.startswith("cuda") else 0)
-        extra = {**extra, "num_workers": workers}
+        extra = {**extra, "run.num_workers": workers}
         if args.pretrained_path:
-            extra = {k: v for k, v in extra.items() if k != "pretrained"} | {"pretrained_path": args.pretrained_path}
-        if extra.get("pretrained") == "imagenet":  # fetched (or found cached) before any stage: offline, one line
+            extra = {k: v for k, v in extra.items() if k != "model.pretrained"} | {"model.pretrained_path":
+                                                                                  args.pretrained_path}
+        if extra.get("model.pretrained") == "imagenet":  # fetched (or found cached) before any stage: offline, one line
             from r4dyn.models.resnet import imagenet_weights_path
             from simradar.errors import UserError
 
@@ -570,13 +572,13 @@ def main(argv: list[str] | None = None) -> int:
     speed_s = study.speed_reference()
     context = None if source.synthetic else {  # what the stamps' results depend on (not the loader processes)
         "dataroot": str(source.root), "version": source.version,
-        "config": {k: v for k, v in source.config.items() if k != "num_workers"}}
+        "config": {k: v for k, v in source.config.items() if k != "run.num_workers"}}
     stamps = study.Stamps(work, plan, args.redo, context)
     durations: dict[str, tuple[float, bool]] = {}
     if source.synthetic:
         study.timed(stamps, "synth", lambda: study.synth_worlds(plan, work, args.workers), durations)
     odo = study.timed(stamps, "odometry", lambda: study.odometry(plan, work, source.root, source.version,
-                                                                 source.config.get("use_sweeps", True)), durations)
+                                                                 source.config.get("data.use_sweeps", True)), durations)
     study.timed(stamps, "s2r-simulate", lambda: simulate_channels(source, plan, args.workers), durations)
     study.timed(stamps, "s2r-stats", lambda: radar_stats(source), durations)
     train_runs(study, plan, source, seeds, work, stamps, durations, float(odo["mean_translation_m"]))

@@ -70,7 +70,7 @@ def summary(res, check: tuple[bool, str]) -> dict:
 
 
 def weight_run(weight: float) -> str:
-    """The run name of an r4dyn-l fork with ``radar_loss_weight = weight``."""
+    """The run name of an r4dyn-l fork with ``loss.radar.weight = weight``."""
     return f"r4dyn-l-w{weight:g}"
 
 
@@ -106,12 +106,12 @@ def train_pair(study, plan, work: Path, out: Path, forward_m: float, weights: tu
     from r4dyn.train.validate import Validator
 
     root = work / "data" / "nuscenes"
-    cfg_b = study.study_config(plan, "baseline", SEED, forward_m).replace(automask=automask)
-    cfg_l = study.study_config(plan, "r4dyn-l", SEED, forward_m).replace(automask=automask)
+    cfg_b = study.study_config(plan, "baseline", SEED, forward_m).replace({"loss.automask": automask})
+    cfg_l = study.study_config(plan, "r4dyn-l", SEED, forward_m).replace({"loss.automask": automask})
     ds = NuScenesDepth(root, VERSION, split="train", size_wh=plan.size_wh, augment=True, use_sweeps=True,
                        target_stride=plan.target_stride, radar_supervision=True, radar_input=False)
     spe = steps_per_epoch(len(ds), plan.batch_size)
-    fork_step, total = cfg_l.radar_start_epoch * spe, plan.epochs * spe
+    fork_step, total = cfg_l.schedule.radar_start_epoch * spe, plan.epochs * spe
     info = {"steps_per_epoch": spe, "fork_step": fork_step, "total_steps": total}
     stamp = out / "trained.json"
     if stamp.is_file():
@@ -131,7 +131,7 @@ def train_pair(study, plan, work: Path, out: Path, forward_m: float, weights: tu
     t0 = time.perf_counter()
     fork = study.train_until(cfg_b, cache.with_seed(SEED), runs["baseline"], plan.device, val, fork_step,
                              before=lambda: log(f"baseline: steps 1-{fork_step} of {total} (r4dyn-l forks there)"))
-    forks = [("r4dyn-l", cfg_l)] + [(weight_run(w), cfg_l.replace(radar_loss_weight=float(w))) for w in weights]
+    forks = [("r4dyn-l", cfg_l)] + [(weight_run(w), cfg_l.replace({"loss.radar.weight": float(w)})) for w in weights]
     for name, cfg in forks:
         run = runs[name]
         if finished(run):
@@ -231,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
             cfg = study.study_config(plan, "r4dyn-l", SEED, forward_m)
             spe0 = spe0 or json.loads((work / "stamps" / f"train-{study.run_name('baseline', SEED)}.json")
                                       .read_text())["steps_per_epoch"]
-            steps = {"steps_per_epoch": spe0, "fork_step": cfg.radar_start_epoch * spe0,
+            steps = {"steps_per_epoch": spe0, "fork_step": cfg.schedule.radar_start_epoch * spe0,
                      "total_steps": epochs * spe0}
         else:
             out = work / "radar_budget" / row.folder(study_wh)

@@ -43,7 +43,6 @@ class RadarFork:
 def radar_fork(work: str | Path, plan_name: str, tool: str) -> RadarFork:
     """The :class:`RadarFork` of the study in ``work`` (``SystemExit`` naming ``tool`` when it is not there)."""
     from r4dyn.data import NuScenesDepth
-    from r4dyn.data.spec import data_spec
 
     study = load_study()
     work, plan = Path(work), study.PLANS[plan_name]
@@ -54,7 +53,7 @@ def radar_fork(work: str | Path, plan_name: str, tool: str) -> RadarFork:
         raise SystemExit(f"{tool}: {work} holds no finished study (no {odometry}; run run_study.py{flag} first)")
     forward_m = float(json.loads(odometry.read_text())["mean_translation_m"])
     cfg = study.study_config(plan, "r4dyn-l", 0, forward_m)
-    step = cfg.radar_start_epoch * (len(NuScenesDepth(root, VERSION, spec=data_spec(cfg))) // plan.batch_size)
+    step = cfg.schedule.radar_start_epoch * (len(NuScenesDepth(root, VERSION, spec=cfg.data)) // plan.batch_size)
     ckpt = study.fork_checkpoint(work, 0, step)
     if not ckpt.is_file():
         raise SystemExit(f"{tool}: no fork checkpoint {ckpt} (run run_study.py{flag} first)")

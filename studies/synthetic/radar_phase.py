@@ -8,9 +8,9 @@ the readings the paper leaves open (:mod:`r4dyn.train.config`), then is evaluate
 
 - ``protocol``: the study's r4dyn-l (Adam's moments continued, L_r the mean over the supervised pixels, every
   decoder scale);
-- ``fresh-adam``: a new optimiser at the radar start (``radar_reset_optimizer``);
-- ``image-normalised``: L_r divided by every pixel (``radar_loss_normalisation: image``);
-- ``full-scale-only``: L_r on the full-resolution depth only (``radar_loss_scales: full``);
+- ``fresh-adam``: a new optimiser at the radar start (``optim.radar_reset``);
+- ``image-normalised``: L_r divided by every pixel (``loss.radar.normalisation: image``);
+- ``full-scale-only``: L_r on the full-resolution depth only (``loss.radar.scales: full``);
 - ``radar-x4``: the radar phase four times as long at the radar lr (the run extended from 4 to 7 epochs; the
   schedule before the fork is the same).
 
@@ -33,10 +33,10 @@ from radar_fork import VERSION, dense_gt_m, radar_fork  # noqa: E402
 
 VARIANTS = {
     "protocol": {},
-    "fresh-adam": {"radar_reset_optimizer": True},
-    "image-normalised": {"radar_loss_normalisation": "image"},
-    "full-scale-only": {"radar_loss_scales": "full"},
-    "radar-x4": {"epochs": 7, "radar_lr_step_epochs": 4},
+    "fresh-adam": {"optim.radar_reset": True},
+    "image-normalised": {"loss.radar.normalisation": "image"},
+    "full-scale-only": {"loss.radar.scales": "full"},
+    "radar-x4": {"schedule.epochs": 7, "schedule.radar_lr_step_epochs": 4},
 }
 
 
@@ -47,13 +47,12 @@ def supervision_check(ckpt: Path, root: Path, cfg) -> dict:
 
     from r4dyn.data import NuScenesDepth
     from r4dyn.data import sample as S
-    from r4dyn.data.spec import data_spec
     from r4dyn.models import disp_to_depth
     from r4dyn.predict import load_depth_model
     from r4dyn.radar.targets import depth_gradient_target
 
     net, _ = load_depth_model(ckpt)
-    ds = NuScenesDepth(root, VERSION, spec=data_spec(cfg, augment=False))
+    ds = NuScenesDepth(root, VERSION, spec=cfg.data.replace(augment=False))
     rows = []
     for i in range(0, len(ds), 4):
         it = ds[i]
@@ -63,7 +62,7 @@ def supervision_check(ckpt: Path, root: Path, cfg) -> dict:
             depth = disp_to_depth(net(it[S.IMAGE][None], it.get(S.RADAR_IMAGE))[("disp", 0)])[1]
         target, mask = depth_gradient_target(depth, it[S.RADAR_SOURCE_PIXEL][None], it[S.RADAR_DEPTH][None],
                                              it[S.RADAR_MASK][None])
-        gt = dense_gt_m(ds, it[S.SAMPLE_TOKEN], cfg.size_wh)
+        gt = dense_gt_m(ds, it[S.SAMPLE_TOKEN], cfg.data.size_wh)
         m = mask[0, 0].numpy() & (gt > 0)
         if m.sum() == 0:
             continue
@@ -99,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     nusc = open_nuscenes(root, VERSION)
     rows = {}
     for name, changes in VARIANTS.items():
-        cfg = base.replace(**changes)
+        cfg = base.replace(changes)
         out = work / "radar_phase" / name
         t0 = time.perf_counter()
         if not (out / "checkpoints" / "last.ckpt").is_file():

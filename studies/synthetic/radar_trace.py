@@ -7,10 +7,10 @@ one), seed 0. Every variant forks the study's ``baseline`` at the radar start (t
 from) and trains the radar phase with the study's r4dyn-l config and one change:
 
 - ``protocol``: none (the study's r4dyn-l);
-- ``no-radar``: ``radar_loss_weight=0``, the control: the same fork, learning rate and data, no L_r;
-- ``fresh-adam``: a new Adam at the radar start (``radar_reset_optimizer``): are the moments continued from the
+- ``no-radar``: ``loss.radar.weight=0``, the control: the same fork, learning rate and data, no L_r;
+- ``fresh-adam``: a new Adam at the radar start (``optim.radar_reset``): are the moments continued from the
   photometric phase what lets L_r move the unsupervised pixels?
-- ``image-normalised``: L_r divided by every pixel (``radar_loss_normalisation: image``, about 11x weaker);
+- ``image-normalised``: L_r divided by every pixel (``loss.radar.normalisation: image``, about 11x weaker);
 - ``radar-x4``: the radar phase four times as long at the radar lr (as in ``radar_phase.py``).
 
 Every ``--every`` steps a probe runs the depth net (eval mode) on 24 fixed training frames (augmentation off) and
@@ -35,10 +35,10 @@ from radar_fork import VERSION, dense_gt_m, radar_fork  # noqa: E402
 
 VARIANTS = {
     "protocol": {},
-    "no-radar": {"radar_loss_weight": 0.0},
-    "fresh-adam": {"radar_reset_optimizer": True},
-    "image-normalised": {"radar_loss_normalisation": "image"},
-    "radar-x4": {"epochs": 7, "radar_lr_step_epochs": 4},
+    "no-radar": {"loss.radar.weight": 0.0},
+    "fresh-adam": {"optim.radar_reset": True},
+    "image-normalised": {"loss.radar.normalisation": "image"},
+    "radar-x4": {"schedule.epochs": 7, "schedule.radar_lr_step_epochs": 4},
 }
 REGIONS = (("supervised", "W = 1"), ("target", "radar target, W = 1"), ("radar_px", "radar pixels r_j"),
            ("unsupervised", "W = 0"), ("top", "W = 0, top third"), ("road", "W = 0, bottom quarter"))
@@ -49,15 +49,14 @@ def probe_frames(root: Path, cfg) -> list[tuple[dict, object]]:
     """Up to PROBE_FRAMES evenly spaced training items with radar supervision, each with its dense GT (metres)."""
     from r4dyn.data import NuScenesDepth
     from r4dyn.data import sample as S
-    from r4dyn.data.spec import data_spec
 
-    ds = NuScenesDepth(root, VERSION, spec=data_spec(cfg, augment=False))
+    ds = NuScenesDepth(root, VERSION, spec=cfg.data.replace(augment=False))
     out = []
     for i in range(0, len(ds), max(1, len(ds) // PROBE_FRAMES)):
         it = ds[i]
         if not it[S.RADAR_MASK].any():
             continue
-        out.append((it, dense_gt_m(ds, it[S.SAMPLE_TOKEN], cfg.size_wh)))
+        out.append((it, dense_gt_m(ds, it[S.SAMPLE_TOKEN], cfg.data.size_wh)))
     return out[:PROBE_FRAMES]
 
 
@@ -105,7 +104,7 @@ class Probe:
         with torch.no_grad():
             for it, gt in self.frames:
                 disp = depth_net(it[S.IMAGE][None], it[S.RADAR_IMAGE][None] if S.RADAR_IMAGE in it else None)
-                depth = disp_to_depth(disp[("disp", 0)].float(), self.cfg.min_depth, self.cfg.max_depth)[1]
+                depth = disp_to_depth(disp[("disp", 0)].float(), self.cfg.model.min_depth, self.cfg.model.max_depth)[1]
                 target, mask = depth_gradient_target(depth, it[S.RADAR_SOURCE_PIXEL][None], it[S.RADAR_DEPTH][None],
                                                      it[S.RADAR_MASK][None])
                 rows.append(region_ratios(depth[0, 0].numpy(), target[0, 0].numpy(), mask[0, 0].numpy(),
@@ -133,13 +132,13 @@ def main(argv: list[str] | None = None) -> int:
     work = Path(args.work)
     f = radar_fork(work, args.plan, "radar_trace")
     plan, root, fork_at, fork = f.plan, f.root, f.step, f.checkpoint
-    base = f.config.replace(val_every=args.every)
+    base = f.config.replace({"run.val_every": args.every})
     frames = probe_frames(root, base)
     ds = NuScenesDepth(root, VERSION, split="train", size_wh=plan.size_wh, augment=True, use_sweeps=True,
                        target_stride=plan.target_stride, radar_supervision=True, radar_input=True)
     traces = {}
     for name, changes in VARIANTS.items():
-        cfg = base.replace(**changes)
+        cfg = base.replace(changes)
         out = work / "radar_trace" / name
         if not (out / "checkpoints" / "last.ckpt").is_file():
             train(cfg, ds, out, progress=False, validator=Probe(frames, cfg), fork_from=fork)

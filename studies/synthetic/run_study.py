@@ -252,13 +252,14 @@ def study_config(plan: StudyPlan, model: str, seed: int, forward_m: float):
 
     model, weight = split_variant(model)
     cfg = load_preset("baseline" if model == ABLATION else model)
-    init = {} if model == ABLATION else {"init_depth_m": plan.init_depth_m, "init_forward_m": round(forward_m, 4)}
-    radar = {"radar_loss_weight": weight} if cfg.radar_supervision else {}
-    return cfg.replace(size_wh=plan.size_wh, batch_size=plan.batch_size, use_sweeps=True,
-                       target_stride=plan.target_stride, seed=seed, val_every=plan.val_every,
-                       val_samples=plan.val_samples, checkpoint_every=10**9, amp=plan.amp,
-                       preset=model if model == ABLATION else cfg.preset,
-                       **paper_schedule(plan.epochs), **init, **radar)
+    init = {} if model == ABLATION else {"model.init_depth_m": plan.init_depth_m,
+                                         "model.init_forward_m": round(forward_m, 4)}
+    radar = {"loss.radar.weight": weight} if cfg.data.radar_supervision else {}
+    return cfg.replace({"data.size_wh": plan.size_wh, "optim.batch_size": plan.batch_size, "data.use_sweeps": True,
+                        "data.target_stride": plan.target_stride, "run.val_every": plan.val_every,
+                        "run.val_samples": plan.val_samples, "run.checkpoint_every": 10**9, "run.amp": plan.amp,
+                        **paper_schedule(plan.epochs), **init, **radar},
+                       seed=seed, preset=model if model == ABLATION else cfg.preset)
 
 
 def overrides(plan: StudyPlan, model: str, seed: int, forward_m: float) -> list[str]:
@@ -266,8 +267,8 @@ def overrides(plan: StudyPlan, model: str, seed: int, forward_m: float) -> list[
     from r4dyn.train import load_preset
 
     preset = split_variant(model)[0]
-    base = load_preset("baseline" if preset == ABLATION else preset).to_dict()
-    cfg = study_config(plan, model, seed, forward_m).to_dict()
+    base = load_preset("baseline" if preset == ABLATION else preset).flat()
+    cfg = study_config(plan, model, seed, forward_m).flat()
     out = []
     for k, v in cfg.items():
         if v != base[k] and k not in ("preset", "notes"):
@@ -522,7 +523,7 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
 
     def setup(model: str, seed: int) -> tuple:  # train_resuming's leading arguments for one run
         cfg = study_config(plan, model, seed, forward_m).replace(checkpoint_every=quarter, keep_last=2)
-        validator = Validator(val_items.items, val_items.gts, cfg.min_depth, cfg.max_depth)
+        validator = Validator(val_items.items, val_items.gts, cfg.model.min_depth, cfg.model.max_depth)
         return cfg, cache.with_seed(seed), runs / run_name(model, seed), plan.device, validator
 
     def part_s(stage: str) -> float:  # this stage's seconds in earlier sittings
@@ -549,7 +550,7 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
         durations[stage] = (secs, False)
 
     for seed in plan.seeds:
-        fork_step = study_config(plan, "r4dyn-l", seed, forward_m).radar_start_epoch * spe
+        fork_step = study_config(plan, "r4dyn-l", seed, forward_m).schedule.radar_start_epoch * spe
         forks = [m for m in variants if split_variant(m)[0] == "r4dyn-l"]
         b_stage = f"train-{run_name('baseline', seed)}"
         for model in variants:
@@ -952,7 +953,8 @@ def radar_start_step(plan: StudyPlan, work: Path) -> int | None:
     stamp = work / "stamps" / f"train-{run_name('baseline', plan.seeds[0])}.json"
     if not stamp.is_file():
         return None
-    return paper_schedule(plan.epochs)["radar_start_epoch"] * int(json.loads(stamp.read_text())["steps_per_epoch"])
+    spe = int(json.loads(stamp.read_text())["steps_per_epoch"])
+    return paper_schedule(plan.epochs)["schedule.radar_start_epoch"] * spe
 
 
 def commands(plan: StudyPlan, work: Path, forward_m: float, fork_step: int | None = None) -> list[str]:

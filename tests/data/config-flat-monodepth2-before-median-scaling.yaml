@@ -1,0 +1,62 @@
+# A monodepth2 config.yaml written before the median_scaling field existed (flat keys, before the config tree).
+preset: monodepth2
+lr: 0.0002
+betas:
+- 0.9
+- 0.999
+batch_size: 16
+epochs: 40
+lr_step_epochs: 10
+lr_gamma: 0.5
+velocity_loss: false
+smoothness_weight: 0.001
+velocity_weight: 0.02
+min_depth: 0.1
+max_depth: 100.0
+automask: true
+radar_input: false
+radar_supervision: false
+radar_loss_weight: 0.2
+radar_start_epoch: 30
+radar_lr: 1.0e-05
+radar_lr_step_epochs: 8
+radar_loss_normalisation: supervised
+radar_loss_scales: all
+radar_reset_optimizer: false
+radar_supervision_mode: gradient
+box_source: annotations
+boxes_file: null
+boxes_min_score: 0.0
+radar_input_sweeps: 4
+radar_input_doppler: true
+radar_input_minpool: true
+radar_percentage: 100.0
+lidar_supervision: false
+radar_supervision_channel: RADAR_FRONT
+radar_input_channel: RADAR_FRONT
+size_wh:
+- 576
+- 320
+augment: true
+day_clear_only: true
+use_sweeps: false
+target_stride: 1
+init_depth_m: null
+init_forward_m: null
+pretrained: null
+init_from: null
+seed: 0
+num_workers: 0
+checkpoint_every: 1000
+keep_last: 3
+pretrained_path: null
+amp: false
+amp_dtype: bf16
+tensorboard: true
+val_every: 0
+val_samples: 16
+log_every: 10
+image_every: 200
+notes:
+  summary: 'Monodepth2 protocol: photometric + smoothness, no velocity loss, median-scaled
+    evaluation (M*)'
