@@ -184,6 +184,27 @@ def test_radar_loss_2x2_by_hand():
     assert target.grad is None  # gradient only through the prediction
 
 
+def test_log_l1_radar_penalty_by_hand_and_through_the_config():
+    """loss.radar.penalty: log_l1 compares log depths: 10 m against 20 m and 30 m against 15 m are both ln 2 off, so
+    the mean is ln 2 (the metric l1 would give 12.5 m); the gradient at a pixel is sign / D_hat / N."""
+    from r4dyn.losses.radar import radar_term
+    from r4dyn.train import load_preset
+
+    pred = torch.tensor([[[[10.0, 30.0], [1.0, 7.0]]]], dtype=F64, requires_grad=True)
+    target = torch.tensor([[[[20.0, 15.0], [0.0, 7.0]]]], dtype=F64)
+    mask = torch.tensor([[[[True, True], [False, False]]]])
+    loss = radar_loss(pred, target, mask, penalty="log_l1")
+    assert loss.item() == pytest.approx(np.log(2.0))
+    loss.backward()
+    assert torch.allclose(pred.grad, torch.tensor([[[[-1 / 10 / 2, 1 / 30 / 2], [0.0, 0.0]]]], dtype=F64))
+    assert radar_loss(pred, target, mask).item() == pytest.approx(12.5)
+    cfg = load_preset("r4dyn-l").replace({"loss.radar.penalty": "log_l1"})
+    assert radar_term(pred, target, mask, None, cfg.loss.radar).item() == pytest.approx(np.log(2.0))
+    assert radar_term(pred, target, mask, None, load_preset("r4dyn-l").loss.radar).item() == pytest.approx(12.5)
+    with pytest.raises(ValueError, match="loss.radar.penalty must be one of l1, log_l1"):
+        load_preset("r4dyn-l").replace({"loss.radar.penalty": "l2"})
+
+
 def test_radar_loss_empty_mask_is_zero_without_nan():
     pred = torch.rand(2, 1, 3, 4, dtype=F64, requires_grad=True)
     target = torch.full((2, 1, 3, 4), float("nan"), dtype=F64)

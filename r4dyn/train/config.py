@@ -31,7 +31,8 @@ projected LiDAR of key frames only, :func:`r4dyn.losses.lidar_l1_loss`; needs ``
 Readings the paper leaves open (defaults: this implementation's first choice; the synthetic study reports both):
 ``loss.radar.normalisation`` (``supervised``: ``L_r`` is the mean over the supervised pixels W, as the text's "each of
 the N image pixels p where W is positive" reads; ``image``: over every pixel, as the equation's sum over I reads),
-``loss.radar.scales`` (``all`` decoder scales like ``L_p``, or the ``full``-resolution one only) and
+``loss.radar.scales`` (``all`` decoder scales like ``L_p``, or the ``full``-resolution one only),
+``loss.radar.penalty`` (``l1``, the paper's metric error, or ``log_l1``, the error of log depths) and
 ``optim.radar_reset`` (a fresh Adam at the
 radar start instead of the moments of the earlier epochs).
 
@@ -81,6 +82,7 @@ AMP_DTYPES = ("bf16", "fp16")
 PRETRAINED = (None, "imagenet")
 RADAR_NORMALISATIONS = ("supervised", "image")
 RADAR_SCALES = ("all", "full")
+RADAR_PENALTIES = ("l1", "log_l1")
 
 
 def _at_least(section, minimum: int, *names: str) -> None:
@@ -142,11 +144,12 @@ class ScheduleConfig:
 @dataclass(frozen=True)
 class RadarLossConfig:
     """``L_r`` (paper Eq. radar_loss, :func:`r4dyn.losses.radar_loss`): ``weight`` lambda_3 (0.2), and the readings
-    the paper leaves open (module docstring): ``normalisation``, ``scales``. A fork may change all."""
+    the paper leaves open (module docstring): ``normalisation``, ``scales``, ``penalty``. A fork may change all."""
 
     weight: float = field(default=0.2, metadata=FORK)
     normalisation: str = field(default="supervised", metadata=FORK)
     scales: str = field(default="all", metadata=FORK)
+    penalty: str = field(default="l1", metadata=FORK)
 
     def __post_init__(self) -> None:
         check_section(self)
@@ -154,6 +157,7 @@ class RadarLossConfig:
             raise ValueError(f"weight must be >= 0 (a loss weight), got {self.weight}")
         _one_of(self, "normalisation", RADAR_NORMALISATIONS)
         _one_of(self, "scales", RADAR_SCALES)
+        _one_of(self, "penalty", RADAR_PENALTIES)
 
 
 @dataclass(frozen=True)
