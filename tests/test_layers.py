@@ -34,6 +34,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("r4dyn.eval",),  # the evaluation commands: run, external, compare, the studies' checks
     ("r4dyn.viz",),
     ("transfer",),
+    ("r4dyn.study",),  # the studies' orchestration (plans, stages, runs, statistics); studies/ scripts use it
     ("r4dyn.cli", "r4dyn.__main__"),
 )
 
@@ -103,3 +104,17 @@ def test_the_check_sees_an_upward_import(tmp_path, monkeypatch):
     assert _imports(fake, {"simradar.cli.main"}) == [("simradar.cli.main", 2)]
     assert _unit("simradar.geometry")[0] < _unit("simradar.cli.main")[0]
     assert _unit("r4dyn.eval.metrics")[0] < _unit("r4dyn.data.nuscenes")[0] < _unit("r4dyn.eval.run")[0]
+
+
+def test_studies_import_no_file_by_path():
+    """The study scripts import the installed packages (``r4dyn.study`` for the orchestration), never a file by its
+    path: no ``sys.path`` edits, no ``importlib`` loading of a sibling script."""
+    found = []
+    for path in sorted((REPO / "studies").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.Attribute):
+                continue
+            if node.attr in ("spec_from_file_location", "module_from_spec") or (
+                    node.attr == "path" and getattr(node.value, "id", "") == "sys"):
+                found.append(f"{path.relative_to(REPO)}:{node.lineno}")
+    assert not found, f"studies import by path: {', '.join(found)}"

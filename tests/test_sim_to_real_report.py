@@ -30,7 +30,7 @@ def _res(abs_rel: dict[str, float], d1: float = 0.8, share: float = 1.0) -> Resu
 
 
 def test_channel_configs_differ_from_the_synthetic_study_only_in_the_channel(s2r):
-    study = s2r.load_study()
+    study = s2r.study
     plan = study.PLANS["full"]
     for model in s2r.MODELS:
         base = study.study_config(plan, model, 1, 0.8).flat()
@@ -68,7 +68,7 @@ def _results(s2r, passing: bool):
 
 
 def test_rows_read_only_after_the_scale_check(s2r):
-    study = s2r.load_study()
+    study = s2r.study
     metric_rows, loss_rows = s2r.analysis_rows(study, _results(s2r, True), "day-clear")
     assert len(metric_rows) == 6 and all(r[-1] == "3/3" for r in metric_rows)
     row = {(r[0], r[1]): r for r in loss_rows}
@@ -149,7 +149,7 @@ def test_the_study_command_runs_on_a_nuscenes_dataroot(s2r, real_data, tmp_path,
 def test_the_report_names_the_commits_of_earlier_stages(s2r, tmp_path):
     import json
 
-    study = s2r.load_study()
+    study = s2r.study
     stamps = study.Stamps(tmp_path, study.PLANS["quick"], redo=False)
     for stage, commit in (("a", "c1"), ("b", "c1"), ("c", "c2"), ("d", "c3")):
         stamps.mark(stage, 1.0)
@@ -181,7 +181,7 @@ def test_the_synthetic_source_follows_the_synthetic_studys_selection_and_test_sp
     are on the world's test scenes, the scale check on val."""
     import json
 
-    study = s2r.load_study()
+    study = s2r.study
     plan = study.PLANS["full"]
     src = s2r.synthetic_source(study, plan, tmp_path)  # no selection yet: the paper's weight
     assert src.radar_weight == 0.2 and src.models == ("r4dyn-l", "r4dyn-li") and src.table_split == "test"

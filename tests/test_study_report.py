@@ -10,13 +10,15 @@ from pathlib import Path
 
 import pytest
 
+import r4dyn.study as study
 from r4dyn.eval.results import Results
 
 SCRIPT = Path(__file__).resolve().parents[1] / "studies" / "synthetic" / "run_study.py"
 
 
 @pytest.fixture(scope="module")
-def study():
+def script():
+    """The study's command and report (a script: loaded from its file; the orchestration is r4dyn.study)."""
     spec = importlib.util.spec_from_file_location("run_study", SCRIPT)
     mod = importlib.util.module_from_spec(spec)
     sys.modules["run_study"] = mod  # dataclasses look their module up there
@@ -30,7 +32,7 @@ def _res(all_abs: float, cars_abs: float, d1: float = 0.8, share: float = 1.0) -
     return Results("x", m, info={"structure": {"top_farther_share": share, "top_over_road_median": 2.0}})
 
 
-def test_study_configs_follow_the_plan(study):
+def test_study_configs_follow_the_plan(script):
     plan = study.PLANS["full"]
     li = study.study_config(plan, "r4dyn-li", 2, 0.8)
     s = li.schedule  # the paper's schedule in proportion
@@ -54,14 +56,14 @@ def test_study_configs_follow_the_plan(study):
         assert p.epochs % 4 == 0 and len(p.seeds) >= (1 if p.name == "quick" else 3)
 
 
-def test_equivalent_commands_parse_and_name_the_table_set(study, tmp_path):
+def test_equivalent_commands_parse_and_name_the_table_set(script, tmp_path):
     """The report's r4dyn commands are valid for r4dyn's own parser and name the study's table set: the sim-to-real
     study adds V-simradar / V-naive tables to the same dataroot, so without --version r4dyn could not choose."""
     import shlex
 
     from r4dyn.cli import build_parser
 
-    cmds = [c for c in study.commands(study.PLANS["quick"], tmp_path, 0.8, 87) if c.startswith("r4dyn ")]
+    cmds = [c for c in script.commands(study.PLANS["quick"], tmp_path, 0.8, 87) if c.startswith("r4dyn ")]
     assert [shlex.split(c)[1] for c in cmds] == ["train"] * 5 + ["eval"]
     parsed = [build_parser().parse_args(shlex.split(c)[1:]) for c in cmds]
     assert all(a.version == study.VERSION for a in parsed)
@@ -70,10 +72,10 @@ def test_equivalent_commands_parse_and_name_the_table_set(study, tmp_path):
     assert fork.preset == "r4dyn-l" and fork.fork_from == str(Path(base.out) / "checkpoints" / "step_0000087.ckpt")
     assert rest.resume == str(Path(base.out) / "checkpoints" / "last.ckpt") and rest.out == base.out
     assert rest.max_steps is None and not rest.set  # the stored config continues unchanged
-    assert "FORK_STEP" in study.commands(study.PLANS["quick"], tmp_path, 0.8)[3]  # not known yet: a placeholder
+    assert "FORK_STEP" in script.commands(study.PLANS["quick"], tmp_path, 0.8)[3]  # not known yet: a placeholder
 
 
-def test_scale_check(study):
+def test_scale_check(script):
     assert study.scale_check("baseline", _res(0.2, 0.3)) == (True, "passes")
     ok, why = study.scale_check("baseline", _res(0.9, 0.9, d1=0.1))
     assert not ok and "unscaled d1 0.100 < 0.5" in why
@@ -83,7 +85,7 @@ def test_scale_check(study):
     assert not ok and "50 %" in why
 
 
-def test_verdict_rule(study):
+def test_verdict_rule(script):
     assert study.verdict([10.0, 12.0, 14.0], 5.0) == pytest.approx((12.0, 2 / math.sqrt(3), "agrees"))
     assert study.verdict([1.0, 2.0, 3.0], 5.0)[2] == "disagrees"
     assert study.verdict([0.0, 10.0, 20.0], 5.0)[2] == "within the seed spread"
@@ -91,13 +93,13 @@ def test_verdict_rule(study):
     assert study.verdict([float("nan")], 5.0)[2] == "n/a"
 
 
-def test_claims_on_crafted_results(study):
+def test_claims_on_crafted_results(script):
     base = [_res(0.20, 0.40), _res(0.21, 0.40), _res(0.19, 0.40)]
     results = {"monodepth2": base, "baseline": base,
                "r4dyn-l": [_res(0.19, 0.30), _res(0.20, 0.29), _res(0.18, 0.31)],
                "r4dyn-li": [_res(0.22, 0.39), _res(0.23, 0.39), _res(0.21, 0.39)]}
     checks = dict.fromkeys(results, True)
-    rows = {r[0]: r for r in study.claim_rows(results, {}, checks)}
+    rows = {r[0]: r for r in script.claim_rows(results, {}, checks)}
     cars_l = rows["r4dyn-l lowers Cars AbsRel vs baseline (day-clear)"]
     assert cars_l[1:3] == ["+27.9 %", "> +5.0 %"] and cars_l[4] == "+25.0, +27.5, +22.5" and cars_l[5] == "agrees"
     assert rows["r4dyn-li lowers Cars AbsRel vs baseline (day-clear)"][5] == "disagrees"  # +2.5 % every seed
@@ -105,16 +107,16 @@ def test_claims_on_crafted_results(study):
     gap = rows["r4dyn-l: the Cars gain exceeds the overall gain (points) (day-clear)"]
     assert gap[5] == "agrees"
     checks["r4dyn-li"] = False
-    rows = {r[0]: r for r in study.claim_rows(results, {}, checks)}
+    rows = {r[0]: r for r in script.claim_rows(results, {}, checks)}
     assert rows["r4dyn-li lowers Cars AbsRel vs baseline (day-clear)"][5].startswith("not read: r4dyn-li")
     assert rows["r4dyn-l lowers Cars AbsRel vs baseline (day-clear)"][5] == "agrees"
     transfer = {"monodepth2": [_res(0.5, 0.5)], "r4dyn-li": [_res(0.4, 0.5)]}
     checks["r4dyn-li"] = True
-    rows = {r[0]: r for r in study.claim_rows({k: v[:1] for k, v in results.items()}, transfer, checks)}
-    assert rows[study.TRANSFER_CLAIM[0]][3:] == ["+20.0 %", "+20.0", "agrees"]
+    rows = {r[0]: r for r in script.claim_rows({k: v[:1] for k, v in results.items()}, transfer, checks)}
+    assert rows[script.TRANSFER_CLAIM[0]][3:] == ["+20.0 %", "+20.0", "agrees"]
 
 
-def test_stamps_refuse_another_plan(study, tmp_path):
+def test_stamps_refuse_another_plan(script, tmp_path):
     quick = study.PLANS["quick"]
     st = study.Stamps(tmp_path, quick, redo=False)
     st.mark("synth", 1.0)
@@ -186,7 +188,7 @@ def test_radar_budget_refuses_bad_rows_before_training(budget, tmp_path, capsys)
     assert budget.Row(4, (320, 192)).label(study_wh, " epochs") == "4 epochs at 320x192"
 
 
-def test_train_resuming_continues_interrupted_runs_and_forks(study, synth_root, tmp_path):
+def test_train_resuming_continues_interrupted_runs_and_forks(script, synth_root, tmp_path):
     """The studies' one resume rule (train_resuming; train_until up to a fork checkpoint): a run with a last
     checkpoint continues it (a fork that started is its own run), a new one starts fresh or from its fork; every
     step is trained once."""
@@ -217,7 +219,7 @@ def test_train_resuming_continues_interrupted_runs_and_forks(study, synth_root, 
     assert call(cfg_b, base) == (4, 2) and steps(base) == [1, 2, 3, 4]
 
 
-def test_a_study_in_sittings_trains_every_step_once_and_adds_up_the_time(study, tmp_path):
+def test_a_study_in_sittings_trains_every_step_once_and_adds_up_the_time(script, tmp_path):
     """train_all over sittings that each end after one training step: every call stops with SittingOver at the
     step it reached (checkpointed), the next continues, and the runs' logs equal those of one uninterrupted call;
     a run's stamp holds the seconds of all its sittings. A sitting with no time left starts nothing."""
@@ -272,14 +274,14 @@ def test_a_study_in_sittings_trains_every_step_once_and_adds_up_the_time(study, 
     assert 0 < stamp_of(work, f"part-{b}")["seconds"] < stamp_of(work, b)["seconds"]
 
 
-def test_study_commands_refuse_bad_options_before_any_stage(study, tmp_path, capsys):
+def test_study_commands_refuse_bad_options_before_any_stage(script, tmp_path, capsys):
     a_file = tmp_path / "a-file"
     a_file.write_text("not a folder")
     for argv, needle in ((["--quick", "--out", str(a_file)], "exists and is not a directory"),
                          (["--quick", "--out", str(a_file / "sub")], "a-file: exists and is not a directory"),
                          (["--quick", "--out", str(tmp_path / "w"), "--report", str(tmp_path)], "is a directory")):
         with pytest.raises(SystemExit, match=needle):
-            study.main(argv)
+            script.main(argv)
     assert not (tmp_path / "w" / "stamps").exists()  # refused before the first stage
     for argv, needle in ((["--quick", "--workers", "0"], "--workers must be >= 1"),
                          (["--device", "tpu"], "--device must be cpu, cuda or cuda:N"),
@@ -287,11 +289,11 @@ def test_study_commands_refuse_bad_options_before_any_stage(study, tmp_path, cap
                          (["--plan", "gpu"], "--plan gpu runs on CUDA"),
                          (["--sitting", "0"], "--sitting must be a positive number of minutes")):
         with pytest.raises(SystemExit) as exc:
-            study.main(argv)
+            script.main(argv)
         assert exc.value.code == 2 and needle in capsys.readouterr().err
 
 
-def test_variants_set_the_radar_weight_and_fork_from_baseline(study):
+def test_variants_set_the_radar_weight_and_fork_from_baseline(script):
     plan = study.PLANS["full"]
     assert study.variant("r4dyn-l", 0.2) == "r4dyn-l" and study.variant("r4dyn-l", 0.02) == "r4dyn-l-w0.02"
     assert study.split_variant("r4dyn-li-w0.006") == ("r4dyn-li", 0.006)
@@ -309,7 +311,7 @@ def test_variants_set_the_radar_weight_and_fork_from_baseline(study):
     assert plan.radar_weights == (0.2, 0.06, 0.02, 0.006, 0.002) and plan.test_scenes >= 3
 
 
-def test_radar_weight_selection_follows_the_declared_rule(study, monkeypatch):
+def test_radar_weight_selection_follows_the_declared_rule(script, monkeypatch):
     plan = study.PLANS["full"]
     ok, bad = 0.8, 0.2  # unscaled d1: passes / fails the scale check
     table = {"monodepth2": (0.3, 0.3, ok), "baseline": (0.3, 0.3, ok), "r4dyn-li": (0.3, 0.3, bad),
@@ -319,7 +321,7 @@ def test_radar_weight_selection_follows_the_declared_rule(study, monkeypatch):
     def fake(plan_, work, split, variants):
         return {m: [_res(table[m][0], table[m][1], d1=table[m][2]) for _ in plan_.seeds] for m in variants}
 
-    monkeypatch.setattr(study, "load_results", fake)
+    monkeypatch.setattr(study.synthetic, "load_results", fake)
     sel = study.select_radar_weight(plan, None)
     # 0.2 has the lowest Cars AbsRel but fails; of the passing weights 0.02 has the lowest
     assert sel["fallback"] and sel["paper_fails"] == ["r4dyn-l", "r4dyn-li"] and sel["selected"] == 0.02
@@ -327,13 +329,13 @@ def test_radar_weight_selection_follows_the_declared_rule(study, monkeypatch):
     assert study.claim_models(sel) == {"monodepth2": "monodepth2", "baseline": "baseline",
                                        "r4dyn-l": "r4dyn-l-w0.02", "r4dyn-li": "r4dyn-li-w0.02"}
     # one failing seed rules a weight out
-    monkeypatch.setattr(study, "load_results", lambda p, w, s, v: {
+    monkeypatch.setattr(study.synthetic, "load_results", lambda p, w, s, v: {
         m: [_res(table[m][0], table[m][1], d1=(bad if (m == "r4dyn-l-w0.02" and i == 1) else table[m][2]))
             for i in range(len(p.seeds))] for m in v})
     assert study.select_radar_weight(plan, None)["selected"] == 0.06
     # nothing passes: nothing selected, the paper's models stay the claim models
     table.update({k: (v[0], v[1], bad) for k, v in table.items() if k.startswith("r4dyn-l")})
-    monkeypatch.setattr(study, "load_results", fake)
+    monkeypatch.setattr(study.synthetic, "load_results", fake)
     sel = study.select_radar_weight(plan, None)
     assert sel["selected"] is None and study.second_runs(sel) == [] and study.claim_models(sel)["r4dyn-l"] == "r4dyn-l"
     # everything passes at the paper's weight: no fallback, the paper's weight is kept
@@ -342,16 +344,16 @@ def test_radar_weight_selection_follows_the_declared_rule(study, monkeypatch):
     assert not sel["fallback"] and sel["selected"] == 0.2 and study.second_runs(sel) == []
 
 
-def test_claims_read_with_the_selected_variants(study):
+def test_claims_read_with_the_selected_variants(script):
     base = [_res(0.20, 0.40)] * 3
     results = {"monodepth2": base, "baseline": base, "r4dyn-l": [_res(0.5, 0.5)] * 3,
                "r4dyn-li": [_res(0.5, 0.5)] * 3, "r4dyn-l-w0.02": [_res(0.20, 0.30)] * 3,
                "r4dyn-li-w0.02": [_res(0.20, 0.28)] * 3}
     checks = dict.fromkeys(results, True) | {"r4dyn-l": False, "r4dyn-li": False}
     roles = {"r4dyn-l": "r4dyn-l-w0.02", "r4dyn-li": "r4dyn-li-w0.02"}
-    rows = {r[0]: r for r in study.claim_rows(results, {}, checks, roles)}
+    rows = {r[0]: r for r in script.claim_rows(results, {}, checks, roles)}
     cars = rows["r4dyn-l lowers Cars AbsRel vs baseline (day-clear)"]
     assert cars[3].startswith("+25.0 %") and cars[5] == "agrees"
     assert rows["r4dyn-li lowers Cars AbsRel vs baseline (day-clear)"][3].startswith("+30.0 %")
-    paper = {r[0]: r for r in study.claim_rows(results, {}, checks)}
+    paper = {r[0]: r for r in script.claim_rows(results, {}, checks)}
     assert paper["r4dyn-l lowers Cars AbsRel vs baseline (day-clear)"][5].startswith("not read: r4dyn-l")

@@ -22,8 +22,6 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
 
 #: range bins (m, bird's-eye) of the kept clusters' code tables
 RANGE_BINS_M = (0.0, 20.0, 40.0, 70.0, float("inf"))

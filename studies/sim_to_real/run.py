@@ -44,15 +44,11 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[2]
+import r4dyn.study as study
+from r4dyn.study import PAPER_WEIGHT, StudyPlan, variant
+from simradar.io.derived_tables import NAIVE_CHANNEL, SIM_CHANNEL, table_set_name
+
 HERE = Path(__file__).resolve().parent
-for _p in (REPO, REPO / "studies" / "synthetic"):  # the packages, and the synthetic study's shared helpers
-    if str(_p) not in sys.path:
-        sys.path.insert(0, str(_p))
-
-from radar_fork import load_study  # noqa: E402  (the synthetic study's run_study module, loaded once)
-
-from simradar.io.derived_tables import NAIVE_CHANNEL, SIM_CHANNEL, table_set_name  # noqa: E402
 
 VERSION = "v1.0-synth"
 MODELS = ("r4dyn-l", "r4dyn-li")
@@ -80,14 +76,14 @@ class Source:
     config: dict = field(default_factory=dict)
     #: lambda_3 of every run: the synthetic study's selection on val (its ``select`` stamp) on its world, the
     #: paper's 0.2 on nuScenes
-    radar_weight: float = load_study().PAPER_WEIGHT
+    radar_weight: float = PAPER_WEIGHT
     #: the split of the loss table (the scale check is always on val): the world's test scenes when it has them
     table_split: str = "val"
 
     @property
     def models(self) -> tuple[str, ...]:
         """The run variants of :data:`MODELS` at ``radar_weight`` (the synthetic study's :func:`variant` names)."""
-        return tuple(load_study().variant(m, self.radar_weight) for m in MODELS)
+        return tuple(variant(m, self.radar_weight) for m in MODELS)
 
     @property
     def channels(self) -> dict[str, tuple[str, str]]:
@@ -96,8 +92,7 @@ class Source:
 
 def _nuscenes_plan(name: str, **kw):
     """A synthetic-study StudyPlan for a nuScenes dataroot (its world fields are unused and zero)."""
-    study = load_study()
-    return study.StudyPlan(name, scenes=0, seconds=0.0, conditions=(), synth_preset="-", kitti_drives=0,
+    return StudyPlan(name, scenes=0, seconds=0.0, conditions=(), synth_preset="-", kitti_drives=0,
                            kitti_seconds=0.0, ablation=False, transfer_max_frames=None, **kw)
 
 
@@ -517,7 +512,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=None, metavar="N",
                     help="only the first N seeds of the plan (a budget cut; the report says so)")
     args = ap.parse_args(argv)
-    study = load_study()
     if args.device is not None:
         study.check_device(ap, args.device)
     for name, value, low in (("--workers", args.workers, 1), ("--loader-workers", args.loader_workers, 0),

@@ -42,12 +42,11 @@ import sys
 import time
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-if str(HERE) not in sys.path:
-    sys.path.insert(0, str(HERE))
-from radar_fork import VERSION, load_study  # noqa: E402
+import r4dyn.study as study
+from r4dyn.study.synthetic import VERSION
+from simradar.cli.common import parse_size
 
-from simradar.cli.common import parse_size  # noqa: E402
+HERE = Path(__file__).resolve().parent
 
 SEED = 0
 
@@ -191,7 +190,6 @@ def main(argv: list[str] | None = None) -> int:
                     help="also a row at the study's 4 epochs with Monodepth2's automask off in both runs")
     ap.add_argument("--report", default=str(HERE / "RADAR-BUDGET.md"))
     args = ap.parse_args(argv)
-    study = load_study()
     study.report_file(args.report, "radar_budget")
     if not all(math.isfinite(w) and w > 0 for w in args.radar_weights):
         ap.error(f"--radar-weights must be positive numbers, got {args.radar_weights}")

@@ -26,10 +26,10 @@ import sys
 import time
 from pathlib import Path
 
+from r4dyn.study.fork import dense_gt_m, radar_fork
+from r4dyn.study.synthetic import VERSION
+
 HERE = Path(__file__).resolve().parent
-if str(HERE) not in sys.path:
-    sys.path.insert(0, str(HERE))
-from radar_fork import VERSION, dense_gt_m, radar_fork  # noqa: E402
 
 VARIANTS = {
     "protocol": {},

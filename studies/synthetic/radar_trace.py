@@ -28,10 +28,10 @@ import json
 import sys
 from pathlib import Path
 
+from r4dyn.study.fork import dense_gt_m, radar_fork
+from r4dyn.study.synthetic import VERSION
+
 HERE = Path(__file__).resolve().parent
-if str(HERE) not in sys.path:
-    sys.path.insert(0, str(HERE))
-from radar_fork import VERSION, dense_gt_m, radar_fork  # noqa: E402
 
 VARIANTS = {
     "protocol": {},

@@ -1,30 +1,16 @@
-"""What the radar-phase diagnostics (``radar_phase.py``, ``radar_trace.py``) share: the finished study they read,
-the checkpoint where r4dyn-l forks from baseline, and the synthetic world's dense ground truth."""
+"""The radar-start fork of a finished synthetic study, shared by the radar-phase diagnostics
+(``studies/synthetic/radar_phase.py``, ``radar_trace.py``): the checkpoint where r4dyn-l forks from baseline, its
+config, and the synthetic world's dense ground truth."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[2]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+from r4dyn.study.synthetic import VERSION
 
-VERSION = "v1.0-synth"
-
-
-def load_study():
-    """The ``run_study`` module (a script, so loaded from its file; registered for its dataclasses)."""
-    if "run_study" in sys.modules:
-        return sys.modules["run_study"]
-    spec = importlib.util.spec_from_file_location("run_study", Path(__file__).with_name("run_study.py"))
-    study = importlib.util.module_from_spec(spec)
-    sys.modules["run_study"] = study
-    spec.loader.exec_module(study)
-    return study
+__all__ = ["RadarFork", "dense_gt_m", "radar_fork"]
 
 
 @dataclass(frozen=True)
@@ -42,9 +28,9 @@ class RadarFork:
 
 def radar_fork(work: str | Path, plan_name: str, tool: str) -> RadarFork:
     """The :class:`RadarFork` of the study in ``work`` (``SystemExit`` naming ``tool`` when it is not there)."""
+    from r4dyn import study
     from r4dyn.data import NuScenesDepth
 
-    study = load_study()
     work, plan = Path(work), study.PLANS[plan_name]
     root = work / "data" / "nuscenes"
     odometry = work / "stamps" / "odometry.json"
