@@ -39,8 +39,21 @@ from typing import Any
 
 import numpy as np
 
+from r4dyn.data import NuScenesDepth
+from r4dyn.data import sample as S
+from r4dyn.data.spec import eval_spec
+from r4dyn.data.transforms import load_image, resize_intrinsics
+from r4dyn.eval.upsample import upsample_depth
+from r4dyn.models import DepthNet
+from r4dyn.models.depth_decoder import disp_to_depth
+from r4dyn.radar.image import radar_input_depth
+from r4dyn.train import TrainConfig, load_checkpoint
 from simradar.errors import UserError
-from simradar.geometry import is_rigid_transform
+from simradar.geometry import invert_transform, is_rigid_transform
+from simradar.io.atomic import atomic_save_npy, atomic_write_bytes
+from simradar.io.nuscenes import open_nuscenes
+from simradar.io.pcd import read_radar_pcd
+from simradar.io.png import encode_image
 
 __all__ = ["PredictResult", "image_files", "load_calib", "load_depth_model", "load_radar_poses", "predict",
            "predict_many", "radar_image_from_pcds", "sweep_alignment"]
@@ -57,8 +70,6 @@ class PredictResult:
 
 def load_depth_model(checkpoint: str | Path) -> tuple[Any, Any]:
     """(depth network in eval mode, TrainConfig) from a checkpoint file or run directory."""
-    from r4dyn.models import DepthNet
-    from r4dyn.train import TrainConfig, load_checkpoint
 
     try:
         ckpt = load_checkpoint(checkpoint)
@@ -87,7 +98,6 @@ def run_depth_net(net, cfg, image, radar_image=None):
     """
     import torch
 
-    from r4dyn.models.depth_decoder import disp_to_depth
 
     with torch.no_grad():
         out = net(image, radar_image)
@@ -132,7 +142,6 @@ def load_calib(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
 def read_image(path: str | Path, size_wh: tuple[int, int]) -> tuple[Any, tuple[int, int]]:
     """((3, H, W) float32 tensor in [0, 1], original (W, H)); UserError when missing or unreadable."""
-    from r4dyn.data.transforms import load_image
 
     return load_image(str(path), size_wh)
 
@@ -164,7 +173,6 @@ def load_radar_poses(path: str | Path, n_sweeps: int) -> list[tuple[np.ndarray, 
 def sweep_alignment(poses: list[tuple[np.ndarray, int]]) -> list[tuple[np.ndarray, float]]:
     """[(T_ref_from_sweep (4,4), dt_s = t_ref - t_sweep)] per sweep, the reference being the first (current) sweep:
     ``T_ref_from_sweep = inv(T_world_from_radar_ref) @ T_world_from_radar_sweep``."""
-    from simradar.geometry import invert_transform
 
     T_ref, t_ref = poses[0]
     T_ref_from_world = invert_transform(T_ref)  # rigid (checked on load), as the dataset's own alignment
@@ -181,9 +189,6 @@ def radar_image_from_pcds(pcds: list[str | Path], K_orig: np.ndarray, T_cam_from
     checkpoint's ``radar_input_minpool`` / ``radar_input_doppler``."""
     import torch
 
-    from r4dyn.data.transforms import resize_intrinsics
-    from r4dyn.radar.image import radar_input_depth
-    from simradar.io.pcd import read_radar_pcd
 
     align = sweep_alignment(poses) if poses is not None else [(np.eye(4), 0.0)] * len(pcds)
     sweeps = []
@@ -247,8 +252,6 @@ def _finish(depth: np.ndarray, orig_wh: tuple[int, int], resolution: str, stem: 
     """The network-size depth brought to the output resolution (``input``: the image's, upsampled as evaluation
     does) and written (:func:`_write_outputs`)."""
     if resolution == "input":
-        from r4dyn.eval.upsample import upsample_depth
-
         depth = upsample_depth(depth, orig_wh).astype(np.float32)
     return PredictResult(depth=depth, radar_points=n_radar, paths=_write_outputs(depth, stem, out_dir, save_disp))
 
@@ -256,8 +259,6 @@ def _finish(depth: np.ndarray, orig_wh: tuple[int, int], resolution: str, stem: 
 def _write_outputs(depth: np.ndarray, stem: str, out_dir: Path, save_disp: str | None) -> dict[str, Path]:
     """``<stem>_depth.png`` (uint16, metres x 256), ``_depth.npy``, ``_preview.png`` and with ``save_disp`` the
     disparity, each written atomically; returns their paths."""
-    from simradar.io.atomic import atomic_save_npy, atomic_write_bytes
-    from simradar.io.png import encode_image
 
     paths = {"png": out_dir / f"{stem}_depth.png", "npy": out_dir / f"{stem}_depth.npy",
              "preview": out_dir / f"{stem}_preview.png"}
@@ -354,10 +355,6 @@ def predict_sample(checkpoint: str | Path, dataroot: str | Path, version: str, t
     named by the image's file stem."""
     import torch
 
-    from r4dyn.data import NuScenesDepth
-    from r4dyn.data import sample as S
-    from r4dyn.data.spec import eval_spec
-    from simradar.io.nuscenes import open_nuscenes
 
     _check_output_options(resolution, save_disp)
     net, cfg = load_depth_model(checkpoint)

@@ -50,7 +50,22 @@ from typing import Any
 
 import numpy as np
 
+from r4dyn.data import NuScenesDepth
+from r4dyn.data import sample as S
+from r4dyn.data.spec import eval_spec
+from r4dyn.eval.groundtruth import lidar_ground_truth
+from r4dyn.eval.metrics import scale_and_clip
+from r4dyn.eval.run import open_nuscenes
+from r4dyn.geometry import warp
+from r4dyn.losses.photometric import photometric_error
+from r4dyn.models import PoseNet
+from r4dyn.models.pose import neighbour_poses
+from r4dyn.predict import _colorize, load_depth_model, run_depth_net
+from r4dyn.train import load_checkpoint
 from simradar.errors import UserError
+from simradar.io.atomic import atomic_write_bytes
+from simradar.io.png import encode_image
+from simradar.progress import Progress
 
 __all__ = [
     "ERROR_DILATE_PX",
@@ -120,7 +135,6 @@ def image_panel(image: np.ndarray) -> np.ndarray:
 
 def depth_panel(depth_m: np.ndarray) -> np.ndarray:
     """(H, W) depth in metres (> 0) -> (H, W, 3) uint8 BGR inverse depth, ``MAGMA``, 1st..99th percentile."""
-    from r4dyn.predict import _colorize
 
     return _colorize(np.asarray(depth_m, dtype=np.float64))
 
@@ -138,7 +152,6 @@ def abs_rel_map(depth_m: np.ndarray, gt_uv: np.ndarray, gt_depth_m: np.ndarray,
     The prediction is clipped to the metrics' depth range and GT outside it is dropped, exactly as
     :func:`r4dyn.eval.metrics.scale_and_clip` does for the metrics.
     """
-    from r4dyn.eval.metrics import scale_and_clip
 
     depth = np.asarray(depth_m, dtype=np.float64)
     uv = np.asarray(gt_uv, dtype=np.int64).reshape(-1, 2)
@@ -348,7 +361,6 @@ def predict_poses(pose_net, prev, target, nxt) -> list:
     poses training uses (:class:`r4dyn.train.model.R4DynModel`)."""
     import torch
 
-    from r4dyn.models.pose import neighbour_poses
 
     with torch.no_grad():
         return neighbour_poses(pose_net, prev, target, nxt)
@@ -369,8 +381,6 @@ def automask_map(target, sources: Sequence, poses: Sequence, depth_m, K, alpha: 
     """
     import torch
 
-    from r4dyn.geometry import warp
-    from r4dyn.losses.photometric import photometric_error
 
     if len(sources) != len(poses) or not sources:
         raise ValueError("automask_map needs one pose per source and at least one source")
@@ -384,7 +394,6 @@ def automask_map(target, sources: Sequence, poses: Sequence, depth_m, K, alpha: 
 
 def pose_net_from_checkpoint(ckpt: Any):
     """The checkpoint's pose network in eval mode, or None when it holds none (or one that does not load)."""
-    from r4dyn.models import PoseNet
 
     if not isinstance(ckpt, dict) or not isinstance(ckpt.get("pose_net"), dict):
         return None
@@ -410,15 +419,6 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
     ``out_dir`` default: the checkpoint's folder (a run directory itself) / ``viz``. ``warn``: called once with a
     one-line message when the automask panel is ``n/a``. ``progress``: :class:`simradar.progress.Progress`.
     """
-    from r4dyn.data import NuScenesDepth
-    from r4dyn.data import sample as S
-    from r4dyn.data.spec import eval_spec
-    from r4dyn.eval.groundtruth import lidar_ground_truth
-    from r4dyn.predict import load_depth_model, run_depth_net
-    from r4dyn.train import load_checkpoint
-    from simradar.io.atomic import atomic_write_bytes
-    from simradar.io.png import encode_image
-    from simradar.progress import Progress
 
     ckpt_path = Path(checkpoint)
     try:
@@ -429,8 +429,6 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
     if pose_net is None and warn is not None:
         warn(f"r4dyn: warning: checkpoint {ckpt_path} holds no usable pose network; automask panel n/a")
     if nusc is None:
-        from r4dyn.eval.run import open_nuscenes
-
         nusc = open_nuscenes(dataroot, version)
     spec = eval_spec(cfg, radar_channel, radar_supervision=True).replace(radar_input=True)
     if radar_channel is not None:

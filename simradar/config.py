@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 import yaml
 
+from simradar.errors import UserError
 from simradar.typed import checked_value
 
 # Object-level radar cross sections (dBsm) by class, typical 77 GHz figures for the whole object.
@@ -176,7 +177,6 @@ class SimConfig:
         """A SimConfig from plain data (a parsed YAML / JSON file): every field's type is checked against its
         annotation and its obvious range (:data:`_RANGES`); bad data is a :class:`~simradar.errors.UserError`
         naming ``source`` (the file) and the key, e.g. ``detection.cluster_grid_m``."""
-        from simradar.errors import UserError
 
         def build(cls, values, prefix):
             if not isinstance(values, dict):

@@ -15,9 +15,29 @@ from pathlib import Path
 import numpy as np
 
 from simradar import __version__
-from simradar.config import SimConfig
+from simradar.config import DensityConfig, SimConfig, with_changes
 from simradar.errors import UserError
+from simradar.geometry import (
+    aspect_crop_window,
+    crop_resize_intrinsics,
+    in_image,
+    invert_transform,
+    pixel_index,
+    project_points,
+    transform_from_xyz_yaw,
+)
+from simradar.io.atomic import atomic_write_text, remove_stale_temps
+from simradar.io.derived_tables import (
+    check_sim_channel_target,
+    check_table_set_name,
+    output_channel,
+    table_set_name,
+    write_sim_channel_tables,
+)
+from simradar.io.nuscenes import open_nuscenes
+from simradar.io.pcd import default_filter_mask
 from simradar.io.png import encode_image
+from simradar.pipeline import simulate, simulate_naive, sweep_rng
 from simradar.runner import (
     FrameJob,
     Timer,
@@ -30,6 +50,10 @@ from simradar.runner import (
     write_frame,
     write_meta,
 )
+from simradar.sources import kitti as kitti_src
+from simradar.sources import nuscenes as nuscenes_src
+from simradar.stages.mount import kitti_default_T_velo_from_radar
+from simradar.sweep import CameraView, EgoMotion
 
 #: The per-folder record of the settings a conversion ran with (:func:`simradar.runner.check_fingerprint`).
 RUN_FILE = "run.json"
@@ -56,7 +80,6 @@ class Summary:
 def T_from_mount(mount: tuple[float, float, float, float]) -> np.ndarray:
     """A ``--mount`` ``(x, y, z, yaw_deg)`` (metres, degrees, in the frame the option names) as the 4x4
     ``T_frame_from_radar``; UserError unless finite."""
-    from simradar.geometry import transform_from_xyz_yaw
 
     x, y, z, yaw_deg = (float(v) for v in mount)
     if not all(np.isfinite((x, y, z, yaw_deg))):
@@ -67,7 +90,6 @@ def T_from_mount(mount: tuple[float, float, float, float]) -> np.ndarray:
 def T_velo_from_radar_for(mount: tuple[float, float, float, float] | None) -> np.ndarray:
     """The radar mount as ``T_velo_from_radar``: None = the KITTI default (front bumper, 0.5 m above the road), else
     ``(x, y, z, yaw_deg)`` in the velodyne frame (metres, degrees)."""
-    from simradar.stages.mount import kitti_default_T_velo_from_radar
 
     return kitti_default_T_velo_from_radar() if mount is None else T_from_mount(mount)
 
@@ -81,8 +103,6 @@ def calib_radar_to_velo_text(T_velo_from_radar: np.ndarray) -> str:
 
 def reference_view_for(calib, T_velo_from_radar: np.ndarray, reference_wh: tuple[int, int]):
     """The nuScenes-aspect centre crop of image_02, resized to the reference size."""
-    from simradar.geometry import aspect_crop_window, crop_resize_intrinsics
-    from simradar.sweep import CameraView
 
     window = aspect_crop_window(calib.image_wh, reference_wh[0] / reference_wh[1])
     K = crop_resize_intrinsics(calib.K_cam2, window, reference_wh)
@@ -93,8 +113,6 @@ def depth_png_bytes(records: np.ndarray, calib, T_velo_from_radar: np.ndarray) -
     """KITTI depth-completion PNG: uint16 depth_m * 256 at the projected pixels of the clusters the devkit's default
     filters keep (the sensor's flagged ones are left out), nearest wins. Pixel: :func:`simradar.geometry.pixel_index`
     (centres at integers, as OpenCV and r4dyn's ground truth count them)."""
-    from simradar.geometry import in_image, pixel_index, project_points
-    from simradar.io.pcd import default_filter_mask
 
     records = records[default_filter_mask(records)]
     W, H = calib.image_wh
@@ -143,11 +161,6 @@ def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | 
     ``legacy`` keeps ``DRIVE/radar_sim/depth_02/``. The object layout has no depth-completion form and always uses
     ``radar_sim/depth_02/``.
     """
-    from simradar.geometry import invert_transform
-    from simradar.io.atomic import atomic_write_text, remove_stale_temps
-    from simradar.pipeline import simulate, sweep_rng
-    from simradar.sources import kitti as src
-    from simradar.sweep import EgoMotion
 
     cfg = cfg or SimConfig()
     _check_run_options(shard, workers)
@@ -166,7 +179,7 @@ def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | 
     if layout == "raw":
         if (date or drive) and not root.is_dir():
             raise UserError("KITTI raw root not found", root)
-        containers = src.find_raw_drives(root, date=date, drive=drive)
+        containers = kitti_src.find_raw_drives(root, date=date, drive=drive)
         for d_i, d in enumerate(containers):
             rel = d.path.relative_to(root) if d.path.is_relative_to(root) else Path(d.path.name)
             out_dir = (Path(out) / rel if out else d.path) / "radar_sim"
@@ -182,7 +195,7 @@ def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | 
     else:
         if date or drive:
             raise UserError("--date/--drive apply to the raw layout only")
-        containers = src.find_object_frames(root)
+        containers = kitti_src.find_object_frames(root)
         for f_i, ref in enumerate(containers):
             split_dir = ref.velodyne_path.parent.parent
             rel = split_dir.relative_to(root) if split_dir.is_relative_to(root) else Path(split_dir.name)
@@ -200,10 +213,10 @@ def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | 
     def work(job: FrameJob) -> dict:
         pl: _KittiPayload = job.payload
         if pl.layout == "raw":
-            frame = src.load_raw_frame(containers[pl.drive_index], pl.frame)
+            frame = kitti_src.load_raw_frame(containers[pl.drive_index], pl.frame)
         else:
-            frame = src.load_object_frame(containers[pl.drive_index])
-        ego = (src.ego_motion_in_frame(frame.oxts, T_radar_from_velo, frame.calib.T_velo_from_imu)
+            frame = kitti_src.load_object_frame(containers[pl.drive_index])
+        ego = (kitti_src.ego_motion_in_frame(frame.oxts, T_radar_from_velo, frame.calib.T_velo_from_imu)
                if frame.oxts is not None else EgoMotion())
         view = reference_view_for(frame.calib, T_velo_from_radar, ref_wh)
         res = simulate(frame.lidar, T_radar_from_velo, ego, view, cfg, sweep_rng(cfg.seed, job.key))
@@ -252,7 +265,6 @@ def nuscenes_default_config(density_percent: float | None = None, static_map: bo
     With the map the density stage's range weighting is off (exponent 0): it was fitted on scene-0523 to make up for
     the LiDAR's missing far supply, which the map now provides (scene-0523 at 0.03 %, measured: range KS 0.047 without
     it, 0.177 with it). ``static_map`` False keeps the weighting (2.0), as for KITTI."""
-    from simradar.config import DensityConfig, with_changes
 
     density = {"density_percent": density_percent, "points_in_view": None,
                "range_weight_exponent": 0.0 if static_map else DensityConfig().range_weight_exponent}
@@ -281,16 +293,6 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
     sweeps are written in that frame and the derived tables carry it as the channel's calibration. ``channel``: the
     output channel's name instead (folders, meta, sensor; default table set ``<version>-<channel in lower case>``),
     so that runs with other settings (another mount, say) live beside the default one."""
-    from simradar.io.atomic import remove_stale_temps
-    from simradar.io.derived_tables import (
-        check_sim_channel_target,
-        check_table_set_name,
-        output_channel,
-        table_set_name,
-    )
-    from simradar.io.nuscenes import open_nuscenes
-    from simradar.pipeline import simulate, simulate_naive, sweep_rng
-    from simradar.sources import nuscenes as src
 
     cfg = cfg or nuscenes_default_config()
     _check_run_options(shard, workers)
@@ -306,12 +308,12 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
                                  None if tables is None else tables or table_set_name(version, channel),
                                  (s["channel"] for s in nusc.sensor))
     jobs = []
-    for tok in src.lidar_tokens(nusc):
+    for tok in nuscenes_src.lidar_tokens(nusc):
         sd = nusc.get("sample_data", tok)
         if key_frames_only and not sd["is_key_frame"]:
             continue
         split = "samples" if sd["is_key_frame"] else "sweeps"
-        name = src.sim_file_name(sd["filename"])
+        name = nuscenes_src.sim_file_name(sd["filename"])
         jobs.append(FrameJob(
             key=name,
             pcd_path=out_root / split / channel / name,
@@ -332,7 +334,7 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
             remove_stale_temps(out_root / split / sub)
 
     def work(job: FrameJob) -> dict:
-        frame = src.load_frame(nusc, job.payload, ref_wh, T_ego_from_radar,
+        frame = nuscenes_src.load_frame(nusc, job.payload, ref_wh, T_ego_from_radar,
                                static_map_voxel_m=0.0 if naive else cfg.detection.static_map_voxel_m)
         res = model(frame.lidar, frame.T_radar_from_lidar, frame.ego, frame.view, cfg, sweep_rng(cfg.seed, job.key))
         write_frame(job, res)
@@ -353,7 +355,6 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
     folders = [out_root]
     if tables is not None and out_root.resolve() == Path(dataroot).resolve() and all(
             j.pcd_path.is_file() for j in all_jobs):
-        from simradar.io.derived_tables import write_sim_channel_tables
 
         files = {j.payload: str(j.pcd_path.relative_to(out_root)) for j in all_jobs}
         derived = tables or table_set_name(version, channel)

@@ -20,7 +20,7 @@ from simradar.config import DensityConfig, SimConfig
 from simradar.geometry import apply_transform
 from simradar.spec import PRESETS, RadarSpec
 from simradar.stages.clutter import make_clutter
-from simradar.stages.density import real_detection_targets, subsample_to_targets
+from simradar.stages.density import real_detection_targets, subsample_to_targets, weighted_sample_without_replacement
 from simradar.stages.detect import cell_candidates
 from simradar.stages.doppler import to_records
 from simradar.stages.elevation import collapse_elevation
@@ -28,7 +28,7 @@ from simradar.stages.fov import fov_mask
 from simradar.stages.mount import to_radar_frame
 from simradar.stages.multipath import find_reflectors, make_ghosts
 from simradar.stages.noise import add_position_noise
-from simradar.stages.reporting import valid_probability
+from simradar.stages.reporting import field_tables, valid_probability
 from simradar.stages.seethrough import make_see_through, reported_xyz
 from simradar.stages.static_map import static_map_points
 from simradar.stages.unseen import unseen_object_points
@@ -258,8 +258,6 @@ def flagged_clusters(cands: RadarPoints, reported: RadarPoints, p_detect: np.nda
     valid cluster, drawn without replacement from the candidate cells not reported, by their detection probability
     (weak cells the detector half-sees). At most ``room`` (what the sensor's cluster list has left), fewer when the
     candidates run out."""
-    from simradar.stages.density import weighted_sample_without_replacement
-    from simradar.stages.reporting import field_tables
 
     rest = np.flatnonzero(~np.isin(cands.source_index, reported.source_index))
     target = field_tables()["filtered_per_kept"] * len(reported)

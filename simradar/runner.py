@@ -20,6 +20,7 @@ from simradar.io.atomic import atomic_save_npy, atomic_write_bytes, atomic_write
 from simradar.io.pcd import radar_pcd_size, write_radar_pcd
 from simradar.pipeline import SimResult
 from simradar.pipeline import provenance_counts as frame_summary  # one count of a sweep's sidecar
+from simradar.progress import Progress
 
 
 @dataclass(frozen=True)
@@ -126,7 +127,6 @@ def run_jobs(jobs: list[FrameJob], work: Callable[[FrameJob], dict], workers: in
     Workers are forked processes that inherit `work` (and whatever it closes over, e.g. an open
     dataset index), so nothing large is pickled per job.
     """
-    from simradar.progress import Progress
 
     global _WORK, _STOP
     todo, summaries = [], {}

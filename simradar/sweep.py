@@ -12,6 +12,8 @@ from functools import cached_property
 
 import numpy as np
 
+from simradar.geometry import project_points
+
 # Object classes, nuScenes-style coarse names. -1 means unknown (static world or unlabelled).
 CLASS_NAMES: tuple[str, ...] = (
     "car",
@@ -167,7 +169,6 @@ class CameraView:
 
     def project(self, points_radar: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return (uv (N,2) pixels, depth_m (N,), inside (N,) bool) for radar-frame points."""
-        from simradar.geometry import project_points
 
         return project_points(points_radar, self.T_cam_from_radar, self.K, self.size_wh)
 

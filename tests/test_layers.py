@@ -118,3 +118,29 @@ def test_studies_import_no_file_by_path():
                     node.attr == "path" and getattr(node.value, "id", "") == "sys"):
                 found.append(f"{path.relative_to(REPO)}:{node.lineno}")
     assert not found, f"studies import by path: {', '.join(found)}"
+
+
+#: Modules that import project modules inside functions, with why: a command's stack is imported only when that
+#: command runs, so that ``--help`` and the other commands stay fast (``r4dyn --help`` 0.1 s, not 1.1 s with torch).
+LAZY_IMPORTS = {
+    "r4dyn/cli.py": "the r4dyn command: each subcommand imports its stack (torch) when it runs",
+    "simradar/cli/": "one module per simradar command, imported to build the parser",
+    "transfer/eval_kitti.py": "the transfer command, whose arguments r4dyn's parser also builds",
+    "transfer/frames.py": "imported by transfer/eval_kitti.py's parser: torch and scipy only when frames are read",
+}
+
+
+def test_imports_sit_at_module_top_outside_the_commands():
+    found = []
+    for path in _modules().values():
+        rel = str(path.relative_to(REPO))
+        if any(rel == k or (k.endswith("/") and rel.startswith(k)) for k in LAZY_IMPORTS):
+            continue
+        tree = ast.parse(path.read_text())
+        top = {id(n) for n in tree.body}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import | ast.ImportFrom) and id(node) not in top:
+                mod = node.module if isinstance(node, ast.ImportFrom) else node.names[0].name
+                if node.__dict__.get("level", 0) == 0 and mod and mod.split(".")[0] in PACKAGES:
+                    found.append(f"{rel}:{node.lineno} ({mod})")
+    assert not found, f"project imports inside functions (move them to the module top): {', '.join(found)}"

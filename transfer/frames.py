@@ -83,6 +83,7 @@ def split_file(split: str, split_dir: str | Path | None) -> Path:
 
 def usable_frames(root: str | Path) -> list[Frame]:
     """Every usable frame under a KITTI raw root, in drive then frame order (see the module docstring)."""
+    # torch and scipy only when frames are read: this module is imported to build `r4dyn --help`
     from r4dyn.data.kitti import usable_items
     from simradar.sources.kitti import drive_world_poses, find_raw_drives
 

@@ -18,8 +18,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from r4dyn.data.transforms import resize_intrinsics
 from r4dyn.eval.groundtruth import UNLABELLED, GroundTruth, project_to_grid
 from r4dyn.eval.metrics import MAX_DEPTH, MIN_DEPTH
+from simradar.geometry import apply_transform, aspect_crop_window
+from simradar.io.kitti import points_in_boxes
+from simradar.sources.kitti import load_raw_frame
 
 __all__ = ["KITTI_TO_NUSCENES", "kitti_categories", "kitti_ground_truth", "native_crop_intrinsics",
            "network_intrinsics", "project_to_grid"]
@@ -45,8 +49,6 @@ def network_intrinsics(K_cam2: np.ndarray, image_wh: tuple[int, int], size_wh: t
     """
     import torch
 
-    from r4dyn.data.transforms import resize_intrinsics
-    from simradar.geometry import aspect_crop_window
 
     x0, y0, w, h = aspect_crop_window(tuple(image_wh), size_wh[0] / size_wh[1])
     K = torch.tensor(np.asarray(K_cam2, dtype=np.float64)).clone()
@@ -61,7 +63,6 @@ def kitti_categories(points_velo_m: np.ndarray, boxes) -> np.ndarray:
     KITTI types map through `KITTI_TO_NUSCENES` (an unknown type, e.g. 'DontCare', and points in no box give
     'static.other').
     """
-    from simradar.io.kitti import points_in_boxes
 
     pts = np.asarray(points_velo_m, dtype=np.float64).reshape(-1, 3)
     cats = np.full(len(pts), UNLABELLED, dtype=object)
@@ -76,7 +77,6 @@ def kitti_categories(points_velo_m: np.ndarray, boxes) -> np.ndarray:
 def native_crop_intrinsics(K_cam2: np.ndarray, image_wh: tuple[int, int], aspect: float
                            ) -> tuple[np.ndarray, tuple[int, int]]:
     """(K (3,3) float64, (w, h)) of the nuScenes-aspect crop window of image_02 at its native pixel size."""
-    from simradar.geometry import aspect_crop_window
 
     x0, y0, w, h = aspect_crop_window(tuple(image_wh), aspect)
     K = np.asarray(K_cam2, dtype=np.float64).copy()
@@ -93,8 +93,6 @@ def kitti_ground_truth(drive, frame: int, size_wh: tuple[int, int], min_depth: f
     crop window of that aspect (the evaluation protocol; ``GroundTruth.size_wh`` is then the window size);
     ``depth`` camera-2 z in metres, ``categories`` nuScenes names, ``attributes`` all '', ``index`` into the scan.
     """
-    from simradar.geometry import apply_transform
-    from simradar.sources.kitti import load_raw_frame
 
     kf = load_raw_frame(drive, int(frame))
     calib = kf.calib

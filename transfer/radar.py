@@ -16,6 +16,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from simradar.config import SimConfig
+from simradar.convert import convert_kitti
 from simradar.errors import UserError
 
 __all__ = ["KNOBS", "config_from_meta", "default_config", "ensure_pseudo_radar", "knob_value", "setting_name",
@@ -77,7 +78,6 @@ def ensure_pseudo_radar(kitti_root: str | Path, radar_base: str | Path, cfg: Sim
     Calls :func:`simradar.convert.convert_kitti` once per drive; frames already there are skipped. Its
     :class:`simradar.errors.UserError` (one line) passes through.
     """
-    from simradar.convert import convert_kitti
 
     out_dir = Path(radar_base) / setting_name(cfg)
     done: set[tuple[str, str]] = set()

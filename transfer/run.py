@@ -27,12 +27,17 @@ from typing import Any
 
 import numpy as np
 
+from r4dyn.data import sample as S
+from r4dyn.data.kitti import KittiDepth
 from r4dyn.eval.groundtruth import GroundTruth
 from r4dyn.eval.metrics import MetricAccumulator
 from r4dyn.eval.results import Results, headline_table, results_set_document
 from r4dyn.eval.run import add_prediction, results_from_accumulator
+from r4dyn.eval.run import net_predictor as eval_net_predictor
 from r4dyn.eval.structure import StructureTally
+from r4dyn.predict import load_depth_model
 from simradar.errors import UserError
+from simradar.progress import Progress
 from transfer.frames import Frame
 from transfer.groundtruth import kitti_ground_truth
 
@@ -97,7 +102,6 @@ def _names(checkpoints: Sequence[Path], presets: Sequence[str]) -> list[str]:
 
 def load_models(checkpoints: Sequence[str | Path]) -> list[Model]:
     """Load every checkpoint (UserError naming the first unreadable one)."""
-    from r4dyn.predict import load_depth_model
 
     loaded = []
     for c in checkpoints:
@@ -113,7 +117,6 @@ def load_models(checkpoints: Sequence[str | Path]) -> list[Model]:
 
 def net_predictor(model: Model) -> PredictFn:
     """item -> (H, W) depth in metres from the model's depth net (radar presets take item radar_image)."""
-    from r4dyn.eval.run import net_predictor as eval_net_predictor
 
     return eval_net_predictor(model.net, model.cfg)
 
@@ -134,7 +137,6 @@ class EvalResult:
 def _datasets(frames: Sequence[Frame], kitti_root: Path, size_wh: tuple[int, int], radar_input: bool,
               radar_root: Path | None) -> dict[str, tuple[Any, dict[int, int]]]:
     """Per drive name: (KittiDepth of that drive, frame -> item index)."""
-    from r4dyn.data.kitti import KittiDepth
 
     out: dict[str, tuple[Any, dict[int, int]]] = {}
     for f in frames:
@@ -161,8 +163,6 @@ def evaluate_model(model: Model, frames: Sequence[Frame], kitti_root: str | Path
     between models, keyed by (token, crop aspect) (the GT is at native resolution); None recomputes the GT.
     ``progress``: :class:`simradar.progress.Progress` over the frames.
     """
-    from r4dyn.data import sample as S
-    from simradar.progress import Progress
 
     size_wh = tuple(int(v) for v in model.cfg.data.size_wh)
     if median_scaling is None:

@@ -14,8 +14,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from r4dyn.data.kitti import radar_dir_for
+from r4dyn.eval.results import write_results_set
 from simradar.config import SimConfig
 from simradar.errors import UserError
+from simradar.io.atomic import atomic_write_bytes, atomic_write_text
+from transfer.figure import figure_tokens, qualitative_png
 from transfer.frames import parse_split_lines, select_frames, split_file, subsample, usable_frames
 from transfer.radar import config_from_meta, default_config, ensure_pseudo_radar, knob_value, setting_name
 from transfer.run import (
@@ -26,6 +30,7 @@ from transfer.run import (
     load_models,
     markdown_rows,
 )
+from transfer.sweep import run_sweep, sweep_json, sweep_markdown, sweep_png
 
 __all__ = ["StudyOptions", "run_study"]
 
@@ -60,7 +65,6 @@ def _log(msg: str) -> None:
 
 
 def _frames(opts: StudyOptions):
-
     try:
         usable = usable_frames(opts.kitti_root)
     except UserError as exc:
@@ -90,10 +94,6 @@ def _summary(res) -> dict[str, float | None]:
 def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None, out=None) -> dict[str, Any]:
     """Run the study and write its outputs; returns {"rows" (one Results per checkpoint), "settings", "paths",
     "sweep"} (sweep None without)."""
-    from r4dyn.eval.results import write_results_set
-    from simradar.io.atomic import atomic_write_bytes, atomic_write_text
-    from transfer.figure import figure_tokens, qualitative_png
-    from transfer.sweep import run_sweep, sweep_json, sweep_markdown, sweep_png
 
     out = out or sys.stdout
     if not Path(opts.kitti_root).is_dir():
@@ -113,7 +113,6 @@ def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None,
         if opts.radar_dir is not None:
             if not Path(opts.radar_dir).is_dir():
                 raise UserError(f"radar dir not found: {opts.radar_dir}")
-            from r4dyn.data.kitti import radar_dir_for
 
             radar_root = Path(opts.radar_dir)
             table_setting = config_from_meta(radar_dir_for(opts.kitti_root, drives[0].path, radar_root) / "meta.json")

@@ -16,6 +16,8 @@ from typing import Any
 
 from torch.utils.data import Dataset
 
+from r4dyn.data.base import DepthDataset
+
 __all__ = ["CachedItems"]
 
 
@@ -28,7 +30,6 @@ class CachedItems(Dataset):
 
     def __init__(self, dataset: Any, indices: Sequence[int] | None = None, seed: int | None = None,
                  store: dict[int, dict] | None = None) -> None:
-        from r4dyn.data.base import DepthDataset
 
         if not isinstance(dataset, DepthDataset):
             raise TypeError(f"{type(dataset).__name__} is not a DepthDataset (no base_item / augment_item to cache)")

@@ -23,14 +23,16 @@ from r4dyn.data import sample as S
 from r4dyn.data.base import DepthDataset
 from r4dyn.data.spec import DataSpec
 from r4dyn.data.transforms import read_bgr, resize_intrinsics
+from r4dyn.radar import radar_input_depth
 from simradar.geometry import aspect_crop_window, invert_transform
+from simradar.io.kitti import read_calib_file, rigid_from_calib
+from simradar.io.pcd import read_radar_pcd
+from simradar.sources.kitti import drive_world_poses, find_raw_drives
 
 RADAR_DIR = "radar_sim"
 
 
 def _read_calib_radar_to_velo(path: Path) -> np.ndarray:
-    from simradar.io.kitti import read_calib_file, rigid_from_calib
-
     return rigid_from_calib(read_calib_file(path), path)
 
 
@@ -64,7 +66,6 @@ class KittiDepth(DepthDataset):
 
     def __init__(self, root: str | Path, spec: DataSpec | None = None, date: str | None = None,
                  drive: str | int | None = None, radar_root: str | Path | None = None, **spec_fields):
-        from simradar.sources.kitti import drive_world_poses, find_raw_drives
 
         self.spec = (spec or DataSpec()).replace(**spec_fields) if spec_fields else (spec or DataSpec())
         if self.spec.radar_supervision or self.spec.lidar_supervision:
@@ -113,9 +114,6 @@ class KittiDepth(DepthDataset):
         return torch.tensor(T[:3, 3], dtype=torch.float32)
 
     def _radar_image(self, d_i: int, frame: int, K: Tensor) -> np.ndarray:
-        from r4dyn.radar import radar_input_depth
-        from simradar.io.pcd import read_radar_pcd
-
         d = self.drives[d_i]
         T_vr = self.T_velo_from_radar[d_i]
         if T_vr is None:

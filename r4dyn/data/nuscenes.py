@@ -53,9 +53,10 @@ from r4dyn.data import sample as S
 from r4dyn.data.base import DepthDataset
 from r4dyn.data.spec import DataSpec
 from r4dyn.data.transforms import load_image, resize_intrinsics
+from r4dyn.eval.groundtruth import lidar_ground_truth
 from simradar.errors import UserError
 from simradar.io.derived_tables import SIM_CHANNEL, table_set_name
-from simradar.io.nuscenes import T_global_from_sensor
+from simradar.io.nuscenes import T_global_from_sensor, open_nuscenes
 
 __all__ = ["CHANNEL", "LIDAR_DEPTH", "RADAR_WEIGHT", "NuScenesDepth", "scene_splits"]
 
@@ -129,8 +130,6 @@ class NuScenesDepth(DepthDataset):
         if self.spec.boxes_file is not None:
             self.detector_boxes = _read_boxes_file(self.spec.boxes_file)
         if nusc is None:
-            from simradar.io.nuscenes import open_nuscenes
-
             nusc = open_nuscenes(self.dataroot, version)
         self.nusc = nusc
         channels = sorted({r["channel"] for r in nusc.sensor if r["modality"] == "radar"})
@@ -324,7 +323,6 @@ class NuScenesDepth(DepthDataset):
 
     def lidar_depth(self, cam_token: str) -> np.ndarray:
         """(1, H, W) float32 projected LiDAR depth of a key frame (metres, 0 = no point; zeros for sweeps)."""
-        from r4dyn.eval.groundtruth import lidar_ground_truth
 
         w, h = self.size_wh
         img = np.zeros((1, h, w), dtype=np.float32)

@@ -14,7 +14,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from r4dyn.data import sample as S
 from r4dyn.geometry import resize_intrinsics
+from simradar.errors import UserError, read_input_bytes
 
 __all__ = [
     "ColorJitterParams",
@@ -49,7 +51,6 @@ MIN_IMAGE_SIDE_PX = 16
 def read_bgr(path: str | os.PathLike) -> np.ndarray:
     """A camera image as BGR uint8 (H, W, 3); :class:`simradar.errors.UserError` naming the file when it is
     missing, not an image, a truncated JPEG (no end-of-image marker) or smaller than ``MIN_IMAGE_SIDE_PX``."""
-    from simradar.errors import UserError, read_input_bytes
 
     p = Path(path)
     data = read_input_bytes(p, "image")
@@ -180,7 +181,6 @@ def color_jitter(img: Tensor, params: ColorJitterParams) -> Tensor:
 
 def flip_item(item: dict, width: int) -> dict:
     """A sample mirrored horizontally, every key by its rule in :data:`r4dyn.data.sample.FLIP_RULES` (a new dict)."""
-    from r4dyn.data import sample as S
 
     out = dict(item)
     for key, rule in S.FLIP_RULES.items():

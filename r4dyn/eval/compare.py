@@ -39,7 +39,9 @@ from r4dyn.eval.results import (
     read_results,
     write_results_set,
 )
+from r4dyn.eval.run import write_outputs
 from simradar.errors import UserError
+from simradar.io.atomic import atomic_write_bytes, atomic_write_text
 
 __all__ = ["GENERIC_DIRS", "default_out_dir", "entry_names", "is_metrics_json", "load_metrics_json",
            "render_compare", "run_compare", "write_compare"]
@@ -121,7 +123,6 @@ def render_compare(entries: Sequence[Results]) -> str:
 
 def write_compare(out_dir: str | Path, entries: Sequence[Results]) -> dict[str, Path]:
     """Write compare.md, compare.json and classes.png into ``out_dir``; returns their paths."""
-    from simradar.io.atomic import atomic_write_bytes, atomic_write_text
 
     if not entries:
         raise ValueError("nothing to compare")
@@ -154,7 +155,6 @@ def run_compare(
     before anything is evaluated, so a bad file fails fast. Paths: ``md``, ``json``, ``png`` of the comparison
     and ``<name>/json`` etc. of each evaluated entry.
     """
-    from r4dyn.eval.run import write_outputs
 
     paths_in = [Path(p) for p in sources]
     if not paths_in:

@@ -26,7 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from simradar.errors import UserError
+from r4dyn.data import sample as S
+from r4dyn.eval.run import evaluate, open_nuscenes
+from r4dyn.train.config import TrainConfig
+from simradar.errors import UserError, read_input_bytes
 
 __all__ = ["PRED_KINDS", "candidates", "check_map", "pred_dir_predictor", "read_prediction", "stacked_predictor"]
 
@@ -109,8 +112,6 @@ def check_aspect(depth: np.ndarray, cam: dict, where: str) -> np.ndarray:
 
 def stacked_predictor(path: str | Path, order: str | Path, kind: str, nusc) -> Callable[[dict], np.ndarray]:
     """``item -> (H, W) depth`` from one ``(N, H, W)`` array file and its order list (see the module docstring)."""
-    from r4dyn.data import sample as S
-    from simradar.errors import read_input_bytes
 
     path, order = Path(path), Path(order)
     maps = _array(path, kind)
@@ -144,7 +145,6 @@ def pred_dir_predictor(folder: str | Path, kind: str, nusc, order: str | Path | 
                        ) -> Callable[[dict], np.ndarray]:
     """``item -> (H, W) depth`` for :func:`r4dyn.eval.run.evaluate`: the prediction file of the item's sample, or
     its map in a stacked file (``folder`` a ``.npy`` / ``.npz`` file, ``order`` its list)."""
-    from r4dyn.data import sample as S
 
     folder = Path(folder)
     if kind not in PRED_KINDS:
@@ -178,8 +178,6 @@ def evaluate_predictions(folder: str | Path, kind: str, dataroot: str | Path, ve
     """The :class:`r4dyn.eval.results.Results` of a prediction folder on a nuScenes split: the same frames,
     ground truth and metrics as :func:`r4dyn.eval.run.evaluate` of a checkpoint. ``median_scaling=None`` (auto):
     on for ``disp`` (disparities of a self-supervised method carry no scale), off for ``depth`` and ``png``."""
-    from r4dyn.eval.run import evaluate, open_nuscenes
-    from r4dyn.train.config import TrainConfig
 
     if nusc is None:
         nusc = open_nuscenes(dataroot, version)

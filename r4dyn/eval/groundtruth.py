@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from r4dyn.eval.metrics import MAX_DEPTH, MIN_DEPTH
+from r4dyn.geometry import resize_intrinsics
 from simradar.geometry import in_image, pixel_index
 from simradar.io.nuscenes import T_global_from_sensor, read_lidar_top
 
@@ -136,7 +137,6 @@ def lidar_ground_truth(nusc, cam_token: str, size_wh: tuple[int, int], min_depth
     """
     import torch
 
-    from r4dyn.geometry import resize_intrinsics
 
     cam = nusc.get("sample_data", cam_token)
     sample = nusc.get("sample", cam["sample_token"])

@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 import torch
 
+from r4dyn.data import sample as S
 from r4dyn.eval.structure import band_rows
 from r4dyn.geometry import warp
 from r4dyn.losses.photometric import photometric_error
@@ -112,7 +113,6 @@ def true_warp_check(dataset, indices: Sequence[int]) -> dict[str, dict[str, floa
     ``{"warped": {band: e}, "unwarped": {band: e}, "ratio": {band: warped / unwarped}, "pixels": {band: n}}``,
     each the mean over the items (pixels: the total).
     """
-    from r4dyn.data import sample as S
 
     nusc = dataset.nusc
     per: list[BandErrors] = []

@@ -34,6 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from r4dyn import radar as R
+from r4dyn.eval.groundtruth import lidar_ground_truth
+from r4dyn.eval.photometric_check import synth_gt_paths
 from simradar.geometry import apply_transform, invert_transform, pixel_index
 from simradar.io.nuscenes import T_global_from_sensor
 
@@ -172,7 +174,6 @@ def dense_truth(nusc, cam_token: str, pixels: np.ndarray, size_wh: tuple[int, in
     """The synthetic world's ray-cast depth and instance at ``pixels`` (N,2) of the network grid ``size_wh``."""
     import cv2
 
-    from r4dyn.eval.photometric_check import synth_gt_paths
 
     sd = nusc.get("sample_data", cam_token)
     depth_png, inst_png = synth_gt_paths(nusc.dataroot, sd["filename"])
@@ -216,7 +217,6 @@ def truth_near(grid_m: np.ndarray, pixels: np.ndarray, radius_px: int = 1) -> Tr
 def lidar_truth(nusc, cam_token: str, pixels: np.ndarray, size_wh: tuple[int, int], radius_px: int = 1) -> Truth:
     """The projected LIDAR_TOP depth (:func:`r4dyn.eval.groundtruth.lidar_ground_truth`) at ``pixels`` (N,2) or
     near them (:func:`truth_near`)."""
-    from r4dyn.eval.groundtruth import lidar_ground_truth
 
     w, h = size_wh
     gt = lidar_ground_truth(nusc, cam_token, (w, h), classes=False)

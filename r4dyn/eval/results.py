@@ -16,13 +16,11 @@ percent, positive = better. Errors: ``100 (baseline - value) / baseline``; accur
 Documents (JSON, sorted keys, NaN written as null):
 
 * one result (``metrics.json`` of ``r4dyn eval``)::
-
     {"format": "r4dyn-results/1", "name": NAME, "info": {...},
      "results": {subset: {group: {metric: value}}}, "counts": {subset: {group: {"images": n, "points": n}}},
      "spread": {subset: {group: {metric: std}}}   # only for means over seeds}
 
 * a set of results (``compare.json``, the transfer's ``metrics.json``, the studies)::
-
     {"format": "r4dyn-results-set/1", "baseline": NAME, "settings": {...}, "entries": [result, ...],
      "improvements": {NAME: {subset: {group: {metric: percent}}}}}
 """
@@ -40,6 +38,7 @@ import numpy as np
 
 from r4dyn.eval.metrics import ALL, LOWER_IS_BETTER, METRICS
 from simradar.errors import UserError
+from simradar.io.atomic import atomic_write_text
 
 __all__ = ["FORMAT", "METRIC_LABELS", "SET_FORMAT", "Results", "class_table", "condition_table",
            "fmt_value", "headline_table", "improvements", "mean_over_seeds", "read_results", "read_results_set",
@@ -165,7 +164,6 @@ def _dump(doc: Any) -> str:
 
 def write_results(path: str | Path, results: Results) -> Path:
     """Write one results document atomically."""
-    from simradar.io.atomic import atomic_write_text
 
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
@@ -220,7 +218,6 @@ def results_set_document(entries: Sequence[Results], baseline: str | None = None
 
 def write_results_set(path: str | Path, entries: Sequence[Results], baseline: str | None = None,
                       settings: Mapping[str, Any] | None = None) -> Path:
-    from simradar.io.atomic import atomic_write_text
 
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)

@@ -30,6 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
+from r4dyn.data import NuScenesDepth
+from r4dyn.data import sample as S
+from r4dyn.data.spec import eval_spec
 from r4dyn.eval.classes import GROUPS
 from r4dyn.eval.conditions import CONDITIONS
 from r4dyn.eval.groundtruth import GroundTruth, native_ground_truth
@@ -39,7 +42,11 @@ from r4dyn.eval.results import Results, class_table, condition_table, headline_t
 from r4dyn.eval.score import add_prediction
 from r4dyn.eval.structure import StructureTally
 from r4dyn.eval.upsample import upsample_depth
+from r4dyn.predict import load_depth_model, run_depth_net
 from simradar.errors import UserError
+from simradar.io.atomic import atomic_write_bytes, atomic_write_text
+from simradar.io.nuscenes import open_nuscenes as open_tables
+from simradar.progress import Progress
 
 __all__ = ["GT_KEY", "add_prediction", "evaluate", "net_predictor", "open_nuscenes", "render_markdown",
            "results_from_accumulator", "upsample_depth", "write_outputs"]
@@ -54,8 +61,6 @@ GT_KEY = "gt"  # the GroundTruth of the sample, added to the item handed to ``pr
 
 def net_predictor(net, cfg) -> Callable[[dict], np.ndarray]:
     """``item -> (H, W)`` depth in metres of a dataset item from the depth net (radar presets read ``radar_image``)."""
-    from r4dyn.data import sample as S
-    from r4dyn.predict import run_depth_net
 
     def predict(item: dict) -> np.ndarray:
         radar = item.get(S.RADAR_IMAGE)
@@ -74,7 +79,6 @@ def results_from_accumulator(name: str, acc: MetricAccumulator, info: dict | Non
 
 def open_nuscenes(dataroot: str | Path, version: str):
     """The devkit's ``NuScenes`` of ``dataroot`` (:func:`simradar.io.nuscenes.open_nuscenes`: one-line UserError)."""
-    from simradar.io.nuscenes import open_nuscenes as open_tables
 
     return open_tables(dataroot, version)
 
@@ -95,10 +99,6 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
     terminal, a line every 30 s otherwise (:class:`simradar.progress.Progress`). ``info`` of the
     result: preset, median_scaling, samples, images, split, version, size_wh, gt_resolution, structure.
     """
-    from r4dyn.data import NuScenesDepth
-    from r4dyn.data import sample as S
-    from r4dyn.data.spec import eval_spec
-    from r4dyn.predict import load_depth_model
 
     if model is None:
         try:
@@ -116,7 +116,6 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
     n = len(ds) if max_samples is None else min(len(ds), max(0, int(max_samples)))
     if n == 0:
         raise UserError(f"no samples to evaluate in {dataroot} ({version}, split {split})")
-    from simradar.progress import Progress
 
     acc = MetricAccumulator(median_scaling=median_scaling)
     structure = StructureTally()
@@ -166,7 +165,6 @@ def render_markdown(results: Results) -> str:
 
 def write_outputs(out_dir: str | Path, results: Results) -> dict[str, Path]:
     """Write metrics.json, metrics.md and classes.png into ``out_dir``; returns their paths."""
-    from simradar.io.atomic import atomic_write_bytes, atomic_write_text
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

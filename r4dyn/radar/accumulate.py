@@ -2,7 +2,6 @@
 
 R4Dyn (section 3.2 "Measurement Accumulation" and supplementary "Radar Accumulation") maps every
 detection of a sweep taken at time t - tau to the reference time t:
-
     x_t = x_{t-tau} + Delta d_x + v_x * tau
     y_t = y_{t-tau} + Delta d_y + v_y * tau
     z_t = z_{t-tau} + Delta d_z
@@ -36,7 +35,7 @@ from simradar.geometry import (
     rotate_vectors,
 )
 from simradar.io.nuscenes import T_global_from_sensor
-from simradar.io.pcd import RADAR_DTYPE, default_filter_mask
+from simradar.io.pcd import RADAR_DTYPE, default_filter_mask, read_radar_pcd
 
 # Sweep offsets relative to the reference (key) sweep, as in the paper's experimental setup:
 # 7 sweeps t-3 .. t+3 for the weak supervision, 4 sweeps t-3 .. t0 for the radar input.
@@ -199,7 +198,6 @@ def nuscenes_radar_sweeps(nusc: Any, ref_sample_data_token: str,
     """
     from pathlib import Path
 
-    from simradar.io.pcd import read_radar_pcd
 
     ref = nusc.get("sample_data", ref_sample_data_token)
     T_ref_from_global = invert_transform(T_global_from_sensor(nusc, ref_sample_data_token))

@@ -8,6 +8,9 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from r4dyn import study
+from r4dyn.data import NuScenesDepth
+from r4dyn.eval.photometric_check import synth_gt_paths
 from r4dyn.study.synthetic import VERSION
 
 __all__ = ["RadarFork", "dense_gt_m", "radar_fork"]
@@ -28,8 +31,6 @@ class RadarFork:
 
 def radar_fork(work: str | Path, plan_name: str, tool: str) -> RadarFork:
     """The :class:`RadarFork` of the study in ``work`` (``SystemExit`` naming ``tool`` when it is not there)."""
-    from r4dyn import study
-    from r4dyn.data import NuScenesDepth
 
     work, plan = Path(work), study.PLANS[plan_name]
     root = work / "data" / "nuscenes"
@@ -52,7 +53,6 @@ def dense_gt_m(ds, cam_token: str, size_wh: tuple[int, int]):
     import cv2
     import numpy as np
 
-    from r4dyn.eval.photometric_check import synth_gt_paths
 
     gt_path, _ = synth_gt_paths(ds.dataroot, ds.nusc.get("sample_data", cam_token)["filename"])
     return cv2.resize(cv2.imread(str(gt_path), cv2.IMREAD_UNCHANGED), tuple(size_wh),

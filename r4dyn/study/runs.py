@@ -8,6 +8,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from r4dyn.train import train
+from r4dyn.train.checkpoint import checkpoint_path
+
 
 def run_name(model: str, seed: int) -> str:
     return f"{model}-s{seed}"
@@ -15,7 +18,6 @@ def run_name(model: str, seed: int) -> str:
 
 def fork_checkpoint(work: Path, seed: int, step: int) -> Path:
     """baseline's checkpoint at ``step`` (the radar start), where r4dyn-l of the same seed forks."""
-    from r4dyn.train.checkpoint import checkpoint_path
 
     return checkpoint_path(work / "runs" / run_name("baseline", seed), step)
 
@@ -27,7 +29,6 @@ def train_resuming(cfg, items, out: Path, device: str, validator, fork_from: Pat
     and step. ``max_steps`` stops there (it is then the summary's ``total``); ``stop_after_s`` ends the call earlier
     with a checkpoint (a sitting's end, :func:`r4dyn.train.train`). Returns the summary the stamps hold
     (``steps_this_call``: the steps this call trained; ``stopped``: the sitting ended it before ``total``)."""
-    from r4dyn.train import train
 
     last = out / "checkpoints" / "last.ckpt"
     kw: dict[str, Any] = {"resume": last} if last.is_file() else ({"fork_from": fork_from} if fork_from else {})
@@ -43,7 +44,6 @@ def train_until(cfg, items, out: Path, device: str, validator, step: int,
     """``out``'s checkpoint at ``step`` (where a fork starts), training ``out`` up to it first when it is missing
     (:func:`train_resuming` with ``max_steps=step``: an interrupted run continues; ``before()`` is called first,
     for a progress line)."""
-    from r4dyn.train.checkpoint import checkpoint_path
 
     ckpt = checkpoint_path(out, step)
     if not ckpt.is_file():

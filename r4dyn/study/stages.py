@@ -14,6 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from r4dyn.study.machine import git_commit
+from simradar.errors import UserError, os_error_line
+from simradar.io.atomic import atomic_write_text, check_output_dir
 
 
 def log(msg: str) -> None:
@@ -23,8 +25,6 @@ def log(msg: str) -> None:
 def work_folder(path: str | Path, tool: str) -> Path:
     """``path`` as the work folder (made when missing), checked before any stage runs: one line when it cannot be
     one (SystemExit), not a traceback hours later."""
-    from simradar.errors import UserError, os_error_line
-    from simradar.io.atomic import check_output_dir
 
     p = Path(path)
     try:
@@ -113,8 +113,6 @@ class Stamps:
         return json.loads(p.read_text())
 
     def mark(self, stage: str, seconds: float, **extra: Any) -> None:
-        from simradar.io.atomic import atomic_write_text
-
         doc = {"fingerprint": self.fingerprint, "plan": self.plan, "seconds": seconds, "commit": git_commit(),
                **extra}
         atomic_write_text(self.dir / f"{stage}.json", json.dumps(doc, indent=1) + "\n")

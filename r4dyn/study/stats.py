@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+from r4dyn.eval.results import relative_improvement
+
 
 def _mean(values: list[float]) -> float:
     v = [x for x in values if math.isfinite(x)]
@@ -12,7 +14,6 @@ def _mean(values: list[float]) -> float:
 
 def paired(a: list, b: list, subset: str, group: str) -> list[float]:
     """Per-seed AbsRel improvement of runs ``a`` over runs ``b`` (positive = better), same seeds."""
-    from r4dyn.eval.results import relative_improvement
 
     return [relative_improvement(x.value(subset, group), y.value(subset, group), "abs_rel") for x, y in
             zip(a, b, strict=True)]

@@ -12,9 +12,24 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from r4dyn.data import NuScenesDepth
+from r4dyn.data.cache import CachedItems
+from r4dyn.eval.photometric_check import true_warp_check
+from r4dyn.eval.radar_consistency import key_frames, measure
+from r4dyn.eval.results import read_results, read_results_set
+from r4dyn.eval.run import evaluate, open_nuscenes, write_outputs
+from r4dyn.radar import SUPERVISION_SWEEP_OFFSETS
 from r4dyn.study.runs import fork_checkpoint, run_name, train_resuming, val_log
 from r4dyn.study.stages import NO_LIMIT, Sitting, SittingOver, Stamps, log
 from r4dyn.study.stats import _mean
+from r4dyn.train import load_preset
+from r4dyn.train.config import paper_schedule
+from r4dyn.train.loop import steps_per_epoch
+from r4dyn.train.validate import Validator, val_indices
+from r4dyn.viz import visualize
+from simradar.synth.dataset import synthesize
+from transfer.radar import default_config, setting_name
+from transfer.study import StudyOptions, run_study
 
 VERSION = "v1.0-synth"
 
@@ -136,8 +151,6 @@ def study_config(plan: StudyPlan, model: str, seed: int, forward_m: float):
 
     ``forward_m``: the initial forward translation per frame (the training set's mean odometry translation, see
     :func:`odometry`)."""
-    from r4dyn.train import load_preset
-    from r4dyn.train.config import paper_schedule
 
     model, weight = split_variant(model)
     cfg = load_preset("baseline" if model == ABLATION else model)
@@ -153,7 +166,6 @@ def study_config(plan: StudyPlan, model: str, seed: int, forward_m: float):
 
 def overrides(plan: StudyPlan, model: str, seed: int, forward_m: float) -> list[str]:
     """The ``--set`` items that turn the preset into :func:`study_config` (for the equivalent CLI commands)."""
-    from r4dyn.train import load_preset
 
     preset = split_variant(model)[0]
     base = load_preset("baseline" if preset == ABLATION else preset).flat()
@@ -166,8 +178,6 @@ def overrides(plan: StudyPlan, model: str, seed: int, forward_m: float) -> list[
 
 
 def synth_worlds(plan: StudyPlan, work: Path, workers: int) -> dict:
-    from simradar.synth.dataset import synthesize
-
     s = synthesize(work / "data", "nuscenes", plan.scenes, plan.seconds, plan.world_seed, plan.synth_preset,
                    plan.conditions, workers=workers, test_scenes=plan.test_scenes)
     k = synthesize(work / "kitti_world", "kitti", plan.kitti_drives, plan.kitti_seconds, plan.world_seed + 1,
@@ -188,7 +198,6 @@ def odometry(plan: StudyPlan, work: Path, root: Path | None = None, version: str
     removes its scale at evaluation)."""
     import numpy as np
 
-    from r4dyn.data import NuScenesDepth
 
     ds = NuScenesDepth(root or work / "data" / "nuscenes", version, split="train", size_wh=plan.size_wh,
                        use_sweeps=use_sweeps, target_stride=plan.target_stride)
@@ -201,10 +210,6 @@ def odometry(plan: StudyPlan, work: Path, root: Path | None = None, version: str
 
 
 def photometric_check(plan: StudyPlan, work: Path) -> dict:
-    from r4dyn.data import NuScenesDepth
-    from r4dyn.eval.photometric_check import true_warp_check
-    from r4dyn.train.validate import val_indices
-
     ds = NuScenesDepth(work / "data" / "nuscenes", VERSION, split="train", size_wh=plan.size_wh, augment=False,
                        use_sweeps=True)
     idx = val_indices(len(ds), 24)
@@ -223,9 +228,6 @@ def radar_consistency(plan: StudyPlan, work: Path, real_root: Path | None) -> di
     """Section 1: does L_r vanish at the true depth? :func:`r4dyn.eval.radar_consistency.measure` on the study
     world's train key frames (dense ray-cast truth and, as on real data, LiDAR truth) and on a real nuScenes
     dataroot (its RADAR_FRONT, LiDAR truth), at :data:`CONSISTENCY_SIZES`, with the paper's 7 sweeps and 1 sweep."""
-    from r4dyn.data import NuScenesDepth
-    from r4dyn.eval.radar_consistency import key_frames, measure
-    from r4dyn.radar import SUPERVISION_SWEEP_OFFSETS
 
     rows = []
     sources = [("study world", work / "data" / "nuscenes", VERSION, "train", ("dense", "lidar"))]
@@ -261,10 +263,6 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
     its seconds summed over the sittings it took (``part-<stage>`` stamps carry them between calls)."""
     import torch
 
-    from r4dyn.data import NuScenesDepth
-    from r4dyn.data.cache import CachedItems
-    from r4dyn.train.loop import steps_per_epoch
-    from r4dyn.train.validate import Validator
 
     variants = list(variants or first_runs(plan))
     todo = [(m, s) for s in plan.seeds for m in variants if stamps.done(f"train-{run_name(m, s)}") is None]
@@ -348,7 +346,6 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
 
 def eval_runs(plan: StudyPlan, work: Path, variants: list[str], split: str) -> dict:
     """``r4dyn eval`` of every seed's run of ``variants`` on ``split`` into ``work/eval[-test]/<run>/``."""
-    from r4dyn.eval.run import evaluate, open_nuscenes, write_outputs
 
     root = work / "data" / "nuscenes"
     nusc = open_nuscenes(root, VERSION)
@@ -409,9 +406,6 @@ def all_runs(plan: StudyPlan, selection: dict) -> list[str]:
 
 
 def transfer_all(plan: StudyPlan, work: Path, variants: list[str]) -> dict:
-    from transfer.radar import default_config, setting_name
-    from transfer.study import StudyOptions, run_study
-
     out = {}
     first = plan.seeds[0]
     radar = work / "transfer" / f"s{first}" / "radar" / setting_name(default_config(0.03))
@@ -427,8 +421,6 @@ def transfer_all(plan: StudyPlan, work: Path, variants: list[str]) -> dict:
 
 
 def viz(plan: StudyPlan, work: Path) -> dict:
-    from r4dyn.viz import visualize
-
     paths = visualize(work / "runs" / run_name("r4dyn-li", plan.seeds[0]), work / "data" / "nuscenes", VERSION,
                       split="val", max_samples=2, out_dir=work / "viz")
     return {"frames": len(paths)}
@@ -436,7 +428,6 @@ def viz(plan: StudyPlan, work: Path) -> dict:
 
 def load_results(plan: StudyPlan, work: Path, split: str, variants: list[str]) -> dict[str, list]:
     """``{variant: [Results per seed]}`` of the evaluations on ``split`` (seed order of the plan)."""
-    from r4dyn.eval.results import read_results
 
     return {m: [read_results(eval_dir(work, split) / run_name(m, s) / "metrics.json").renamed(m) for s in plan.seeds]
             for m in variants}
@@ -444,7 +435,6 @@ def load_results(plan: StudyPlan, work: Path, split: str, variants: list[str]) -
 
 def load_transfer(plan: StudyPlan, work: Path) -> dict[str, list]:
     """``{variant: [Results per seed]}`` of the transfer, each entry named by its run folder (``<variant>-s<seed>``)."""
-    from r4dyn.eval.results import read_results_set
 
     out: dict[str, list] = {}
     for seed in plan.seeds:
@@ -487,7 +477,6 @@ def radar_start_records(plan: StudyPlan, work: Path) -> dict[int, dict]:
 
 def radar_start_step(plan: StudyPlan, work: Path) -> int | None:
     """The radar start step of seed 0, where r4dyn-l forks (None before baseline's training is stamped)."""
-    from r4dyn.train.config import paper_schedule
 
     stamp = work / "stamps" / f"train-{run_name('baseline', plan.seeds[0])}.json"
     if not stamp.is_file():

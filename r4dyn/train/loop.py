@@ -50,6 +50,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler, default_co
 from r4dyn.data import sample as S
 from r4dyn.models import DepthNet, PoseNet
 from r4dyn.models.init import init_depth_bias, init_forward_translation
+from r4dyn.models.monodepth2 import load_monodepth2
 from r4dyn.models.resnet import imagenet_weights_path
 from r4dyn.settings import flatten
 from r4dyn.train.checkpoint import (
@@ -149,8 +150,6 @@ def build_models(cfg: TrainConfig) -> tuple[torch.nn.Module, PoseNet]:
     depth = DepthNet(weights, radar_input=cfg.data.radar_input)
     pose = PoseNet(weights)
     if cfg.model.init_from is not None:
-        from r4dyn.models.monodepth2 import load_monodepth2
-
         load_monodepth2(depth, pose, cfg.model.init_from.split(":", 1)[1])
     if cfg.model.init_depth_m is not None:
         init_depth_bias(depth.decoder, cfg.model.init_depth_m, cfg.model.min_depth, cfg.model.max_depth)

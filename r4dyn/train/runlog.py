@@ -18,6 +18,8 @@ from typing import Any
 import torch
 
 from r4dyn.train.config import TrainConfig
+from simradar.io.atomic import atomic_write_text
+from simradar.progress import Progress
 
 __all__ = ["LOG_NAME", "TENSORBOARD_DIR", "VAL_LOG_NAME", "RunLog", "read_log", "step_record"]
 
@@ -74,7 +76,6 @@ class RunLog:
 
     def __init__(self, out: Path, cfg: TrainConfig, step: int, total: int, carry: Path | None, progress: bool,
                  resumed: bool) -> None:
-        from simradar.io.atomic import atomic_write_text
 
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out / "config.yaml", cfg.to_yaml())
@@ -90,7 +91,6 @@ class RunLog:
             from torch.utils.tensorboard import SummaryWriter
 
             self.writer = SummaryWriter(str(out / TENSORBOARD_DIR), purge_step=step + 1 if resumed else None)
-        from simradar.progress import Progress
 
         # a bar on a terminal, a line every 30 s in a log
         self.bar = Progress(total, f"r4dyn train {cfg.preset}", "step", initial=step, enabled=progress)

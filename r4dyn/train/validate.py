@@ -23,7 +23,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from r4dyn.data import NuScenesDepth
 from r4dyn.data import sample as S
+from r4dyn.data.spec import eval_spec
 from r4dyn.eval.groundtruth import GroundTruth, native_ground_truth
 from r4dyn.eval.metrics import ALL, MetricAccumulator
 from r4dyn.eval.score import add_prediction
@@ -68,8 +70,6 @@ class Validator:
     def from_nuscenes(cls, dataroot: str | Path, version: str, cfg, nusc=None, split: str = "val") -> Validator | None:
         """Validator on ``cfg.run.val_samples`` key frames of ``split`` (None when the split has no key frame with
         GT)."""
-        from r4dyn.data import NuScenesDepth
-        from r4dyn.data.spec import eval_spec
 
         ds = NuScenesDepth(dataroot, version, split=split, spec=eval_spec(cfg), nusc=nusc)
         items, gts = [], []

@@ -10,12 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
+from simradar.errors import UserError
+
 
 def check_output_dir(path: str | Path | None) -> None:
     """UserError when ``path`` cannot be an output folder: it, or the nearest existing folder above it, is a file
     (or /dev/null). For the commands that write their folder late: checked before any work, so a long run does not
     end in 'File exists' or 'Not a directory'."""
-    from simradar.errors import UserError
 
     if path is None:
         return

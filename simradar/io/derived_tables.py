@@ -31,6 +31,7 @@ import numpy as np
 
 from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_text
+from simradar.io.nuscenes import NUSCENES_T_EGO_FROM_RADAR_FRONT
 
 __all__ = ["NAIVE_CHANNEL", "SIM_CHANNEL", "derived_token", "output_channel", "table_set_name",
            "write_sim_channel_tables"]
@@ -114,7 +115,6 @@ def write_sim_channel_tables(dataroot: str | Path, version: str, files: dict[str
     the mount the sweeps were simulated at (``simradar nuscenes --mount``); it becomes the channel's one
     calibration instead of the copies of RADAR_FRONT's.
     """
-    from simradar.io.nuscenes import NUSCENES_T_EGO_FROM_RADAR_FRONT
 
     root = Path(dataroot)
     src = root / version

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from simradar.errors import UserError, read_input_bytes
-from simradar.geometry import invert_transform, is_rotation, make_transform
+from simradar.geometry import invert_transform, is_rotation, make_transform, points_in_oriented_boxes, project_points
 from simradar.sweep import class_id_from_name
 
 DEFAULT_IMAGE_WH: tuple[int, int] = (1242, 375)
@@ -199,7 +199,6 @@ class KittiCameraCalib:
 
     def project_velo(self, points_velo_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """uv (N,2) pixels, depth_m (N,) camera-2 z, inside (N,) bool for velodyne-frame points."""
-        from simradar.geometry import project_points
 
         return project_points(points_velo_m, self.T_cam2_from_velo, self.K_cam2, self.image_wh)
 
@@ -577,7 +576,6 @@ def points_in_boxes(points_velo_m: np.ndarray, boxes: Sequence[BoxState]) -> np.
     Oriented test: the point is rotated by -yaw about z around the box centre and compared with
     the half sizes (faces inclusive).
     """
-    from simradar.geometry import points_in_oriented_boxes
 
     if not boxes:
         return np.full(len(np.asarray(points_velo_m).reshape(-1, 3)), -1, dtype=np.int64)

@@ -14,8 +14,9 @@ import numpy as np
 
 from simradar.errors import UserError
 from simradar.geometry import apply_transform, invert_transform, points_in_oriented_boxes
-from simradar.io.nuscenes import T_from_pose_record, read_lidar_top
+from simradar.io.nuscenes import T_from_pose_record, T_global_from_sensor, read_lidar_top
 from simradar.stages.mount import NUSCENES_T_EGO_FROM_RADAR_FRONT
+from simradar.stages.static_map import voxel_downsample
 from simradar.sweep import UNKNOWN_CLASS, CameraView, EgoMotion, LidarSweep, ObjectBoxes, class_id_from_name
 
 NUSCENES_IMAGE_WH = (1600, 900)
@@ -99,8 +100,6 @@ _STATIC_MAPS: dict[tuple[str, str, str, float], tuple[np.ndarray, np.ndarray]] =
 def scene_static_map(nusc, scene_token: str, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
     """The scene's static map: the unlabelled LIDAR_TOP points (outside every annotated box) of all its key frames,
     in the global frame (metres), one point per ``voxel_m`` voxel; with their reflectance. Cached per scene."""
-    from simradar.io.nuscenes import T_global_from_sensor
-    from simradar.stages.static_map import voxel_downsample
 
     key = (str(Path(nusc.dataroot).resolve()), str(nusc.version), scene_token, float(voxel_m))
     if key not in _STATIC_MAPS:

@@ -13,11 +13,21 @@ import pickle
 from dataclasses import dataclass
 from pathlib import Path
 
+from simradar import __version__
 from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_bytes
 from simradar.synth import ticks
-from simradar.synth.generate import PRESETS, SynthPreset, render_kitti_scene, render_nuscenes_scene, samples_per_scene
+from simradar.synth.generate import (
+    KITTI_DATE,
+    PRESETS,
+    SynthPreset,
+    render_kitti_scene,
+    render_nuscenes_scene,
+    samples_per_scene,
+)
+from simradar.synth.kitti_splits import write_kitti_splits
 from simradar.synth.world import generate_scene
+from simradar.synth.write_nuscenes import write_nuscenes_tables
 
 NUSCENES_VERSION = "v1.0-synth"
 CONDITIONS = ("clear", "rain", "night")
@@ -57,7 +67,6 @@ def job_params(job: SceneJob) -> dict:
     """Everything that changes a scene's files: the options of its job and the simulator version."""
     from dataclasses import asdict
 
-    from simradar import __version__
 
     return {"version": __version__, "seed": job.seed, "index": job.index, "seconds": job.seconds,
             "condition": job.condition, "format": job.fmt, "preset": asdict(job.preset)}
@@ -67,7 +76,6 @@ def remove_scene_files(job: SceneJob) -> None:
     """Delete what an interrupted render of this scene may have left (a rerun then writes a clean scene)."""
     import shutil
 
-    from simradar.synth.generate import KITTI_DATE
 
     if job.fmt == "kitti":
         shutil.rmtree(job.out / "kitti" / KITTI_DATE / f"{KITTI_DATE}_drive_{job.index + 1:04d}_sync",
@@ -175,7 +183,6 @@ def synthesize(out: Path, fmt: str, n_scenes: int, seconds: float, seed: int, pr
     ``progress_samples(n)``: called about every second from a thread of
     this process with the number of sensor samples rendered so far over all workers (scenes already done count
     in full, :func:`simradar.synth.generate.samples_per_scene`)."""
-    from simradar.synth.write_nuscenes import write_nuscenes_tables
 
     split_of([str(i) for i in range(n_scenes)], test_scenes)  # refuse a bad count before rendering
     jobs = make_jobs(out, fmt, n_scenes, seconds, seed, preset, conditions)
@@ -216,8 +223,6 @@ def synthesize(out: Path, fmt: str, n_scenes: int, seconds: float, seed: int, pr
         summary["nuscenes_boxes"] = sum(len(k.boxes) for r in recs for k in r.key_frames)
     drives = [results[k] for k in sorted(results) if k[0] == "kitti"]
     if drives:
-        from simradar.synth.kitti_splits import write_kitti_splits
-
         counts = write_kitti_splits(out / "kitti", split_of([Path(d).name for d in drives], test_scenes))
         summary["kitti_split_files"] = ", ".join(f"{k} {v}" for k, v in counts.items())
         summary["kitti_drives"] = len(drives)

@@ -16,10 +16,20 @@ from typing import Protocol
 
 import numpy as np
 
+from simradar import demo
+from simradar.config import SimConfig
+from simradar.demo import tracklet_xml
 from simradar.geometry import apply_transform, invert_transform, project_points
 from simradar.io.atomic import atomic_write_bytes
+from simradar.io.kitti import load_raw_calib
+from simradar.io.nuscenes import LIDARSEG_INDEX
+from simradar.io.pcd import write_radar_pcd
 from simradar.io.png import encode_image
+from simradar.pipeline import sweep_rng
+from simradar.sweep import CameraView, EgoMotion
 from simradar.synth import sensors
+from simradar.synth.camera import render_camera
+from simradar.synth.radar_mesh import simulate_radar_mesh
 from simradar.synth.record import Box, KeyFrame, SceneRecording, SensorCalibration, SensorSample
 from simradar.synth.scene import FrameGeometry, Scene
 from simradar.synth.ticks import tick
@@ -78,7 +88,6 @@ def depth_instance_pngs(frame) -> tuple[bytes, bytes]:
 def ego_motion_in_sensor(scene: Scene, t_s: float, T_ego_from_sensor: np.ndarray):
     """EgoMotion (simradar.sweep) in a sensor frame: the ego reference point's over-ground
     velocity and yaw rate rotated into the sensor axes, lever arm = sensor origin in those axes."""
-    from simradar.sweep import EgoMotion
 
     T_we = scene.ego.pose_at(t_s)
     R_se = T_ego_from_sensor[:3, :3].T
@@ -213,8 +222,6 @@ class CamFront:
     ext: str = "jpg"
 
     def capture(self, root, rel, fg, T_world_from_sensor, scene, t, index, rng, key) -> Capture:
-        from simradar.synth.camera import render_camera
-
         frame = render_camera(fg, T_world_from_sensor, self.K, self.size_wh, seed=scene.seed * 1000 + index)
         atomic_write_bytes(root / rel, _jpg(frame.rgb))
         d_png, i_png = depth_instance_pngs(frame)
@@ -238,9 +245,6 @@ class RadarFront:
     ext: str = "pcd"
 
     def capture(self, root, rel, fg, T_world_from_sensor, scene, t, index, rng, key) -> Capture:
-        from simradar.io.pcd import write_radar_pcd
-        from simradar.synth.radar_mesh import simulate_radar_mesh
-
         ego = ego_motion_in_sensor(scene, t, self.T_ego_from_sensor)
         res = simulate_radar_mesh(fg, T_world_from_sensor, ego, self.reference_view, self.cfg, rng)
         write_radar_pcd(root / rel, res.records)
@@ -257,9 +261,6 @@ def nuscenes_rig(scene: Scene, preset: SynthPreset, radar_cfg=None) -> tuple[lis
     """The calibrations and sensors of the synthetic nuScenes rig (CAM_FRONT, LIDAR_TOP, RADAR_FRONT) at a preset's
     resolution; ``radar_cfg`` (a :class:`simradar.config.SimConfig`, default the simulator's defaults) drives the
     mesh radar."""
-    from simradar.config import SimConfig
-    from simradar.io.nuscenes import LIDARSEG_INDEX
-    from simradar.sweep import CameraView
 
     cfg = radar_cfg or SimConfig()
     K, size = scaled_camera(sensors.NUSCENES_K_CAM_FRONT, sensors.NUSCENES_CAM_WH, preset.camera_scale)
@@ -295,7 +296,6 @@ def render_nuscenes_scene(scene: Scene, scene_index: int, root: Path, preset: Sy
                           radar_cfg=None) -> SceneRecording:
     """Render and write every sensor sample of one scene under the dataroot (each at its own time, sensor by
     sensor); return its recording."""
-    from simradar.pipeline import sweep_rng
 
     log = f"nsynth-{scene.seed:06d}"
     t0_us = BASE_TIMESTAMP_US + scene_index * 3_600_000_000
@@ -350,8 +350,6 @@ LAT0_DEG, LON0_DEG, ALT0_M = 49.015003823272, 8.4342971002335, 116.43032836914
 def kitti_calibration(preset: SynthPreset):
     """(calib texts {name: text}, KittiCameraCalib) for the preset's image size: the official
     2011_09_26 numbers with P_rect / S_rect scaled to the rendered resolution."""
-    from simradar import demo
-    from simradar.io.kitti import load_raw_calib
 
     s = preset.camera_scale
     lines = []
@@ -412,9 +410,6 @@ def oxts_line(scene: Scene, t_s: float, T_world_from_imu0: np.ndarray, T_ego_fro
 def render_kitti_scene(scene: Scene, scene_index: int, root: Path, preset: SynthPreset) -> Path:
     """Write one KITTI raw drive (image_02, velodyne_points, oxts, timestamps, tracklets, and
     gt/ depth and instance maps) for the scene; returns the drive folder."""
-    from simradar.demo import tracklet_xml
-    from simradar.pipeline import sweep_rng
-    from simradar.synth.camera import render_camera
 
     texts, calib = kitti_calibration(preset)
     date_dir = root / KITTI_DATE

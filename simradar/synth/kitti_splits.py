@@ -23,6 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
+from simradar.geometry import apply_transform
+from simradar.io.atomic import atomic_write_bytes, atomic_write_text
+from simradar.sources.kitti import find_raw_drives, load_raw_frame
+
 __all__ = ["SPLIT_NAME", "frame_lines", "projected_depth_map", "write_kitti_splits"]
 
 SPLIT_NAME = "synth"
@@ -32,7 +36,6 @@ def projected_depth_map(points_velo_m: np.ndarray, T_cam2_from_velo: np.ndarray,
                         image_wh: tuple[int, int]) -> np.ndarray:
     """(H, W) float32 camera-2 z in metres of the points that land in the image (nearest point per pixel, 0 where
     none); ``points_velo_m`` (N, 3) metres in the velodyne frame."""
-    from simradar.geometry import apply_transform
 
     w, h = int(image_wh[0]), int(image_wh[1])
     pts = apply_transform(np.asarray(T_cam2_from_velo, float), np.asarray(points_velo_m, float)[:, :3])
@@ -69,8 +72,6 @@ def _npz_bytes(data: np.ndarray) -> bytes:
 def write_kitti_splits(root: str | Path, split: dict[str, str], name: str = SPLIT_NAME) -> dict[str, int]:
     """Write the split files and ``gt_depths.npz`` of the raw tree ``root``; ``split`` maps drive folder names to
     'train', 'val' or 'test'. Returns the line count per file."""
-    from simradar.io.atomic import atomic_write_bytes, atomic_write_text
-    from simradar.sources.kitti import find_raw_drives, load_raw_frame
 
     root = Path(root)
     drives = sorted(find_raw_drives(root), key=lambda d: d.name)

@@ -6,10 +6,15 @@ from pathlib import Path
 
 import numpy as np
 
+from simradar.config import SimConfig
 from simradar.geometry import apply_transform, invert_transform, project_points
 from simradar.io.atomic import atomic_write_bytes
+from simradar.pipeline import sweep_rng
+from simradar.sweep import CameraView
 from simradar.synth import sensors
+from simradar.synth.camera import depth_colormap, preview_overlay, render_camera
 from simradar.synth.generate import PRESETS, _png_rgb, ego_motion_in_sensor, scaled_camera
+from simradar.synth.radar_mesh import simulate_radar_mesh
 from simradar.synth.scene import FrameGeometry
 from simradar.synth.world import generate_scene
 
@@ -19,11 +24,6 @@ def render_preview(seed: int = 0, preset: str = "full", condition: str = "clear"
     dots) and the 2-D boxes of annotated objects."""
     import cv2
 
-    from simradar.config import SimConfig
-    from simradar.pipeline import sweep_rng
-    from simradar.sweep import CameraView
-    from simradar.synth.camera import preview_overlay, render_camera
-    from simradar.synth.radar_mesh import simulate_radar_mesh
 
     p = PRESETS[preset]
     scene = generate_scene(seed, max(t_s + 2.0, 10.0), condition, density=p.scene_density)
@@ -74,7 +74,6 @@ def legend_band(width: int, max_depth_m: float) -> np.ndarray:
     keys (so the figure reads without the code)."""
     import cv2
 
-    from simradar.synth.camera import depth_colormap
 
     scale = max(1.0, width / 800)
     h = int(round(46 * scale))
