@@ -62,10 +62,9 @@ def _parse_overrides(items: list[str]) -> dict:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from r4dyn.data import NuScenesDepth
-    from r4dyn.train import TrainConfig, load_checkpoint, load_preset, train
+    from r4dyn.train import load_checkpoint, train
     from r4dyn.train.checkpoint import require_training_state
-    from r4dyn.train.config import PRESETS, RESUME_FIELDS, canonical_key, note_overrides
+    from r4dyn.train.session import run_config, run_validator, training_data
 
     check_output_dir(args.out)
     kind, root = _parse_data(args.data)
@@ -76,57 +75,27 @@ def _train(args: argparse.Namespace) -> int:
             if args.resume is not None else None)
     if args.fork_from is not None:  # refused before the data is read
         require_training_state(load_checkpoint(args.fork_from), args.fork_from, "fork")
+    changes = _parse_overrides(args.set)
+    if args.val_every is not None:
+        changes["run.val_every"] = args.val_every
+    for name, key in (("epochs", "schedule.epochs"), ("batch_size", "optim.batch_size"),
+                      ("num_workers", "run.num_workers")):
+        if getattr(args, name) is not None:
+            changes[key] = getattr(args, name)
+    if args.radar_channel is not None:
+        changes.update({"data.radar_supervision_channel": args.radar_channel,
+                        "data.radar_input_channel": args.radar_channel})
     try:
-        if ckpt is not None:
-            cfg = TrainConfig.from_dict(ckpt["config"])
-            if args.preset is not None and args.preset != cfg.preset:
-                raise UserError(f"--preset {args.preset} does not match the checkpoint's preset {cfg.preset}")
-        else:
-            cfg = load_preset(args.preset or "baseline")
-        changes = {canonical_key(k): v for k, v in _parse_overrides(args.set).items()}
-        if args.val_every is not None:
-            changes["run.val_every"] = args.val_every
-        for name, key in (("epochs", "schedule.epochs"), ("batch_size", "optim.batch_size"),
-                          ("num_workers", "run.num_workers")):
-            if getattr(args, name) is not None:
-                changes[key] = getattr(args, name)
-        if args.radar_channel is not None:
-            changes.update({"data.radar_supervision_channel": args.radar_channel,
-                            "data.radar_input_channel": args.radar_channel})
-        if ckpt is not None:
-            stored = cfg.flat()
-            fixed = sorted(k for k in changes if k not in RESUME_FIELDS and changes[k] != stored.get(k))
-            if fixed:
-                raise UserError(f"--resume continues the checkpoint's run: {', '.join(fixed)} cannot change (the "
-                                f"networks and the data were built for the stored values); start a new run, or fork "
-                                f"with --fork-from")
-        cfg = cfg.replace(changes)
-        if args.preset is not None or ckpt is None:  # a file preset's base chain is read again from the file
-            cfg = note_overrides(cfg, load_preset(args.preset or "baseline"))
-        elif cfg.preset in PRESETS:
-            cfg = note_overrides(cfg, load_preset(cfg.preset))
+        cfg = run_config(args.preset, None if ckpt is None else ckpt["config"], changes)
         if cfg.model.pretrained == "imagenet":  # fetch (or find cached) before any data is read; offline: one line
             from r4dyn.models.resnet import imagenet_weights_path
 
             imagenet_weights_path()
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from None
-    from r4dyn.train.loop import check_dataset
-
     try:  # config, detector boxes file, device: fail here with one line, not inside the loop
-        cfg.check_runnable()
-        if kind == "kitti":
-            from r4dyn.data import KittiDepth
-
-            if cfg.data.radar_supervision or cfg.data.lidar_supervision:
-                raise UserError("KITTI has no radar or LiDAR supervision: those presets need nuscenes data")
-            dataset = KittiDepth(root, cfg.data)
-        else:
-            dataset = NuScenesDepth(root, version, split=args.split, spec=cfg.data)
+        dataset = training_data(kind, root, version, cfg, split=args.split)
         print(f"r4dyn: {dataset.summary()}", file=sys.stderr)
-        if len(dataset) == 0:
-            raise UserError(f"no training items in {root} ({version or kind}, split {args.split})")
-        check_dataset(dataset, cfg)
         if args.device is not None:
             import torch
 
@@ -136,22 +105,10 @@ def _train(args: argparse.Namespace) -> int:
                                  + ("" if cuda else f" (this torch {torch.__version__} is a CPU-only build)"))
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
         raise UserError(str(exc)) from None
-    validator = None
+    validator, what = run_validator(kind, root, version, cfg, split=args.val_split,
+                                    nusc=getattr(dataset, "nusc", None))
     if cfg.run.val_every > 0:
-        if kind != "nuscenes":
-            print("r4dyn: warning: --val-every needs nuscenes data (LiDAR ground truth); no validation",
-                  file=sys.stderr)
-        else:
-            from r4dyn.train.validate import Validator
-
-            validator = Validator.from_nuscenes(root, version, cfg, nusc=dataset.nusc, split=args.val_split)
-            if validator is None:
-                print(f"r4dyn: warning: split {args.val_split} has no key frame with LiDAR: no validation",
-                      file=sys.stderr)
-            else:
-                print(f"r4dyn: validation every {cfg.run.val_every} steps on {len(validator)} {args.val_split} "
-                      "key frames",
-                      file=sys.stderr)
+        print(f"r4dyn: {'warning: ' if validator is None else ''}{what}", file=sys.stderr)
     if args.fork_from is not None and args.resume is not None:
         raise UserError("--fork-from and --resume exclude each other")
     try:

@@ -185,10 +185,11 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
 
     The synthetic world's items are read once into memory per channel; a nuScenes dataroot is read from disk by the
     config's ``num_workers`` loader processes (one dataset per channel, sharing the devkit tables of its set)."""
-    from r4dyn.data import NuScenesDepth
     from r4dyn.data.cache import CachedItems
     from r4dyn.train.loop import steps_per_epoch
+    from r4dyn.train.session import run_validator, training_data
     from r4dyn.train.validate import Validator
+    from simradar.errors import UserError
 
     todo = [(s, c, m) for s in seeds for c in LABELS for m in source.models
             if stamps.done(f"train-{run_name(m, c, s)}") is None]
@@ -213,10 +214,11 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
             if isinstance(first, CachedItems):
                 datasets[(channel, seed)] = first.with_seed(seed)
                 return datasets[(channel, seed)]
-            ds = NuScenesDepth(root, source.channels[channel][1], split="train", spec=cfg.data,
-                               nusc=None if first is None else first.nusc)
-            if len(ds) == 0:
-                raise SystemExit(f"sim-to-real: no training items in {root} ({ds.summary()})")
+            try:  # the wiring of `r4dyn train`: the config's data section, checked against the config
+                ds = training_data("nuscenes", root, source.channels[channel][1], cfg,
+                                   nusc=None if first is None else first.nusc)
+            except (UserError, ValueError) as exc:
+                raise SystemExit(f"sim-to-real: {exc}") from None
             if source.synthetic:
                 ds = CachedItems(ds)
                 ds.fill()
@@ -226,9 +228,13 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
 
     # periodic validation on the real channel's input, as the final evaluation
     val_cfg = channel_config(study, plan, source.models[1], "real", plan.seeds[0], forward_m, source)
-    val = Validator.from_nuscenes(root, source.version, val_cfg)
-    if val is None:
-        raise SystemExit(f"sim-to-real: no val key frame with LiDAR in {root} ({source.version})")
+    val, what = run_validator("nuscenes", root, source.version, val_cfg)
+    if val is None and val_cfg.run.val_every > 0:
+        raise SystemExit(f"sim-to-real: {root} ({source.version}): {what}")
+
+    def validator(cfg):
+        """The shared val frames with ``cfg``'s depth range (None when the plan does not validate)."""
+        return None if val is None else Validator(val.items, val.gts, cfg.model.min_depth, cfg.model.max_depth)
     spe = steps_per_epoch(len(data_for("real", plan.seeds[0])), plan.batch_size)
     for seed, channel, model in todo:
         cfg = channel_config(study, plan, model, channel, seed, forward_m, source)
@@ -242,13 +248,10 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
                 bcfg = study.study_config(plan, "baseline", seed, forward_m).replace(source.config)
                 note = functools.partial(log, f"baseline-s{seed}: steps 1-{step} (the radar-start checkpoint)")
                 study.train_until(bcfg, data_for("real", seed), work / "runs" / study.run_name("baseline", seed),
-                                  plan.device, Validator(val.items, val.gts, bcfg.model.min_depth,
-                                                                   bcfg.model.max_depth), step,
-                                  before=note)
+                                  plan.device, validator(bcfg), step, before=note)
         log(f"train {name}" + (" (forked from baseline at the radar start)" if fork else ""))
         t = time.perf_counter()
-        info = study.train_resuming(cfg, data_for(channel, seed), out, plan.device,
-                                    Validator(val.items, val.gts, cfg.model.min_depth, cfg.model.max_depth),
+        info = study.train_resuming(cfg, data_for(channel, seed), out, plan.device, validator(cfg),
                                     fork_from=fork)
         secs = time.perf_counter() - t
         stamps.mark(f"train-{name}", secs, **info)
