@@ -479,7 +479,7 @@ def _predict(args: argparse.Namespace) -> int:
 
         files = image_files(args.image)
         with Progress(len(files), "r4dyn predict", "image") as bar:
-            res = predict_many(args.checkpoint, files, args.out, warn=warn, resolution=args.resolution,
+            res = predict_many(args.checkpoint, args.image, args.out, warn=warn, resolution=args.resolution,
                                save_disp=args.save_disp, progress=lambda i, n, f: bar.update())
         print(f"r4dyn: {len(res)} depth maps -> {Path(args.out)}")
         return 0

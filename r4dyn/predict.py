@@ -52,6 +52,7 @@ from simradar.errors import UserError
 from simradar.geometry import invert_transform, is_rigid_transform
 from simradar.io.atomic import atomic_save_npy, atomic_write_bytes
 from simradar.io.nuscenes import open_nuscenes
+from simradar.io.owned import check_own_file, refuse_input_overlap, with_png_fingerprint, written_by
 from simradar.io.pcd import read_radar_pcd
 from simradar.io.png import encode_image
 
@@ -256,19 +257,47 @@ def _finish(depth: np.ndarray, orig_wh: tuple[int, int], resolution: str, stem: 
     return PredictResult(depth=depth, radar_points=n_radar, paths=_write_outputs(depth, stem, out_dir, save_disp))
 
 
-def _write_outputs(depth: np.ndarray, stem: str, out_dir: Path, save_disp: str | None) -> dict[str, Path]:
-    """``<stem>_depth.png`` (uint16, metres x 256), ``_depth.npy``, ``_preview.png`` and with ``save_disp`` the
-    disparity, each written atomically; returns their paths."""
+#: The fingerprint of predict's PNGs (a ``tEXt`` chunk): the files of a stem are predict's when its depth PNG is.
+TOOL = "r4dyn predict"
 
+
+def output_paths(stem: str, out_dir: str | Path, save_disp: str | None = None) -> dict[str, Path]:
+    """The files predict writes for an image ``stem`` into ``out_dir``."""
+    out_dir = Path(out_dir)
     paths = {"png": out_dir / f"{stem}_depth.png", "npy": out_dir / f"{stem}_depth.npy",
              "preview": out_dir / f"{stem}_preview.png"}
+    if save_disp is not None:
+        paths["disp"] = out_dir / f"{stem}_disp.{save_disp}"
+    return paths
+
+
+def check_outputs(stems: list[str], out_dir: str | Path, save_disp: str | None = None) -> None:
+    """UserError (one line) unless every output of ``stems`` is new or an earlier predict output: a PNG must carry
+    predict's fingerprint, and the .npy / .npz of a stem are predict's only when its depth PNG is (no
+    user file is written over)."""
+    for stem in stems:
+        paths = output_paths(stem, out_dir, save_disp)
+        ours = written_by(paths["png"]) == TOOL
+        for key, path in paths.items():
+            if key in ("png", "preview"):
+                check_own_file(path, "--out", TOOL)
+            elif path.exists() and not ours:
+                raise UserError(f"--out {path} exists and was not written by {TOOL}: it is not overwritten "
+                                f"(choose another --out, or remove it)")
+
+
+def _write_outputs(depth: np.ndarray, stem: str, out_dir: Path, save_disp: str | None) -> dict[str, Path]:
+    """``<stem>_depth.png`` (uint16, metres x 256), ``_depth.npy``, ``_preview.png`` and with ``save_disp`` the
+    disparity, each written atomically, never over a file predict did not write (:func:`check_outputs`); returns
+    their paths."""
+    check_outputs([stem], out_dir, save_disp)
+    paths = output_paths(stem, out_dir, save_disp)
     png16 = np.clip(np.round(depth.astype(np.float64) * 256.0), 1, 65535).astype(np.uint16)
-    atomic_write_bytes(paths["png"], encode_image(png16))
+    atomic_write_bytes(paths["png"], with_png_fingerprint(encode_image(png16), TOOL))
     atomic_save_npy(paths["npy"], depth)
-    atomic_write_bytes(paths["preview"], encode_image(_colorize(depth)))
+    atomic_write_bytes(paths["preview"], with_png_fingerprint(encode_image(_colorize(depth)), TOOL))
     if save_disp is not None:
         disp = (1.0 / depth.astype(np.float64)).astype(np.float32)
-        paths["disp"] = out_dir / f"{stem}_disp.{save_disp}"
         if save_disp == "npy":
             atomic_save_npy(paths["disp"], disp)
         else:
@@ -335,6 +364,13 @@ def predict_many(checkpoint: str | Path, inputs: list[str | Path], out_dir: str 
     """:func:`predict` for image files and folders (:func:`image_files`), the model loaded once, no radar.
     ``progress(done, total, path)`` is called after each image."""
     files = image_files(inputs)
+    refuse_input_overlap(out_dir, inputs, "--out", may_hold_inputs=True)  # a rerun must not read its own outputs
+    stems = [f.stem for f in files]
+    twice = sorted({s for s in stems if stems.count(s) > 1})
+    if twice:
+        raise UserError(f"images {', '.join(twice[:3])} appear more than once by name (different folders or "
+                        f"extensions): their outputs in --out would overwrite each other; predict them apart")
+    check_outputs(stems, out_dir, save_disp)  # every image's outputs checked before the first is written
     model = load_depth_model(checkpoint)
     results = []
     for i, f in enumerate(files):

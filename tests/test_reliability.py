@@ -218,10 +218,18 @@ def test_6_truncated_lidar_top_in_eval_and_viz(synth_root, ckpt, tmp_path, capsy
 
 def _fail_writes(monkeypatch, code: int) -> None:
     """Every atomic write raises the OSError of ``code`` (a full disk, a read-only folder) naming its file."""
+    import importlib
+    import pkgutil
     import sys
 
-    import simradar.cli.main  # noqa: F401 (load the command modules before patching their imports)
     import simradar.io.atomic as atomic
+
+    # every project module first: one imported while the patch is on would keep `refuse` for the later tests
+    for pkg in ("simradar", "r4dyn", "transfer"):
+        root = importlib.import_module(pkg)
+        for info in pkgutil.walk_packages(root.__path__, pkg + "."):
+            if not info.name.endswith("__main__"):
+                importlib.import_module(info.name)
 
     original = atomic.atomic_write_bytes
 
@@ -620,3 +628,65 @@ def test_E_an_old_checkpoint_loads_after_one_named_conversion(ckpt, tmp_path, ca
     assert r4dyn_main(["upgrade-checkpoint", str(new), "--out", str(tmp_path / "again.ckpt")]) == 0
     assert "already loads safely, nothing written" in capsys.readouterr().out
     assert not (tmp_path / "again.ckpt").exists()
+
+
+# ------------------------------------------------------------------ A: no output over what the user has
+
+
+def test_A_stats_never_writes_over_an_input_or_a_users_file(synth_root, tmp_path, capsys):
+    """`simradar stats A.pcd DIR --json A.pcd` replaced the input PCD with JSON; --plot likewise. Now: an output that
+    is an input, lies inside an input folder, or is an existing file stats did not write is refused before any
+    work; its own earlier outputs (fingerprinted) are rewritten on a rerun."""
+    from simradar.io.owned import written_by
+
+    src = next((synth_root / "samples" / "RADAR_FRONT").glob("*.pcd"))
+    a = Path(shutil.copy(src, tmp_path / "a.pcd"))
+    folder = tmp_path / "d"
+    folder.mkdir()
+    shutil.copy(src, folder / "b.pcd")
+    mine = tmp_path / "mine.png"
+    mine.write_bytes(b"\x89PNG\r\n\x1a\nnot stats'")
+    before = {p: p.read_bytes() for p in (a, folder / "b.pcd", mine)}
+    for extra, needle in ((["--json", str(a)], "is an input of this command"),
+                          (["--plot", str(a)], "is an input of this command"),
+                          (["--plot", str(folder / "x.png")], "lies inside the input"),
+                          (["--json", str(folder / "s.json")], "lies inside the input"),
+                          (["--plot", str(mine)], "was not written by simradar stats")):
+        assert simradar_main(["stats", str(a), str(folder), *extra]) == 2, extra
+        assert needle in one_error(capsys, "simradar stats"), extra
+    assert {p: p.read_bytes() for p in before} == before
+    assert not (tmp_path / "radar_stats.png").exists()  # refused before the default plot was written either
+    out = [str(a), str(folder), "--json", str(tmp_path / "s.json"), "--plot", str(tmp_path / "s.png")]
+    for _ in range(2):  # the rerun rewrites its own outputs
+        assert simradar_main(["stats", *out]) == 0
+    assert written_by(tmp_path / "s.json") == written_by(tmp_path / "s.png") == "simradar stats"
+
+
+def test_A_predict_never_writes_over_a_users_file_nor_reads_its_own_outputs(ckpt, synth_root, tmp_path, capsys):
+    """`r4dyn predict CKPT DIR --out DIR` overwrote a user's frame_depth.png and a rerun predicted on its own
+    outputs. Now --out may not be (or lie inside) an input folder, and a user's file of an output's name is
+    refused before the first image is predicted; predict's own outputs (fingerprinted PNGs) are rewritten."""
+    images = tmp_path / "images"
+    images.mkdir()
+    for jpg in sorted((synth_root / "samples" / "CAM_FRONT").glob("*.jpg"))[:2]:
+        shutil.copy(jpg, images / jpg.name)
+    first = sorted(images.iterdir())[0]
+    assert r4dyn_main(["predict", str(ckpt), str(images), "--out", str(images)]) == 2
+    assert "is an input of this command" in one_error(capsys, "r4dyn")
+    assert r4dyn_main(["predict", str(ckpt), str(images), "--out", str(images / "depth")]) == 2
+    assert "lies inside the input" in one_error(capsys, "r4dyn")
+    out = tmp_path / "out"
+    out.mkdir()
+    users = out / f"{first.stem}_depth.png"
+    users.write_bytes(b"the user's own depth map")
+    assert r4dyn_main(["predict", str(ckpt), str(images), "--out", str(out)]) == 2
+    assert "was not written by r4dyn predict" in one_error(capsys, "r4dyn")
+    assert users.read_bytes() == b"the user's own depth map" and len(list(out.iterdir())) == 1
+    users.unlink()
+    (out / f"{first.stem}_depth.npy").write_bytes(b"the user's array")  # a .npy is predict's only beside its PNG
+    assert r4dyn_main(["predict", str(ckpt), str(images), "--out", str(out)]) == 2
+    assert "was not written by r4dyn predict" in one_error(capsys, "r4dyn")
+    (out / f"{first.stem}_depth.npy").unlink()
+    for _ in range(2):
+        assert r4dyn_main(["predict", str(ckpt), str(images), "--out", str(out)]) == 0
+    assert len(list(out.glob("*_depth.png"))) == 2 and len(list(images.iterdir())) == 2

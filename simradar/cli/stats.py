@@ -9,7 +9,9 @@ import sys
 from pathlib import Path
 
 from simradar.cli.common import HelpFormatter
+from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_bytes, atomic_write_text
+from simradar.io.owned import FINGERPRINT_KEY, check_own_file, refuse_input_overlap, with_png_fingerprint
 
 EPILOG = """examples:
   # real RADAR_FRONT against a simulated set, with LiDAR / box support shares:
@@ -77,11 +79,20 @@ def _json_safe(obj):
     return obj
 
 
+TOOL = "simradar stats"
+
+
 def run(args: argparse.Namespace) -> int:
     from simradar import stats
     from simradar.io.nuscenes import open_nuscenes
 
     path_a, path_b = Path(args.a), Path(args.b)
+    outputs = ([] if args.no_plot else [("--plot", args.plot)]) + ([("--json", args.json)] if args.json else [])
+    for option, out in outputs:  # before any work: never an input, never a file of the user's
+        refuse_input_overlap(out, (path_a, path_b, args.nuscenes), option)
+        check_own_file(out, option, TOOL)
+    if len(outputs) == 2 and Path(outputs[0][1]).resolve() == Path(outputs[1][1]).resolve():
+        raise UserError(f"--plot and --json name the same file {args.json}")
     names = tuple(args.names) if args.names else _default_names(path_a, path_b)
     apply_filters = not args.no_filter
     set_a = stats.load_radar_set(path_a, names[0], apply_filters)
@@ -103,10 +114,11 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.write("\n" + stats.format_checks(checks))
     if not args.no_plot:
         png = Path(args.plot)
-        atomic_write_bytes(png, stats.plot_comparison(set_a, set_b, names))
+        atomic_write_bytes(png, with_png_fingerprint(stats.plot_comparison(set_a, set_b, names), TOOL))
         print(f"wrote {png}", file=sys.stderr)
     if args.json:
         doc = {
+            FINGERPRINT_KEY: TOOL,
             "names": list(names),
             "inputs": [str(path_a), str(path_b)],
             "filtered": apply_filters,
