@@ -12,14 +12,17 @@ exercised.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_bytes, atomic_write_text
 from simradar.io.kitti import load_raw_calib
+from simradar.io.owned import FINGERPRINT_KEY
 from simradar.io.png import encode_image
 
 DATE = "2011_09_26"
@@ -267,12 +270,40 @@ def tracklet_xml(tracks: list[dict]) -> str:
     return "\n".join(out) + "\n"
 
 
+#: The record of a demo tree (its options), written before the drive: a folder holds a demo only with it.
+DEMO_RECORD = ".simradar-demo.json"
+
+
+def claim_demo_root(root: Path, n_frames: int, seed: int) -> None:
+    """Make ``root`` a demo tree of these options, or UserError (one line) before anything is written: a folder with
+    files but no demo record is not the demo's (a user's KITTI tree), and a demo of other options is not rewritten
+    (its radar sweeps would no longer match its drive)."""
+    want = {FINGERPRINT_KEY: "simradar demo", "frames": int(n_frames), "seed": int(seed)}
+    record = root / DEMO_RECORD
+    if record.is_file():
+        try:
+            have = json.loads(record.read_text())
+        except (OSError, ValueError):
+            have = None
+        if have == want:
+            return
+        if isinstance(have, dict) and have.get(FINGERPRINT_KEY) == "simradar demo":
+            raise UserError(f"{root} holds a {have.get('frames')}-frame demo (seed {have.get('seed')}): choose another "
+                            f"--out for {n_frames} frames (seed {seed}), or remove it")
+    if root.is_dir() and any(root.iterdir()) and not record.is_file():
+        raise UserError(f"{root} holds files simradar demo did not write: choose another --out")
+    if record.is_file():
+        raise UserError(f"{record} is not a demo record: choose another --out")
+    atomic_write_text(record, json.dumps(want) + "\n")
+
+
 def write_demo_drive(root: str | Path, n_frames: int = 10, seed: int = 0) -> Path:
     """Write (or complete) the demo KITTI raw tree under root; returns root. Deterministic by seed.
 
     Every file is written atomically; scans already present are kept, so a rerun resumes.
     """
     root = Path(root)
+    claim_demo_root(root, n_frames, seed)
     date_dir = root / DATE
     drive = date_dir / DRIVE_NAME
     for name, text in (("calib_cam_to_cam.txt", _CAM_TO_CAM), ("calib_velo_to_cam.txt", _VELO_TO_CAM),

@@ -690,3 +690,41 @@ def test_A_predict_never_writes_over_a_users_file_nor_reads_its_own_outputs(ckpt
     for _ in range(2):
         assert r4dyn_main(["predict", str(ckpt), str(images), "--out", str(out)]) == 0
     assert len(list(out.glob("*_depth.png"))) == 2 and len(list(images.iterdir())) == 2
+
+
+def test_A_synth_kitti_does_not_replace_a_users_drive(tree, tmp_path, capsys):
+    """`simradar synth ROOT --format kitti` into a ROOT whose kitti/ holds the user's own drive replaced its scans,
+    OXTS, tracklets and calib and deleted its radar_sim/. Now a format folder synth has no record of is refused
+    before anything is rendered; synth's own folder resumes."""
+    root = tmp_path / "root"
+    users = Path(shutil.copytree(tree, root / "kitti"))
+    (next(users.glob("*/*_sync")) / "radar_sim").mkdir()
+    before = {p: p.read_bytes() for p in users.rglob("*") if p.is_file()}
+    dirs = sorted(p for p in users.rglob("*") if p.is_dir())
+    args = ["synth", str(root), "--format", "kitti", "--scenes", "1", "--seconds", "1"]
+    assert simradar_main(args) == 2
+    assert "holds files simradar synth did not write" in one_error(capsys, "simradar synth")
+    assert {p: p.read_bytes() for p in users.rglob("*") if p.is_file()} == before
+    assert sorted(p for p in users.rglob("*") if p.is_dir()) == dirs and not (root / ".synth").exists()
+    fresh = tmp_path / "fresh"
+    for _ in range(2):  # its own folder: made, then resumed
+        assert simradar_main(["synth", str(fresh), *args[2:]]) == 0
+
+
+def test_A_demo_does_not_rewrite_another_demo_or_a_users_tree(tmp_path, capsys):
+    """`simradar demo --out D --frames 3` after a 6-frame demo rewrote the drive, then failed. Now the demo records
+    its options before its first file: other options, or a folder of files it did not write, are refused before
+    any write; the same options resume."""
+    out = tmp_path / "demo"
+    assert simradar_main(["demo", "--out", str(out), "--frames", "2"]) == 0
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert simradar_main(["demo", "--out", str(out), "--frames", "3"]) == 2
+    assert "holds a 2-frame demo (seed 0)" in one_error(capsys, "simradar demo")
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert simradar_main(["demo", "--out", str(out), "--frames", "2"]) == 0  # the same: resumes
+    users = tmp_path / "users" / "kitti_raw"
+    users.mkdir(parents=True)
+    (users / "notes.txt").write_text("mine")
+    assert simradar_main(["demo", "--out", str(users.parent), "--frames", "2"]) == 2
+    assert "holds files simradar demo did not write" in one_error(capsys, "simradar demo")
+    assert sorted(p.name for p in users.iterdir()) == ["notes.txt"]

@@ -172,6 +172,18 @@ def split_of(names: list[str], test_scenes: int = 0) -> dict[str, str]:
     return out
 
 
+def claim_format_folder(out: Path, fmt: str) -> None:
+    """UserError (one line) before anything is rendered when ``out/<fmt>`` holds files and ``out/.synth/<fmt>``
+    (made here, before the first scene, where synth records every scene it renders) does not exist: the folder is a
+    user's dataset (e.g. a real KITTI
+    drive), whose scans, calibration and radar_sim would otherwise be replaced."""
+    folder = out / fmt
+    if folder.is_dir() and any(folder.iterdir()) and not (out / ".synth" / fmt).is_dir():
+        raise UserError(f"{folder} holds files simradar synth did not write (no {out / '.synth' / fmt}): it is not "
+                        f"written over; choose another OUT")
+    (out / ".synth" / fmt).mkdir(parents=True, exist_ok=True)  # claimed before the first file: a crash resumes
+
+
 def synthesize(out: Path, fmt: str, n_scenes: int, seconds: float, seed: int, preset: str,
                conditions: tuple[str, ...], workers: int = 1, overwrite: bool = False,
                progress_samples=None, test_scenes: int = 0) -> dict:
@@ -185,6 +197,8 @@ def synthesize(out: Path, fmt: str, n_scenes: int, seconds: float, seed: int, pr
     in full, :func:`simradar.synth.generate.samples_per_scene`)."""
 
     split_of([str(i) for i in range(n_scenes)], test_scenes)  # refuse a bad count before rendering
+    for f in (("nuscenes", "kitti") if fmt == "both" else (fmt,)):
+        claim_format_folder(out, f)
     jobs = make_jobs(out, fmt, n_scenes, seconds, seed, preset, conditions)
     results, skipped = {}, 0
     counter = _start_sample_counter() if progress_samples is not None else None
