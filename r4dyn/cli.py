@@ -350,7 +350,7 @@ def _eval_compare(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from r4dyn.eval.run import evaluate, render_markdown, write_outputs
+    from r4dyn.eval.run import check_outputs, evaluate, render_markdown, write_outputs
 
     if args.max_samples is not None and args.max_samples < 1:
         raise UserError("--max-frames must be >= 1")
@@ -374,6 +374,7 @@ def _eval(args: argparse.Namespace) -> int:
         raise UserError(f"checkpoint not found: {ckpt}")
     out = Path(args.out) if args.out is not None else (ckpt.parent if ckpt.is_file() else ckpt) / "eval"
     check_output_dir(out)
+    check_outputs(out)  # before the evaluation: a user's file of an output's name is not written over
     try:
         results = evaluate(ckpt, root, version, split=args.split, max_samples=args.max_samples,
                            median_scaling=_median_flag(args.median_scaling), progress=True,
@@ -388,7 +389,7 @@ def _eval(args: argparse.Namespace) -> int:
 
 def _eval_pred_dir(args: argparse.Namespace, root: Path, version: str) -> int:
     from r4dyn.eval.external import evaluate_predictions
-    from r4dyn.eval.run import render_markdown, write_outputs
+    from r4dyn.eval.run import check_outputs, render_markdown, write_outputs
 
     if args.checkpoint is not None:
         raise UserError("give a CHECKPOINT or --pred-dir, not both")
@@ -396,6 +397,7 @@ def _eval_pred_dir(args: argparse.Namespace, root: Path, version: str) -> int:
     out = Path(args.out) if args.out is not None else (src.parent / f"{src.stem}_eval" if src.is_file()
                                                         else src / "eval")
     check_output_dir(out)
+    check_outputs(out)  # before the evaluation: a user's file of an output's name is not written over
     results = evaluate_predictions(args.pred_dir, args.pred_kind, root, version, split=args.split,
                                    max_samples=args.max_samples, median_scaling=_median_flag(args.median_scaling),
                                    progress=True, order=args.pred_order)

@@ -64,6 +64,7 @@ from r4dyn.predict import _colorize, load_depth_model, run_depth_net
 from r4dyn.train import load_checkpoint
 from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_bytes
+from simradar.io.owned import check_own_file, with_png_fingerprint
 from simradar.io.png import encode_image
 from simradar.progress import Progress
 
@@ -101,6 +102,8 @@ __all__ = [
     "visualize",
 ]
 
+#: The fingerprint of the panels r4dyn viz writes.
+TOOL = "r4dyn viz"
 ERROR_MAX = 0.5  # abs rel at the top of the error colour scale
 ERROR_DILATE_PX = 1  # empty pixels within this Chebyshev distance of a GT pixel are coloured
 RADAR_MAX_DEPTH_M = 60.0  # radar depth at the far (blue) end of the overlay colour scale, metres
@@ -469,7 +472,8 @@ def visualize(checkpoint: str | Path, dataroot: str | Path, version: str, split:
         path = out / f"{item[S.SAMPLE_TOKEN]}.png"
         panel_grid = grid(panels, PANEL_LABELS, scale=scale)
         key = legend_band(panel_grid.shape[1], *inverse_depth_range_m(depth), scale=scale)
-        atomic_write_bytes(path, encode_image(np.concatenate([panel_grid, key], axis=0)))
+        check_own_file(path, "--out", TOOL)  # a user's PNG of a sample token's name is not written over
+        atomic_write_bytes(path, with_png_fingerprint(encode_image(np.concatenate([panel_grid, key], axis=0)), TOOL))
         paths.append(path)
         bar.update()
     bar.close()

@@ -222,8 +222,8 @@ def test_cli_eval_outputs(scene, tmp_path, capsys):
         assert all(math.isfinite(v) for v in doc["results"]["all"][group].values())
     assert set(doc["results"]) == {"all", "day-clear"}
     assert text == json.dumps(doc, indent=2, sort_keys=True, ensure_ascii=False) + "\n"
-    md = (out / "metrics.md").read_text()
-    assert md in printed
+    fingerprint, md = (out / "metrics.md").read_text().split("\n", 1)
+    assert fingerprint == "<!-- written_by: r4dyn eval -->" and md in printed and doc["written_by"] == "r4dyn eval"
     assert "| Method | all AbsRel | day-clear AbsRel |" in md
     assert (out / "classes.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # the metrics.json given where a checkpoint goes: pointed at --compare, not a pickle error

@@ -728,3 +728,22 @@ def test_A_demo_does_not_rewrite_another_demo_or_a_users_tree(tmp_path, capsys):
     assert simradar_main(["demo", "--out", str(users.parent), "--frames", "2"]) == 2
     assert "holds files simradar demo did not write" in one_error(capsys, "simradar demo")
     assert sorted(p.name for p in users.iterdir()) == ["notes.txt"]
+
+
+@pytest.mark.parametrize("name", ["metrics.json", "metrics.md", "classes.png"])
+def test_A_eval_does_not_write_over_a_users_file_in_its_out_folder(ckpt, synth_root, tmp_path, capsys, name):
+    """The same promise for the commands writing fixed names into a folder (eval here; compare, viz and the transfer
+    study check theirs the same way): a user's file of an output's name is refused before the evaluation, the
+    command's own files are rewritten by a rerun."""
+    from simradar.io.owned import written_by
+
+    out = tmp_path / "e"
+    out.mkdir()
+    (out / name).write_bytes(b"the user's")
+    args = ["eval", str(ckpt), "--data", f"nuscenes:{synth_root}", "--split", "all", "--max-samples", "1"]
+    assert r4dyn_main([*args, "--out", str(out)]) == 2
+    assert "was not written by r4dyn eval" in one_error(capsys, "r4dyn")
+    assert (out / name).read_bytes() == b"the user's" and len(list(out.iterdir())) == 1
+    for _ in range(2):
+        assert r4dyn_main([*args, "--out", str(tmp_path / "mine")]) == 0
+    assert {written_by(p) for p in (tmp_path / "mine").iterdir()} == {"r4dyn eval"}

@@ -253,8 +253,8 @@ def test_cli_end_to_end_table_metrics_figure(study, tmp_path, capsys):
                "--out", str(out), "--figure", "2"])
     assert rc == 0
     stdout = capsys.readouterr().out
-    table = (out / "table.md").read_text()
-    assert table.strip() in stdout
+    fingerprint, table = (out / "table.md").read_text().split("\n", 1)
+    assert fingerprint == "<!-- written_by: transfer/eval_kitti.py -->" and table.strip() in stdout
     rows = [ln for ln in table.splitlines() if ln.startswith("| ") and not ln.startswith("| Method")]
     assert len(rows) == 2 and rows[0].startswith("| baseline | Mv | Im |") and "baseline |" in rows[0]
     assert rows[1].startswith("| r4dyn-li | Mvr | Im+R |")

@@ -19,6 +19,7 @@ from r4dyn.eval.results import write_results_set
 from simradar.config import SimConfig
 from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_bytes, atomic_write_text
+from simradar.io.owned import check_own_files, refuse_input_overlap, with_md_fingerprint, with_png_fingerprint
 from transfer.figure import figure_tokens, qualitative_png
 from transfer.frames import parse_split_lines, select_frames, split_file, subsample, usable_frames
 from transfer.radar import config_from_meta, default_config, ensure_pseudo_radar, knob_value, setting_name
@@ -91,6 +92,11 @@ def _summary(res) -> dict[str, float | None]:
     return {g: res.results.metrics.get(("all", g), {}).get("abs_rel") for g in ("All", CARS)}
 
 
+#: The fingerprint of the files the transfer study writes, and their names under --out.
+TOOL = "transfer/eval_kitti.py"
+OUTPUT_NAMES = ("table.md", "metrics.json", "qualitative.png", "sweep.json", "sweep.md", "sweep.png")
+
+
 def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None, out=None) -> dict[str, Any]:
     """Run the study and write its outputs; returns {"rows" (one Results per checkpoint), "settings", "paths",
     "sweep"} (sweep None without)."""
@@ -98,6 +104,9 @@ def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None,
     out = out or sys.stdout
     if not Path(opts.kitti_root).is_dir():
         raise UserError(f"KITTI raw root not found: {opts.kitti_root}")
+    # before any work: --out never inside an input, and no user file of an output's name is written over
+    refuse_input_overlap(opts.out, (opts.kitti_root, opts.radar_dir), "--out", may_hold_inputs=True)
+    check_own_files((Path(opts.out) / n for n in OUTPUT_NAMES), "--out", TOOL)
     frames, selection = _frames(opts)
     models = load_models(opts.checkpoints)
     radar_models = [m for m in models if m.radar_input]
@@ -152,12 +161,12 @@ def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None,
     title = (f"## nuScenes -> KITTI transfer (no fine-tuning): {len(frames)} frames, {radar_note}\n\n"
              "'Cars' includes KITTI vans; impr. = improvement over the first row (positive = better).\n\n")
     table = title + markdown_rows(rows)
-    atomic_write_text(paths["table"], table)
-    write_results_set(paths["metrics"], rows, settings=settings)
+    atomic_write_text(paths["table"], with_md_fingerprint(table, TOOL))
+    write_results_set(paths["metrics"], rows, settings=settings, tool=TOOL)
     print(table, file=out)
     if tokens and images:
         paths["figure"] = out_dir / "qualitative.png"
-        atomic_write_bytes(paths["figure"], qualitative_png(tokens, images, depths))
+        atomic_write_bytes(paths["figure"], with_png_fingerprint(qualitative_png(tokens, images, depths), TOOL))
 
     sweep = None
     if opts.sweep:
@@ -179,8 +188,8 @@ def run_study(opts: StudyOptions, predict_factory: PredictFactory | None = None,
         paths.update({"sweep_json": out_dir / "sweep.json", "sweep_md": out_dir / "sweep.md",
                       "sweep_png": out_dir / "sweep.png"})
         md = "## Pseudo-radar robustness sweep (AbsRel)\n\n" + sweep_markdown(sweep, base)
-        atomic_write_text(paths["sweep_json"], sweep_json(base, sweep))
-        atomic_write_text(paths["sweep_md"], md)
-        atomic_write_bytes(paths["sweep_png"], sweep_png(sweep))
+        atomic_write_text(paths["sweep_json"], sweep_json(base, sweep, TOOL))
+        atomic_write_text(paths["sweep_md"], with_md_fingerprint(md, TOOL))
+        atomic_write_bytes(paths["sweep_png"], with_png_fingerprint(sweep_png(sweep), TOOL))
         print(md, file=out)
     return {"rows": rows, "settings": settings, "paths": paths, "sweep": sweep}

@@ -96,11 +96,12 @@ def _clean(x):
     return x
 
 
-def sweep_json(base: SimConfig, sweep: dict[str, Any]) -> str:
+def sweep_json(base: SimConfig, sweep: dict[str, Any], tool: str | None = None) -> str:
     """sweep.json text (sorted keys, NaN -> null); "settings" is the base SimConfig (its own field names) and its
-    setting name."""
+    setting name; ``tool``: the fingerprint of the command writing it (``"written_by"``)."""
     settings = {"name": setting_name(base), "config": base.to_dict()}
-    return json.dumps(_clean({"settings": settings, "sweep": sweep}), indent=2, sort_keys=True) + "\n"
+    doc = {"settings": settings, "sweep": sweep, **({"written_by": tool} if tool else {})}
+    return json.dumps(_clean(doc), indent=2, sort_keys=True) + "\n"
 
 
 def _fmt(v: float | None, digits: int = 4) -> str:

@@ -42,6 +42,7 @@ from r4dyn.eval.results import (
 from r4dyn.eval.run import write_outputs
 from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_bytes, atomic_write_text
+from simradar.io.owned import check_own_files, with_md_fingerprint, with_png_fingerprint
 
 __all__ = ["GENERIC_DIRS", "default_out_dir", "entry_names", "is_metrics_json", "load_metrics_json",
            "render_compare", "run_compare", "write_compare"]
@@ -121,16 +122,21 @@ def render_compare(entries: Sequence[Results]) -> str:
             f"## Conditions (All points)\n\n{condition_table(entries, present, baseline=baseline)}")
 
 
+#: The fingerprint of the files r4dyn eval --compare writes.
+TOOL = "r4dyn eval --compare"
+
+
 def write_compare(out_dir: str | Path, entries: Sequence[Results]) -> dict[str, Path]:
     """Write compare.md, compare.json and classes.png into ``out_dir``; returns their paths."""
 
     if not entries:
         raise ValueError("nothing to compare")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     paths = {"md": out / "compare.md", "json": out / "compare.json", "png": out / "classes.png"}
-    write_results_set(paths["json"], entries)
-    atomic_write_text(paths["md"], render_compare(entries))
+    check_own_files(paths.values(), "--out", TOOL)  # a user's file of these names is not written over
+    out.mkdir(parents=True, exist_ok=True)
+    write_results_set(paths["json"], entries, tool=TOOL)
+    atomic_write_text(paths["md"], with_md_fingerprint(render_compare(entries), TOOL))
     per_group = {e.name: {g: m for (s, g), m in e.metrics.items() if s == "all" and g != ALL} for e in entries}
     counted = [{g: e.count("all", g) for g in (ALL, *GROUPS)} for e in entries]
     same = all(c == counted[0] for c in counted)  # the usual case: every entry scored on the same frames
@@ -139,7 +145,7 @@ def write_compare(out_dir: str | Path, entries: Sequence[Results]) -> dict[str, 
     png = class_bar_chart(per_group, "abs_rel", list(GROUPS),
                           points={g: counted[0][g][1] for g in GROUPS} if same else None,
                           title=f"AbsRel per class group ({where}; baseline {entries[0].name})")
-    atomic_write_bytes(paths["png"], png)
+    atomic_write_bytes(paths["png"], with_png_fingerprint(png, TOOL))
     return paths
 
 

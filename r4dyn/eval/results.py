@@ -39,6 +39,7 @@ import numpy as np
 from r4dyn.eval.metrics import ALL, LOWER_IS_BETTER, METRICS
 from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_text
+from simradar.io.owned import FINGERPRINT_KEY
 
 __all__ = ["FORMAT", "METRIC_LABELS", "SET_FORMAT", "Results", "class_table", "condition_table",
            "fmt_value", "headline_table", "improvements", "mean_over_seeds", "read_results", "read_results_set",
@@ -162,12 +163,15 @@ def _dump(doc: Any) -> str:
     return json.dumps(_clean(doc), indent=2, sort_keys=True, ensure_ascii=False) + "\n"
 
 
-def write_results(path: str | Path, results: Results) -> Path:
-    """Write one results document atomically."""
+def write_results(path: str | Path, results: Results, tool: str | None = None) -> Path:
+    """Write one results document atomically (``tool``: the command's fingerprint, ``"written_by"``)."""
 
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(p, _dump(results.to_document()))
+    doc = results.to_document()
+    if tool is not None:
+        doc[FINGERPRINT_KEY] = tool
+    atomic_write_text(p, _dump(doc))
     return p
 
 
@@ -217,11 +221,14 @@ def results_set_document(entries: Sequence[Results], baseline: str | None = None
 
 
 def write_results_set(path: str | Path, entries: Sequence[Results], baseline: str | None = None,
-                      settings: Mapping[str, Any] | None = None) -> Path:
-
+                      settings: Mapping[str, Any] | None = None, tool: str | None = None) -> Path:
+    """Write one results-set document atomically (``tool``: the command's fingerprint, ``"written_by"``)."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(p, _dump(results_set_document(entries, baseline, settings)))
+    doc = results_set_document(entries, baseline, settings)
+    if tool is not None:
+        doc[FINGERPRINT_KEY] = tool
+    atomic_write_text(p, _dump(doc))
     return p
 
 

@@ -46,6 +46,7 @@ from r4dyn.predict import load_depth_model, run_depth_net
 from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_bytes, atomic_write_text
 from simradar.io.nuscenes import open_nuscenes as open_tables
+from simradar.io.owned import check_own_files, with_md_fingerprint, with_png_fingerprint
 from simradar.progress import Progress
 
 __all__ = ["GT_KEY", "add_prediction", "evaluate", "net_predictor", "open_nuscenes", "render_markdown",
@@ -163,18 +164,34 @@ def render_markdown(results: Results) -> str:
         f"## Class-wise depth metrics (subset all)\n\n{class_table([results], TABLE_GROUPS, TABLE_METRICS)}")
 
 
+#: The fingerprint of the files r4dyn eval writes.
+TOOL = "r4dyn eval"
+
+
+def output_paths(out_dir: str | Path) -> dict[str, Path]:
+    """The files r4dyn eval writes into ``out_dir``; call :func:`check_outputs` before a long evaluation."""
+    out = Path(out_dir)
+    return {"json": out / "metrics.json", "md": out / "metrics.md", "png": out / "classes.png"}
+
+
+def check_outputs(out_dir: str | Path) -> None:
+    """UserError (one line) when ``out_dir`` holds a file of an output's name that r4dyn eval did not write."""
+    check_own_files(output_paths(out_dir).values(), "--out", TOOL)
+
+
 def write_outputs(out_dir: str | Path, results: Results) -> dict[str, Path]:
     """Write metrics.json, metrics.md and classes.png into ``out_dir``; returns their paths."""
 
     out = Path(out_dir)
+    paths = output_paths(out)
+    check_own_files(paths.values(), "--out", TOOL)  # a user's file of these names is not written over
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"json": out / "metrics.json", "md": out / "metrics.md", "png": out / "classes.png"}
-    write_results(paths["json"], results)
-    atomic_write_text(paths["md"], render_markdown(results))
+    write_results(paths["json"], results, TOOL)
+    atomic_write_text(paths["md"], with_md_fingerprint(render_markdown(results), TOOL))
     per_group = {results.name: {g: m for (s, g), m in results.metrics.items() if s == "all" and g != ALL}}
     images = results.count("all", ALL)[0]
     points = {g: results.count("all", g)[1] for g in GROUPS}
-    atomic_write_bytes(paths["png"], class_bar_chart(
+    atomic_write_bytes(paths["png"], with_png_fingerprint(class_bar_chart(
         per_group, "abs_rel", list(GROUPS), points=points,
-        title=f"{results.name}: AbsRel per class group (all {images} images; n = GT points)"))
+        title=f"{results.name}: AbsRel per class group (all {images} images; n = GT points)"), TOOL))
     return paths

@@ -15,8 +15,8 @@ from pathlib import Path
 
 from simradar.errors import UserError
 
-__all__ = ["FINGERPRINT_KEY", "check_own_file", "png_fingerprint", "refuse_input_overlap", "with_png_fingerprint",
-           "written_by"]
+__all__ = ["FINGERPRINT_KEY", "check_own_file", "check_own_files", "png_fingerprint", "refuse_input_overlap",
+           "with_md_fingerprint", "with_png_fingerprint", "written_by"]
 
 #: The key of a JSON output naming the command that wrote it.
 FINGERPRINT_KEY = "written_by"
@@ -68,6 +68,11 @@ def with_png_fingerprint(data: bytes, tool: str) -> bytes:
     return data[:ihdr_end] + chunk + data[ihdr_end:]
 
 
+def with_md_fingerprint(text: str, tool: str) -> str:
+    """Markdown ``text`` with a first line ``<!-- written_by: tool -->`` (invisible when rendered)."""
+    return f"<!-- {FINGERPRINT_KEY}: {tool} -->\n{text}"
+
+
 def written_by(path: str | Path) -> str | None:
     """The command that wrote ``path`` by its fingerprint (None when it carries none or cannot be read)."""
     p = Path(path)
@@ -77,6 +82,9 @@ def written_by(path: str | Path) -> str | None:
         return None
     if data.startswith(_PNG_MAGIC):
         return png_fingerprint(data)
+    head = f"<!-- {FINGERPRINT_KEY}: ".encode()
+    if data.startswith(head):
+        return data[len(head):data.find(b" -->")].decode("utf-8", "replace")
     try:
         doc = json.loads(data)
     except (UnicodeDecodeError, ValueError):
@@ -93,3 +101,9 @@ def check_own_file(path: str | Path, option: str, tool: str) -> None:
     if p.exists() and written_by(p) != tool:
         raise UserError(f"{option} {path} exists and was not written by {tool}: it is not overwritten "
                         f"(choose another path, or remove it)")
+
+
+def check_own_files(paths: Iterable[str | Path], option: str, tool: str) -> None:
+    """:func:`check_own_file` for every path (before the first is written)."""
+    for path in paths:
+        check_own_file(path, option, tool)
