@@ -747,3 +747,34 @@ def test_A_eval_does_not_write_over_a_users_file_in_its_out_folder(ckpt, synth_r
     for _ in range(2):
         assert r4dyn_main([*args, "--out", str(tmp_path / "mine")]) == 0
     assert {written_by(p) for p in (tmp_path / "mine").iterdir()} == {"r4dyn eval"}
+
+
+# ------------------------------------------------------------------ C: tracebacks and unclear lines
+
+
+def test_C_a_negative_seed_and_a_looping_preset_are_one_clear_line(synth_root, tmp_path, capsys):
+    """`--set seed=-3` was a numpy ValueError traceback mid-run; a preset whose base is itself repeated its chain
+    four times in the line. Now both are one line, before any data is read."""
+    args = ["train", "--data", f"nuscenes:{synth_root}", "--out", str(tmp_path / "r"), "--max-steps", "1"]
+    assert r4dyn_main([*args, "--set", "seed=-3"]) == 2
+    assert one_error(capsys, "r4dyn").endswith("seed must be an integer >= 0, got -3")
+    me = tmp_path / "me.yaml"
+    me.write_text("base: me\n")
+    assert r4dyn_main([*args, "--preset", str(me)]) == 2
+    assert one_error(capsys, "r4dyn").endswith(f"preset {me}: its base chain loops ({me} -> {me})")
+    assert not (tmp_path / "r").exists()
+
+
+def test_C_the_study_command_exits_2_on_a_bad_path_and_checks_the_report_first(tmp_path):
+    """run_study.py exited 1 on bad paths and made its work folder before finding --report unusable."""
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "studies" / "synthetic" / "run_study.py"
+    a_file = tmp_path / "a-file"
+    a_file.write_text("x")
+    for extra, needle in ((["--out", str(a_file)], "exists and is not a directory"),
+                          (["--out", str(tmp_path / "w"), "--report", str(a_file / "r.md")], "report's folder")):
+        res = subprocess.run([sys.executable, str(script), "--quick", *extra], capture_output=True, text=True)
+        assert res.returncode == 2 and needle in res.stderr and "Traceback" not in res.stderr, res.stderr
+    assert not (tmp_path / "w").exists()

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -140,10 +141,12 @@ def test_the_study_command_runs_on_a_nuscenes_dataroot(s2r, real_data, tmp_path,
     assert "train s2r-" not in capsys.readouterr().err
     other = tmp_path / "other"
     (other / "v1.0-mini").mkdir(parents=True)
-    with pytest.raises(SystemExit, match="another plan or data"):
+    with pytest.raises(SystemExit) as exc:
         s2r.main(["--dataroot", str(other), *args[2:]])
-    with pytest.raises(SystemExit, match="no table set folder v1.0-trainval"):
+    assert exc.value.code == 2 and re.search("another plan or data", capsys.readouterr().err)
+    with pytest.raises(SystemExit) as exc:
         s2r.main(["--dataroot", str(other), "--version", "v1.0-trainval", "--out", str(work)])
+    assert exc.value.code == 2 and re.search("no table set folder v1.0-trainval", capsys.readouterr().err)
 
 
 def test_the_report_names_the_commits_of_earlier_stages(s2r, tmp_path):
@@ -166,8 +169,9 @@ def test_the_report_names_the_commits_of_earlier_stages(s2r, tmp_path):
 def test_bad_options_are_refused_before_any_stage(s2r, tmp_path, capsys):
     a_file = tmp_path / "a-file"
     a_file.write_text("not a folder")
-    with pytest.raises(SystemExit, match="exists and is not a directory"):
+    with pytest.raises(SystemExit) as exc:
         s2r.main(["--quick", "--out", str(a_file)])
+    assert exc.value.code == 2 and re.search("exists and is not a directory", capsys.readouterr().err)
     for argv, needle in ((["--quick", "--workers", "0"], "--workers must be >= 1"),
                          (["--dataroot", str(tmp_path), "--device", "tpu"], "--device must be cpu, cuda or cuda:N"),
                          (["--quick", "--max-eval", "0"], "--max-eval must be >= 1")):

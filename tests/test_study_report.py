@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -116,13 +117,14 @@ def test_claims_on_crafted_results(script):
     assert rows[script.TRANSFER_CLAIM[0]][3:] == ["+20.0 %", "+20.0", "agrees"]
 
 
-def test_stamps_refuse_another_plan(script, tmp_path):
+def test_stamps_refuse_another_plan(script, tmp_path, capsys):
     quick = study.PLANS["quick"]
     st = study.Stamps(tmp_path, quick, redo=False)
     st.mark("synth", 1.0)
     assert study.Stamps(tmp_path, quick, redo=False).done("synth")["seconds"] == 1.0
-    with pytest.raises(SystemExit, match="another plan"):
+    with pytest.raises(SystemExit) as exc:
         study.Stamps(tmp_path, study.PLANS["full"], redo=False)
+    assert exc.value.code == 2 and re.search("another plan", capsys.readouterr().err)
     assert study.Stamps(tmp_path, study.PLANS["full"], redo=True).done("synth") is None
 
 
@@ -280,8 +282,9 @@ def test_study_commands_refuse_bad_options_before_any_stage(script, tmp_path, ca
     for argv, needle in ((["--quick", "--out", str(a_file)], "exists and is not a directory"),
                          (["--quick", "--out", str(a_file / "sub")], "a-file: exists and is not a directory"),
                          (["--quick", "--out", str(tmp_path / "w"), "--report", str(tmp_path)], "is a directory")):
-        with pytest.raises(SystemExit, match=needle):
+        with pytest.raises(SystemExit) as exc:
             script.main(argv)
+        assert exc.value.code == 2 and re.search(needle, capsys.readouterr().err)
     assert not (tmp_path / "w" / "stamps").exists()  # refused before the first stage
     for argv, needle in ((["--quick", "--workers", "0"], "--workers must be >= 1"),
                          (["--device", "tpu"], "--device must be cpu, cuda or cuda:N"),

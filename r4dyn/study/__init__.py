@@ -23,6 +23,7 @@ from r4dyn.study.stages import (
     log,
     report_file,
     timed,
+    user_exit,
     work_folder,
 )
 from r4dyn.study.stats import loss_means, md_table, paired, verdict
@@ -76,6 +77,6 @@ __all__ = [
     "loss_means", "md_table", "odometry", "overrides", "paired", "photometric_check", "radar_consistency",
     "radar_start_records", "radar_start_step", "read_jsonl", "report_file", "results_subset", "run_name",
     "scale_check", "second_runs", "select_radar_weight", "speed_reference", "split_variant", "study_config",
-    "synth_worlds", "timed", "train_all", "train_resuming", "train_until", "transfer_all", "val_log", "variant",
-    "verdict", "viz", "work_folder",
+    "synth_worlds", "timed", "train_all", "train_resuming", "train_until", "transfer_all", "user_exit", "val_log",
+    "variant", "verdict", "viz", "work_folder",
 ]

@@ -11,6 +11,7 @@ from pathlib import Path
 from r4dyn import study
 from r4dyn.data import NuScenesDepth
 from r4dyn.eval.photometric_check import synth_gt_paths
+from r4dyn.study.stages import user_exit
 from r4dyn.study.synthetic import VERSION
 
 __all__ = ["RadarFork", "dense_gt_m", "radar_fork"]
@@ -37,13 +38,13 @@ def radar_fork(work: str | Path, plan_name: str, tool: str) -> RadarFork:
     odometry = work / "stamps" / "odometry.json"
     flag = " --quick" if plan_name == "quick" else ""
     if not odometry.is_file():
-        raise SystemExit(f"{tool}: {work} holds no finished study (no {odometry}; run run_study.py{flag} first)")
+        raise user_exit(f"{tool}: {work} holds no finished study (no {odometry}; run run_study.py{flag} first)")
     forward_m = float(json.loads(odometry.read_text())["mean_translation_m"])
     cfg = study.study_config(plan, "r4dyn-l", 0, forward_m)
     step = cfg.schedule.radar_start_epoch * (len(NuScenesDepth(root, VERSION, spec=cfg.data)) // plan.batch_size)
     ckpt = study.fork_checkpoint(work, 0, step)
     if not ckpt.is_file():
-        raise SystemExit(f"{tool}: no fork checkpoint {ckpt} (run run_study.py{flag} first)")
+        raise user_exit(f"{tool}: no fork checkpoint {ckpt} (run run_study.py{flag} first)")
     return RadarFork(study, plan, root, cfg, step, ckpt)
 
 

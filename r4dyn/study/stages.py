@@ -18,6 +18,13 @@ from simradar.errors import UserError, os_error_line
 from simradar.io.atomic import atomic_write_text, check_output_dir
 
 
+def user_exit(message: str) -> SystemExit:
+    """The exit of a study on a bad path, option or missing input: ``message`` as one line on stderr, exit code 2
+    (as the packages' commands and argparse); ``raise user_exit(...)``."""
+    print(message, file=sys.stderr, flush=True)
+    return SystemExit(2)
+
+
 def log(msg: str) -> None:
     print(f"[study] {msg}", file=sys.stderr, flush=True)
 
@@ -31,7 +38,7 @@ def work_folder(path: str | Path, tool: str) -> Path:
         check_output_dir(p)
         p.mkdir(parents=True, exist_ok=True)
     except (UserError, OSError) as exc:
-        raise SystemExit(f"{tool}: {os_error_line(exc) or exc} (--out names the work folder)") from None
+        raise user_exit(f"{tool}: {os_error_line(exc) or exc} (--out names the work folder)") from None
     return p
 
 
@@ -40,11 +47,11 @@ def report_file(path: str | Path, tool: str) -> Path:
     would otherwise fail only after every stage ran."""
     p = Path(path)
     if p.is_dir():
-        raise SystemExit(f"{tool}: {p}: is a directory (--report names the report file)")
+        raise user_exit(f"{tool}: {p}: is a directory (--report names the report file)")
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise SystemExit(f"{tool}: {p.parent}: cannot make the report's folder ({exc.strerror or exc})") from None
+        raise user_exit(f"{tool}: {p.parent}: cannot make the report's folder ({exc.strerror or exc})") from None
     return p
 
 
@@ -103,7 +110,7 @@ class Stamps:
             doc = json.loads(p.read_text())
             if doc.get("fingerprint") != self.fingerprint and not redo:
                 other = doc.get("plan", {}).get("name")
-                raise SystemExit(f"study: {work} holds a run of another plan or data ({p.name}: plan {other}); "
+                raise user_exit(f"study: {work} holds a run of another plan or data ({p.name}: plan {other}); "
                                  "pass --redo to start over there, or choose another --out")
 
     def done(self, stage: str) -> dict | None:

@@ -20,7 +20,7 @@ from r4dyn.eval.results import read_results, read_results_set
 from r4dyn.eval.run import evaluate, open_nuscenes, write_outputs
 from r4dyn.radar import SUPERVISION_SWEEP_OFFSETS
 from r4dyn.study.runs import fork_checkpoint, run_name, train_resuming, val_log
-from r4dyn.study.stages import NO_LIMIT, Sitting, SittingOver, Stamps, log
+from r4dyn.study.stages import NO_LIMIT, Sitting, SittingOver, Stamps, log, user_exit
 from r4dyn.study.stats import _mean
 from r4dyn.train import load_preset
 from r4dyn.train.config import paper_schedule
@@ -281,7 +281,7 @@ def train_all(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, forw
     cache.fill()
     val_items = Validator.from_nuscenes(root, VERSION, base_cfg, nusc=ds.nusc)
     if val_items is None:
-        raise SystemExit(f"study: no val key frame with LiDAR in {root}")
+        raise user_exit(f"study: no val key frame with LiDAR in {root}")
     log(f"data: {cache.summary()}; validation on {len(val_items)} val key frames "
         f"({time.perf_counter() - t0:.0f} s)")
     runs = work / "runs"

@@ -261,6 +261,8 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         check_section(self)
+        if self.seed < 0:  # numpy's SeedSequence takes only non-negative integers: refuse here, not mid-run
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed}")
         # the dataset's augmentation and radar-percentage draws are the run's seed (not keys of the data section)
         object.__setattr__(self, "data", self.data.replace(seed=self.seed, radar_seed=None))
         w, h = self.data.size_wh
@@ -440,7 +442,7 @@ def _preset_fields(ref: str | Path, chain: tuple[str, ...] = ()) -> dict[str, An
     file's name)."""
     text, name, folder = _preset_text(ref)
     if str(ref) in chain:
-        raise ValueError(f"preset {ref!r}: its base chain loops ({' -> '.join((*chain, str(ref)))})")
+        raise ValueError(f"preset {chain[0]}: its base chain loops ({' -> '.join((*chain, str(ref)))})")
     try:
         data = yaml.safe_load(text) or {}
     except yaml.YAMLError as exc:
@@ -457,7 +459,7 @@ def _preset_fields(ref: str | Path, chain: tuple[str, ...] = ()) -> dict[str, An
         try:
             fields_ = _preset_fields(_base_ref(str(base), folder), (*chain, str(ref)))
         except ValueError as exc:
-            if folder is None or str(exc).startswith(f"preset {ref}"):
+            if folder is None or str(exc).startswith(f"preset {ref}") or "base chain loops" in str(exc):
                 raise
             raise ValueError(f"preset {ref}: base {base}: {exc}") from None
     fields_ = merged(fields_, data)

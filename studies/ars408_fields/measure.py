@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from r4dyn.study.stages import user_exit
+
 REPO = Path(__file__).resolve().parents[2]
 
 #: range bins (m, bird's-eye) of the kept clusters' code tables
@@ -131,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     files = sorted((Path(args.dataroot) / "samples" / "RADAR_FRONT").glob("*.pcd"))
     if not files:
-        raise SystemExit(f"measure: no RADAR_FRONT sweeps under {args.dataroot}/samples/RADAR_FRONT")
+        raise user_exit(f"measure: no RADAR_FRONT sweeps under {args.dataroot}/samples/RADAR_FRONT")
     records = np.concatenate([read_radar_pcd(f) for f in files])
     tables = measure(records, len(files), f"nuScenes {Path(args.dataroot).name} RADAR_FRONT key frames (fitted "
                                           "on this one scene)")

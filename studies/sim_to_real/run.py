@@ -46,6 +46,7 @@ from pathlib import Path
 
 import r4dyn.study as study
 from r4dyn.study import PAPER_WEIGHT, StudyPlan, variant
+from r4dyn.study.stages import user_exit
 from simradar.io.derived_tables import NAIVE_CHANNEL, SIM_CHANNEL, table_set_name
 
 HERE = Path(__file__).resolve().parent
@@ -218,7 +219,7 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
                 ds = training_data("nuscenes", root, source.channels[channel][1], cfg,
                                    nusc=None if first is None else first.nusc)
             except (UserError, ValueError) as exc:
-                raise SystemExit(f"sim-to-real: {exc}") from None
+                raise user_exit(f"sim-to-real: {exc}") from None
             if source.synthetic:
                 ds = CachedItems(ds)
                 ds.fill()
@@ -230,7 +231,7 @@ def train_runs(study, plan, source: Source, seeds: tuple[int, ...], work: Path, 
     val_cfg = channel_config(study, plan, source.models[1], "real", plan.seeds[0], forward_m, source)
     val, what = run_validator("nuscenes", root, source.version, val_cfg)
     if val is None and val_cfg.run.val_every > 0:
-        raise SystemExit(f"sim-to-real: {root} ({source.version}): {what}")
+        raise user_exit(f"sim-to-real: {root} ({source.version}): {what}")
 
     def validator(cfg):
         """The shared val frames with ``cfg``'s depth range (None when the plan does not validate)."""
@@ -525,10 +526,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.version or args.device or args.pretrained_path or "--plan" in argv:
             ap.error("--version, --plan, --device and --pretrained-path go with --dataroot")
         plan = study.PLANS["quick" if args.quick else "full"]
-        work = study.work_folder(args.out or f"/tmp/r4dyn-study-{plan.name}", "sim-to-real")
-        source = synthetic_source(study, plan, work)
         report = study.report_file(args.report or HERE / ("REPORT.md" if plan.name == "full" else
                                                           f"REPORT-{plan.name}.md"), "sim-to-real")
+        work = study.work_folder(args.out or f"/tmp/r4dyn-study-{plan.name}", "sim-to-real")
+        source = synthetic_source(study, plan, work)
     else:
         if args.quick:
             ap.error("--quick is the synthetic world's small plan; with --dataroot use --plan smoke")
@@ -536,7 +537,7 @@ def main(argv: list[str] | None = None) -> int:
             ap.error("--dataroot needs --version and --out (the work folder: runs, evaluations, the report)")
         root = Path(args.dataroot)
         if not (root / args.version).is_dir():
-            raise SystemExit(f"sim-to-real: {root}: no table set folder {args.version}")
+            raise user_exit(f"sim-to-real: {root}: no table set folder {args.version}")
         plan, extra = NUSCENES_PLANS[args.plan]
         device = args.device or plan.device
         plan = replace(plan, device=device, amp=plan.amp and device.startswith("cuda"))
@@ -544,7 +545,7 @@ def main(argv: list[str] | None = None) -> int:
             import torch
 
             if not torch.cuda.is_available():
-                raise SystemExit(f"sim-to-real: plan {args.plan} runs on {device}, and torch.cuda is unavailable "
+                raise user_exit(f"sim-to-real: plan {args.plan} runs on {device}, and torch.cuda is unavailable "
                                  "(pass --device cpu to run it on the CPU anyway)")
         workers = args.loader_workers if args.loader_workers is not None else (8 if device.startswith("cuda") else 0)
         extra = {**extra, "run.num_workers": workers}
@@ -558,7 +559,7 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 imagenet_weights_path()
             except UserError as exc:
-                raise SystemExit(f"sim-to-real: {exc} (in this study: --pretrained-path PTH)") from None
+                raise user_exit(f"sim-to-real: {exc} (in this study: --pretrained-path PTH)") from None
         work = study.work_folder(args.out, "sim-to-real")
         source = Source(root.resolve(), args.version, synthetic=False, config=extra)
         report = study.report_file(args.report or work / "REPORT.md", "sim-to-real")

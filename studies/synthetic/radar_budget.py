@@ -43,6 +43,7 @@ import time
 from pathlib import Path
 
 import r4dyn.study as study
+from r4dyn.study.stages import user_exit
 from r4dyn.study.synthetic import VERSION
 from simradar.cli.common import parse_size
 
@@ -210,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     work = Path(args.work)
     odometry = work / "stamps" / "odometry.json"
     if not odometry.is_file():
-        raise SystemExit(f"radar_budget: {work} holds no finished full study (no {odometry}; run run_study.py first)")
+        raise user_exit(f"radar_budget: {work} holds no finished full study (no {odometry}; run run_study.py first)")
     forward_m = float(json.loads(odometry.read_text())["mean_translation_m"])
     nusc = open_nuscenes(work / "data" / "nuscenes", VERSION)
     rows = []

@@ -96,6 +96,7 @@ from r4dyn.study import (
     timed,
     train_all,
     transfer_all,
+    user_exit,
     val_log,
     variant,
     verdict,
@@ -565,7 +566,7 @@ def main(argv: list[str] | None = None) -> int:
         import torch
 
         if not torch.cuda.is_available():
-            raise SystemExit("study: --device cuda needs a CUDA build of torch and a GPU (torch.cuda is unavailable)")
+            raise user_exit("study: --device cuda needs a CUDA build of torch and a GPU (torch.cuda is unavailable)")
         plan = replace(plan, device=args.device)
     real = Path(args.real_scene) if args.real_scene else None
     if real is None and os.environ.get("R4DYN_REAL_DATA"):
@@ -573,9 +574,9 @@ def main(argv: list[str] | None = None) -> int:
         real = candidate if candidate.is_dir() else None
     if real is not None and not (real / "v1.0-mini").is_dir():
         ap.error(f"--real-scene {real}: not a nuScenes dataroot with v1.0-mini tables")
-    work = work_folder(args.out or f"/tmp/r4dyn-study-{plan.name}", "study")
     report = report_file(args.report or HERE / ("REPORT.md" if plan.name == "full" else f"REPORT-{plan.name}.md"),
-                         "study")
+                         "study")  # checked before the work folder is made: a bad --report leaves nothing behind
+    work = work_folder(args.out or f"/tmp/r4dyn-study-{plan.name}", "study")
     started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     speed_s = speed_reference()
     stamps = Stamps(work, plan, args.redo)
