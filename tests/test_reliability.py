@@ -778,3 +778,49 @@ def test_C_the_study_command_exits_2_on_a_bad_path_and_checks_the_report_first(t
         res = subprocess.run([sys.executable, str(script), "--quick", *extra], capture_output=True, text=True)
         assert res.returncode == 2 and needle in res.stderr and "Traceback" not in res.stderr, res.stderr
     assert not (tmp_path / "w").exists()
+
+
+def test_C_write_faults_name_the_file_asked_for_and_a_full_disk_under_torch_save_is_one_line(ckpt, synth_root,
+                                                                                              tmp_path, capsys,
+                                                                                              monkeypatch):
+    """A read-only output folder named the internal temp file; a real ENOSPC said "No space left on device" without
+    the file; torch.save on a full disk (export, checkpoints) was a RuntimeError traceback."""
+    import os
+    import tempfile
+
+    import r4dyn.train.checkpoint as checkpoint
+
+    pcd = next((synth_root / "samples" / "RADAR_FRONT").glob("*.pcd"))
+    target = tmp_path / "s.json"
+
+    def read_only(*args, **kwargs):
+        raise PermissionError(errno.EACCES, "Permission denied", str(tmp_path / ".s.json.x1y2.tmp.json"))
+
+    with monkeypatch.context() as m:
+        m.setattr(tempfile, "mkstemp", read_only)
+        assert simradar_main(["stats", str(pcd), str(pcd), "--no-plot", "--json", str(target)]) == 2
+    line = one_error(capsys, "simradar stats")
+    assert str(target) in line and ".tmp" not in line
+
+    real_fsync = os.fsync
+
+    def full(fd):  # the kernel reports a full disk at the flush, on the descriptor: no file name
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    with monkeypatch.context() as m:
+        m.setattr(os, "fsync", full)
+        assert simradar_main(["stats", str(pcd), str(pcd), "--no-plot", "--json", str(target)]) == 2
+    line = one_error(capsys, "simradar stats")
+    assert str(target) in line and "No space left" in line and not target.exists()
+    assert os.fsync is real_fsync
+
+    def torch_full(obj, f):
+        raise RuntimeError("[enforce fail at inline_container.cc:603] . PytorchStreamWriter failed writing file "
+                           "data/0: file write failed")
+
+    monkeypatch.setattr(checkpoint.torch, "save", torch_full)
+    out = tmp_path / "w.pt"
+    assert r4dyn_main(["export", str(ckpt), "--out", str(out)]) == 2
+    line = one_error(capsys, "r4dyn")
+    assert f"cannot write {out}" in line and "is the disk full?" in line
+    assert not out.exists() and not list(tmp_path.glob(".w.pt.*"))

@@ -69,8 +69,12 @@ def _save_durable(obj: Any, path: Path) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError) and exc.filename in (str(tmp), None):  # name the file, not the temp name
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
+        if isinstance(exc, RuntimeError) and "write" in str(exc).lower():  # torch's writer on a full disk
+            raise UserError(f"cannot write {path}: {str(exc).splitlines()[0].strip()} (is the disk full?)") from None
         raise
     fd = os.open(path.parent, os.O_RDONLY)
     try:

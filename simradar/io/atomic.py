@@ -35,7 +35,10 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         raise IsADirectoryError(errno.EISDIR, "is a directory, expected a file path", str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
     # Keep the real suffix at the end so tools that dispatch on it (cv2.imwrite) still work.
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
+    except OSError as exc:  # name the file the user asked for, not the temp name (e.g. a read-only folder)
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
     try:
         # mkstemp creates 0600; give the file the mode a plain open() would (0666 & ~umask).
         os.fchmod(fd, 0o666 & ~_umask())
@@ -44,11 +47,13 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError) and exc.filename in (tmp, None):  # a full disk names the file being written
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
         raise
 
 
