@@ -46,6 +46,7 @@ from r4dyn.data.transforms import load_image, resize_intrinsics
 from r4dyn.eval.upsample import upsample_depth
 from r4dyn.models import DepthNet
 from r4dyn.models.depth_decoder import disp_to_depth
+from r4dyn.models.loading import load_state
 from r4dyn.radar.image import radar_input_depth
 from r4dyn.train import TrainConfig, load_checkpoint
 from simradar.errors import UserError
@@ -84,9 +85,9 @@ def load_depth_model(checkpoint: str | Path) -> tuple[Any, Any]:
         raise UserError(f"bad config in checkpoint {checkpoint}: {exc}") from None
     net = DepthNet(radar_input=cfg.data.radar_input)
     try:
-        net.load_state_dict(ckpt["depth_net"])
-    except RuntimeError as exc:
-        raise UserError(f"checkpoint {checkpoint} does not match its preset {cfg.preset}: {exc}") from None
+        load_state(net, ckpt["depth_net"], f"checkpoint {checkpoint} (preset {cfg.preset})")
+    except (ValueError, RuntimeError) as exc:
+        raise UserError(str(exc).splitlines()[0]) from None
     net.eval()
     return net, cfg
 

@@ -824,3 +824,43 @@ def test_C_write_faults_name_the_file_asked_for_and_a_full_disk_under_torch_save
     line = one_error(capsys, "r4dyn")
     assert f"cannot write {out}" in line and "is the disk full?" in line
     assert not out.exists() and not list(tmp_path.glob(".w.pt.*"))
+
+
+def test_C_weights_of_another_network_are_one_line_naming_what_does_not_fit(ckpt, tmp_path, capsys):
+    """A state_dict mismatch stopped at "Error(s) in loading state_dict for DepthNet:" (the first of torch's
+    lines). Now the line counts the missing, unexpected and reshaped tensors and names the first of each."""
+    from r4dyn.models import DepthNet
+
+    c = torch.load(ckpt, weights_only=True)
+    c["depth_net"] = DepthNet().state_dict()  # an RGB-only network under a radar-input config
+    bad = tmp_path / "bad.ckpt"
+    torch.save(c, bad)
+    assert r4dyn_main(["predict", str(bad), str(tmp_path / "x.png"), "--out", str(tmp_path / "p")]) == 2
+    line = one_error(capsys, "r4dyn")
+    assert "the weights do not fit DepthNet:" in line and "missing (e.g. " in line and "Error(s)" not in line
+
+
+def test_C_two_trainings_into_one_folder_at_once_the_second_is_one_line(synth_root, tmp_path, capsys):
+    """Two `r4dyn train` into one --out at once: the second failed on a temp file. Now the folder is locked while a
+    run writes it (an OS lock: it goes with the process, so a killed run leaves none), and the second stops with one
+    line before touching anything; once the first ends, the same command continues the run."""
+    import subprocess
+    import sys
+
+    run = tmp_path / "run"
+    args = ["train", "--data", f"nuscenes:{synth_root}", "--out", str(run), "--quiet", "--split", "all",
+            "--max-steps", "1", "--batch-size", "1", "--set", "data.size_wh=[64,64]"]
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import sys, time; from simradar.io.atomic import folder_lock\n"
+        f"with folder_lock({str(run)!r}, 'a training run'):\n    print('locked', flush=True); time.sleep(60)")],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        assert r4dyn_main(args) == 2
+        line = one_error(capsys, "r4dyn")
+        assert f"{run} is being written by process {holder.pid}" in line
+        assert sorted(p.name for p in run.iterdir()) == [".lock"]
+    finally:
+        holder.kill()
+        holder.wait()
+    assert r4dyn_main(args) == 0 and (run / "checkpoints" / "last.ckpt").exists()

@@ -50,6 +50,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler, default_co
 from r4dyn.data import sample as S
 from r4dyn.models import DepthNet, PoseNet
 from r4dyn.models.init import init_depth_bias, init_forward_translation
+from r4dyn.models.loading import load_state
 from r4dyn.models.monodepth2 import load_monodepth2
 from r4dyn.models.resnet import imagenet_weights_path
 from r4dyn.settings import flatten
@@ -67,6 +68,7 @@ from r4dyn.train.config import FORK_FIELDS, TrainConfig
 from r4dyn.train.model import R4DynModel, train_step
 from r4dyn.train.runlog import LOG_NAME, TENSORBOARD_DIR, VAL_LOG_NAME, RunLog, step_record
 from simradar.errors import UserError
+from simradar.io.atomic import folder_lock
 
 __all__ = ["FORK_FIELDS", "LOG_NAME", "TENSORBOARD_DIR", "VAL_LOG_NAME", "build_models", "check_dataset",
            "check_fork", "epoch_batches", "lr_factor", "radar_active", "rank_batches", "steps_per_epoch", "train",
@@ -216,8 +218,11 @@ def _optimiser(cfg: TrainConfig, params) -> tuple[torch.optim.Optimizer, torch.o
 def _restore(ckpt: dict[str, Any], cfg: TrainConfig, depth_net, pose_net, opt, sched, scaler, spe: int) -> int:
     """Load a checkpoint's state into the run's objects; returns its step. The learning rate of the current epoch
     is set from ``cfg`` (a no-op on a plain resume; a fork gets its own schedule from the fork step on)."""
-    depth_net.load_state_dict(ckpt["depth_net"])
-    pose_net.load_state_dict(ckpt["pose_net"])
+    try:  # a checkpoint of another network is one line, not torch's many
+        load_state(depth_net, ckpt["depth_net"], "the checkpoint's depth network")
+        load_state(pose_net, ckpt["pose_net"], "the checkpoint's pose network")
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
     opt.load_state_dict(ckpt["optimizer"])
     sched.load_state_dict({"lr_lambdas": [None], **ckpt["scheduler"]})  # older runs stored a StepLR state
     if "scaler" in ckpt and scaler.is_enabled():
@@ -408,6 +413,14 @@ def train(cfg: TrainConfig | None, dataset: Dataset, out_dir: str | Path, max_st
     """
     if stop_after_s is not None and _world()[0] > 1:
         raise ValueError("stop_after_s is for a single process: under torchrun the ranks would stop at different steps")
+    # one run at a time in a folder (rank 0 writes; a second process gets one line, not a clash of temp files)
+    with folder_lock(out_dir, "a training run") if _world()[1] == 0 else nullcontext():
+        return _train(cfg, dataset, out_dir, max_steps, resume, progress, device, validator, fork_from, stop_after_s)
+
+
+def _train(cfg, dataset, out_dir, max_steps, resume, progress, device, validator, fork_from, stop_after_s
+           ) -> dict[str, Any]:
+    """:func:`train`'s body, under the folder's lock."""
     deadline = None if stop_after_s is None else time.monotonic() + float(stop_after_s)
     stopped = False
     run = _start(cfg, dataset, out_dir, max_steps, resume, fork_from, device, progress)

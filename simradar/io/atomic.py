@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import fcntl
 import io
 import os
 import tempfile
@@ -92,3 +94,28 @@ def remove_stale_temps(folder: Path, older_than_s: float = 600.0) -> int:
         except FileNotFoundError:
             pass
     return n
+
+
+@contextlib.contextmanager
+def folder_lock(folder: str | Path, what: str):
+    """Hold an exclusive lock on ``folder`` (``folder/.lock``, made when missing) while the block runs; UserError
+    (one line naming ``what``) when another process holds it, so two runs never write into one folder at once. The
+    lock goes with the process (a killed run leaves no stale lock)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".lock", "a+") as f:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "another process"
+            raise UserError(f"{folder} is being written by {holder} ({what} into it now): wait for it, or choose "
+                            f"another folder") from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"process {os.getpid()}\n")
+        f.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
