@@ -864,3 +864,73 @@ def test_C_two_trainings_into_one_folder_at_once_the_second_is_one_line(synth_ro
         holder.kill()
         holder.wait()
     assert r4dyn_main(args) == 0 and (run / "checkpoints" / "last.ckpt").exists()
+
+
+# ------------------------------------------------------------------ B: silent wrong answers
+
+
+def _pcd_with_layout(records, size_xyz: int = 4, dyn_prop_type: tuple[str, int] = ("I", 1), count: str = "1"):
+    """A radar PCD whose header declares x/y/z as float of ``size_xyz`` bytes and dyn_prop as ``dyn_prop_type``,
+    its data written in that layout (what another tool may write, and the devkit reads by its header)."""
+    from simradar.io import pcd
+
+    types = {("F", 4): "<f4", ("F", 8): "<f8", ("I", 1): "i1", ("I", 4): "<i4"}
+    layout = []
+    sizes, kinds = [], []
+    for name, t in zip(pcd.FIELD_NAMES, pcd._TYPES, strict=True):
+        kind, size = ("F", size_xyz) if name in "xyz" else (dyn_prop_type if name == "dyn_prop" else
+                                                            ("F" if t == "<f4" else "I", np.dtype(t).itemsize))
+        layout.append((name, types.get((kind, size), t)))
+        sizes.append(str(size))
+        kinds.append(kind)
+    raw = np.zeros(len(records), np.dtype(layout))
+    for name in pcd.FIELD_NAMES:
+        raw[name] = records[name]
+    n = len(records)
+    header = (f"# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS {' '.join(pcd.FIELD_NAMES)}\n"
+              f"SIZE {' '.join(sizes)}\nTYPE {' '.join(kinds)}\nCOUNT {' '.join([count] * 18)}\nWIDTH {n}\n"
+              f"HEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA binary\n")
+    return header.encode() + raw.tobytes() + b"\n"  # the trailing byte real files (and the devkit) have
+
+
+def test_B_a_pcd_is_read_by_its_header_as_the_devkit_reads_it(tmp_path, capsys):
+    """A valid PCD with float64 x/y/z was read with the fixed float32 layout (x up to 2e34); wrong SIZE / TYPE /
+    COUNT lines were accepted. Now the file is read by its header, like the devkit; layouts that cannot be a radar
+    sweep, and integer values that would wrap, are one line naming the file."""
+    from nuscenes.utils.data_classes import RadarPointCloud
+
+    from simradar.io import pcd
+
+    rec = pcd.empty_records(4)
+    rec["x"], rec["y"], rec["z"] = [10.25, 20.5, 30.75, 45.0], [-1.5, 0.0, 1.5, 3.0], [0.25, 0.5, 0.75, 1.0]
+    rec["dyn_prop"], rec["rcs"], rec["invalid_state"] = [0, 1, 2, 3], [5.0, 7.5, -2.0, 11.0], 0
+    f64 = tmp_path / "f64.pcd"
+    f64.write_bytes(_pcd_with_layout(rec, size_xyz=8))
+    got = pcd.read_radar_pcd(f64)
+    np.testing.assert_array_equal(got["x"], rec["x"])
+    RadarPointCloud.disable_filters()
+    try:
+        devkit = RadarPointCloud.from_file(str(f64)).points
+    finally:
+        RadarPointCloud.default_filters()
+    np.testing.assert_allclose(devkit[0], got["x"])
+    np.testing.assert_allclose(devkit[3], got["dyn_prop"])
+    wide = tmp_path / "i4.pcd"
+    wide.write_bytes(_pcd_with_layout(rec, dyn_prop_type=("I", 4)))
+    assert pcd.read_radar_pcd(wide)["dyn_prop"].tolist() == [0, 1, 2, 3]
+    rec["dyn_prop"][2] = 7
+    big = _pcd_with_layout(rec, dyn_prop_type=("I", 4))
+    big_raw = bytearray(big)
+    off = big.index(b"DATA binary\n") + len(b"DATA binary\n")
+    rowsize = (len(big) - off - 1) // 4
+    dyn_at = off + 2 * rowsize + 12  # row 2, after x y z (float32)
+    big_raw[dyn_at:dyn_at + 4] = (300).to_bytes(4, "little", signed=True)
+    cases = {"count.pcd": (_pcd_with_layout(rec, count="2"), "COUNT must be 1 for every field"),
+             "f2.pcd": (_pcd_with_layout(rec).replace(b"SIZE 4 4 4", b"SIZE 2 4 4"), "field x has TYPE F SIZE 2"),
+             "short.pcd": (_pcd_with_layout(rec).replace(b"COUNT 1 1", b"COUNT 1", 1), "one entry per field"),
+             "wrap.pcd": (bytes(big_raw), "field dyn_prop: value 300 is not an integer in [-128, 127]")}
+    for name, (data, needle) in cases.items():
+        (tmp_path / name).write_bytes(data)
+        assert simradar_main(["stats", str(tmp_path / name), str(f64), "--no-plot"]) == 2, name
+        line = one_error(capsys, "simradar stats")
+        assert needle in line and name in line, (name, line)

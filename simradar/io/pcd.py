@@ -75,6 +75,50 @@ def write_radar_pcd(path: str | os.PathLike, records: np.ndarray) -> None:
     atomic_write_bytes(Path(path), encode_radar_pcd(records))
 
 
+#: PCD (TYPE, SIZE) -> numpy type, the ones the devkit's reader takes.
+_PCD_TYPES = {("F", 4): "<f4", ("F", 8): "<f8", ("I", 1): "i1", ("I", 2): "<i2", ("I", 4): "<i4", ("I", 8): "<i8",
+              ("U", 1): "u1", ("U", 2): "<u2", ("U", 4): "<u4", ("U", 8): "<u8"}
+
+
+def _file_dtype(keyed: dict[str, str], path) -> np.dtype:
+    """The record layout a PCD header declares (its SIZE / TYPE / COUNT lines, one entry per field, COUNT 1); the
+    file is read by it, as the devkit reads it. UserError for a layout that cannot be a radar sweep."""
+    sizes, types, counts = (keyed.get(k, "").split() for k in ("SIZE", "TYPE", "COUNT"))
+    n = len(FIELD_NAMES)
+    if not len(sizes) == len(types) == len(counts) == n:
+        raise UserError(f"corrupt radar PCD: SIZE, TYPE and COUNT need one entry per field ({n}), got "
+                        f"{len(sizes)}, {len(types)}, {len(counts)}", path)
+    if any(c != "1" for c in counts):
+        raise UserError(f"unsupported radar PCD: COUNT must be 1 for every field, got {' '.join(counts)}", path)
+    layout = []
+    for name, size, kind in zip(FIELD_NAMES, sizes, types, strict=True):
+        np_type = _PCD_TYPES.get((kind, int(size) if size.isdigit() else -1))
+        if np_type is None:
+            raise UserError(f"corrupt radar PCD: field {name} has TYPE {kind} SIZE {size} (supported: F 4/8, "
+                            f"I or U 1/2/4/8)", path)
+        layout.append((name, np_type))
+    return np.dtype(layout)
+
+
+def _as_radar_records(raw: np.ndarray, path) -> np.ndarray:
+    """``raw`` (another layout of the 18 fields) as RADAR_DTYPE records; UserError when an integer field's value
+    does not fit its radar type (it would wrap silently)."""
+    out = empty_records(len(raw))
+    for name in FIELD_NAMES:
+        target = RADAR_DTYPE[name]
+        values = raw[name]
+        if target.kind == "i":
+            info = np.iinfo(target)
+            as_float = values.astype(np.float64)
+            bad = ~np.isfinite(as_float) | (as_float != np.round(as_float)) | (as_float < info.min) | \
+                (as_float > info.max)
+            if bad.any():
+                raise UserError(f"radar PCD field {name}: value {values[np.argmax(bad)]!r} is not an integer in "
+                                f"[{info.min}, {info.max}]", path)
+        out[name] = values.astype(target)
+    return out
+
+
 def decode_radar_pcd(data: bytes, path: str | os.PathLike = "<bytes>") -> np.ndarray:
     """Parse PCD bytes into a RADAR_DTYPE array; trailing bytes (real files' padding) are ignored.
 
@@ -104,10 +148,13 @@ def decode_radar_pcd(data: bytes, path: str | os.PathLike = "<bytes>") -> np.nda
         raise UserError("corrupt radar PCD: bad POINTS/WIDTH line", path) from None
     if n != width or n < 0:
         raise UserError(f"corrupt radar PCD: WIDTH {width} != POINTS {n}", path)
-    end = lines_end + n * RADAR_DTYPE.itemsize
+    file_dtype = _file_dtype(keyed, path)
+    end = lines_end + n * file_dtype.itemsize
     if end > len(data):
-        raise UserError(f"corrupt radar PCD: {n} points need {end} bytes, file has {len(data)}", path)
-    records = np.frombuffer(data, dtype=RADAR_DTYPE, count=n, offset=lines_end).copy()
+        raise UserError(f"corrupt radar PCD: {n} points of {file_dtype.itemsize} bytes (SIZE line) need {end} "
+                        f"bytes, file has {len(data)}", path)
+    raw = np.frombuffer(data, dtype=file_dtype, count=n, offset=lines_end)
+    records = raw.copy() if file_dtype == RADAR_DTYPE else _as_radar_records(raw, path)
     if n == 1 and np.isnan(records["x"][0]):
         return empty_records(0)
     xyz = np.column_stack([records["x"], records["y"], records["z"]])
