@@ -4,6 +4,7 @@ traceback, and no mixed or partial output (or, for the cases that must work, the
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import shutil
@@ -934,3 +935,39 @@ def test_B_a_pcd_is_read_by_its_header_as_the_devkit_reads_it(tmp_path, capsys):
         assert simradar_main(["stats", str(tmp_path / name), str(f64), "--no-plot"]) == 2, name
         line = one_error(capsys, "simradar stats")
         assert needle in line and name in line, (name, line)
+
+
+def test_B_a_checkpoint_with_nan_weights_is_refused_by_predict_and_eval(ckpt, synth_root, tmp_path, capsys):
+    """A checkpoint with NaN weights: predict wrote all-zero PNGs and eval reported "structure 100 %", exit 0."""
+    c = torch.load(ckpt, weights_only=True)
+    key = next(k for k, v in c["depth_net"].items() if v.is_floating_point())
+    c["depth_net"][key] = torch.full_like(c["depth_net"][key], float("nan"))
+    bad = tmp_path / "nan.ckpt"
+    torch.save(c, bad)
+    image = next((synth_root / "samples" / "CAM_FRONT").glob("*.jpg"))
+    for argv in (["predict", str(bad), str(image), "--out", str(tmp_path / "p")],
+                 ["eval", str(bad), "--data", f"nuscenes:{synth_root}", "--split", "all", "--max-samples", "1",
+                  "--out", str(tmp_path / "e")]):
+        assert r4dyn_main(argv) == 2
+        line = one_error(capsys, "r4dyn")
+        assert "weight tensors hold NaN or inf" in line and key in line
+    assert not (tmp_path / "p").exists() or not list((tmp_path / "p").iterdir())
+
+
+def test_B_absurd_values_and_ambiguous_order_lists_are_refused(synth_root, ckpt, tmp_path, capsys):
+    """`--mount 1e9,0,0` gave clutter only; `simradar demo --frames 100000000` had no bound (9.5 GB in 500 s);
+    `--pred-order` with a name twice misattributed maps. Each is now one line, before any work."""
+    for argv, needle in ((["kitti", str(tmp_path), "--mount", "1e9,0,0"], "within 10 m"),
+                         (["nuscenes", str(tmp_path), "--mount", "nan,0,0"], "--mount needs x,y,z"),
+                         (["demo", "--out", str(tmp_path / "d"), "--frames", "100000000"], "--frames must be in")):
+        with pytest.raises(SystemExit) if "--mount" in argv else contextlib.nullcontext():  # argparse: exit 2
+            assert simradar_main(argv) == 2
+        assert needle in capsys.readouterr().err, argv
+    assert not (tmp_path / "d").exists()
+    maps = tmp_path / "maps.npy"
+    np.save(maps, np.ones((2, 90, 160), np.float32))
+    order = tmp_path / "order.txt"
+    order.write_text("frame_a\nframe_a\n")
+    assert r4dyn_main(["eval", "--pred-dir", str(maps), "--pred-order", str(order), "--data",
+                       f"nuscenes:{synth_root}", "--split", "all", "--out", str(tmp_path / "e")]) == 2
+    assert "line 2 names frame_a again (first on line 1)" in one_error(capsys, "r4dyn")

@@ -128,7 +128,11 @@ def stacked_predictor(path: str | Path, order: str | Path, kind: str, nusc) -> C
         raise UserError(f"{order}: {len(names)} names for the {len(maps)} maps of {path}")
     index: dict[str, int] = {}
     for i, n in enumerate(names):
-        index.setdefault(Path(n).stem if "/" in n or n.endswith((".jpg", ".png")) else n, i)
+        key = Path(n).stem if "/" in n or n.endswith((".jpg", ".png")) else n
+        if key in index:  # which of the two maps is that frame's? refusing beats a silent guess
+            raise UserError(f"{order}: line {i + 1} names {key} again (first on line {index[key] + 1}): each map "
+                            f"needs its own image stem or sample token")
+        index[key] = i
 
     def predict(item: dict) -> np.ndarray:
         cam = nusc.get("sample_data", item[S.SAMPLE_TOKEN])

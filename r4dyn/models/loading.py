@@ -6,9 +6,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+import torch
 from torch import nn
 
-__all__ = ["load_state", "state_mismatch"]
+__all__ = ["load_state", "non_finite", "state_mismatch"]
 
 
 def state_mismatch(module: nn.Module, state: Mapping[str, Any]) -> str | None:
@@ -24,10 +25,20 @@ def state_mismatch(module: nn.Module, state: Mapping[str, Any]) -> str | None:
     return "; ".join(parts) or None
 
 
+def non_finite(state: Mapping[str, Any]) -> list[str]:
+    """The names of the floating-point tensors of ``state`` holding NaN or inf."""
+    return [k for k, v in state.items() if torch.is_tensor(v) and v.is_floating_point() and
+            not bool(torch.isfinite(v).all())]
+
+
 def load_state(module: nn.Module, state: Mapping[str, Any], what: str) -> None:
-    """``module.load_state_dict(state)`` (strict); ValueError ``what: the weights do not fit <Module>: ...`` (one
-    line, :func:`state_mismatch`) when they do not."""
+    """``module.load_state_dict(state)`` (strict); ValueError (one line) when the weights do not fit
+    (:func:`state_mismatch`) or hold NaN or inf (a diverged run: its depth would be all zeros, scored as if real)."""
     problem = state_mismatch(module, state)
     if problem is not None:
         raise ValueError(f"{what}: the weights do not fit {type(module).__name__}: {problem}")
+    bad = non_finite(state)
+    if bad:
+        raise ValueError(f"{what}: {len(bad)} weight tensors hold NaN or inf (e.g. {', '.join(bad[:2])}): the run "
+                         f"diverged; use an earlier checkpoint")
     module.load_state_dict(state)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 from simradar.config import SimConfig, with_changes
 from simradar.errors import UserError
@@ -69,6 +70,10 @@ def fraction(text: str) -> float:
     return v
 
 
+#: The farthest a radar mount may sit from the LiDAR / ego origin, metres (a car is about 5 m long).
+MOUNT_MAX_M = 10.0
+
+
 def mount_parser(frame: str):
     """An argparse type for ``--mount X,Y,Z[,YAW]`` (metres, degrees) in ``frame``: a 4-tuple, yaw 0 when left out."""
 
@@ -77,8 +82,11 @@ def mount_parser(frame: str):
             vals = [float(v) for v in text.split(",")]
         except ValueError:
             vals = []
-        if len(vals) not in (3, 4):
+        if len(vals) not in (3, 4) or not all(math.isfinite(v) for v in vals):
             raise argparse.ArgumentTypeError(f"--mount needs x,y,z[,yaw_deg] in the {frame} frame, got '{text}'")
+        if max(abs(v) for v in vals[:3]) > MOUNT_MAX_M:  # a radar on the car: metres from the frame's origin
+            raise argparse.ArgumentTypeError(f"--mount {text}: a radar mount lies within {MOUNT_MAX_M:g} m of the "
+                                             f"{frame} frame's origin (x, y, z in metres)")
         return (*vals, 0.0)[:4] if len(vals) == 3 else tuple(vals)
 
     return parse_mount

@@ -18,6 +18,10 @@ examples:
 """
 
 
+#: The longest demo drive (a demo, not a dataset: `simradar synth` makes longer worlds).
+MAX_DEMO_FRAMES = 1000
+
+
 def register(sub) -> None:
     p = sub.add_parser("demo", help="convert a built-in synthetic KITTI drive (no data needed)",
                        description=__doc__, epilog=EPILOG, formatter_class=HelpFormatter)
@@ -35,8 +39,9 @@ def run(args: argparse.Namespace) -> int:
     from simradar.errors import UserError
     from simradar.runner import format_summary, parse_shard
 
-    if args.frames < 1:
-        raise UserError("--frames must be >= 1")
+    if not 1 <= args.frames <= MAX_DEMO_FRAMES:
+        raise UserError(f"--frames must be in [1, {MAX_DEMO_FRAMES}] (a demo drive: {MAX_DEMO_FRAMES} frames are "
+                        f"100 s at 10 Hz and a few GB), got {args.frames}")
     from simradar.synth.deps import require_synth_extra
 
     require_synth_extra("simradar demo")
