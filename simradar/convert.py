@@ -9,6 +9,7 @@ Bad input raises :class:`simradar.errors.UserError` (one line naming the file).
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -181,6 +182,9 @@ def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | 
             raise UserError("KITTI raw root not found", root)
         containers = kitti_src.find_raw_drives(root, date=date, drive=drive)
         for d_i, d in enumerate(containers):
+            if not any((d.path / "oxts" / "data").glob("*.txt")):  # said once per drive, not without a word
+                print(f"simradar kitti: warning: {d.path}: no OXTS packets in oxts/data/: the ego is taken at rest "
+                      f"(no ego-motion compensation of the Doppler, vx_comp = vx)", file=sys.stderr)
             rel = d.path.relative_to(root) if d.path.is_relative_to(root) else Path(d.path.name)
             out_dir = (Path(out) / rel if out else d.path) / "radar_sim"
             depth_dir = out_dir.parent / COMPLETION_DIR if depth_layout == "completion" else out_dir / LEGACY_DIR

@@ -971,3 +971,32 @@ def test_B_absurd_values_and_ambiguous_order_lists_are_refused(synth_root, ckpt,
     assert r4dyn_main(["eval", "--pred-dir", str(maps), "--pred-order", str(order), "--data",
                        f"nuscenes:{synth_root}", "--split", "all", "--out", str(tmp_path / "e")]) == 2
     assert "line 2 names frame_a again (first on line 1)" in one_error(capsys, "r4dyn")
+
+
+def test_B_kitti_inputs_that_were_read_silently_wrong(tree, tmp_path, capsys):
+    """A calib key given twice took the last value; a tracklet file that is a directory was ignored; a frame
+    without its OXTS packet was computed with the ego at rest, without a word. Now the first three are one line
+    naming the file; a drive with no OXTS at all is converted at rest with a warning saying so."""
+    drive = next(_copy(tree, tmp_path / "a").glob("*/*_sync"))
+    root = drive.parents[1]
+    calib = drive.parent / "calib_velo_to_cam.txt"
+    text = calib.read_text()
+    calib.write_text(text + next(ln for ln in text.splitlines() if ln.startswith("T:")) + "\n")
+    assert simradar_main(["kitti", str(root), "--out", str(tmp_path / "o1")]) == 2
+    assert "calib key 'T' appears twice" in one_error(capsys, "simradar kitti")
+    calib.write_text(text)
+    tracklets = drive / "tracklet_labels.xml"
+    saved = tracklets.read_bytes()
+    tracklets.unlink()
+    tracklets.mkdir()
+    assert simradar_main(["kitti", str(root), "--out", str(tmp_path / "o2")]) == 2
+    assert "tracklet_labels.xml is not a file" in one_error(capsys, "simradar kitti")
+    tracklets.rmdir()
+    tracklets.write_bytes(saved)
+    missing = sorted((drive / "oxts" / "data").glob("*.txt"))[1]
+    missing.unlink()
+    assert simradar_main(["kitti", str(root), "--out", str(tmp_path / "o3")]) == 2
+    assert f"no OXTS packet for scan {missing.stem}" in one_error(capsys, "simradar kitti")
+    shutil.rmtree(drive / "oxts")
+    assert simradar_main(["kitti", str(root), "--out", str(tmp_path / "o4")]) == 0
+    assert "no OXTS packets in oxts/data/: the ego is taken at rest" in capsys.readouterr().err

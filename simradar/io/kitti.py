@@ -117,10 +117,14 @@ def read_calib_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
     text = read_ascii(path, "calibration file")
     calib: dict[str, np.ndarray] = {}
     bad: dict[str, str] = {}
-    for line in text.splitlines():
+    seen: dict[str, int] = {}
+    for number, line in enumerate(text.splitlines(), 1):
         key, sep, value = line.partition(":")
         if not sep or not key.strip():
             continue
+        if key.strip() in seen:  # which of the two is the calibration? refusing beats taking the last silently
+            raise UserError(f"calib key '{key.strip()}' appears twice (lines {seen[key.strip()]} and {number})", path)
+        seen[key.strip()] = number
         try:
             calib[key.strip()] = np.array([float(v) for v in value.split()], dtype=np.float64)
         except ValueError:

@@ -184,6 +184,8 @@ def drive_world_poses(drive: RawDrive) -> dict[int, np.ndarray] | None:
 def drive_tracklets(drive: RawDrive) -> list[Tracklet]:
     """The drive's tracklets (parsed once per file version), [] without tracklet_labels.xml."""
     path = drive.tracklets_path
+    if path.exists() and not path.is_file():
+        raise UserError("tracklet_labels.xml is not a file", path)
     if not path.is_file():
         return []
     return list(_tracklets_cached(str(path), path.stat().st_mtime_ns))
@@ -256,6 +258,10 @@ def load_raw_frame(drive: RawDrive, frame_index: int) -> KittiFrame:
         raise UserError(f"no velodyne scan {name}.bin in this drive", drive.path) from None
     points, reflectance = read_velodyne_bin(drive.velodyne_path(int(frame_index)))
     oxts_path = drive.oxts_path(int(frame_index))
+    if not oxts_path.is_file() and oxts_path.parent.is_dir() and any(oxts_path.parent.glob("*.txt")):
+        # a drive with OXTS lacks this frame's packet: its ego motion is unknown, not at rest
+        raise UserError(f"no OXTS packet for scan {name} (the drive's oxts/data/ has others, not {oxts_path.name}); "
+                        f"the ego motion of that frame is unknown", drive.path)
     oxts = read_oxts_motion(oxts_path) if oxts_path.is_file() else None
     stamp = float(drive.timestamps_s[pos])
     boxes = _frame_boxes(drive, int(frame_index))
