@@ -1000,3 +1000,48 @@ def test_B_kitti_inputs_that_were_read_silently_wrong(tree, tmp_path, capsys):
     shutil.rmtree(drive / "oxts")
     assert simradar_main(["kitti", str(root), "--out", str(tmp_path / "o4")]) == 0
     assert "no OXTS packets in oxts/data/: the ego is taken at rest" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("damage, needle", [
+    ("duplicate", "appears twice (the devkit keeps one record)"),
+    ("nan_pose", "translation and rotation must be 3 + 4 finite numbers"),
+    ("zero_quaternion", "the rotation quaternion is zero"),
+    ("dangling", "ego_pose_token deadbeef is not in ego_pose.json"),
+    ("string_timestamp", "is not an integer (microseconds)"),
+    ("no_filename", "no filename"),
+])
+def test_B_C_broken_nuscenes_tables_are_one_line_naming_table_and_record(synth_root, tmp_path, capsys, damage,
+                                                                         needle):
+    """A NaN ego pose gave PCDs with NaN velocities, a duplicated sample_data token dropped a sweep (41 reported, 39
+    written); dangling tokens, a zero quaternion, a missing filename or a string timestamp were tracebacks or
+    "devkit could not load the tables: 'deadbeef...'". Each is now one line naming the table file and the record,
+    before anything is written."""
+    root = tmp_path / "nuscenes"
+    root.mkdir()
+    for entry in synth_root.iterdir():  # the sensor files linked, the tables copied to be broken
+        if entry.name == "v1.0-synth":
+            shutil.copytree(entry, root / entry.name)
+        else:
+            (root / entry.name).symlink_to(entry)
+    tables = root / "v1.0-synth"
+    table = "ego_pose" if damage in ("nan_pose", "zero_quaternion") else "sample_data"
+    records = json.loads((tables / f"{table}.json").read_text())
+    r = records[3]
+    if damage == "duplicate":
+        records.append(dict(r))
+    elif damage == "nan_pose":
+        r["translation"][0] = float("nan")
+    elif damage == "zero_quaternion":
+        r["rotation"] = [0.0, 0.0, 0.0, 0.0]
+    elif damage == "dangling":
+        r["ego_pose_token"] = "deadbeef"
+    elif damage == "string_timestamp":
+        r["timestamp"] = str(r["timestamp"])
+    else:
+        del r["filename"]
+    (tables / f"{table}.json").write_text(json.dumps(records))
+    out = tmp_path / "out"
+    assert simradar_main(["nuscenes", str(root), "--version", "v1.0-synth", "--out", str(out)]) == 2
+    line = one_error(capsys, "simradar nuscenes")
+    assert needle in line and f"{table}.json" in line, line
+    assert not out.exists() or not any(out.rglob("*.pcd"))

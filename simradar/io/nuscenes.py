@@ -89,13 +89,83 @@ def open_nuscenes(dataroot: str | Path, version: str):
     from nuscenes.nuscenes import NuScenes
 
     try:
-        return NuScenes(version=version, dataroot=str(root), verbose=False)
+        nusc = NuScenes(version=version, dataroot=str(root), verbose=False)
     except (AssertionError, FileNotFoundError, KeyError, ValueError, TypeError, AttributeError, IndexError) as e:
         bad = _bad_table(root / version)
         if bad is not None:
             raise UserError(bad[1], bad[0]) from None
+        check_tables(_raw_tables(root / version), root / version)  # the table and record, where it can say
         raise UserError(f"devkit could not load the tables: {str(e).splitlines()[0] if str(e) else type(e).__name__}",
                         root / version) from None
+    check_tables({table: getattr(nusc, table) for table in _CHECKED if hasattr(nusc, table)}, root / version)
+    return nusc
+
+
+#: The links between tables the toolkit follows: (table, field, table the token points into).
+_LINKS = (("sample_data", "ego_pose_token", "ego_pose"), ("sample_data", "calibrated_sensor_token",
+          "calibrated_sensor"), ("sample_data", "sample_token", "sample"), ("sample", "scene_token", "scene"),
+          ("sample_annotation", "instance_token", "instance"), ("sample_annotation", "sample_token", "sample"),
+          ("calibrated_sensor", "sensor_token", "sensor"))
+
+
+_CHECKED = ("sample_data", "ego_pose", "calibrated_sensor", "sample", "sample_annotation", "instance", "scene",
+            "sensor")
+
+
+def check_tables(tables: dict[str, list[dict]], folder: Path) -> None:
+    """UserError (one line naming the table file and the record) for tables that would give wrong answers or
+    tracebacks later: a token twice in a table (the devkit's index keeps one: a sweep is lost), a link to a token
+    that is not there, a pose with NaN / inf or a zero quaternion, a sample_data record without a ``filename`` or
+    with a timestamp that is not an integer. ``tables``: the records by table name (a loaded devkit's, or the raw
+    JSON files when the devkit failed on them)."""
+    index: dict[str, set[str]] = {}
+    for table in _CHECKED:
+        seen: set[str] = set()
+        for r in tables.get(table, []):
+            if r.get("token") in seen:
+                raise UserError(f"token {r['token']} appears twice (the devkit keeps one record)",
+                                folder / f"{table}.json")
+            seen.add(r.get("token"))
+        index[table] = seen
+    for table, field, target in _LINKS:
+        if target not in tables:
+            continue
+        for r in tables.get(table, []):
+            if r.get(field) not in index[target]:
+                raise UserError(f"record {r.get('token')}: {field} {r.get(field)} is not in {target}.json",
+                                folder / f"{table}.json")
+    for table in ("ego_pose", "calibrated_sensor"):
+        for r in tables.get(table, []):
+            try:
+                values = np.asarray([*r.get("translation", []), *r.get("rotation", [])], dtype=np.float64)
+            except (TypeError, ValueError):
+                values = np.zeros(0)
+            if values.shape != (7,) or not np.isfinite(values).all():
+                raise UserError(f"record {r.get('token')}: translation and rotation must be 3 + 4 finite numbers",
+                                folder / f"{table}.json")
+            if np.linalg.norm(values[3:]) < 1e-6:
+                raise UserError(f"record {r.get('token')}: the rotation quaternion is zero", folder / f"{table}.json")
+    for r in tables.get("sample_data", []):
+        if not isinstance(r.get("filename"), str) or not r["filename"]:
+            raise UserError(f"record {r.get('token')}: no filename", folder / "sample_data.json")
+        if isinstance(r.get("timestamp"), bool) or not isinstance(r.get("timestamp"), int):
+            raise UserError(f"record {r.get('token')}: timestamp {r.get('timestamp')!r} is not an integer "
+                            f"(microseconds)", folder / "sample_data.json")
+
+
+def _raw_tables(folder: Path) -> dict[str, list[dict]]:
+    """The checked tables as plain JSON records (those that parse as lists of records)."""
+    import json
+
+    out = {}
+    for table in _CHECKED:
+        try:
+            data = json.loads((folder / f"{table}.json").read_text())
+        except (OSError, UnicodeDecodeError, ValueError):
+            continue
+        if isinstance(data, list) and all(isinstance(r, dict) for r in data):
+            out[table] = data
+    return out
 
 
 def _bad_table(folder: Path) -> tuple[Path, str] | None:
