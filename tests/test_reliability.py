@@ -1045,3 +1045,20 @@ def test_B_C_broken_nuscenes_tables_are_one_line_naming_table_and_record(synth_r
     line = one_error(capsys, "simradar nuscenes")
     assert needle in line and f"{table}.json" in line, line
     assert not out.exists() or not any(out.rglob("*.pcd"))
+
+
+def test_C_a_killed_synth_leaves_no_temp_file_after_the_rerun(tmp_path):
+    """After kill -9, a synth run left a `.tmp.png` (an atomic write's temp file) that the rerun kept."""
+    from simradar.synth.dataset import make_jobs
+
+    out = tmp_path / "s"
+    args = ["synth", str(out), "--format", "nuscenes", "--scenes", "1", "--seconds", "1", "--preset", "tiny",
+            "--conditions", "clear"]
+    assert simradar_main(args) == 0
+    cam = out / "nuscenes" / "samples" / "CAM_FRONT"
+    first = sorted(cam.iterdir())[0]
+    temp = cam / f".{first.name}.k3x9q.tmp.png"  # what a kill -9 in the middle of atomic_write_bytes leaves
+    temp.write_bytes(b"half a png")
+    make_jobs(out, "nuscenes", 1, 1.0, 0, "tiny", ("clear",))[0].manifest.unlink()  # the scene was not finished
+    assert simradar_main(args) == 0
+    assert not temp.exists() and not list(out.rglob("*.tmp*"))

@@ -85,7 +85,7 @@ def remove_scene_files(job: SceneJob) -> None:
     root = job.out / "nuscenes"
     for pattern in ("samples/*/", "sweeps/*/", "gt/*/*/"):
         for folder in root.glob(pattern):
-            for f in folder.glob(f"{prefix}*"):
+            for f in (*folder.glob(f"{prefix}*"), *folder.glob(f".{prefix}*.tmp*")):  # a kill -9 leaves temps
                 f.unlink(missing_ok=True)
 
 
