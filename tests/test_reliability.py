@@ -1062,3 +1062,24 @@ def test_C_a_killed_synth_leaves_no_temp_file_after_the_rerun(tmp_path):
     make_jobs(out, "nuscenes", 1, 1.0, 0, "tiny", ("clear",))[0].manifest.unlink()  # the scene was not finished
     assert simradar_main(args) == 0
     assert not temp.exists() and not list(out.rglob("*.tmp*"))
+
+
+def test_C_a_resumed_run_ends_with_the_checkpoint_of_an_uninterrupted_one_rng_state_included(synth_root, tmp_path):
+    """A resumed run's last.ckpt differed from an uninterrupted one's in the torch RNG state only: each DataLoader
+    iterator drew its base seed from the global RNG, and a resume makes one more. Now the loader has its own
+    generator, and weights, optimiser and every RNG state are equal."""
+    from r4dyn.data import NuScenesDepth
+    from r4dyn.train import TrainConfig, load_checkpoint, train
+
+    cfg = TrainConfig().replace({"data.size_wh": (64, 64), "optim.batch_size": 1, "schedule.epochs": 1,
+                                 "run.tensorboard": False, "data.augment": True})
+    data = NuScenesDepth(synth_root, "v1.0-synth", split="all", spec=cfg.data)
+    whole = train(cfg, data, tmp_path / "whole", max_steps=4, progress=False)
+    train(cfg, data, tmp_path / "split", max_steps=2, progress=False)
+    split = train(cfg, data, tmp_path / "split", max_steps=4, progress=False,
+                  resume=tmp_path / "split" / "checkpoints" / "last.ckpt")
+    a, b = load_checkpoint(whole["checkpoint"]), load_checkpoint(split["checkpoint"])
+    assert torch.equal(a["rng"]["torch"], b["rng"]["torch"])
+    assert torch.equal(a["rng"]["numpy"]["keys"], b["rng"]["numpy"]["keys"])
+    for net in ("depth_net", "pose_net"):
+        assert all(torch.equal(v, b[net][k]) for k, v in a[net].items())

@@ -76,6 +76,7 @@ __all__ = ["FORK_FIELDS", "LOG_NAME", "TENSORBOARD_DIR", "VAL_LOG_NAME", "build_
 
 _ORDER_SALT = 0x5EED0DE5
 _MASK_SALT = 0xA070A5C
+_LOADER_SALT = 0x10ADE5
 
 
 def _generator(*words: int) -> torch.Generator:
@@ -434,9 +435,12 @@ def _train(cfg, dataset, out_dir, max_steps, resume, progress, device, validator
             if use_radar and run.cfg.optim.radar_reset and epoch == run.cfg.schedule.radar_start_epoch and first == 0:
                 run.opt.state.clear()  # a fresh Adam for the radar phase: no moments of the photometric-only phase
             batches = rank_batches(len(dataset), run.cfg.optim.batch_size, run.cfg.seed, epoch, run.world, run.rank)
+            # the loader's own generator: each new iterator draws its base seed from it, not from the global
+            # torch RNG (a resumed run makes one more iterator, which moved the checkpoint's RNG state)
             loader = DataLoader(dataset, batch_sampler=batches[first: first + (run.total - run.step)],
                                 num_workers=run.cfg.run.num_workers, collate_fn=default_collate,
-                                pin_memory=run.dev.type == "cuda")
+                                pin_memory=run.dev.type == "cuda",
+                                generator=_generator(_LOADER_SALT, run.cfg.seed, epoch))
             t0 = time.perf_counter()
             for batch in loader:
                 lr = run.opt.param_groups[0]["lr"]
