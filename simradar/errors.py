@@ -42,12 +42,24 @@ def read_input_bytes(path, what: str) -> bytes:
         raise UserError(f"cannot read {what} ({exc.strerror or type(exc).__name__})", p) from None
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main process of a command (its workers keep the default action: they just end)."""
+
+
 def run_with_boundary(tool: str, fn, interrupted: str | None = None) -> int:
     """The top-level error boundary of a command line tool: ``fn()`` (its exit code), with a :class:`UserError` or a
     user-fixable OSError (:func:`os_error_line`) printed as ``TOOL: error: <one line>`` and exit code 2; anything
     else keeps its traceback (a bug). ``interrupted``: the message for Ctrl-C (exit 130; None lets it raise)."""
+    import signal
     import sys
 
+    def terminated(signum, frame):  # SIGTERM ends the command like Ctrl-C: outputs stay whole, workers are stopped
+        raise Terminated
+
+    import threading
+
+    main = threading.current_thread() is threading.main_thread()  # signal handlers live in the main thread only
+    previous = signal.signal(signal.SIGTERM, terminated) if main else None
     try:
         return int(fn() or 0)
     except UserError as exc:
@@ -60,8 +72,14 @@ def run_with_boundary(tool: str, fn, interrupted: str | None = None) -> int:
             raise
         print(f"{tool}: error: {line}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        if isinstance(exc, Terminated):
+            print(f"{tool}: terminated (SIGTERM); a rerun resumes", file=sys.stderr)
+            return 143
         if interrupted is None:
             raise
         print(f"{tool}: {interrupted}", file=sys.stderr)
         return 130
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, previous)

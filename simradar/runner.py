@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import signal
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -119,6 +120,13 @@ def _call(job: FrameJob) -> dict | None:
     return _WORK(job)
 
 
+def _quiet_worker() -> None:
+    """A worker leaves SIGINT and SIGTERM to the main process, which stops the pool (workers then end without the
+    BrokenPipeError tracebacks of a pool whose parent is gone); a frame being written stays atomic."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def run_jobs(jobs: list[FrameJob], work: Callable[[FrameJob], dict], workers: int, overwrite: bool,
              desc: str, progress: bool = True) -> tuple[dict[str, dict], set[str]]:
     """Run `work` on every unfinished job; return ({job key: frame summary} incl. skipped frames,
@@ -143,14 +151,14 @@ def run_jobs(jobs: list[FrameJob], work: Callable[[FrameJob], dict], workers: in
         if workers > 1 and len(todo) > 1:
             ctx = mp.get_context("fork")
             _STOP = ctx.Event()
-            with ctx.Pool(workers) as pool:
+            with ctx.Pool(workers, initializer=_quiet_worker) as pool:
                 try:
                     for job, s in zip(todo, pool.imap(_call, todo, chunksize=4), strict=True):
                         summaries[job.key] = s
                         bar.update()
-                except Exception:
-                    # Let the other workers finish the frame they are writing (terminate() would kill
-                    # them mid-write and leave temp files), skip the rest, then report the error.
+                except BaseException:
+                    # An error, Ctrl-C or SIGTERM: let the other workers finish the frame they are writing
+                    # (terminate() would kill them mid-write and leave temp files), skip the rest, then go on.
                     _STOP.set()
                     pool.close()
                     pool.join()

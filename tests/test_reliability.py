@@ -1083,3 +1083,30 @@ def test_C_a_resumed_run_ends_with_the_checkpoint_of_an_uninterrupted_one_rng_st
     assert torch.equal(a["rng"]["numpy"]["keys"], b["rng"]["numpy"]["keys"])
     for net in ("depth_net", "pose_net"):
         assert all(torch.equal(v, b[net][k]) for k, v in a[net].items())
+
+
+def test_C_sigterm_with_two_workers_is_one_line_and_the_rerun_gives_the_same_bytes(tmp_path):
+    """SIGTERM to `simradar kitti --workers 2` printed four BrokenPipeError tracebacks. Now the command ends with
+    one line and exit 143, its workers finish the frame they write (no temp file), and the rerun's PCDs are the
+    bytes of an uninterrupted run."""
+    import hashlib
+    import signal
+    import subprocess
+    import sys
+
+    root = make_raw_tree(tmp_path / "k", n_frames=400)
+    cmd = [sys.executable, "-m", "simradar", "kitti", str(root), "--workers", "2"]
+    proc = subprocess.Popen([*cmd, "--out", str(tmp_path / "a")], stderr=subprocess.PIPE, text=True)
+    first = proc.stderr.readline()  # the first progress line: the workers are converting
+    proc.send_signal(signal.SIGTERM)
+    err = first + proc.stderr.read()
+    assert proc.wait(timeout=120) == 143, err
+    assert "Traceback" not in err and "BrokenPipeError" not in err and "terminated (SIGTERM)" in err
+    assert not list((tmp_path / "a").rglob(".*.tmp*"))
+    assert subprocess.run([*cmd, "--out", str(tmp_path / "a")], capture_output=True).returncode == 0
+    assert subprocess.run([*cmd, "--out", str(tmp_path / "b")], capture_output=True).returncode == 0
+
+    def digest(out):
+        return {p.relative_to(out): hashlib.sha1(p.read_bytes()).hexdigest() for p in sorted(out.rglob("*.pcd"))}
+
+    assert digest(tmp_path / "a") == digest(tmp_path / "b") and len(digest(tmp_path / "a")) == 400
