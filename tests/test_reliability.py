@@ -753,12 +753,18 @@ def test_A_eval_does_not_write_over_a_users_file_in_its_out_folder(ckpt, synth_r
 # ------------------------------------------------------------------ C: tracebacks and unclear lines
 
 
-def test_C_a_negative_seed_and_a_looping_preset_are_one_clear_line(synth_root, tmp_path, capsys):
+def test_C_a_negative_seed_and_a_looping_preset_are_one_clear_line(synth_root, tree, ckpt, tmp_path, capsys):
     """`--set seed=-3` was a numpy ValueError traceback mid-run; a preset whose base is itself repeated its chain
     four times in the line. Now both are one line, before any data is read."""
     args = ["train", "--data", f"nuscenes:{synth_root}", "--out", str(tmp_path / "r"), "--max-steps", "1"]
     assert r4dyn_main([*args, "--set", "seed=-3"]) == 2
     assert one_error(capsys, "r4dyn").endswith("seed must be an integer >= 0, got -3")
+    from transfer.eval_kitti import main as transfer_main  # `--seed -1` of the transfer study was a traceback too
+
+    with pytest.raises(SystemExit) as exc:  # argparse's usage line, before any work
+        transfer_main(["--kitti-root", str(tree), "--checkpoints", str(ckpt), "--seed", "-1", "--out",
+                       str(tmp_path / "t")])
+    assert exc.value.code == 2 and "seed must be a non-negative integer, got '-1'" in capsys.readouterr().err
     me = tmp_path / "me.yaml"
     me.write_text("base: me\n")
     assert r4dyn_main([*args, "--preset", str(me)]) == 2

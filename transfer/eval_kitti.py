@@ -13,6 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from simradar.cli.common import seed_int
 from simradar.errors import run_with_boundary
 
 EPILOG = """examples:
@@ -94,7 +95,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     r.add_argument("--ghosts", type=fraction, default=None, metavar="F", help="ghost fraction (simradar default)")
     r.add_argument("--see-through", type=fraction, default=None, metavar="F",
                    help="see-through fraction (simradar default)")
-    r.add_argument("--seed", type=int, default=0, help="simulator seed (default 0)")
+    r.add_argument("--seed", type=seed_int, default=0, help="simulator seed (default 0; checked before any work)")
     r.add_argument("--radar-dir", type=Path, default=None, metavar="DIR",
                    help="existing pseudo-radar tree (`simradar kitti ROOT --out DIR`) instead of generating it")
     r.add_argument("--workers", type=_positive_int, default=1, help="simradar worker processes (default 1)")
