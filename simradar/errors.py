@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import errno as _errno
+import signal
+import sys
+import threading
 
 
 class UserError(Exception):
@@ -49,14 +52,11 @@ class Terminated(KeyboardInterrupt):
 def run_with_boundary(tool: str, fn, interrupted: str | None = None) -> int:
     """The top-level error boundary of a command line tool: ``fn()`` (its exit code), with a :class:`UserError` or a
     user-fixable OSError (:func:`os_error_line`) printed as ``TOOL: error: <one line>`` and exit code 2; anything
-    else keeps its traceback (a bug). ``interrupted``: the message for Ctrl-C (exit 130; None lets it raise)."""
-    import signal
-    import sys
+    else keeps its traceback (a bug). ``interrupted``: the message for Ctrl-C (exit 130; None lets it raise).
+    SIGTERM ends the command like Ctrl-C (:class:`Terminated`: one line, exit 143; outputs stay whole)."""
 
-    def terminated(signum, frame):  # SIGTERM ends the command like Ctrl-C: outputs stay whole, workers are stopped
+    def terminated(signum, frame):
         raise Terminated
-
-    import threading
 
     main = threading.current_thread() is threading.main_thread()  # signal handlers live in the main thread only
     previous = signal.signal(signal.SIGTERM, terminated) if main else None
