@@ -12,6 +12,7 @@ resumed run may change it; implies ``FORK``) and ``DERIVED`` (set by the enclosi
 from __future__ import annotations
 
 import dataclasses
+import functools
 import typing
 from collections.abc import Mapping
 from typing import Any
@@ -26,7 +27,10 @@ RESUME = {"fork": True, "resume": True}
 DERIVED = {"derived": True}
 
 
+@functools.cache
 def _hints(cls) -> dict[str, Any]:
+    """The resolved annotations of a section class, once per class (resolving them is most of a section's
+    construction time: 0.4 ms a DataSpec before)."""
     return typing.get_type_hints(cls)
 
 
