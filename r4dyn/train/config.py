@@ -58,6 +58,7 @@ the latter with a GradScaler; a no-op with a warning on the CPU), ``tensorboard`
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import importlib.resources
 import math
@@ -377,17 +378,11 @@ def _nested(data: dict[str, Any]) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ValueError(f"a config must be a mapping, got {data!r}")
     legacy = [k for k in data if k in LEGACY_KEYS]
-    out: dict[str, Any] = {}
-    for k, v in data.items():
-        if k in LEGACY_KEYS:
-            continue
-        if isinstance(v, dict) and k != "notes":
-            out[k] = {**v}
-        else:
-            out[k] = v
+    out = copy.deepcopy({k: v for k, v in data.items() if k not in LEGACY_KEYS})  # the caller's mapping untouched
     for k in legacy:
         _put(out, LEGACY_KEYS[k], data[k])
-    if legacy and "median_scaling" not in data and data.get("preset") == "monodepth2":
+    if legacy and data.get("preset") == "monodepth2" and "median_scaling" not in data \
+            and "median_scaling" not in out.get("eval", {}):
         _put(out, "eval.median_scaling", True)  # configs written before the field existed
     return out
 
