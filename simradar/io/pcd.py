@@ -7,6 +7,7 @@ records (the devkit asserts `end < len(data)`), an empty sweep stored as one poi
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 
@@ -83,19 +84,29 @@ _PCD_TYPES = {("F", 4): "<f4", ("F", 8): "<f8", ("I", 1): "i1", ("I", 2): "<i2",
 def _file_dtype(keyed: dict[str, str], path) -> np.dtype:
     """The record layout a PCD header declares (its SIZE / TYPE / COUNT lines, one entry per field, COUNT 1); the
     file is read by it, as the devkit reads it. UserError for a layout that cannot be a radar sweep."""
-    sizes, types, counts = (keyed.get(k, "").split() for k in ("SIZE", "TYPE", "COUNT"))
+    try:
+        return _layout(keyed.get("SIZE", ""), keyed.get("TYPE", ""), keyed.get("COUNT", ""))
+    except ValueError as exc:
+        raise UserError(str(exc), path) from None
+
+
+@functools.lru_cache(maxsize=16)
+def _layout(size_line: str, type_line: str, count_line: str) -> np.dtype:
+    """:func:`_file_dtype` of the three header lines, once per distinct header (a fifth of a sweep's decode time
+    otherwise); ValueError with the problem."""
+    sizes, types, counts = size_line.split(), type_line.split(), count_line.split()
     n = len(FIELD_NAMES)
     if not len(sizes) == len(types) == len(counts) == n:
-        raise UserError(f"corrupt radar PCD: SIZE, TYPE and COUNT need one entry per field ({n}), got "
-                        f"{len(sizes)}, {len(types)}, {len(counts)}", path)
+        raise ValueError(f"corrupt radar PCD: SIZE, TYPE and COUNT need one entry per field ({n}), got "
+                         f"{len(sizes)}, {len(types)}, {len(counts)}")
     if any(c != "1" for c in counts):
-        raise UserError(f"unsupported radar PCD: COUNT must be 1 for every field, got {' '.join(counts)}", path)
+        raise ValueError(f"unsupported radar PCD: COUNT must be 1 for every field, got {' '.join(counts)}")
     layout = []
     for name, size, kind in zip(FIELD_NAMES, sizes, types, strict=True):
         np_type = _PCD_TYPES.get((kind, int(size) if size.isdigit() else -1))
         if np_type is None:
-            raise UserError(f"corrupt radar PCD: field {name} has TYPE {kind} SIZE {size} (supported: F 4/8, "
-                            f"I or U 1/2/4/8)", path)
+            raise ValueError(f"corrupt radar PCD: field {name} has TYPE {kind} SIZE {size} (supported: F 4/8, "
+                             f"I or U 1/2/4/8)")
         layout.append((name, np_type))
     return np.dtype(layout)
 
