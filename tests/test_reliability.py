@@ -1116,3 +1116,71 @@ def test_C_sigterm_with_two_workers_is_one_line_and_the_rerun_gives_the_same_byt
         return {p.relative_to(out): hashlib.sha1(p.read_bytes()).hexdigest() for p in sorted(out.rglob("*.pcd"))}
 
     assert digest(tmp_path / "a") == digest(tmp_path / "b") and len(digest(tmp_path / "a")) == 400
+
+
+def _vector_features_of_this_cpu() -> list[str]:
+    """numpy's dispatched (non-baseline) SIMD features this CPU has: the ones NPY_DISABLE_CPU_FEATURES can switch off,
+    so the process computes as on a CPU without them (AVX-512, AVX2, FMA3, ...)."""
+    from numpy.core import _multiarray_umath as umath
+
+    return [f for f in umath.__cpu_dispatch__ if umath.__cpu_features__.get(f)]
+
+
+def test_D_pinned_bytes_and_figures_hold_with_the_cpus_vector_paths_off(real_data, tmp_path):
+    """The cross-machine promises, checked on this CPU as if it lacked its vector extensions: the KITTI and
+    scene-0523 conversions keep their pinned hashes, the synthetic world's radar keeps its figures, with every numpy
+    SIMD path this CPU dispatches switched off (an AMD EPYC without AVX-512 failed 2 of 678 on hashes recorded on an
+    Intel Xeon). Embree's ray casting keeps its own ISA: open3d creates its Embree device without reading Embree's
+    config files (a ``.embree4`` with ``verbose=2`` beside the interpreter or in $HOME printed nothing), so the
+    synthetic world is held to figures, not bytes."""
+    import os
+    import subprocess
+    import sys
+
+    here = Path(__file__).parent
+    env = {**os.environ, "NPY_DISABLE_CPU_FEATURES": " ".join(_vector_features_of_this_cpu()),
+           "R4DYN_REAL_DATA": str(real_data.resolve()), "PYTHONPATH": str(here)}
+    tests = [f"{here / 'test_simulator_bytes.py'}::{name}" for name in (
+        "test_kitti_conversion_bytes", "test_nuscenes_conversion_bytes",
+        "test_synthetic_world_radar_is_the_same_bytes_on_a_machine_and_the_same_figures_on_every_cpu")]
+    check = subprocess.run([sys.executable, "-c", "import numpy.core._multiarray_umath as u; "
+                            "print(sorted(f for f, on in u.__cpu_features__.items() if on))"],
+                           env=env, capture_output=True, text=True)
+    assert check.returncode == 0, check.stderr
+    assert not set(_vector_features_of_this_cpu()) & set(eval(check.stdout))  # the switch took effect
+    run = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:randomly", "-p", "no:cacheprovider",
+                          "-p", "no:xdist", "--basetemp", str(tmp_path / "t"), *tests],
+                         env=env, capture_output=True, text=True, cwd=tmp_path)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-2000:]
+    assert "3 passed" in run.stdout
+
+
+def test_D_the_cross_cpu_figures_catch_a_real_change_of_the_radar(synth_root):
+    """The synthetic world's radar is pinned by figures with tolerances (no hash across CPUs); each tolerance still
+    fails a change a radar-model edit makes: every point 0.1 m farther, 1 % of detections lost, RCS 0.1 dB up,
+    1 % of static points reported moving, radial velocities 1 % larger."""
+    from test_simulator_bytes import SYNTH_RADAR_FIGURES, figures_mismatch, synth_radar_figures
+
+    from simradar.io.pcd import read_radar_pcd
+
+    recs = np.concatenate([read_radar_pcd(p) for p in sorted(synth_root.glob("s*/RADAR_FRONT/*.pcd"))])
+    assert not figures_mismatch(synth_radar_figures(synth_root, recs), SYNTH_RADAR_FIGURES)
+
+    def changed(edit):
+        r = recs.copy()
+        edit(r)
+        return [m.split(":")[0] for m in figures_mismatch(synth_radar_figures(synth_root, r), SYNTH_RADAR_FIGURES)]
+
+    def farther(r):
+        rng = np.hypot(r["x"], r["y"])
+        r["x"] *= (rng + 0.1) / rng
+        r["y"] *= (rng + 0.1) / rng
+
+    static = np.flatnonzero(recs["dyn_prop"] != 0)
+    assert changed(farther) == ["range_m"]
+    lost = recs[np.arange(len(recs)) % 100 != 0]
+    assert "points" in [m.split(":")[0] for m in
+                        figures_mismatch(synth_radar_figures(synth_root, lost), SYNTH_RADAR_FIGURES)]
+    assert changed(lambda r: r.__setitem__("rcs", r["rcs"] + 0.1)) == ["rcs_dbsm"]
+    assert changed(lambda r: r["dyn_prop"].__setitem__(static[: len(recs) // 100], 0)) == ["moving"]
+    assert changed(lambda r: r.__setitem__("vx_comp", r["vx_comp"] * 1.01)) == ["abs_vx_comp_mps"]

@@ -80,23 +80,37 @@ def test_nuscenes_conversion_bytes(real_data, tmp_path):
 
 
 def test_synthetic_world_radar_is_the_same_bytes_on_a_machine_and_the_same_figures_on_every_cpu(synth_root, tmp_path):
-    import numpy as np
-
-    from simradar.io.pcd import read_radar_pcd
     from simradar.synth.dataset import synthesize
 
     patterns = ("samples/RADAR_FRONT/*.pcd", "sweeps/RADAR_FRONT/*.pcd")
     synthesize(tmp_path, "nuscenes", 1, 3.0, 0, "tiny", ("clear",))  # synth_root's world, again
     assert _tree_sha1(tmp_path / "nuscenes", patterns) == _tree_sha1(synth_root, patterns)
-    files = sorted({p for pat in patterns for p in synth_root.glob(pat)})
-    recs = np.concatenate([read_radar_pcd(p) for p in files])
-    got = {"sweeps": len(files), "points": len(recs), "range_m": float(np.hypot(recs["x"], recs["y"]).mean()),
-           "rcs_dbsm": float(recs["rcs"].mean()), "moving": float((recs["dyn_prop"] == 0).mean()),
-           "abs_vx_comp_mps": float(np.abs(recs["vx_comp"]).mean())}
-    want = SYNTH_RADAR_FIGURES
-    assert got["sweeps"] == want["sweeps"]
-    assert abs(got["points"] - want["points"]) <= 5  # a few detections at a threshold may flip
-    assert got["range_m"] == pytest.approx(want["range_m"], abs=0.05)
-    assert got["rcs_dbsm"] == pytest.approx(want["rcs_dbsm"], abs=0.05)
-    assert got["moving"] == pytest.approx(want["moving"], abs=0.005)
-    assert got["abs_vx_comp_mps"] == pytest.approx(want["abs_vx_comp_mps"], abs=0.01)
+    mismatches = figures_mismatch(synth_radar_figures(synth_root), SYNTH_RADAR_FIGURES)
+    assert not mismatches, mismatches
+
+
+def synth_radar_figures(root: Path, recs=None) -> dict:
+    """The figures of a synthetic nuScenes dataroot's RADAR_FRONT sweeps (or of the given records) that
+    ``SYNTH_RADAR_FIGURES`` pins."""
+    import numpy as np
+
+    from simradar.io.pcd import read_radar_pcd
+
+    files = sorted({p for pat in ("samples/RADAR_FRONT/*.pcd", "sweeps/RADAR_FRONT/*.pcd") for p in root.glob(pat)})
+    if recs is None:
+        recs = np.concatenate([read_radar_pcd(p) for p in files])
+    return {"sweeps": len(files), "points": len(recs), "range_m": float(np.hypot(recs["x"], recs["y"]).mean()),
+            "rcs_dbsm": float(recs["rcs"].mean()), "moving": float((recs["dyn_prop"] == 0).mean()),
+            "abs_vx_comp_mps": float(np.abs(recs["vx_comp"]).mean())}
+
+
+#: How far each figure may move between CPUs: far above a ray hit's last-bit difference (a few detections at a
+#: threshold may flip, each moving the mean range by about 1 cm), below what a real change of the radar model moves.
+FIGURE_TOLERANCES = {"sweeps": 0, "points": 5, "range_m": 0.05, "rcs_dbsm": 0.05, "moving": 0.005,
+                     "abs_vx_comp_mps": 0.01}
+
+
+def figures_mismatch(got: dict, want: dict) -> list[str]:
+    """The figures of ``got`` outside ``FIGURE_TOLERANCES`` of ``want``, as readable lines (empty: they agree)."""
+    return [f"{k}: {got[k]} vs {want[k]} (tolerance {tol})" for k, tol in FIGURE_TOLERANCES.items()
+            if abs(got[k] - want[k]) > tol]
