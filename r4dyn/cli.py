@@ -95,6 +95,12 @@ def _train(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     try:  # config, detector boxes file, device: fail here with one line, not inside the loop
         dataset = training_data(kind, root, version, cfg, split=args.split)
+        if args.cache is not None:
+            if kind != "nuscenes":
+                raise UserError("--cache reads a prepared cache of nuscenes data (built by `r4dyn cache`)")
+            from r4dyn.data.prepared import PreparedItems
+
+            dataset = PreparedItems(dataset, args.cache)
         print(f"r4dyn: {dataset.summary()}", file=sys.stderr)
         if args.device is not None:
             import torch
@@ -124,6 +130,50 @@ def _train(args: argparse.Namespace) -> int:
         print(f"r4dyn: step {result['step']}: {args.out} is already trained that far")
     else:
         print(f"r4dyn: step {result['step']} loss {result['loss']} checkpoint {result['checkpoint']}")
+    return 0
+
+
+def _cache(args: argparse.Namespace) -> int:
+    from r4dyn.data import NuScenesDepth
+    from r4dyn.data.prepared import check_cache_out, write_cache
+    from r4dyn.train.session import run_config
+    from simradar.io.atomic import folder_lock
+    from simradar.io.owned import refuse_input_overlap
+
+    check_output_dir(args.out)
+    kind, root = _parse_data(args.data)
+    if kind != "nuscenes":
+        raise UserError(f"--data {args.data}: the prepared cache is built from nuscenes data (KITTI: not yet)")
+    refuse_input_overlap(args.out, [root], "--out")
+    version = _pick_version(root, args.version)
+    changes = _parse_overrides(args.set)
+    if args.size is not None:
+        w, sep, h = args.size.lower().partition("x")
+        if not sep or not w.isdigit() or not h.isdigit() or int(w) < 1 or int(h) < 1:
+            raise UserError(f"bad --size {args.size!r}: expected WxH in pixels, e.g. 576x320")
+        changes["data.size_wh"] = (int(w), int(h))
+    if args.radar_channel is not None:
+        changes.update({"data.radar_supervision_channel": args.radar_channel,
+                        "data.radar_input_channel": args.radar_channel})
+    try:
+        cfg = run_config(args.preset, None, changes)
+        dataset = NuScenesDepth(root, version, split=args.split, spec=cfg.data)
+    except (ValueError, FileNotFoundError) as exc:
+        raise UserError(str(exc)) from None
+    if len(dataset) == 0:
+        raise UserError(f"no items in {root} ({version}, split {args.split}: {dataset.summary()})")
+    check_cache_out(dataset, args.out)
+    print(f"r4dyn cache: {dataset.summary()}; preset {cfg.preset}, {cfg.data.size_wh[0]}x{cfg.data.size_wh[1]}",
+          file=sys.stderr)
+
+    def progress(done: int, total: int, written: int) -> None:
+        if not args.quiet and (done == total or done % 50 == 0):
+            print(f"r4dyn cache: {done}/{total} items ({written} written)", file=sys.stderr)
+
+    with folder_lock(args.out, "r4dyn cache"):
+        counts = write_cache(dataset, args.out, args.split, progress)
+    print(f"r4dyn cache: {counts['items']} items in {args.out} ({counts['written']} written, {counts['kept']} "
+          f"already there)")
     return 0
 
 
@@ -186,10 +236,37 @@ def build_parser() -> argparse.ArgumentParser:
                    help="continue another run's checkpoint into --out with this run's config, which may differ "
                         "only in the radar supervision and logging fields (e.g. r4dyn-l from a baseline checkpoint "
                         "at the radar start epoch: the same result as training r4dyn-l from step 0)")
+    t.add_argument("--cache", default=None, metavar="DIR",
+                   help="read the base items (images at network size, radar maps) from a prepared cache of `r4dyn "
+                        "cache` instead of decoding JPEGs and PCDs: the same items, several times faster to load; "
+                        "refused when it was built from other data or for other settings")
     t.add_argument("--out", required=True, help="run directory")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.add_argument("--device", default=None,
                    help="cpu, cuda, cuda:1, ... (default: CUDA when available; cuda:LOCAL_RANK under torchrun)")
+    c = sub.add_parser("cache", help="a prepared cache of training items at network resolution (read by train --cache)",
+                       formatter_class=HelpFormatter,
+                       description="Compute once the base items of a nuScenes dataset (the three CAM_FRONT images "
+                                   "resized, intrinsics, odometry, radar supervision and input maps, boxes) and write "
+                                   "them under --out, one file per sample, keyed by the data settings that decide "
+                                   "their bytes; `r4dyn train --cache DIR` then reads them instead of the JPEGs and "
+                                   "radar PCDs (augmentation is still drawn per epoch). Resumable: a rerun writes "
+                                   "only the missing items.",
+                       epilog="examples:\n"
+                              "  r4dyn cache --data nuscenes:/data/nuscenes --size 576x320 --out /scratch/c\n"
+                              "  r4dyn train --preset r4dyn-li --data nuscenes:/data/nuscenes --cache /scratch/c "
+                              "--out runs/li")
+    c.add_argument("--preset", default="r4dyn-li", metavar="NAME|FILE.yaml",
+                   help="the preset whose data section shapes the items (default r4dyn-li: radar supervision and "
+                        "input, whose cache also serves baseline, r4dyn-l and the ablations of the same settings)")
+    _data_options(c, "nuscenes:DATAROOT", "radar channel of the supervision and the input (default RADAR_FRONT)",
+                  required=True)
+    c.add_argument("--split", choices=("train", "val", "all"), default="train", help="scenes to cache (default train)")
+    c.add_argument("--size", default=None, metavar="WxH", help="network resolution (default: the preset's, 576x320)")
+    c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config field of the data section, value parsed as YAML")
+    c.add_argument("--out", required=True, help="cache folder (new, or a cache of the same settings to complete)")
+    c.add_argument("--quiet", action="store_true", help="no progress lines")
     p = sub.add_parser("predict", help="depth of images with a trained checkpoint",
                        description="Depth of camera images, written at each image's own resolution (PNG metres x "
                                    "256, float32 .npy metres, a colour preview; optionally the disparity).",
@@ -497,7 +574,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_usage(sys.stderr)
-        print("r4dyn: error: a command is required (train, predict, eval, viz, export, transfer)", file=sys.stderr)
+        print("r4dyn: error: a command is required (train, predict, eval, viz, export, cache, transfer)",
+              file=sys.stderr)
         return 2
     if args.command == "transfer":
         from transfer.eval_kitti import INTERRUPTED
@@ -509,7 +587,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return run_with_boundary("r4dyn transfer", transfer, interrupted=INTERRUPTED)
     handlers = {"predict": _predict, "eval": _eval, "train": _train, "viz": _viz, "export": _export,
-                "upgrade-checkpoint": _upgrade}
+                "upgrade-checkpoint": _upgrade, "cache": _cache}
     return run_with_boundary("r4dyn", lambda: handlers[args.command](args), interrupted=INTERRUPTED_LINES[args.command])
 
 
@@ -517,6 +595,7 @@ def main(argv: list[str] | None = None) -> int:
 #: interrupted command leaves is whole; train's rerun continues from its last checkpoint.
 INTERRUPTED_LINES = {
     "train": "interrupted; the checkpoints already written are kept, rerun the same command to resume",
+    "cache": "interrupted; the items already written are kept, rerun the same command to complete the cache",
     "predict": "interrupted; the depth maps already written are kept",
     "eval": "interrupted; its files are written whole or not at all: rerun it",
     "viz": "interrupted; the panels already written are kept",

@@ -142,10 +142,11 @@ def load_calib(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return K, T
 
 
-def read_image(path: str | Path, size_wh: tuple[int, int]) -> tuple[Any, tuple[int, int]]:
-    """((3, H, W) float32 tensor in [0, 1], original (W, H)); UserError when missing or unreadable."""
+def read_image(path: str | Path, size_wh: tuple[int, int], reduced: bool = False) -> tuple[Any, tuple[int, int]]:
+    """((3, H, W) float32 tensor in [0, 1], original (W, H)), decoded as the checkpoint's training images were
+    (``reduced``: ``data.reduced_decode``); UserError when missing or unreadable."""
 
-    return load_image(str(path), size_wh)
+    return load_image(str(path), size_wh, reduced=reduced)
 
 
 def load_radar_poses(path: str | Path, n_sweeps: int) -> list[tuple[np.ndarray, int]]:
@@ -332,7 +333,7 @@ def predict(checkpoint: str | Path, image: str | Path, out_dir: str | Path, rada
         raise UserError("--radar-poses goes with --radar (one pose per radar file)")
     poses = load_radar_poses(radar_poses, len(radar)) if radar_poses is not None else None
     net, cfg = model if model is not None else load_depth_model(checkpoint)
-    img, orig_wh = read_image(image, cfg.data.size_wh)
+    img, orig_wh = read_image(image, cfg.data.size_wh, reduced=cfg.data.reduced_decode)
     w, h = cfg.data.size_wh
     n_radar = 0
     if cfg.data.radar_input:

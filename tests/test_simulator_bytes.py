@@ -18,7 +18,6 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-import pytest
 from kitti_fixtures import make_raw_tree
 
 from simradar.cli.main import main as simradar_main

@@ -206,7 +206,7 @@ class NuScenesDepth(DepthDataset):
         return torch.tensor(T[:3, 3], dtype=torch.float32)
 
     def _image(self, sd: dict) -> tuple[Tensor, tuple[int, int]]:
-        return load_image(os.path.join(self.dataroot, sd["filename"]), self.size_wh)
+        return load_image(os.path.join(self.dataroot, sd["filename"]), self.size_wh, reduced=self.spec.reduced_decode)
 
     def radar_reference(self, cam_token: str, channel: str = RADAR_CHANNEL) -> str | None:
         """Token of the ``channel`` sample_data nearest in time to a CAM_FRONT record (None without that radar)."""

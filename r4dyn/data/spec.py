@@ -36,7 +36,10 @@ class DataSpec:
     ``input_sweeps``, ``input_doppler``, ``input_minpool`` (table 3), ``radar_percentage`` (table 4; seeded by
     ``radar_seed``, default ``seed``), ``box_source`` (``detector``: the boxes of ``boxes_file`` with a score of at
     least ``boxes_min_score``, row L7); ``lidar_supervision`` (the projected LiDAR of key frames);
-    ``half_pixel``: the intrinsics resize convention; ``max_boxes``: the boxes kept per sample.
+    ``half_pixel``: the intrinsics resize convention; ``max_boxes``: the boxes kept per sample;
+    ``reduced_decode``: JPEGs decoded at 1/2, 1/4 or 1/8 size when that still leaves the network size in real pixels
+    (:func:`r4dyn.data.transforms.load_image`; nuScenes 1600x900 at 576x320: 1/2, about 3x faster, pixel values
+    0.3 grey levels apart on average; KITTI's PNGs are decoded in full either way).
     In a training config ``seed`` and ``radar_seed`` are the run's seed (not keys of the section).
     """
 
@@ -61,6 +64,7 @@ class DataSpec:
     radar_supervision_channel: str = field(default="RADAR_FRONT", metadata={**FORK, **_SUP})
     radar_input_channel: str = field(default="RADAR_FRONT", metadata=_INP)
     half_pixel: bool = True
+    reduced_decode: bool = False
     max_boxes: int = field(default=32, metadata={**FORK, **_SUP})
 
     def __post_init__(self) -> None:

@@ -29,7 +29,9 @@ __all__ = [
     "flip_item",
     "hsv_to_rgb",
     "item_generator",
+    "jpeg_size_wh",
     "load_image",
+    "reduced_factor",
     "resize_intrinsics",
     "rgb_to_hsv",
     "sample_jitter",
@@ -64,18 +66,80 @@ def read_bgr(path: str | os.PathLike) -> np.ndarray:
     return bgr
 
 
-def load_image(path: str, size_wh: tuple[int, int]) -> tuple[Tensor, tuple[int, int]]:
+#: JPEG start-of-frame markers (baseline, extended, progressive, lossless; Huffman and arithmetic coding): their
+#: segment holds the image's height and width.
+_JPEG_SOF = frozenset({0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF})
+_REDUCED_FLAGS = {2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4, 8: cv2.IMREAD_REDUCED_COLOR_8}
+
+
+def jpeg_size_wh(data: bytes) -> tuple[int, int] | None:
+    """(W, H) of a JPEG from its start-of-frame segment, without decoding (None: not a JPEG, or no frame header)."""
+    if data[:2] != b"\xff\xd8":
+        return None
+    i = 2
+    while i + 9 <= len(data):
+        if data[i] != 0xFF:
+            return None
+        marker = data[i + 1]
+        if marker == 0xFF:  # fill byte
+            i += 1
+            continue
+        if marker in _JPEG_SOF:
+            h, w = int.from_bytes(data[i + 5:i + 7], "big"), int.from_bytes(data[i + 7:i + 9], "big")
+            return (w, h) if w and h else None
+        if 0xD0 <= marker <= 0xD9:  # markers without a length
+            i += 2
+            continue
+        i += 2 + int.from_bytes(data[i + 2:i + 4], "big")
+    return None
+
+
+def reduced_factor(orig_wh: tuple[int, int], size_wh: tuple[int, int]) -> int:
+    """The largest JPEG DCT scaling 1/f (f in 8, 4, 2; else 1) whose decoded image still has at least ``size_wh``
+    pixels in each direction: the resize to the network size then only averages real pixels, never upsamples."""
+    (w0, h0), (w, h) = orig_wh, size_wh
+    for f in (8, 4, 2):
+        if -(-w0 // f) >= w and -(-h0 // f) >= h:
+            return f
+    return 1
+
+
+def load_image(path: str, size_wh: tuple[int, int], reduced: bool = False) -> tuple[Tensor, tuple[int, int]]:
     """Read an image file as RGB, resize to ``size_wh = (W, H)`` with ``cv2.INTER_AREA`` (no crop).
+
+    ``reduced``: a JPEG is decoded at 1/2, 1/4 or 1/8 of its size by libjpeg's DCT scaling
+    (:func:`reduced_factor`: the largest that keeps at least ``size_wh`` pixels), then resized: a 1600x900
+    nuScenes frame for 576x320 is decoded at 800x450, about 3x faster than the full decode plus resize, with
+    slightly different pixel values (another low-pass filter). Other formats are decoded in full.
 
     Returns ``((3, H, W) float32 in [0, 1], (W_orig, H_orig))``; bad files: :func:`read_bgr`.
     """
-    bgr = read_bgr(path)
-    h0, w0 = bgr.shape[:2]
+    bgr, (w0, h0) = _read_reduced(path, size_wh) if reduced else (None, (0, 0))
+    if bgr is None:
+        bgr = read_bgr(path)
+        h0, w0 = bgr.shape[:2]
     w, h = size_wh
-    if (w0, h0) != (w, h):
+    if bgr.shape[:2] != (h, w):
         bgr = cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA)
     rgb = np.ascontiguousarray(bgr[:, :, ::-1])
     return torch.from_numpy(rgb).permute(2, 0, 1).float().div_(255.0), (w0, h0)
+
+
+def _read_reduced(path: str, size_wh: tuple[int, int]) -> tuple[np.ndarray | None, tuple[int, int]]:
+    """(BGR decoded at the reduced size, the file's (W, H)) of a JPEG that can be decoded reduced; (None, (0, 0))
+    otherwise (the caller decodes in full, which also gives the one-line errors of :func:`read_bgr`)."""
+    p = Path(path)
+    data = read_input_bytes(p, "image")
+    wh = jpeg_size_wh(data)
+    if wh is None or min(wh) < MIN_IMAGE_SIDE_PX or not data.rstrip(b"\x00").endswith(b"\xff\xd9"):
+        return None, (0, 0)
+    f = reduced_factor(wh, size_wh)
+    if f == 1:
+        return None, (0, 0)
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), _REDUCED_FLAGS[f])
+    if bgr is None or bgr.shape[:2] != (-(-wh[1] // f), -(-wh[0] // f)):
+        return None, (0, 0)
+    return bgr, wh
 
 
 def flip_intrinsics(K: Tensor, width: int) -> Tensor:
