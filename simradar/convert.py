@@ -248,7 +248,8 @@ def convert_kitti(root: str | Path, cfg: SimConfig | None = None, *, out: str | 
         group_skipped = sum(1 for k in keys if k in skipped)
         meta = {
             "tool": "simradar kitti", "version": __version__, "root": str(root.resolve()),
-            "layout": layout, "shard": list(shard), "frame": "radar (x forward, y left, z up)",
+            "layout": layout, "shard": list(shard), "sweeps_all_shards": len(keys),
+            "frame": "radar (x forward, y left, z up)",
             "T_velo_from_radar": T_velo_from_radar.tolist(), "seed": cfg.seed,
             "options": {"date": date, "drive": drive, "depth_png": bool(depth_png), "depth_layout": depth_layout,
                         "workers": workers},
@@ -349,7 +350,7 @@ def convert_nuscenes(dataroot: str | Path, version: str, cfg: SimConfig | None =
     figures = summarise(list(summaries.values()), ref_wh, t.seconds, len(skipped))
     meta = {
         "tool": "simradar nuscenes", "version": __version__, "dataroot": str(Path(dataroot).resolve()),
-        "table_version": version, "shard": list(shard),
+        "table_version": version, "shard": list(shard), "sweeps_all_shards": len(all_jobs),
         "frame": "RADAR_FRONT sensor frame" if mount is None else f"radar at --mount {list(mount)} (ego frame)",
         "model": "naive pseudo-radar" if naive else "simradar", "channel": channel,
         "seed": cfg.seed, "options": {"key_frames_only": bool(key_frames_only), "workers": workers},

@@ -19,7 +19,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("simradar.stages", "simradar.stats", "simradar.demo"),
     ("simradar.pipeline", "simradar.sources"),
     ("simradar.runner", "simradar.synth"),
-    ("simradar.convert",),
+    ("simradar.convert", "simradar.merge"),
     ("simradar.cli",),
     ("simradar.__main__",),
     ("r4dyn.settings",),  # the config tree's mechanics
