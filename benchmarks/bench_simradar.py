@@ -118,7 +118,7 @@ def nuscenes_path(dataroot: Path, repeat: int) -> None:
     print(f"\nnuScenes scene-0523, simradar nuscenes per sweep (load + simulate, median of {len(toks)}):")
     print(f"  with the static map {out['with map']:8.1f} ms (its build once per scene and worker: {build_s:.2f} s)")
     print(f"  --no-static-map     {out['no map']:8.1f} ms")
-    print(f"  ratio map / no map: {out['with map'] / out['no map']:.2f}x")
+    print(f"  ratio map / no map: {out['with map'] / out['no map']:.2f}x (goal <= 1.2x)")
 
 
 def main() -> int:
@@ -184,7 +184,7 @@ def run(tmp: Path) -> int:
         print(f"{name:<16}{statistics.median(r[name] for r in stage_runs):>10.2f}")
     print(f"{'total':<16}{total_ms:>10.2f}   (read + all stages)")
     print(f"{'floor':<16}{floor_ms:>10.2f}   (read + transform + project)")
-    print(f"ratio total / floor: {total_ms / floor_ms:.2f}x (goal <= 4x)")
+    print(f"ratio total / floor: {total_ms / floor_ms:.2f}x (goal <= 2.0x)")
 
     scene = Path(real) / "nuscenes-scene-0523" if real else None
     if scene is not None and (scene / "v1.0-mini").is_dir():
@@ -208,7 +208,7 @@ def run(tmp: Path) -> int:
             rates[workers] = meta["summary"]["sweeps_per_second"]
             print(f"  workers {workers}: {rates[workers]:7.1f} sweeps/s converting "
                   f"({args.frames / dt:.1f} sweeps/s counting start-up: {dt:.2f} s, rc {rc})", flush=True)
-        print(f"  speed-up 2 workers / 1: {rates[2] / rates[1]:.2f}x (goal >= 100 sweeps/s with 2)")
+        print(f"  speed-up 2 workers / 1: {rates[2] / rates[1]:.2f}x (goal >= 1.9x)")
     return 0
 
 

@@ -6,6 +6,7 @@ from simradar.geometry import (
     aspect_crop_window,
     crop_resize_intrinsics,
     invert_transform,
+    nearest_depth_per_pixel,
     is_rigid_transform,
     is_rotation,
     project_points,
@@ -52,3 +53,16 @@ def test_kitti_crop_to_nuscenes_aspect_matches_spec():
     assert K2[0, 0] == pytest.approx(615.72, abs=0.05)
     assert K2[0, 2] == pytest.approx(278.7, abs=0.1)
     assert K2[1, 2] == pytest.approx(147.5, abs=0.1)
+
+
+def test_nearest_depth_per_pixel_is_the_minimum_of_each_pixel():
+    got = nearest_depth_per_pixel(np.array([3, 1, 3, 3, 0]), np.array([5.0, 2.5, 0.75, 9.0, 1e-3]), 5)
+    assert got.dtype == np.float32
+    assert got.tolist() == [np.float32(1e-3), 2.5, np.inf, 0.75, np.inf]
+    rng = np.random.default_rng(1)
+    pix, depth = rng.integers(0, 500, 20000), rng.uniform(0.1, 90.0, 20000).astype(np.float32)
+    want = np.full(500, np.inf, np.float32)
+    np.minimum.at(want, pix, depth)
+    assert np.array_equal(nearest_depth_per_pixel(pix, depth, 500), want)
+    with pytest.raises(ValueError, match="positive"):
+        nearest_depth_per_pixel(np.array([0]), np.array([0.0]), 1)

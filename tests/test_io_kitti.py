@@ -487,3 +487,18 @@ def test_ego_motion_rotated_radar():
     # In velo axes: v = (10, 0, 0) + (0, 0, 0.5) x (2, 0, 0) = (10, 1, 0); in radar axes (x left): (1, -10, 0)
     np.testing.assert_allclose(ego.radar_velocity_mps(), [1.0, -10.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(ego.lever_arm_m, [0.0, -2.0, 0.0], atol=1e-12)
+
+
+def test_velodyne_range_check_names_far_points_on_either_side_and_ignores_reflectance(tmp_path):
+    scan = np.tile(np.array([[5.0, 1.0, -1.0, 0.3]], np.float32), (100, 1))
+    scan[7, 3] = 5000.0  # reflectance is not a coordinate: no refusal
+    path = tmp_path / "a.bin"
+    scan.tofile(path)
+    pts, refl = kio.read_velodyne_bin(path)
+    assert pts.shape == (100, 3) and refl[7] == 5000.0
+    for col, value in ((1, -2000.0), (2, 1500.0)):
+        bad = scan.copy()
+        bad[42, col] = value
+        bad.tofile(path)
+        with pytest.raises(UserError, match=r"1 of 100 points lie beyond 1000 m \(first: point 42\)"):
+            kio.read_velodyne_bin(path)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from simradar.geometry import nearest_depth_per_pixel
 from simradar.sweep import PROV_SEE_THROUGH, CameraView, RadarPoints
 
 
@@ -20,12 +21,7 @@ def camera_zbuffer(view: CameraView, xyz_radar_m: np.ndarray, dilate_px: int) ->
     w, h = view.size_wh
     uv, z, inside = view.project(xyz_radar_m)
     pix = uv[inside, 1].astype(np.int64) * w + uv[inside, 0].astype(np.int64)
-    depth = z[inside].astype(np.float32)
-    # Nearest wins: write far to near (a sort beats np.minimum.at here by 3x).
-    order = np.argsort(-depth, kind="stable")
-    zbuf = np.full(h * w, np.inf, dtype=np.float32)
-    zbuf[pix[order]] = depth[order]
-    zbuf = zbuf.reshape(h, w)
+    zbuf = nearest_depth_per_pixel(pix, z[inside].astype(np.float32), h * w).reshape(h, w)
     if dilate_px > 0:
         import cv2
 
