@@ -221,3 +221,26 @@ def test_detection_driven_count_reports_every_detection_and_draws_validity_from_
     many = sweep_from([(poles(2000, seed=3), None, None)])
     res = simulate(many, np.eye(4), EgoMotion(), None, cfg, sweep_rng(0, "many"))
     assert len(res.records) == 125
+
+
+def test_fov_edge_no_reported_cluster_beyond_the_near_beams_60_degrees_on_a_wide_wall_at_4m():
+    """A wall at 4 m spanning +-79 deg: the near beam's azimuth error (5 deg at 60 deg) once reported clusters at
+    65-74 deg; real RADAR_FRONT has none beyond 63 deg. The estimate folds back inside +-60 deg; the 0.2 m position
+    grid at 4-5 m adds at most about 2 deg."""
+    sw = sweep_from([(wall(4.0, y_range=(-20.0, 20.0), z_range=(-0.4, 1.5)), None, None)])
+    az = []
+    for seed in range(40):
+        res = simulate(sw, np.eye(4), EgoMotion(), None, SimConfig(), sweep_rng(seed, "wall"))
+        r = res.records[res.kept]
+        az.append(np.degrees(np.abs(np.arctan2(r["y"], r["x"]))))
+    az = np.concatenate(az)
+    assert (az > 50.0).sum() > 100  # the edge is populated: the bound is met there, not by an empty edge
+    assert az.max() <= 63.0
+
+
+def test_fold_into_fov_reflects_at_the_edge():
+    from simradar.stages.noise import fold_into_fov
+
+    b = np.radians(60.0)
+    got = np.degrees(fold_into_fov(np.radians([30.0, 62.0, -61.0, 60.0, -60.0, 100.0]), b))
+    assert got == pytest.approx([30.0, 58.0, -59.0, 60.0, -60.0, 20.0])

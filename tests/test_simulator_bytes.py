@@ -11,7 +11,10 @@ LiDAR points instead of -1: sidecars only). Since 2026-12-21 the nuScenes conver
 scene-0523 instead of the synthetic world, and the synthetic world's ray-cast radar by its figures: ray casting
 differs in the last bits between CPUs, so a hash of it holds on one machine only. Since 2026-12-24 the depth PNGs
 put a point on pixel floor(uv + 0.5) (the toolkit's one pixel convention, centres at integers; floor(uv) before):
-KITTI depth PNGs only, the PCDs and sidecars are unchanged (compared)."""
+KITTI depth PNGs only, the PCDs and sidecars are unchanged (compared). Since 2026-12-24 (issue "simradar
+generalizes") the azimuth error folds back inside the near beam's +-60 deg (it put clusters at up to 74 deg): PCDs
+of the KITTI and scene-0523 conversions; on scene-0523 54 of 5000 points in 29 of 40 sweeps changed, all at the
+edge (old azimuths 60-72 deg) or records reordered by them; the synthetic world's figures are unchanged."""
 
 from __future__ import annotations
 
@@ -22,11 +25,11 @@ from kitti_fixtures import make_raw_tree
 
 from simradar.cli.main import main as simradar_main
 
-KITTI_SHA1 = "a80e3d070964782e895b6acb323b8b0cd45aa34a"
+KITTI_SHA1 = "7a3b812ec75ca9ad64b829afb13decebb52648ad"
 #: simradar nuscenes on the real scene-0523 (its own LiDAR): like the KITTI conversion (whose hash matched on an Intel
 #: Xeon and an AMD EPYC) a numpy / scipy computation from fixed input; recorded on the AMD EPYC, unchanged there with
 #: numpy's vectorised paths switched off (NPY_DISABLE_CPU_FEATURES up to AVX2 / FMA3 / AVX-512).
-NUSCENES_0523_SHA1 = "9140c3e00a0830ff47a1ffcd466303aa959314ae"
+NUSCENES_0523_SHA1 = "7cc1e5feae527de7b11d900ee4635782b541732d"
 #: The synthetic world's mesh radar is ray cast (open3d / Embree), whose last bits differ between CPUs: no hash is
 #: pinned across machines, only figures that a real change of the radar model moves (recorded 2026-12-21; the
 #: tolerances are far above last-bit differences of a ray hit): sweeps, points, mean range (m), mean RCS (dBsm),

@@ -23,13 +23,26 @@ def position_sigmas(spec: RadarSpec, range_m: np.ndarray, azimuth_rad: np.ndarra
     return s_r, s_a
 
 
+def fold_into_fov(azimuth_rad: np.ndarray, half_fov_rad: float) -> np.ndarray:
+    """Azimuths beyond +-``half_fov_rad`` reflected back inside (then clipped): the sensor's angle estimator
+    scans only its processed field of view, so an estimate never leaves it and an error near the edge folds
+    back in. Without it the 5 deg (1 sigma) azimuth error of the ARS 408 near beam at 60 deg put clusters at
+    65-74 deg (on a wide wall at 4 m), where the real RADAR_FRONT of scene-0523 has none beyond 63 deg (its 0.2 m
+    position grid near the sensor accounts for the last 3 deg)."""
+    a = np.where(azimuth_rad > half_fov_rad, 2.0 * half_fov_rad - azimuth_rad, azimuth_rad)
+    a = np.where(a < -half_fov_rad, -2.0 * half_fov_rad - a, a)
+    return np.clip(a, -half_fov_rad, half_fov_rad)
+
+
 def add_position_noise(points: RadarPoints, spec: RadarSpec, rng: np.random.Generator) -> RadarPoints:
-    """Gaussian range and azimuth errors; z (0 after elevation collapse) is kept."""
+    """Gaussian range and azimuth errors, the azimuth kept inside the widest beam's field of view
+    (:func:`fold_into_fov`: the same draws, so the random stream is unchanged); z (0 after elevation collapse) is
+    kept."""
     r = points.range_m
     az = points.azimuth_rad
     s_r, s_a = position_sigmas(spec, r, az)
     r2 = np.maximum(r + rng.normal(0.0, 1.0, len(r)) * s_r, spec.min_range_m)
-    az2 = az + rng.normal(0.0, 1.0, len(r)) * s_a
+    az2 = fold_into_fov(az + rng.normal(0.0, 1.0, len(r)) * s_a, max(b.half_azimuth_rad for b in spec.beams))
     xyz = points.xyz_m.copy()
     xyz[:, 0] = r2 * np.cos(az2)
     xyz[:, 1] = r2 * np.sin(az2)
