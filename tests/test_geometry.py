@@ -6,9 +6,9 @@ from simradar.geometry import (
     aspect_crop_window,
     crop_resize_intrinsics,
     invert_transform,
-    nearest_depth_per_pixel,
     is_rigid_transform,
     is_rotation,
+    nearest_depth_per_pixel,
     project_points,
     transform_from_xyz_yaw,
 )
