@@ -517,8 +517,11 @@ def _export(args: argparse.Namespace) -> int:
 
     src = Path(args.checkpoint)
     out = export_weights(src, args.out, with_pose=args.with_pose)
-    size = src.stat().st_size if src.is_file() else (src / "checkpoints" / "last.ckpt").stat().st_size
-    print(f"r4dyn: exported {out} ({out.stat().st_size / 1e6:.1f} MB, from {size / 1e6:.1f} MB)")
+    if src.is_file() or (src / "checkpoints" / "last.ckpt").is_file():
+        size = src.stat().st_size if src.is_file() else (src / "checkpoints" / "last.ckpt").stat().st_size
+        print(f"r4dyn: exported {out} ({out.stat().st_size / 1e6:.1f} MB, from {size / 1e6:.1f} MB)")
+    else:  # a Monodepth2 model folder
+        print(f"r4dyn: exported {out} ({out.stat().st_size / 1e6:.1f} MB, from the Monodepth2 folder {src})")
     return 0
 
 

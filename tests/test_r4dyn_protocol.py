@@ -326,6 +326,64 @@ def test_init_from_monodepth2_gives_the_same_networks(tmp_path):
         TrainConfig().replace({"model.init_from": "mono"})
 
 
+def _published_monodepth2_folder(folder: Path, depth: DepthNet, pose: PoseNet) -> Path:
+    """A folder with the tensors of Monodepth2's published mono_640x192 layout: torchvision's fc in both encoders,
+    the encoder's height / width / use_stereo entries, and the two-frame pose decoder (12 outputs in net.3; the
+    first 6 are ours, the other 6 random)."""
+    from r4dyn.models.monodepth2 import monodepth2_state_dicts
+
+    folder.mkdir()
+    files = monodepth2_state_dicts(depth, pose)
+    for name in ("encoder.pth", "pose_encoder.pth"):
+        files[name].update({"encoder.fc.weight": torch.randn(1000, 512), "encoder.fc.bias": torch.randn(1000)})
+    files["encoder.pth"].update(height=192, width=640, use_stereo=False)
+    w, b = files["pose.pth"]["net.3.weight"], files["pose.pth"]["net.3.bias"]
+    files["pose.pth"]["net.3.weight"] = torch.cat([w, torch.randn_like(w)])
+    files["pose.pth"]["net.3.bias"] = torch.cat([b, torch.randn_like(b)])
+    for name, state in files.items():
+        torch.save(state, folder / name)
+    return folder
+
+
+def test_a_published_monodepth2_folder_loads_for_training_predict_and_eval(synth_root, tmp_path, capsys):
+    from r4dyn.train.checkpoint import monodepth2_checkpoint
+
+    torch.manual_seed(7)
+    src_depth, src_pose = DepthNet(), PoseNet()
+    folder = _published_monodepth2_folder(tmp_path / "mono_640x192", src_depth, src_pose)
+    assert torch.load(folder / "pose.pth")["net.3.weight"].shape == (12, 256, 1, 1)
+    depth, pose = build_models(TrainConfig().replace({"data.size_wh": (64, 64),
+                                                         "model.init_from": f"monodepth2:{folder}"}))
+    image = torch.rand(1, 3, 64, 64)
+    for net in (src_depth, depth, src_pose, pose):
+        net.eval()
+    with torch.no_grad():
+        assert torch.equal(src_depth(image)[("disp", 0)], depth(image)[("disp", 0)])
+        assert torch.equal(src_pose(image, image)[1], pose(image, image)[1])  # the first frame's transform
+    ckpt = load_checkpoint(folder)  # predict / eval / viz / export read a folder through this
+    cfg = TrainConfig.from_dict(ckpt["config"])
+    assert cfg.data.size_wh == (640, 192) and cfg.eval.median_scaling and cfg.preset == "monodepth2"
+    assert all(torch.equal(v, src_depth.state_dict()[k]) for k, v in ckpt["depth_net"].items())
+    for name in ("pose.pth", "pose_encoder.pth"):  # how most released models ship: depth only
+        (folder / name).unlink()
+    assert "pose_net" not in monodepth2_checkpoint(folder)
+    frame = next((synth_root / "samples" / "CAM_FRONT").glob("*.jpg"))
+    assert main(["predict", str(folder), str(frame), "--out", str(tmp_path / "pred")]) == 0
+    assert (tmp_path / "pred" / f"{frame.stem}_depth.npy").is_file()
+    assert main(["eval", str(folder), "--data", f"nuscenes:{synth_root}", "--split", "all", "--out",
+                 str(tmp_path / "ev")]) == 0
+    assert (tmp_path / "ev" / "metrics.json").is_file()
+    assert main(["export", str(folder), "--out", str(tmp_path / "w.pt")]) == 0
+    capsys.readouterr()
+    bad = torch.load(folder / "depth.pth")
+    bad["decoder.10.conv.weight"] = torch.zeros(1, 8, 3, 3)  # one tensor of another shape (16 input channels)
+    torch.save(bad, folder / "depth.pth")
+    assert main(["predict", str(folder), str(frame), "--out", str(tmp_path / "pred2")]) == 2
+    err = capsys.readouterr().err
+    assert "dispconv.0.weight [1, 8, 3, 3] vs [1, 16, 3, 3]" in err and "depth.pth" in err
+    assert len(err.strip().splitlines()) == 1
+
+
 def test_checkpoints_keep_last_link_and_export(synth_root, tmp_path, capsys):
     import os
 

@@ -20,10 +20,13 @@ from typing import Any
 import numpy as np
 import torch
 
+from r4dyn.models import DepthNet, PoseNet
+from r4dyn.models.monodepth2 import is_monodepth2_folder, load_monodepth2, monodepth2_size_wh
+from r4dyn.train.config import load_preset
 from simradar.errors import UserError
 
 __all__ = ["EXPORT_FORMAT", "capture_rng_state", "checkpoint_path", "export_weights", "load_checkpoint",
-           "require_training_state", "restore_rng_state", "save_checkpoint"]
+           "monodepth2_checkpoint", "require_training_state", "restore_rng_state", "save_checkpoint"]
 
 CHECKPOINT_DIR = "checkpoints"
 LAST = "last.ckpt"
@@ -143,6 +146,8 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     (random bytes, text), a truncated or corrupt torch file or not an r4dyn checkpoint (no ``config`` /
     ``depth_net``).
     """
+    if is_monodepth2_folder(path) and not _checkpoint_file(path).is_file():
+        return monodepth2_checkpoint(path)
     p = _checkpoint_file(path)
     if not p.is_file():
         raise UserError(f"no checkpoint at {p}")
@@ -164,6 +169,28 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     if not isinstance(ckpt, dict) or "config" not in ckpt or "depth_net" not in ckpt:
         raise UserError("not an r4dyn checkpoint (a torch file without config / depth_net)", p)
     return ckpt
+
+
+def monodepth2_checkpoint(folder: str | Path) -> dict[str, Any]:
+    """A Monodepth2 model folder (``encoder.pth`` + ``depth.pth``, with ``pose_encoder.pth`` + ``pose.pth`` when
+    present) as a weights-only checkpoint: the ``monodepth2`` preset's config at the model's training size (its
+    ``encoder.pth`` entries; median-scaled evaluation, as Monodepth2's mono models need), our networks' state dicts
+    (:func:`r4dyn.models.monodepth2.load_monodepth2`). So predict, eval, viz and export take a released model's
+    folder as they take a run."""
+    folder = Path(folder)
+    w, h = monodepth2_size_wh(folder)
+    try:
+        cfg = load_preset("monodepth2").replace({"data.size_wh": (w, h)})
+    except ValueError as exc:  # a training size the network cannot take (not a multiple of 32)
+        raise UserError(f"encoder.pth gives the training size {w}x{h}: {exc}", folder) from None
+    depth = DepthNet(None, radar_input=False)
+    pose = PoseNet(None) if (folder / "pose_encoder.pth").is_file() and (folder / "pose.pth").is_file() else None
+    load_monodepth2(depth, pose, folder)
+    out = {"format": EXPORT_FORMAT, "step": None, "config": cfg.to_dict(), "depth_net": depth.state_dict(),
+           "source": f"Monodepth2 model folder {folder}"}
+    if pose is not None:
+        out["pose_net"] = pose.state_dict()
+    return out
 
 
 def upgrade_checkpoint(path: str | Path, out: str | Path) -> Path | None:
