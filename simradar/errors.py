@@ -49,6 +49,15 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, raised in the main process of a command (its workers keep the default action: they just end)."""
 
 
+class Stopped(KeyboardInterrupt):
+    """A command that caught a stop signal and ended cleanly (e.g. training saved a checkpoint at the step boundary):
+    the boundary prints ``message`` and returns ``code`` (143 for SIGTERM, 130 for SIGINT)."""
+
+    def __init__(self, message: str, code: int) -> None:
+        super().__init__(message)
+        self.message, self.code = message, int(code)
+
+
 def run_with_boundary(tool: str, fn, interrupted: str | None = None) -> int:
     """The top-level error boundary of a command line tool: ``fn()`` (its exit code), with a :class:`UserError` or a
     user-fixable OSError (:func:`os_error_line`) printed as ``TOOL: error: <one line>`` and exit code 2; anything
@@ -73,6 +82,9 @@ def run_with_boundary(tool: str, fn, interrupted: str | None = None) -> int:
         print(f"{tool}: error: {line}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
+        if isinstance(exc, Stopped):
+            print(f"{tool}: {exc.message}", file=sys.stderr)
+            return exc.code
         if isinstance(exc, Terminated):
             print(f"{tool}: terminated (SIGTERM); a rerun resumes", file=sys.stderr)
             return 143

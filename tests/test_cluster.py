@@ -142,3 +142,26 @@ def test_nuscenes_shards_in_parallel_write_the_full_runs_sweeps_and_the_derived_
     assert _digest(sharded / tables, ("*.json",)) == _digest(full / tables, ("*.json",))  # written by the last shard
     merged = json.loads((sharded / "RADAR_FRONT_SIM_meta.json").read_text())
     assert merged["merged_from_shards"] == 2 and merged["tables"] == tables
+
+
+def test_the_training_job_requeues_itself_when_training_stopped_before_the_time_limit(tmp_path):
+    """cluster/slurm_train.sh with stand-ins for srun, r4dyn and scontrol: exit 143 (SIGTERM handled, checkpoint
+    saved) requeues the job, any other exit is the job's."""
+    script = REPO / "cluster" / "slurm_train.sh"
+    log = tmp_path / "calls.log"
+    for name, body in (("srun", '"$@"'), ("scontrol", f'echo "scontrol $*" >> {log}')):
+        (tmp_path / name).write_text(f"#!/usr/bin/env bash\n{body}\n")
+        (tmp_path / name).chmod(0o755)
+    for code, requeued in ((143, True), (0, False), (2, False)):
+        fake = tmp_path / f"r4dyn{code}"
+        fake.write_text(f'#!/usr/bin/env bash\necho "r4dyn $*" >> {log}\nexit {code}\n')
+        fake.chmod(0o755)
+        log.write_text("")
+        env = {**os.environ, "SRUN": str(tmp_path / "srun"), "SCONTROL": str(tmp_path / "scontrol"),
+               "R4DYN": str(fake), "SLURM_JOB_ID": "77"}
+        run = subprocess.run(["bash", str(script), "--preset", "r4dyn-li", "--out", "/x"], env=env,
+                             capture_output=True, text=True)
+        calls = log.read_text().splitlines()
+        assert calls[0] == "r4dyn train --preset r4dyn-li --out /x"
+        assert ("scontrol requeue 77" in calls) == requeued
+        assert run.returncode == (0 if requeued else code)

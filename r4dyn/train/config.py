@@ -227,6 +227,9 @@ class RunConfig:
 
     num_workers: int = field(default=0, metadata=RESUME)
     checkpoint_every: int = field(default=1000, metadata=RESUME)
+    #: also a checkpoint when this many minutes passed since the last (0: off): a run killed after the scheduler's
+    #: grace period, or on a node failure, loses at most this much work
+    checkpoint_minutes: float = field(default=30.0, metadata=RESUME)
     keep_last: int = field(default=3, metadata=RESUME)
     amp: bool = False
     amp_dtype: str = "bf16"
@@ -241,6 +244,8 @@ class RunConfig:
         _at_least(self, 1, "checkpoint_every", "log_every", "image_every", "val_samples")
         if self.keep_last < 0:
             raise ValueError(f"keep_last must be >= 0 (0 keeps every step checkpoint), got {self.keep_last}")
+        if not self.checkpoint_minutes >= 0:
+            raise ValueError(f"checkpoint_minutes must be >= 0 (0: off), got {self.checkpoint_minutes}")
         _at_least(self, 0, "num_workers", "val_every")
         _one_of(self, "amp_dtype", AMP_DTYPES)
 
@@ -351,6 +356,7 @@ LEGACY_KEYS: dict[str, str] = {
     "day_clear_only": "data.day_clear_only", "use_sweeps": "data.use_sweeps", "target_stride": "data.target_stride",
     "median_scaling": "eval.median_scaling",
     "num_workers": "run.num_workers", "checkpoint_every": "run.checkpoint_every", "keep_last": "run.keep_last",
+    "checkpoint_minutes": "run.checkpoint_minutes",
     "amp": "run.amp", "amp_dtype": "run.amp_dtype", "tensorboard": "run.tensorboard", "val_every": "run.val_every",
     "val_samples": "run.val_samples", "log_every": "run.log_every", "image_every": "run.image_every",
 }

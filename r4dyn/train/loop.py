@@ -36,9 +36,11 @@ from __future__ import annotations
 
 import os
 import random
+import signal
 import sys
+import threading
 import time
-from contextlib import nullcontext
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -67,7 +69,7 @@ from r4dyn.train.checkpoint import (
 from r4dyn.train.config import FORK_FIELDS, TrainConfig
 from r4dyn.train.model import R4DynModel, train_step
 from r4dyn.train.runlog import LOG_NAME, TENSORBOARD_DIR, VAL_LOG_NAME, RunLog, step_record
-from simradar.errors import UserError
+from simradar.errors import Stopped, Terminated, UserError
 from simradar.io.atomic import folder_lock
 
 __all__ = ["FORK_FIELDS", "LOG_NAME", "TENSORBOARD_DIR", "VAL_LOG_NAME", "build_models", "check_dataset",
@@ -260,6 +262,7 @@ class _Run:
     vals: list[dict[str, Any]] = field(default_factory=list)
     record: dict[str, Any] = field(default_factory=dict)
     last_path: Path | None = None
+    last_save_s: float = field(default_factory=time.monotonic)  # when the last checkpoint was written (or the start)
 
     def state(self) -> dict[str, Any]:
         st = {"step": self.step, "epoch": self.step // self.spe, "steps_per_epoch": self.spe,
@@ -375,9 +378,55 @@ def _after_step(run: _Run, out, epoch: int, lr: float, batch_size: int, dt: floa
             run.vals.append({"step": run.step, "epoch": epoch, **validator(run.depth_net, run.pose_net)})
             run.log.val(run.vals[-1])
             validated = True
-    if run.rank == 0 and (run.step % run.cfg.run.checkpoint_every == 0 or run.step == run.total):
+    minutes = run.cfg.run.checkpoint_minutes
+    due = minutes > 0 and time.monotonic() - run.last_save_s >= 60.0 * minutes
+    if run.rank == 0 and (run.step % run.cfg.run.checkpoint_every == 0 or run.step == run.total or due):
         run.last_path = save_checkpoint(run.out, run.state(), run.cfg.run.keep_last)
+        run.last_save_s = time.monotonic()
     return validated
+
+
+class _StopRequest:
+    """SIGINT / SIGTERM during training: the first one asks the loop to stop at the next step boundary (a
+    checkpoint there, then :class:`simradar.errors.Stopped`); a second one interrupts at once."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def _handler(self, signum, frame) -> None:
+        if self.signum is not None:  # asked twice: stop now, without waiting for the step
+            raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
+        self.signum = signum
+
+    @contextmanager
+    def installed(self):
+        if threading.current_thread() is not threading.main_thread():  # handlers live in the main thread only
+            yield self
+            return
+        previous = {sig: signal.signal(sig, self._handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield self
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+
+    def agreed(self, run: _Run) -> bool:
+        """Whether to stop now; under torchrun every rank stops at the same step (the flag is reduced)."""
+        flag = self.signum is not None
+        if run.world > 1:
+            t = torch.tensor([1.0 if flag else 0.0], device=run.dev)
+            torch.distributed.all_reduce(t, op=torch.distributed.ReduceOp.MAX)
+            flag = bool(t.item() > 0)
+            if flag and self.signum is None:
+                self.signum = signal.SIGTERM  # another rank was signalled
+        return flag
+
+
+def _ignore_stop_signals(_worker_id: int) -> None:
+    """DataLoader workers leave SIGINT / SIGTERM to the main process, which stops at a step boundary (a Ctrl-C or a
+    scheduler's SIGTERM reaches the whole process group)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def train(cfg: TrainConfig | None, dataset: Dataset, out_dir: str | Path, max_steps: int | None = None,
@@ -427,36 +476,21 @@ def _train(cfg, dataset, out_dir, max_steps, resume, progress, device, validator
     run = _start(cfg, dataset, out_dir, max_steps, resume, fork_from, device, progress)
     run.depth_net.train()
     run.pose_net.train()
+    request = _StopRequest()
     try:
-        while run.step < run.total and not stopped:
-            epoch, first = divmod(run.step, run.spe)
-            dataset.set_epoch(epoch)
-            use_radar = radar_active(run.cfg, epoch)
-            if use_radar and run.cfg.optim.radar_reset and epoch == run.cfg.schedule.radar_start_epoch and first == 0:
-                run.opt.state.clear()  # a fresh Adam for the radar phase: no moments of the photometric-only phase
-            batches = rank_batches(len(dataset), run.cfg.optim.batch_size, run.cfg.seed, epoch, run.world, run.rank)
-            # the loader's own generator: each new iterator draws its base seed from it, not from the global
-            # torch RNG (a resumed run makes one more iterator, which moved the checkpoint's RNG state)
-            loader = DataLoader(dataset, batch_sampler=batches[first: first + (run.total - run.step)],
-                                num_workers=run.cfg.run.num_workers, collate_fn=default_collate,
-                                pin_memory=run.dev.type == "cuda",
-                                generator=_generator(_LOADER_SALT, run.cfg.seed, epoch))
-            t0 = time.perf_counter()
-            for batch in loader:
-                lr = run.opt.param_groups[0]["lr"]
-                out = _optimise(run, batch, use_radar)
-                dt, t0 = time.perf_counter() - t0, time.perf_counter()
-                if _after_step(run, out, epoch, lr, batch[S.IMAGE].shape[0], dt, use_radar, validator):
-                    t0 = time.perf_counter()
-                if deadline is not None and run.step < run.total and time.monotonic() >= deadline:
-                    stopped = True
-                    break
+        with request.installed():
+            stopped = _epochs(run, dataset, validator, deadline, request)
     finally:
         if run.log is not None:
             run.log.close()
     saved_here = run.last_path is not None and run.last_path == checkpoint_path(run.out, run.step)
     if run.rank == 0 and ((run.last_path is None and not run.resumed) or (stopped and not saved_here)):
         run.last_path = save_checkpoint(run.out, run.state(), run.cfg.run.keep_last)
+    if request.signum is not None:
+        name = signal.Signals(request.signum).name
+        raise Stopped(f"stopped by {name} at step {run.step} of {run.total}"
+                      + (f": checkpoint {run.last_path} saved" if run.rank == 0 else "")
+                      + "; rerun the same command to resume", 143 if request.signum == signal.SIGTERM else 130)
     timed = run.times[1:] if len(run.times) > 1 else run.times
     components = {k: v for k, v in run.record.items() if k not in ("step", "epoch", "lr", "samples_per_s")}
     return {"step": run.step, "epoch": run.step // run.spe, "loss": run.losses[-1] if run.losses else None,
@@ -465,6 +499,39 @@ def _train(cfg, dataset, out_dir, max_steps, resume, progress, device, validator
             "total_steps": run.total, "seconds_per_step": float(np.mean(timed)) if timed else None,
             "device": str(run.dev), "world_size": run.world, "depth_net": run.depth_net, "pose_net": run.pose_net,
             "stopped": stopped}
+
+
+def _epochs(run: _Run, dataset, validator, deadline: float | None, request: _StopRequest) -> bool:
+    """The steps from ``run.step`` to ``run.total``; True when a deadline or a stop signal ended them early (at a
+    step boundary)."""
+    stopped = False
+    while run.step < run.total and not stopped:
+        epoch, first = divmod(run.step, run.spe)
+        dataset.set_epoch(epoch)
+        use_radar = radar_active(run.cfg, epoch)
+        if use_radar and run.cfg.optim.radar_reset and epoch == run.cfg.schedule.radar_start_epoch and first == 0:
+            run.opt.state.clear()  # a fresh Adam for the radar phase: no moments of the photometric-only phase
+        batches = rank_batches(len(dataset), run.cfg.optim.batch_size, run.cfg.seed, epoch, run.world, run.rank)
+        # the loader's own generator: each new iterator draws its base seed from it, not from the global
+        # torch RNG (a resumed run makes one more iterator, which moved the checkpoint's RNG state)
+        loader = DataLoader(dataset, batch_sampler=batches[first: first + (run.total - run.step)],
+                            num_workers=run.cfg.run.num_workers, collate_fn=default_collate,
+                            pin_memory=run.dev.type == "cuda", worker_init_fn=_ignore_stop_signals,
+                            generator=_generator(_LOADER_SALT, run.cfg.seed, epoch))
+        t0 = time.perf_counter()
+        for batch in loader:
+            lr = run.opt.param_groups[0]["lr"]
+            out = _optimise(run, batch, use_radar)
+            dt, t0 = time.perf_counter() - t0, time.perf_counter()
+            if _after_step(run, out, epoch, lr, batch[S.IMAGE].shape[0], dt, use_radar, validator):
+                t0 = time.perf_counter()
+            if deadline is not None and run.step < run.total and time.monotonic() >= deadline:
+                stopped = True
+                break
+            if run.step < run.total and request.agreed(run):
+                stopped = True
+                break
+    return stopped
 
 
 def _wrap_ddp(cfg: TrainConfig, depth_net, pose_net, dev: torch.device, world: int):
