@@ -597,8 +597,8 @@ def main(argv: list[str] | None = None) -> int:
 #: The Ctrl-C line of each command (exit 130). Every file is written to a temporary name and renamed, so what an
 #: interrupted command leaves is whole; train's rerun continues from its last checkpoint.
 INTERRUPTED_LINES = {
-    "train": "interrupted again before the step ended: no checkpoint of this step; the same command resumes from "
-             "the last checkpoint written, if any",
+    "train": "interrupted inside a step (a second Ctrl-C): no checkpoint of that step; the same command resumes "
+             "from the last checkpoint written, if any",
     "cache": "interrupted; the items already written are kept, rerun the same command to complete the cache",
     "predict": "interrupted; the depth maps already written are kept",
     "eval": "interrupted; its files are written whole or not at all: rerun it",

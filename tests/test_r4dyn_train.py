@@ -160,8 +160,7 @@ def test_cli_ctrl_c_is_one_line_and_a_rerun_resumes(synth_root, tmp_path, capsys
             "--max-steps", "3", "--out", str(tmp_path / "run")]
     assert main(args) == 130
     err = capsys.readouterr().err
-    assert "Traceback" not in err and err.strip().splitlines()[-1] == (
-        "r4dyn: interrupted; the checkpoints already written are kept, rerun the same command to resume")
+    assert "Traceback" not in err and err.strip().splitlines()[-1] == f"r4dyn: {r4dyn.cli.INTERRUPTED_LINES['train']}"
     ckpts = tmp_path / "run" / "checkpoints"
     assert sorted(p.name for p in ckpts.iterdir()) == ["last.ckpt", "step_0000001.ckpt", "step_0000002.ckpt"]
     monkeypatch.setattr(loop, "_optimise", real)
