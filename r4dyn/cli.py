@@ -392,7 +392,7 @@ def _median_flag(value: str) -> bool | None:
 
 
 def _eval_compare(args: argparse.Namespace) -> int:
-    from r4dyn.eval.compare import is_metrics_json, run_compare
+    from r4dyn.eval.compare import is_metrics_json, run_compare, scaling_note
     from r4dyn.eval.run import evaluate, open_nuscenes
 
     check_output_dir(args.out)
@@ -422,6 +422,9 @@ def _eval_compare(args: argparse.Namespace) -> int:
     except UserError as exc:
         raise UserError(str(exc)) from None
     print(paths["md"].read_text(), end="")
+    note = scaling_note(entries)
+    if note is not None:
+        print(f"r4dyn: warning: {note}", file=sys.stderr)
     print(f"r4dyn: {len(entries)} entries compared (baseline {entries[0].name}) -> {paths['md']}", file=sys.stderr)
     return 0
 

@@ -46,12 +46,33 @@ def _metrics(abs_rel, rmse=5.0, d1=0.8):
     return {"abs_rel": abs_rel, "sq_rel": 1.0, "rmse": rmse, "rmse_log": 0.3, "d1": d1, "d2": 0.9, "d3": 0.95}
 
 
-def _write_doc(path, name, results):
+def _write_doc(path, name, results, median_scaling=None):
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({"format": "r4dyn-results/1", "name": name, "info": {"preset": "baseline",
-                                                                                    "images": 3},
-                                "results": results}))
+    info = {"preset": "baseline", "images": 3}
+    if median_scaling is not None:
+        info["median_scaling"] = median_scaling
+    path.write_text(json.dumps({"format": "r4dyn-results/1", "name": name, "info": info, "results": results}))
     return path
+
+
+def test_compare_marks_median_scaled_entries_and_warns_when_it_mixes_them(tmp_path, capsys):
+    """A median-scaled entry (the paper's M*) is given the true scale per image: its row carries the mark, and a
+    comparison of scaled with unscaled entries says first that its improvements compare two protocols."""
+    res = {"all": {"All": _metrics(0.25)}}
+    plain = _write_doc(tmp_path / "a" / "metrics.json", "plain", res, median_scaling=False)
+    scaled = _write_doc(tmp_path / "b" / "metrics.json", "scaled", {"all": {"All": _metrics(0.125)}},
+                        median_scaling=True)
+    assert main(["eval", str(plain), "--compare", str(scaled), "--out", str(tmp_path / "mixed")]) == 0
+    captured = capsys.readouterr()
+    md = (tmp_path / "mixed" / "compare.md").read_text()
+    assert "| scaled (M*) | 0.125 |" in md and "| plain | 0.250 |" in md
+    assert md.index("**Warning: mixed scaling: scaled median-scaled (M*), plain not") < md.index("## All points")
+    assert "r4dyn: warning: mixed scaling" in captured.err
+    also = _write_doc(tmp_path / "c" / "metrics.json", "also", res, median_scaling=True)
+    assert main(["eval", str(scaled), "--compare", str(also), "--out", str(tmp_path / "same")]) == 0
+    captured = capsys.readouterr()
+    md = (tmp_path / "same" / "compare.md").read_text()
+    assert "# Comparison (baseline: scaled (M*))" in md and "Warning" not in md and "warning" not in captured.err
 
 
 def test_compare_hand_written_metrics(tmp_path, capsys):

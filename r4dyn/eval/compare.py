@@ -44,8 +44,8 @@ from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_bytes, atomic_write_text
 from simradar.io.owned import check_own_files, with_md_fingerprint, with_png_fingerprint
 
-__all__ = ["GENERIC_DIRS", "default_out_dir", "entry_names", "is_metrics_json", "load_metrics_json",
-           "render_compare", "run_compare", "write_compare"]
+__all__ = ["GENERIC_DIRS", "MEDIAN_MARK", "default_out_dir", "entry_names", "is_metrics_json", "load_metrics_json",
+           "marked", "median_scaled", "render_compare", "run_compare", "scaling_note", "write_compare"]
 
 #: Folder names skipped when an ancestor folder names a duplicated entry.
 GENERIC_DIRS = frozenset({"checkpoints", "eval", "compare", "viz"})
@@ -111,12 +111,43 @@ def default_out_dir(first: str | Path) -> Path:
     return (p.parent if p.is_file() else p) / "compare"
 
 
+#: The paper's mark of a median-scaled row (per-image scale from the ground truth's median; the M* rows of R4Dyn's
+#: tables): appended to the names of such entries in every table and chart.
+MEDIAN_MARK = " (M*)"
+
+
+def median_scaled(entry: Results) -> bool | None:
+    """Whether an entry was scored with per-image median scaling (None: the entry does not say)."""
+    v = entry.info.get("median_scaling")
+    return None if v is None else bool(v)
+
+
+def marked(entries: Sequence[Results]) -> list[Results]:
+    """The entries with :data:`MEDIAN_MARK` on the names of the median-scaled ones (for display)."""
+    return [e.renamed(e.name + MEDIAN_MARK) if median_scaled(e) else e for e in entries]
+
+
+def scaling_note(entries: Sequence[Results]) -> str | None:
+    """One line when the comparison mixes median-scaled and unscaled entries (their relative improvements then
+    compare two protocols: a median-scaled entry is given the true scale per image), else None."""
+    scaled = [e.name for e in entries if median_scaled(e)]
+    plain = [e.name for e in entries if median_scaled(e) is False]
+    if scaled and plain:
+        return (f"mixed scaling: {', '.join(scaled)} median-scaled (M*), {', '.join(plain)} not: the improvements "
+                "between them compare two protocols (evaluate all with the same --median-scaling)")
+    return None
+
+
 def render_compare(entries: Sequence[Results]) -> str:
-    """compare.md: headline, class and conditions tables, improvements relative to the first entry."""
+    """compare.md: headline, class and conditions tables, improvements relative to the first entry; median-scaled
+    entries carry the paper's M* mark, and a comparison that mixes them with unscaled ones says so first."""
+    note = scaling_note(entries)
+    entries = marked(entries)
     baseline = entries[0].name
     present = [c for c in SUBSETS if any(k[0] == c for e in entries for k in e.metrics)]
     return (f"# Comparison (baseline: {baseline})\n\n"
-            f"## All points\n\n{headline_table(entries, baseline=baseline, cars=True)}\n"
+            + (f"**Warning: {note}.**\n\n" if note else "")
+            + f"## All points\n\n{headline_table(entries, baseline=baseline, cars=True)}\n"
             f"## Class-wise depth metrics (subset all)\n\n"
             f"{class_table(entries, GROUPS, TABLE_METRICS, baseline=baseline)}\n"
             f"## Conditions (All points)\n\n{condition_table(entries, present, baseline=baseline)}")
@@ -137,6 +168,7 @@ def write_compare(out_dir: str | Path, entries: Sequence[Results]) -> dict[str, 
     out.mkdir(parents=True, exist_ok=True)
     write_results_set(paths["json"], entries, tool=TOOL)
     atomic_write_text(paths["md"], with_md_fingerprint(render_compare(entries), TOOL))
+    entries = marked(entries)
     per_group = {e.name: {g: m for (s, g), m in e.metrics.items() if s == "all" and g != ALL} for e in entries}
     counted = [{g: e.count("all", g) for g in (ALL, *GROUPS)} for e in entries]
     same = all(c == counted[0] for c in counted)  # the usual case: every entry scored on the same frames
