@@ -45,3 +45,39 @@ def test_wheel_in_a_fresh_venv(tmp_path):
     _run([venv / "bin" / "r4dyn", "train", "--data", f"kitti:{work / 'world' / 'kitti'}", "--out", work / "run",
           "--max-steps", "2", "--batch-size", "1", "--set", "size_wh=[64,64]", "--quiet"], work)
     assert (work / "run" / "checkpoints" / "step_0000002.ckpt").is_file()
+
+
+def test_a_broken_open3d_is_reported_with_the_loaders_message_and_the_system_package(monkeypatch):
+    """open3d installed but its libusb missing (a fresh Debian) was reported as "not installed", whose advice
+    (reinstall) does not help; a package that is truly absent still gets the pip line."""
+    import importlib
+
+    import pytest
+
+    from simradar.errors import UserError
+    from simradar.synth import deps
+
+    real = importlib.import_module
+
+    def fake(name, *a, **k):
+        if name == "open3d":
+            raise ImportError("libusb-1.0.so.0: cannot open shared object file: No such file or directory")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(deps.importlib, "import_module", fake)
+    with pytest.raises(UserError) as exc:
+        deps.require_synth_extra("simradar synth")
+    line = str(exc.value)
+    assert "open3d is installed but does not load (libusb-1.0.so.0: cannot open shared object file" in line
+    assert "apt-get install libusb-1.0-0" in line and "pip install" not in line
+
+    def absent(name, *a, **k):
+        if name == "trimesh":
+            raise ModuleNotFoundError("No module named 'trimesh'", name="trimesh")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(deps.importlib, "import_module", absent)
+    with pytest.raises(UserError, match=r"needs the synth extra \(trimesh not installed\): pip install"):
+        deps.require_synth_extra("simradar synth")
+    assert deps.system_package_for("libGL.so.1: cannot open shared object file: No such file") == "libgl1"
+    assert deps.system_package_for("undefined symbol: foo") is None
