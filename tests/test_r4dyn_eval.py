@@ -48,6 +48,17 @@ def test_median_scaling_fixes_scale() -> None:
     assert m["d1"] == 1.0
 
 
+def test_the_models_own_scale_is_recorded_before_any_scaling() -> None:
+    """raw_ratios: median(GT) / median(prediction) per image whether or not the metrics are median-scaled (eval
+    prints their median: the prediction's scale, which a median-scaled table hides)."""
+    for scaling in (False, True):
+        acc = MetricAccumulator(median_scaling=scaling)
+        acc.add(GT, GT / 2.0)  # half the depth: a ratio of 2
+        acc.add(GT, GT * 4.0)  # four times: 0.25
+        assert acc.raw_ratios == pytest.approx([2.0, 0.25])
+        assert acc.ratios == (pytest.approx([2.0, 0.25]) if scaling else [1.0, 1.0])
+
+
 def test_clip_and_gt_range() -> None:
     # gt 0 and 100 are dropped (not in (1e-3, 80)); pred 200 clipped to 80 at gt 40.
     gt = np.array([0.0, 100.0, 40.0, 10.0])

@@ -212,7 +212,9 @@ def test_cli_eval_outputs(scene, tmp_path, capsys):
     assert main(["eval", str(run), "--data", f"nuscenes:{root}", "--split", "all", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "| Method | AbsRel | SqRel | RMSE | RMSElog | δ<1.25 | δ<1.25² | δ<1.25³ |" in printed  # headline row
-    assert "| Method | Cars AbsRel |" in printed and "| run |" in printed
+    assert "| Class | AbsRel | SqRel | RMSE | RMSElog | δ<1.25 | images | points |" in printed  # classes as rows
+    assert "\n| Cars | " in printed and "| run |" in printed
+    assert "Scale: median(LiDAR) / median(prediction) per image" in printed
     assert sorted(p.name for p in out.iterdir()) == ["classes.png", "metrics.json", "metrics.md"]
     text = (out / "metrics.json").read_text()
     doc = json.loads(text)

@@ -153,6 +153,8 @@ class MetricAccumulator:
         self._images: dict[tuple[Hashable, str], int] = {}
         self._points: dict[tuple[Hashable, str], int] = {}
         self.ratios: list[float] = []
+        #: per image median(GT) / median(prediction) before any scaling (the model's own scale; 1 = metric)
+        self.raw_ratios: list[float] = []
 
     def add(
         self,
@@ -171,6 +173,8 @@ class MetricAccumulator:
         if gt_v.size == 0:
             return float("nan")
         self.ratios.append(ratio)
+        raw_pred = np.asarray(pred, dtype=np.float64).ravel()[valid]
+        self.raw_ratios.append(float(np.median(gt_v) / np.median(raw_pred)))
         groups: dict[str, np.ndarray] = {ALL: np.ones(gt_v.size, dtype=bool)}
         for name, m in (masks or {}).items():
             m = np.asarray(m, dtype=bool).ravel()

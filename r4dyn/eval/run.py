@@ -25,7 +25,7 @@ seven-metric headline row, the conditions and the class tables, the same text ``
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +38,7 @@ from r4dyn.eval.conditions import CONDITIONS
 from r4dyn.eval.groundtruth import GroundTruth, native_ground_truth
 from r4dyn.eval.metrics import ALL, MetricAccumulator
 from r4dyn.eval.report import class_bar_chart
-from r4dyn.eval.results import Results, class_table, condition_table, headline_table, write_results
+from r4dyn.eval.results import METRIC_LABELS, Results, condition_table, headline_table, write_results
 from r4dyn.eval.score import add_prediction
 from r4dyn.eval.structure import StructureTally
 from r4dyn.eval.upsample import upsample_depth
@@ -139,14 +139,33 @@ def evaluate(checkpoint: str | Path, dataroot: str | Path, version: str, split: 
     bar.close()
     info = {"preset": cfg.preset, "median_scaling": bool(median_scaling), "samples": n, "images": len(acc.ratios),
             "split": split, "version": version, "size_wh": list(cfg.data.size_wh), "gt_resolution": "native",
-            "structure": structure.result()}
+            "structure": structure.result(), "scale_median": _scale_median(acc)}
     if cfg.data.radar_input:  # which sensor the radar input came from (a model trained on another channel)
         info["radar_input_channel"] = radar_channel or cfg.data.radar_input_channel
     return results_from_accumulator(name, acc, info)
 
 
+def _scale_median(acc) -> float | None:
+    """The median over images of median(LiDAR depth) / median(predicted depth), before median scaling."""
+    return float(np.median(acc.raw_ratios)) if acc.raw_ratios else None
+
+
+def class_rows(results: Results, groups: Sequence[str] = TABLE_GROUPS, metrics: Sequence[str] = TABLE_METRICS,
+               subset: str = "all") -> str:
+    """One result's class-wise metrics with the class groups as rows (and their image and point counts)."""
+    head = ["Class", *(METRIC_LABELS[m] for m in metrics), "images", "points"]
+    lines = ["| " + " | ".join(head) + " |", "|:---|" + "---:|" * (len(head) - 1)]
+    for g in groups:
+        images, points = results.count(subset, g)
+        vals = [results.value(subset, g, m) for m in metrics]
+        cells = ["-" if not np.isfinite(v) else f"{v:.3f}" for v in vals]
+        lines.append(f"| {g} | " + " | ".join([*cells, str(images), str(points)]) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def render_markdown(results: Results) -> str:
-    """metrics.md: the seven-metric headline row, the conditions table and the class table of one result."""
+    """metrics.md: the seven-metric headline row, the model's own depth scale, the conditions table and the class
+    table (classes as rows) of one result."""
     info = results.info
     present = [s for s in SUBSETS if any(k[0] == s for k in results.metrics)]
     st = info.get("structure") or {}
@@ -155,13 +174,17 @@ def render_markdown(results: Results) -> str:
     lines = [f"# Depth metrics: {results.name}", "",
              f"{info.get('images', '?')} images of split {info.get('split', '?')}; ground truth at the native "
              f"camera resolution, {source}; median scaling {'on' if info.get('median_scaling') else 'off'}."]
+    if info.get("scale_median") is not None:
+        lines.append(f"Scale: median(LiDAR) / median(prediction) per image, median over images "
+                     f"{info['scale_median']:.2f} before any scaling (1 = metric; above 1 the depth is too near).")
     if st.get("images"):
-        lines.append(f"Structure: top third farther than the bottom quarter on {100 * st['top_farther_share']:.0f} % "
-                     f"of {st['images']} images (median ratio {st['top_over_road_median']:.2f}).")
+        lines.append(f"Structure: top third of the image farther than its bottom quarter on "
+                     f"{100 * st['top_farther_share']:.0f} % of {st['images']} images (median top / bottom depth "
+                     f"{st['top_over_road_median']:.2f}; a check of the map's layout, not of its scale).")
     return "\n".join(lines) + "\n\n" + (
         f"## All points\n\n{headline_table([results])}\n"
         f"## Conditions (All points)\n\n{condition_table([results], present)}\n"
-        f"## Class-wise depth metrics (subset all)\n\n{class_table([results], TABLE_GROUPS, TABLE_METRICS)}")
+        f"## Class-wise depth metrics (subset all)\n\n{class_rows(results)}")
 
 
 #: The fingerprint of the files r4dyn eval writes.
