@@ -11,6 +11,7 @@ calib) print one line ``r4dyn: error: ...`` and exit with status 2.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -95,13 +96,15 @@ def _train(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     try:  # config, detector boxes file, device: fail here with one line, not inside the loop
         dataset = training_data(kind, root, version, cfg, split=args.split)
+        lead = int(os.environ.get("RANK", "0")) == 0  # under torchrun only rank 0 speaks
         if args.cache is not None:
             if kind != "nuscenes":
                 raise UserError("--cache reads a prepared cache of nuscenes data (built by `r4dyn cache`)")
             from r4dyn.data.prepared import PreparedItems
 
             dataset = PreparedItems(dataset, args.cache)
-        print(f"r4dyn: {dataset.summary()}", file=sys.stderr)
+        if lead:
+            print(f"r4dyn: {dataset.summary()}", file=sys.stderr)
         if args.device is not None:
             import torch
 
@@ -113,7 +116,7 @@ def _train(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     validator, what = run_validator(kind, root, version, cfg, split=args.val_split,
                                     nusc=getattr(dataset, "nusc", None))
-    if cfg.run.val_every > 0:
+    if cfg.run.val_every > 0 and lead:
         print(f"r4dyn: {'warning: ' if validator is None else ''}{what}", file=sys.stderr)
     if args.fork_from is not None and args.resume is not None:
         raise UserError("--fork-from and --resume exclude each other")
@@ -126,10 +129,13 @@ def _train(args: argparse.Namespace) -> int:
         if "cannot fork" not in str(exc):
             raise
         raise UserError(str(exc)) from None
+    if not lead:
+        return 0
     if result["checkpoint"] is None:  # a rerun of a finished run: nothing trained, nothing written
         print(f"r4dyn: step {result['step']}: {args.out} is already trained that far")
     else:
-        print(f"r4dyn: step {result['step']} loss {result['loss']} checkpoint {result['checkpoint']}")
+        loss = "n/a" if result["loss"] is None else f"{result['loss']:.4g}"
+        print(f"r4dyn: step {result['step']} loss {loss} checkpoint {result['checkpoint']}")
     return 0
 
 
