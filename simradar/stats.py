@@ -353,27 +353,38 @@ def format_table(fig_a: dict[str, float], fig_b: dict[str, float], dist: dict[st
     return "\n".join(out) + "\n"
 
 
+def format_figures(fig: dict[str, float], name: str) -> str:
+    """Plain-text aligned table of one set's figures (``simradar stats A`` with no B)."""
+    return "\n".join(_aligned_block([("figure", str(name)), *((k, _fmt(v)) for k, v in fig.items())])) + "\n"
+
+
 def plot_comparison(a: RadarSet, b: RadarSet, names: Sequence[str]) -> bytes:
     """PNG bytes: 2x3 panels (range, azimuth, RCS, points per sweep, |v_comp| histograms as
     densities on shared bins, and a bird's-eye scatter of all used points in the radar frame)."""
+    return plot_sets([a, b], names)
+
+
+def plot_sets(sets: Sequence[RadarSet], names: Sequence[str]) -> bytes:
+    """:func:`plot_comparison` for one or two sets (one: its own histograms and bird's-eye view)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    qa, qb = quantity_samples(a), quantity_samples(b)
+    colors = ("tab:blue", "tab:orange")
+    qs = [quantity_samples(x) for x in sets]
     titles = {"range_m": "range (m)", "azimuth_deg": "azimuth (deg)", "rcs_dbsm": "RCS (dBsm)",
               "points_per_sweep": "points per sweep", "v_comp_abs_mps": "|v_comp| (m/s)"}
     fig = Figure(figsize=(15, 9), dpi=80)
     FigureCanvasAgg(fig)
     axes = fig.subplots(2, 3)
     for ax, key in zip(axes.flat, DISTANCE_QUANTITIES, strict=False):
-        xa, xb = qa[key][np.isfinite(qa[key])], qb[key][np.isfinite(qb[key])]
-        both = np.concatenate([xa, xb])
+        xs = [q[key][np.isfinite(q[key])] for q in qs]
+        both = np.concatenate(xs)
         if len(both):
             lo, hi = float(both.min()), float(both.max())
             if hi <= lo:
                 lo, hi = lo - 0.5, hi + 0.5
             bins = np.linspace(lo, hi, 41)
-            for x, label, color in ((xa, names[0], "tab:blue"), (xb, names[1], "tab:orange")):
+            for x, label, color in zip(xs, names, colors, strict=False):
                 if len(x):
                     ax.hist(x, bins=bins, density=True, histtype="step", linewidth=1.5, color=color,
                             label=f"{label} (n={len(x)})")
@@ -382,8 +393,8 @@ def plot_comparison(a: RadarSet, b: RadarSet, names: Sequence[str]) -> bytes:
         ax.set_xlabel(titles[key])
         ax.set_ylabel("density (share per unit)")
     ax = axes.flat[5]
-    for s, label, color in ((a, names[0], "tab:blue"), (b, names[1], "tab:orange")):
-        pts = s.points()
+    for x, label, color in zip(sets, names, colors, strict=False):
+        pts = x.points()
         ax.scatter(pts["y"], pts["x"], s=2, alpha=0.4, color=color, label=label)
     ax.invert_xaxis()  # y points left: draw left on the left
     ax.set_xlabel("y left (m, radar frame)")
@@ -392,8 +403,8 @@ def plot_comparison(a: RadarSet, b: RadarSet, names: Sequence[str]) -> bytes:
     ax.set_aspect("equal", adjustable="datalim")
     ax.legend(fontsize=8, markerscale=4)
     flt = {True: "the devkit's default filters applied", False: "no filter (every point)"}
-    fig.suptitle(f"{names[0]} ({len(a.raw_counts)} sweeps, {flt[a.filtered]}) vs {names[1]} "
-                 f"({len(b.raw_counts)} sweeps, {flt[b.filtered]})", fontsize=11)
+    fig.suptitle(" vs ".join(f"{n} ({len(x.raw_counts)} sweeps, {flt[x.filtered]})" for x, n in zip(
+        sets, names, strict=False)), fontsize=11)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")

@@ -42,6 +42,23 @@ def test_demo_command_end_to_end(tmp_path, capsys):
     # static world seen from the ego at 10 m/s: relative vx of stationary points is -10 m/s
     static = rec["dyn_prop"] == 1
     assert np.median(rec["vx"][static]) == pytest.approx(-EGO_SPEED_MPS, abs=0.3)
+    # the overlay of the radar on camera 2, and next commands that work as printed (they converted 0 frames)
+    from simradar.io.owned import written_by
+
+    overlay = tmp_path / "radar_on_image_02.png"
+    assert f"radar clusters on camera 2 (frame 1, coloured by depth): {overlay}" in out
+    assert written_by(overlay) == "simradar demo"
+    import cv2
+
+    img = cv2.imread(str(overlay))
+    plain = cv2.imread(str(tmp_path / "kitti_raw" / DATE / DRIVE_NAME / "image_02" / "data" / "0000000001.png"))
+    assert img.shape == plain.shape and (img != plain).any(axis=2).sum() > 50  # dots drawn on the frame
+    nexts = [ln.split("   (")[0].replace("next:", "").strip() for ln in out.splitlines()
+             if ln.startswith(("next:", "      simradar"))]
+    assert [n.split()[:2] for n in nexts] == [["simradar", "kitti"], ["simradar", "stats"]]
+    for cmd in nexts:
+        assert main([*cmd.split()[1:], *(["--no-plot"] if " stats " in f" {cmd} " else [])]) == 0
+    assert "frames converted                           2" in capsys.readouterr().out  # a new conversion
 
 
 def test_demo_camera_sees_the_leading_car_where_the_calibration_projects_it(demo_tree):

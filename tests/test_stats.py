@@ -427,3 +427,21 @@ def test_support_shares_read_lidar_through_the_one_checked_reader(synth_root, tm
     lidar.write_bytes(points.tobytes())
     with pytest.raises(UserError, match="NaN/inf"):
         stats.nuscenes_supports(radar, root, nusc=nusc)
+
+
+def test_one_set_figures_histograms_and_json(tmp_path, capsys):
+    """`simradar stats A` alone (KITTI users have no real radar to compare): A's figures, its histograms and JSON;
+    --check needs a real set and is refused."""
+    folder = _write_set(tmp_path / "sim", [_records([10.0, 20.0, 30.0], [0.0, 0.0, 0.0]),
+                                          _records([10.0, 40.0], [0.0, 0.0])])
+    png, js = tmp_path / "one.png", tmp_path / "one.json"
+    assert _run_cli([str(folder), "--plot", str(png), "--json", str(js)]) == 0
+    out = capsys.readouterr().out
+    rows = {ln.split()[0]: ln.split()[1] for ln in out.splitlines()[2:]}
+    assert out.splitlines()[0].split() == ["figure", "sim"]
+    assert rows["sweeps"] == "2" and float(rows["points_raw_mean"]) == 2.5 and float(rows["range_p50_m"]) == 20.0
+    assert png.read_bytes()[:8] == PNG_SIGNATURE
+    doc = json.loads(js.read_text())
+    assert doc["names"] == ["sim"] and doc["figures"]["A"]["sweeps"] == 2 and "distances" not in doc
+    assert _run_cli([str(folder), "--check", "--no-plot"]) == 2
+    assert "--check compares a real set A with a simulated set B" in capsys.readouterr().err

@@ -55,4 +55,40 @@ def run(args: argparse.Namespace) -> int:
                             workers=args.workers, overwrite=args.overwrite)  # radar sweeps inside the demo tree
     print(f"simradar kitti: {summary.jobs} scans in {len(summary.folders)} folder(s) under {root}", file=sys.stderr)
     print(format_summary(summary.figures, cfg.density.density_percent))
+    overlay = write_overlay(root, Path(args.out) / "radar_on_image_02.png", args.frames // 2)
+    print(f"simradar demo: radar clusters on camera 2 (frame {args.frames // 2}, coloured by depth): {overlay}")
+    print(f"next: simradar kitti {root} --density 0.1% --out {Path(args.out) / 'radar-0.1'}   "
+          "(the same drive at another density, into its own folder)")
+    print(f"      simradar stats {summary.folders[0] / 'data'}   (the simulated sweeps' figures and histograms)")
     return 0
+
+
+def write_overlay(root: Path, path: Path, frame: int) -> Path:
+    """A PNG of the demo drive's camera-2 image ``frame`` with the radar clusters the devkit's filters keep, drawn
+    where they project (their reported positions, z = 0 in the radar frame), coloured by depth."""
+    import cv2
+    import numpy as np
+
+    from simradar.convert import T_velo_from_radar_for
+    from simradar.demo import DATE, DRIVE_NAME
+    from simradar.geometry import project_points
+    from simradar.io.atomic import atomic_write_bytes
+    from simradar.io.kitti import load_raw_calib
+    from simradar.io.owned import check_own_file, with_png_fingerprint
+    from simradar.io.pcd import default_filter_mask, read_radar_pcd
+    from simradar.io.png import encode_image
+    from simradar.synth.camera import preview_overlay
+
+    drive = root / DATE / DRIVE_NAME
+    calib = load_raw_calib(root / DATE)
+    bgr = cv2.imread(str(drive / "image_02" / "data" / f"{frame:010d}.png"), cv2.IMREAD_COLOR)
+    recs = read_radar_pcd(drive / "radar_sim" / "data" / f"{frame:010d}.pcd")
+    recs = recs[default_filter_mask(recs)]
+    xyz = np.column_stack([recs["x"], recs["y"], recs["z"]]).astype(np.float64)
+    uv, depth, inside = project_points(xyz, calib.T_cam2_from_velo @ T_velo_from_radar_for(None), calib.K_cam2,
+                                       calib.image_wh)
+    rgb = preview_overlay(bgr[:, :, ::-1], uv[inside], depth[inside], radius_px=2)
+    check_own_file(path, "--out", "simradar demo")
+    atomic_write_bytes(path, with_png_fingerprint(encode_image(np.ascontiguousarray(rgb[:, :, ::-1])),
+                                                  "simradar demo"))
+    return path

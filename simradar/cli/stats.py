@@ -36,7 +36,9 @@ def register(subparsers) -> argparse.ArgumentParser:
         formatter_class=HelpFormatter,
     )
     p.add_argument("a", metavar="A", help="folder of *.pcd radar sweeps (or one .pcd file)")
-    p.add_argument("b", metavar="B", help="second folder of *.pcd radar sweeps (or one .pcd file)")
+    p.add_argument("b", metavar="B", nargs="?", default=None,
+                   help="second folder of *.pcd radar sweeps (or one .pcd file); without it: the figures and "
+                        "histograms of A alone (e.g. simulated KITTI sweeps, which have no real radar to compare)")
     p.add_argument("--names", nargs=2, metavar=("NAME_A", "NAME_B"),
                    help="column names for A and B (default: the folder names)")
     p.add_argument("--nuscenes", metavar="DATAROOT",
@@ -86,6 +88,8 @@ def run(args: argparse.Namespace) -> int:
     from simradar import stats
     from simradar.io.nuscenes import open_nuscenes
 
+    if args.b is None:
+        return _run_one(args)
     path_a, path_b = Path(args.a), Path(args.b)
     outputs = ([] if args.no_plot else [("--plot", args.plot)]) + ([("--json", args.json)] if args.json else [])
     for option, out in outputs:  # before any work: never an input, never a file of the user's
@@ -133,3 +137,39 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {args.json}", file=sys.stderr)
     return 1 if checks is not None and any(c["passed"] is False for c in checks) else 0
 
+
+
+def _run_one(args: argparse.Namespace) -> int:
+    """``simradar stats A``: one set's figures (stdout), histograms (--plot) and JSON (--json)."""
+    from simradar import stats
+    from simradar.io.nuscenes import open_nuscenes
+
+    if args.check:
+        raise UserError("--check compares a real set A with a simulated set B: give both")
+    path_a = Path(args.a)
+    outputs = ([] if args.no_plot else [("--plot", args.plot)]) + ([("--json", args.json)] if args.json else [])
+    for option, out in outputs:
+        refuse_input_overlap(out, (path_a, args.nuscenes), option)
+        check_own_file(out, option, TOOL)
+    if len(outputs) == 2 and Path(outputs[0][1]).resolve() == Path(outputs[1][1]).resolve():
+        raise UserError(f"--plot and --json name the same file {args.json}")
+    folder = (path_a if path_a.is_dir() else path_a.parent).resolve()
+    # a KITTI radar folder is DRIVE/radar_sim/data: the drive names it
+    name = args.names[0] if args.names else (folder.parent.parent.name if folder.name == "data" else folder.name)
+    radar = stats.load_radar_set(path_a, name, not args.no_filter)
+    support = None
+    if args.nuscenes:
+        support = stats.nuscenes_supports(radar, args.nuscenes, args.version,
+                                          nusc=open_nuscenes(args.nuscenes, args.version))
+    fig = stats.sweep_figures(radar, support)
+    sys.stdout.write(stats.format_figures(fig, name))
+    if not args.no_plot:
+        png = Path(args.plot)
+        atomic_write_bytes(png, with_png_fingerprint(stats.plot_sets([radar], [name]), TOOL))
+        print(f"wrote {png}", file=sys.stderr)
+    if args.json:
+        doc = {FINGERPRINT_KEY: TOOL, "names": [name], "inputs": [str(path_a)], "filtered": not args.no_filter,
+               "files": [len(radar.files)], "figures": {"A": fig}}
+        atomic_write_text(Path(args.json), json.dumps(_json_safe(doc), indent=2, allow_nan=False) + "\n")
+        print(f"wrote {args.json}", file=sys.stderr)
+    return 0
