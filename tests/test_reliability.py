@@ -557,16 +557,16 @@ def test_every_promise_in_the_readme_names_a_test_that_exists():
     import re
 
     repo = Path(__file__).resolve().parents[1]
-    readme = (repo / "README.md").read_text()
+    readme = "\n".join(p.read_text() for p in [repo / "README.md", *sorted((repo / "docs").glob("*.md"))])
     named = set(re.findall(r"`(test_[a-z0-9_]+\*?)`", readme))
     defined = set(re.findall(r"^def (test_[a-z0-9_]+)", "\n".join(
         p.read_text() for p in (repo / "tests").glob("test_*.py")), flags=re.M))
     assert len(named) >= 10
     for name in named:
         if name.endswith("*"):
-            assert any(d.startswith(name[:-1]) for d in defined), f"README names {name}, no such test"
+            assert any(d.startswith(name[:-1]) for d in defined), f"README / docs name {name}, no such test"
         else:
-            assert name in defined, f"README names {name}, which no test defines"
+            assert name in defined, f"README / docs name {name}, which no test defines"
 
 
 def test_cuda_on_a_cpu_only_torch_names_the_build(synth_root, tmp_path, capsys, monkeypatch):

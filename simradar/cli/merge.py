@@ -9,7 +9,7 @@ from simradar.cli.common import HelpFormatter
 EPILOG = """examples:
   # after `simradar kitti /data/kitti_raw --shard I/16 --out /scratch/radar` for I = 0..15 (a SLURM array):
   simradar merge /scratch/radar
-  # the README's benchmarks/slurm/convert_array.sh runs the array and this step as a dependent job
+  # cluster/slurm_convert.sh runs the array and this step as a dependent job (docs/simradar.md)
 """
 
 
