@@ -26,8 +26,8 @@ Outputs per image (written atomically), at the image's own resolution (the netwo
 does: the disparity resized bilinearly) or with ``resolution="network"`` at ``size_wh``: ``DIR/<stem>_depth.png``
 uint16 depth in metres x 256 (KITTI convention, 0 never occurs since depth >= min_depth), ``DIR/<stem>_depth.npy``
 float32 metres (H, W), ``DIR/<stem>_preview.png`` colour-mapped inverse depth (``cv2.COLORMAP_MAGMA``, near =
-bright), and with ``save_disp`` the disparity ``1 / depth`` (``<stem>_disp.npz``, array ``disp``, or ``.npy``),
-which ``r4dyn eval --pred-dir DIR --pred-kind disp`` reads back.
+bright) with its colour key in metres underneath, and with ``save_disp`` the disparity ``1 / depth``
+(``<stem>_disp.npz``, array ``disp``, or ``.npy``), which ``r4dyn eval --pred-dir DIR --pred-kind disp`` reads back.
 """
 
 from __future__ import annotations
@@ -214,6 +214,43 @@ def _colorize(depth: np.ndarray) -> np.ndarray:
     return cv2.applyColorMap((norm * 255).round().astype(np.uint8), cv2.COLORMAP_MAGMA)
 
 
+#: Rows of the colour key under a preview.
+KEY_ROWS_PX = 34
+
+
+def depth_key(width: int, depth: np.ndarray) -> np.ndarray:
+    """(KEY_ROWS_PX, width, 3) uint8 BGR: the colour bar of :func:`_colorize` for ``depth`` (metres) with the depths
+    in metres at its ends and middle (the scale is linear in inverse depth: the middle is the harmonic mean), so a
+    map whose depths span 0.200-0.201 m says so instead of looking structured."""
+    import cv2
+
+    out = np.zeros((KEY_ROWS_PX, width, 3), dtype=np.uint8)
+    margin, bar_h = 6, 8
+    lut = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_MAGMA)[:, 0, :]
+    bar_w = max(width - 2 * margin, 1)
+    idx = np.round(np.linspace(0, 255, bar_w)).astype(np.int64)
+    out[4:4 + bar_h, margin:margin + bar_w] = lut[idx][None]
+    for text, at in zip(key_labels(depth), (0.0, 0.5, 1.0), strict=True):
+        (tw, _), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.35, 1)
+        x = int(round(margin + at * (bar_w - tw)))
+        cv2.putText(out, text, (x, 4 + bar_h + 14), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 255, 255), 1, cv2.LINE_AA)
+    return out
+
+
+def key_labels(depth: np.ndarray) -> list[str]:
+    """The key's three labels: the depths (metres, 3 figures) at the far end, the middle and the near end of
+    :func:`_colorize`'s scale (the 1st and 99th percentiles of inverse depth, and their mean)."""
+    inv = 1.0 / np.asarray(depth, dtype=np.float64)
+    lo, hi = float(np.percentile(inv, 1)), float(np.percentile(inv, 99))
+    return [f"far {1.0 / lo:.3g} m", f"{2.0 / (lo + hi):.3g} m", f"near {1.0 / hi:.3g} m"]
+
+
+def preview_image(depth: np.ndarray) -> np.ndarray:
+    """The preview PNG's pixels: the colour-mapped inverse depth with its key (:func:`depth_key`) underneath."""
+    img = _colorize(depth)
+    return np.concatenate([img, depth_key(img.shape[1], depth)], axis=0)
+
+
 RESOLUTIONS = ("input", "network")
 DISP_FORMATS = ("npz", "npy")
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
@@ -297,7 +334,7 @@ def _write_outputs(depth: np.ndarray, stem: str, out_dir: Path, save_disp: str |
     png16 = np.clip(np.round(depth.astype(np.float64) * 256.0), 1, 65535).astype(np.uint16)
     atomic_write_bytes(paths["png"], with_png_fingerprint(encode_image(png16), TOOL))
     atomic_save_npy(paths["npy"], depth)
-    atomic_write_bytes(paths["preview"], with_png_fingerprint(encode_image(_colorize(depth)), TOOL))
+    atomic_write_bytes(paths["preview"], with_png_fingerprint(encode_image(preview_image(depth)), TOOL))
     if save_disp is not None:
         disp = (1.0 / depth.astype(np.float64)).astype(np.float32)
         if save_disp == "npy":

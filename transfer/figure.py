@@ -3,7 +3,8 @@
 Depth is shown as inverse depth (Monodepth2 style, magma colour map, near = bright), each panel on its own
 colour scale (the 1st and 99th percentile of its inverse depths), as Monodepth2 figures normalise each
 disparity map: models whose scales differ (median-scaled monodepth2 against metric radar models, or a model
-that has not learned the scale) still show their structure. Each title gives the panel's median depth in metres.
+that has not learned the scale) still show their structure. Each title gives the panel's median depth in metres, and
+each panel's colour bar its depths in metres (so a map spanning 0.200-0.201 m does not pass for structure).
 """
 
 from __future__ import annotations
@@ -53,7 +54,12 @@ def qualitative_png(tokens: Sequence[str], images: dict[str, np.ndarray], depths
                 depth = np.asarray(depths[n][token], dtype=np.float64)
                 inv = 1.0 / np.maximum(depth, 1e-6)
                 lo, hi = float(np.percentile(inv, 1)), float(np.percentile(inv, 99))
-                ax.imshow(inv, cmap="magma", vmin=lo, vmax=max(hi, lo + 1e-9))
+                im = ax.imshow(inv, cmap="magma", vmin=lo, vmax=max(hi, lo + 1e-9))
+                ticks = np.linspace(lo, max(hi, lo + 1e-9), 3)  # the scale is inverse depth: label it in metres
+                bar = fig.colorbar(im, ax=ax, fraction=0.035, pad=0.02)
+                bar.set_ticks(ticks)
+                bar.set_ticklabels([f"{1.0 / t:.3g} m" for t in ticks])
+                bar.ax.tick_params(labelsize="xx-small")
                 title = f"{n} (median {float(np.median(depth)):.1f} m)"
             ax.set_title(title, fontsize="small")
             ax.axis("off")
