@@ -32,8 +32,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import struct
-import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
@@ -42,6 +40,7 @@ import numpy as np
 from simradar.geometry import is_rigid_transform
 from simradar.io.atomic import atomic_write_bytes, atomic_write_text
 from simradar.io.nuscenes import LIDARSEG_INDEX, LIDARSEG_NAMES
+from simradar.io.png import encode_image
 from simradar.synth.record import Box, SceneRecording, SensorCalibration, SensorSample
 
 # The 8 official attributes and their nuScenes descriptions.
@@ -126,14 +125,8 @@ def _dumps_table(records: Sequence[Mapping]) -> str:
 
 
 def _png_gray(width: int, height: int, value: int) -> bytes:
-    """A valid 8-bit grayscale PNG filled with `value`, byte-for-byte deterministic."""
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-
-    raw = b"".join(b"\x00" + bytes([value]) * width for _ in range(height))
-    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(raw, 9)) + chunk(b"IEND", b"")
+    """A valid 8-bit grayscale PNG filled with `value` (OpenCV's encoder: deterministic for the same pixels)."""
+    return encode_image(np.full((height, width), value, dtype=np.uint8))
 
 
 def _description(rec: SceneRecording) -> str:
