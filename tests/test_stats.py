@@ -445,3 +445,30 @@ def test_one_set_figures_histograms_and_json(tmp_path, capsys):
     assert doc["names"] == ["sim"] and doc["figures"]["A"]["sweeps"] == 2 and "distances" not in doc
     assert _run_cli([str(folder), "--check", "--no-plot"]) == 2
     assert "--check compares a real set A with a simulated set B" in capsys.readouterr().err
+
+
+def test_fidelity_table_on_the_real_scene_and_its_exit_codes(real_data, tmp_path, capsys, monkeypatch):
+    """`simradar fidelity`: the 12 checks of `stats --check` per real scene, one row each, the same config; exit 1
+    only when a scene the model was not fitted on fails a check."""
+    from simradar.cli import fidelity
+    from simradar.cli.main import main
+
+    scene = real_data / "nuscenes-scene-0523"
+    out = tmp_path / "fid.json"
+    assert main(["fidelity", str(scene), "--fitted", "nuscenes-scene-0523", "--json", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    row = next(ln for ln in lines if ln.startswith("nuscenes-scene-0523"))
+    assert row.split()[1:3] == ["fitted", "12/12"] and "!" not in row
+    doc = json.loads(out.read_text())
+    assert doc["rows"][0]["role"] == "fitted" and len(doc["rows"][0]["checks"]) == 12
+    assert main(["fidelity", str(scene), "--fitted", "scene-x"]) == 2  # not one of the roots
+    assert "--fitted names scene-x" in capsys.readouterr().err
+
+    def failing(root, version, work, seed):
+        return [{"check": "points per sweep (filtered) within 25 %", "real": 48.0, "sim": 81.0, "value": 0.68,
+                 "tolerance": 0.25, "passed": False}]
+
+    monkeypatch.setattr(fidelity, "scene_checks", failing)
+    assert main(["fidelity", str(scene), "--fitted", "nuscenes-scene-0523"]) == 0  # a fitted scene's failure
+    assert main(["fidelity", str(scene)]) == 1  # a checked-only scene's failure
+    assert "0.680!" in capsys.readouterr().out

@@ -10,7 +10,7 @@ from simradar.cli.common import HelpFormatter
 from simradar.errors import run_with_boundary
 
 # Each module defines register(subparsers) that adds its parser with set_defaults(run=...).
-_COMMANDS = ("demo", "kitti", "merge", "nuscenes", "stats", "synth")
+_COMMANDS = ("demo", "fidelity", "kitti", "merge", "nuscenes", "stats", "synth")
 
 EPILOG = """examples:
   simradar kitti /data/kitti_raw --density 0.03%
