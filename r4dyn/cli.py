@@ -366,7 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--out", default=None, help="output directory (default: CHECKPOINT's folder / viz)")
     v.add_argument("--panel-scale", type=int, default=None, metavar="S",
                    help="integer upscale of the network-size panels, 1..16 (default: panels at least 384 px wide)")
-    from transfer.eval_kitti import add_arguments as add_transfer_arguments
+    from r4dyn.transfer.eval_kitti import add_arguments as add_transfer_arguments
 
     tr = sub.add_parser("transfer", help="the nuScenes -> KITTI transfer study (the paper's table 9)",
                         formatter_class=HelpFormatter,
@@ -590,8 +590,8 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     if args.command == "transfer":
-        from transfer.eval_kitti import INTERRUPTED
-        from transfer.eval_kitti import run as run_transfer
+        from r4dyn.transfer.eval_kitti import INTERRUPTED
+        from r4dyn.transfer.eval_kitti import run as run_transfer
 
         def transfer() -> int:
             check_output_dir(args.out)  # before the whole study, not at its first write

@@ -10,8 +10,8 @@ import pytest
 
 def _parsers():
     from r4dyn.cli import build_parser as r4dyn_parser
+    from r4dyn.transfer.eval_kitti import build_parser as transfer_parser
     from simradar.cli.main import build_parser as simradar_parser
-    from transfer.eval_kitti import build_parser as transfer_parser
 
     for name, top in (("simradar", simradar_parser()), ("r4dyn", r4dyn_parser())):
         yield name, top

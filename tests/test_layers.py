@@ -8,7 +8,7 @@ import ast
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ("simradar", "r4dyn", "transfer")
+PACKAGES = ("simradar", "r4dyn")
 
 #: Lowest first. A module belongs to the longest entry that prefixes its dotted name; a unit is that entry.
 LAYERS: tuple[tuple[str, ...], ...] = (
@@ -33,7 +33,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("r4dyn.predict",),
     ("r4dyn.eval",),  # the evaluation commands: run, external, compare, the studies' checks
     ("r4dyn.viz",),
-    ("transfer",),
+    ("r4dyn.transfer",),  # the nuScenes -> KITTI transfer study
     ("r4dyn.study",),  # the studies' orchestration (plans, stages, runs, statistics); studies/ scripts use it
     ("r4dyn.cli", "r4dyn.__main__"),
 )
@@ -125,8 +125,8 @@ def test_studies_import_no_file_by_path():
 LAZY_IMPORTS = {
     "r4dyn/cli.py": "the r4dyn command: each subcommand imports its stack (torch) when it runs",
     "simradar/cli/": "one module per simradar command, imported to build the parser",
-    "transfer/eval_kitti.py": "the transfer command, whose arguments r4dyn's parser also builds",
-    "transfer/frames.py": "imported by transfer/eval_kitti.py's parser: torch and scipy only when frames are read",
+    "r4dyn/transfer/eval_kitti.py": "the transfer command, whose arguments r4dyn's parser also builds",
+    "r4dyn/transfer/frames.py": "imported by the transfer command's parser: torch and scipy only when frames are read",
 }
 
 

@@ -25,6 +25,10 @@ def test_wheel_in_a_fresh_venv(tmp_path):
     _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index", "-q", "-w", wheels,
           REPO], cwd=tmp_path)
     (wheel,) = wheels.glob("r4dyn_toolkit-*.whl")
+    import zipfile
+
+    tops = {n.split("/")[0] for n in zipfile.ZipFile(wheel).namelist() if not n.split("/")[0].endswith(".dist-info")}
+    assert tops == {"r4dyn", "simradar"}, tops  # no top-level `transfer` (or any other) package to clash with
     venv = tmp_path / "venv"
     _run([sys.executable, "-m", "venv", "--without-pip", venv], cwd=tmp_path)
     py = venv / "bin" / "python"
@@ -45,6 +49,13 @@ def test_wheel_in_a_fresh_venv(tmp_path):
     _run([venv / "bin" / "r4dyn", "train", "--data", f"kitti:{work / 'world' / 'kitti'}", "--out", work / "run",
           "--max-steps", "2", "--batch-size", "1", "--set", "size_wh=[64,64]", "--quiet"], work)
     assert (work / "run" / "checkpoints" / "step_0000002.ckpt").is_file()
+    # the study's script from the checkout, run by the wheel's Python (r4dyn.transfer), and by one without the toolkit
+    help_ = _run([py, REPO / "transfer" / "eval_kitti.py", "--help"], work)
+    assert "--kitti-root" in help_.stdout
+    bare = subprocess.run([sys.executable, "-I", "-S", REPO / "transfer" / "eval_kitti.py", "--help"], cwd=work,
+                          capture_output=True, text=True)
+    assert bare.returncode == 2 and "the r4dyn toolkit is not importable" in bare.stderr
+    assert "Traceback" not in bare.stderr
 
 
 def test_a_broken_open3d_is_reported_with_the_loaders_message_and_the_system_package(monkeypatch):

@@ -457,7 +457,7 @@ def kitti_world(tmp_path_factory) -> Path:
 
 def test_11_transfer_on_a_drive_without_camera_images(tree, ckpt, tmp_path, capsys):
     """A LiDAR-only KITTI tree (velodyne, OXTS, calibration) is one line saying that images are needed."""
-    from transfer.eval_kitti import main as transfer_main
+    from r4dyn.transfer.eval_kitti import main as transfer_main
 
     assert not list(tree.glob("**/image_02"))
     assert transfer_main(["--kitti-root", str(tree), "--checkpoints", str(ckpt), "--out", str(tmp_path / "t"),
@@ -470,7 +470,7 @@ def test_11_transfer_on_a_drive_without_camera_images(tree, ckpt, tmp_path, caps
 def test_11_transfer_on_bad_images(kitti_world, ckpt, tmp_path, capsys, damage):
     import cv2
 
-    from transfer.eval_kitti import main as transfer_main
+    from r4dyn.transfer.eval_kitti import main as transfer_main
 
     root = Path(shutil.copytree(kitti_world, tmp_path / "kitti"))
     img = next(root.glob("*/*_sync")) / "image_02" / "data" / "0000000001.png"
@@ -759,7 +759,7 @@ def test_C_a_negative_seed_and_a_looping_preset_are_one_clear_line(synth_root, t
     args = ["train", "--data", f"nuscenes:{synth_root}", "--out", str(tmp_path / "r"), "--max-steps", "1"]
     assert r4dyn_main([*args, "--set", "seed=-3"]) == 2
     assert one_error(capsys, "r4dyn").endswith("seed must be an integer >= 0, got -3")
-    from transfer.eval_kitti import main as transfer_main  # `--seed -1` of the transfer study was a traceback too
+    from r4dyn.transfer.eval_kitti import main as transfer_main  # `--seed -1` of the transfer study was a traceback too
 
     with pytest.raises(SystemExit) as exc:  # argparse's usage line, before any work
         transfer_main(["--kitti-root", str(tree), "--checkpoints", str(ckpt), "--seed", "-1", "--out",

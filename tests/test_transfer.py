@@ -12,14 +12,14 @@ import torch
 
 from r4dyn.cli import main as r4dyn_main
 from r4dyn.eval.metrics import METRICS
+from r4dyn.transfer.eval_kitti import main
+from r4dyn.transfer.frames import parse_split_lines, subsample, usable_frames
+from r4dyn.transfer.groundtruth import kitti_categories, kitti_ground_truth, native_crop_intrinsics, network_intrinsics
+from r4dyn.transfer.radar import KNOBS, default_config, knob_value, setting_name, with_knob
+from r4dyn.transfer.run import GT_KEY, load_models, markdown_rows
+from r4dyn.transfer.sweep import parse_sweep
 from simradar.cli.main import main as simradar_main
 from simradar.errors import UserError
-from transfer.eval_kitti import main
-from transfer.frames import parse_split_lines, subsample, usable_frames
-from transfer.groundtruth import kitti_categories, kitti_ground_truth, native_crop_intrinsics, network_intrinsics
-from transfer.radar import KNOBS, default_config, knob_value, setting_name, with_knob
-from transfer.run import GT_KEY, load_models, markdown_rows
-from transfer.sweep import parse_sweep
 
 SIZE = (128, 64)
 DATE = "2011_09_26"
@@ -159,7 +159,7 @@ def _gt_depth_map(item, scale=1.0):
 
 
 def test_crafted_predictions_give_the_known_metrics(study):
-    from transfer.run import evaluate_model
+    from r4dyn.transfer.run import evaluate_model
 
     base, md2 = load_models([study["base"], study["md2"]])
     assert (base.median_scaling, md2.median_scaling) == (False, True)
@@ -355,7 +355,7 @@ def test_r4dyn_transfer_subcommand_is_the_script(study, tmp_path, capsys):
 
 def test_supervision_labels_follow_the_paper():
     from r4dyn.train.config import load_preset
-    from transfer.run import supervision_label
+    from r4dyn.transfer.run import supervision_label
 
     assert supervision_label(load_preset("monodepth2"), True) == "M*"
     assert supervision_label(load_preset("baseline"), False) == "Mv"
@@ -379,7 +379,7 @@ def test_script_runs_from_the_repo_root():
 
 def test_sweep_feeds_each_setting_s_radar(study, tmp_path):
     """A radar-reading fake net: depth = GT / (1 + a), a = radar pixels / 100, so AbsRel = mean a / (1 + a)."""
-    from transfer.study import StudyOptions, run_study
+    from r4dyn.transfer.study import StudyOptions, run_study
 
     def factory(model):
         def predict(item):

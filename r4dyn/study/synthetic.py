@@ -26,10 +26,10 @@ from r4dyn.train import load_preset
 from r4dyn.train.config import paper_schedule
 from r4dyn.train.loop import steps_per_epoch
 from r4dyn.train.validate import Validator, val_indices
+from r4dyn.transfer.radar import default_config, setting_name
+from r4dyn.transfer.study import StudyOptions, run_study
 from r4dyn.viz import visualize
 from simradar.synth.dataset import synthesize
-from transfer.radar import default_config, setting_name
-from transfer.study import StudyOptions, run_study
 
 VERSION = "v1.0-synth"
 

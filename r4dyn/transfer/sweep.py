@@ -16,9 +16,9 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from r4dyn.transfer.radar import KNOBS, setting_name, with_knob
 from simradar.config import SimConfig
 from simradar.errors import UserError
-from transfer.radar import KNOBS, setting_name, with_knob
 
 __all__ = ["KNOB_ALIASES", "parse_sweep", "run_sweep", "sweep_json", "sweep_markdown", "sweep_png"]
 

@@ -36,10 +36,10 @@ from r4dyn.eval.run import add_prediction, results_from_accumulator
 from r4dyn.eval.run import net_predictor as eval_net_predictor
 from r4dyn.eval.structure import StructureTally
 from r4dyn.predict import load_depth_model
+from r4dyn.transfer.frames import Frame
+from r4dyn.transfer.groundtruth import kitti_ground_truth
 from simradar.errors import UserError
 from simradar.progress import Progress
-from transfer.frames import Frame
-from transfer.groundtruth import kitti_ground_truth
 
 __all__ = ["GT_KEY", "Model", "evaluate_model", "load_models", "markdown_rows", "metrics_document",
            "supervision_label"]

@@ -16,14 +16,10 @@ from typing import Any
 
 from r4dyn.data.kitti import radar_dir_for
 from r4dyn.eval.results import write_results_set
-from simradar.config import SimConfig
-from simradar.errors import UserError
-from simradar.io.atomic import atomic_write_bytes, atomic_write_text
-from simradar.io.owned import check_own_files, refuse_input_overlap, with_md_fingerprint, with_png_fingerprint
-from transfer.figure import figure_tokens, qualitative_png
-from transfer.frames import parse_split_lines, select_frames, split_file, subsample, usable_frames
-from transfer.radar import config_from_meta, default_config, ensure_pseudo_radar, knob_value, setting_name
-from transfer.run import (
+from r4dyn.transfer.figure import figure_tokens, qualitative_png
+from r4dyn.transfer.frames import parse_split_lines, select_frames, split_file, subsample, usable_frames
+from r4dyn.transfer.radar import config_from_meta, default_config, ensure_pseudo_radar, knob_value, setting_name
+from r4dyn.transfer.run import (
     CARS,
     Model,
     PredictFn,
@@ -31,7 +27,11 @@ from transfer.run import (
     load_models,
     markdown_rows,
 )
-from transfer.sweep import run_sweep, sweep_json, sweep_markdown, sweep_png
+from r4dyn.transfer.sweep import run_sweep, sweep_json, sweep_markdown, sweep_png
+from simradar.config import SimConfig
+from simradar.errors import UserError
+from simradar.io.atomic import atomic_write_bytes, atomic_write_text
+from simradar.io.owned import check_own_files, refuse_input_overlap, with_md_fingerprint, with_png_fingerprint
 
 __all__ = ["StudyOptions", "run_study"]
 
