@@ -50,6 +50,7 @@ from typing import Any
 
 import numpy as np
 
+from r4dyn.colormap import colorize
 from r4dyn.data import NuScenesDepth
 from r4dyn.data import sample as S
 from r4dyn.data.spec import eval_spec
@@ -60,7 +61,7 @@ from r4dyn.geometry import warp
 from r4dyn.losses.photometric import photometric_error
 from r4dyn.models import PoseNet
 from r4dyn.models.pose import neighbour_poses
-from r4dyn.predict import _colorize, load_depth_model, run_depth_net
+from r4dyn.predict import load_depth_model, run_depth_net
 from r4dyn.train import load_checkpoint
 from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_bytes
@@ -139,7 +140,7 @@ def image_panel(image: np.ndarray) -> np.ndarray:
 def depth_panel(depth_m: np.ndarray) -> np.ndarray:
     """(H, W) depth in metres (> 0) -> (H, W, 3) uint8 BGR inverse depth, ``MAGMA``, 1st..99th percentile."""
 
-    return _colorize(np.asarray(depth_m, dtype=np.float64))
+    return colorize(np.asarray(depth_m, dtype=np.float64))
 
 
 def abs_rel_map(depth_m: np.ndarray, gt_uv: np.ndarray, gt_depth_m: np.ndarray,

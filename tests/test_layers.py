@@ -23,7 +23,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("simradar.cli",),
     ("simradar.__main__",),
     ("r4dyn.settings",),  # the config tree's mechanics
-    ("r4dyn.geometry", "r4dyn.models", "r4dyn.data.sample", "r4dyn.radar.modes"),
+    ("r4dyn.geometry", "r4dyn.colormap", "r4dyn.models", "r4dyn.data.sample", "r4dyn.radar.modes"),
     ("r4dyn.losses", "r4dyn.radar", "r4dyn.eval.metrics", "r4dyn.eval.classes", "r4dyn.eval.upsample",
      "r4dyn.eval.structure"),
     ("r4dyn.eval.groundtruth", "r4dyn.eval.results", "r4dyn.eval.conditions"),

@@ -66,7 +66,7 @@ def test_predict_baseline_outputs(scene, tmp_path, capsys):
     assert png.min() >= 0.1 * 256 - 1 and png.max() <= 100 * 256
     assert npy.dtype == np.float32 and npy.shape == (h0, w0)
     assert np.abs(npy - png / 256.0).max() <= 1 / 256
-    from r4dyn.predict import KEY_ROWS_PX
+    from r4dyn.colormap import KEY_ROWS_PX
 
     assert preview.shape == (h0 + KEY_ROWS_PX, w0, 3)  # the map, and its colour key in metres underneath
     assert (preview[h0 + 4:h0 + 12, w0 // 2] > 0).any()  # the bar is drawn
@@ -247,7 +247,7 @@ def test_bad_radar_poses_are_named_as_radar_poses_not_calib(tmp_path):
 
 
 def test_preview_key_labels_are_the_ends_and_middle_of_the_inverse_depth_scale():
-    from r4dyn.predict import key_labels
+    from r4dyn.colormap import key_labels
 
     depth = np.array([2.0] * 50 + [8.0] * 50)  # inverse 0.5 and 0.125: far 8 m, near 2 m, middle 1 / 0.3125
     assert key_labels(depth) == ["far 8 m", "3.2 m", "near 2 m"]

@@ -342,3 +342,26 @@ def test_note_overrides_lists_what_differs_from_the_preset():
     assert again.notes["overrides"].startswith("loss.radar.weight: 0.2 -> 0.5 (")
     assert again.notes["summary"] == base.notes["summary"]
 
+
+
+def test_tensorboard_images_show_the_input_and_a_colour_depth_with_its_key_at_validation_steps(synth_root, tmp_path):
+    """TensorBoard had a greyscale depth at step 1 only: now the input beside a colour-mapped depth with its key in
+    metres, at the first step, every image_every steps and every validation step."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from r4dyn.colormap import KEY_ROWS_PX
+    from r4dyn.data import NuScenesDepth
+    from r4dyn.train import train
+    from r4dyn.train.config import TrainConfig
+
+    cfg = TrainConfig().replace({"data.size_wh": (64, 64), "optim.batch_size": 1, "run.val_every": 2,
+                                 "run.image_every": 100})
+    ds = NuScenesDepth(synth_root, "v1.0-synth", split="all", spec=cfg.data)
+    train(cfg, ds, tmp_path / "tb", max_steps=4, progress=False)
+    acc = EventAccumulator(str(tmp_path / "tb" / "tensorboard"), size_guidance={"images": 0})
+    acc.Reload()
+    assert {"input", "depth"} <= set(acc.Tags()["images"])
+    depth = acc.Images("depth")
+    assert [e.step for e in depth] == [1, 2, 4]  # the first step, then every validation step (2, 4)
+    assert (depth[0].width, depth[0].height) == (64, 64 + KEY_ROWS_PX)
+    assert [e.step for e in acc.Images("input")] == [1, 2, 4]

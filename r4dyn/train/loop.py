@@ -351,6 +351,8 @@ def _optimise(run: _Run, batch: dict[str, Any], use_radar: bool) -> Any:
     with _autocast(run.cfg, run.dev):
         out = run.model(_to_device(batch, run.dev), use_radar=use_radar,
                         generator=_generator(_MASK_SALT, run.cfg.seed, run.step), want_maps=want)
+    if want and out.maps is not None:
+        out.maps["image"] = batch[S.IMAGE_AUG][:1].detach()  # the network's input, logged beside its depth
     run.opt.zero_grad(set_to_none=True)
     run.scaler.scale(out.loss).backward()
     run.scaler.step(run.opt)

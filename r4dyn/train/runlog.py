@@ -4,8 +4,8 @@
 ``samples_per_s``); ``val_log.jsonl``: one per validation (:mod:`r4dyn.train.validate`); a resumed run keeps the
 lines up to its checkpoint (a torn last line is dropped), a fork carries its parent's. TensorBoard under
 ``tensorboard/``: scalars ``loss/<component>``, ``lr``, ``samples_per_s`` every ``cfg.run.log_every`` steps,
-``val/<key>``, and images (normalised inverse depth, automask, radar mask, LiDAR depth) every
-``cfg.run.image_every`` steps.
+``val/<key>``, and images (the input, its colour-mapped inverse depth with the key in metres, automask, radar mask,
+LiDAR depth) every ``cfg.run.image_every`` steps, at the first and at every validation step.
 """
 
 from __future__ import annotations
@@ -15,8 +15,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
+from r4dyn.colormap import preview_image
 from r4dyn.train.config import TrainConfig
 from simradar.io.atomic import atomic_write_text
 from simradar.progress import Progress
@@ -52,9 +54,18 @@ def _image_for_log(x: torch.Tensor, normalise: bool) -> torch.Tensor:
     return img.clamp(0.0, 1.0)
 
 
+def depth_picture(depth_m: torch.Tensor) -> np.ndarray:
+    """(H + key, W, 3) uint8 RGB of the first sample of a (B, 1, H, W) depth map: colour-mapped inverse depth with
+    its key in metres (:func:`r4dyn.colormap.preview_image`, as ``r4dyn predict`` writes it)."""
+    d = depth_m[0, 0].detach().float().cpu().clamp(min=1e-3).numpy().astype(np.float64)
+    return np.ascontiguousarray(preview_image(d)[:, :, ::-1])
+
+
 def _log_images(writer: Any, maps: dict[str, torch.Tensor], step: int) -> None:
+    if "image" in maps:  # the network's input, beside its depth
+        writer.add_image("input", maps["image"][0].detach().float().cpu().clamp(0.0, 1.0), step, dataformats="CHW")
     if "depth" in maps:
-        writer.add_image("depth", _image_for_log(1.0 / maps["depth"].clamp(min=1e-3), True), step, dataformats="CHW")
+        writer.add_image("depth", depth_picture(maps["depth"]), step, dataformats="HWC")
     for key in ("automask", "radar_mask"):
         if key in maps:
             writer.add_image(key, _image_for_log(maps[key], False), step, dataformats="CHW")
@@ -96,7 +107,11 @@ class RunLog:
         self.bar = Progress(total, f"r4dyn train {cfg.preset}", "step", initial=step, enabled=progress)
 
     def wants_images(self, step: int) -> bool:
-        return self.writer is not None and ((step + 1) % self.cfg.run.image_every == 0 or step == 0)
+        """Images of the step that ends at ``step + 1``: every ``image_every`` steps, the first, and every
+        validation step (the pictures beside its figures)."""
+        val = self.cfg.run.val_every
+        return self.writer is not None and ((step + 1) % self.cfg.run.image_every == 0 or step == 0
+                                            or (val > 0 and (step + 1) % val == 0))
 
     def step(self, rec: dict[str, Any], maps: dict[str, torch.Tensor] | None, radar: bool) -> None:
         """Log one step's record (:func:`step_record`)."""
