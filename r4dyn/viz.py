@@ -334,7 +334,7 @@ def legend_band(width: int, near_m: float, far_m: float, scale: int = 1) -> np.n
     rows = LEGEND_ROWS * scale
     out = np.zeros((rows, width, 3), dtype=np.uint8)
     magma = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_MAGMA)[:, 0, :]
-    keys = [(magma, "depth (this frame)", f"far {far_m:.0f} m", f"near {near_m:.1f} m"),
+    keys = [(magma, "depth (this frame)", f"far {far_m:.3g} m", f"near {near_m:.3g} m"),  # 0.2 m, not "0 m"
             (_jet_lut(), "abs rel", "0", f"{ERROR_MAX:g}"),
             (_jet_lut()[::-1], "radar depth", "0 m", f"{RADAR_MAX_DEPTH_M:g} m")]
     cell = width // 4

@@ -300,3 +300,16 @@ def test_cli_viz_errors(scene, tmp_path, capsys, case):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("r4dyn: error: "), err
     assert not (tmp_path / "o").exists()
+
+
+def test_the_legend_names_a_sub_metre_depth_range_as_it_is(monkeypatch):
+    """A map spanning 0.200-0.201 m (an untrained model) was keyed "far 0 m"."""
+    import cv2
+
+    from r4dyn import viz
+
+    said = []
+    real = cv2.putText
+    monkeypatch.setattr(cv2, "putText", lambda img, text, *a, **k: (said.append(text), real(img, text, *a, **k))[1])
+    viz.legend_band(800, near_m=0.2, far_m=0.201)
+    assert "far 0.201 m" in said and "near 0.2 m" in said
