@@ -75,7 +75,9 @@ def tables_fingerprint(dataroot: str | os.PathLike, version: str) -> str:
     h = hashlib.sha1()
     for p in sorted((Path(dataroot) / version).glob("*.json")):
         h.update(p.name.encode())
-        h.update(p.read_bytes())
+        with p.open("rb") as f:  # chunked: full nuScenes' sample_data.json is hundreds of MB
+            for block in iter(lambda: f.read(1 << 24), b""):
+                h.update(block)
     return h.hexdigest()
 
 
