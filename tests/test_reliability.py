@@ -600,6 +600,18 @@ def test_E_a_checkpoint_carrying_a_pickle_payload_is_refused_and_runs_nothing(ck
         assert not target.exists()
 
 
+def test_E_an_exported_weights_file_is_a_safe_load_for_whoever_downloads_it(ckpt, tmp_path):
+    """`r4dyn export` is meant for sharing: its file holds tensors and plain values only, so torch's weights_only
+    loader reads it (the loader every r4dyn command uses) and nothing in it can run on load."""
+    from r4dyn.train.checkpoint import EXPORT_FORMAT
+
+    out = tmp_path / "w.pt"
+    assert r4dyn_main(["export", str(ckpt), "--out", str(out), "--with-pose"]) == 0
+    doc = torch.load(out, map_location="cpu", weights_only=True)
+    assert doc["format"] == EXPORT_FORMAT and set(doc) == {"format", "step", "config", "depth_net", "pose_net"}
+    assert all(isinstance(v, torch.Tensor) for v in doc["depth_net"].values())
+
+
 def test_E_an_old_checkpoint_loads_after_one_named_conversion(ckpt, tmp_path, capsys):
     """A checkpoint of the old layout (numpy / Python RNG state pickled) is refused with the command that converts
     it; `r4dyn upgrade-checkpoint OLD --out NEW` writes a new file (the old one untouched, an existing --out refused),
