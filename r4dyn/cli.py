@@ -336,11 +336,15 @@ def build_parser() -> argparse.ArgumentParser:
     x = sub.add_parser("export", help="a weights-only copy of a checkpoint (config + depth net) for inference",
                        description="Write the config and depth network of a checkpoint (no optimiser, scheduler or "
                                    "RNG state) to one small file that predict, eval and viz read like a checkpoint.",
-                       epilog="example:\n  r4dyn export runs/li --out li.weights.pt",
+                       epilog="examples:\n  r4dyn export runs/li --out li.weights.pt\n"
+                              "  r4dyn export runs/li --format onnx --out li.onnx",
                        formatter_class=HelpFormatter)
     x.add_argument("checkpoint", help="checkpoint file or run directory")
     x.add_argument("--out", required=True, help="output file")
     x.add_argument("--with-pose", action="store_true", help="also keep the pose network")
+    x.add_argument("--format", choices=("weights", "onnx"), default="weights",
+                   help="weights: the file predict / eval / viz read (default); onnx: the depth network as an ONNX "
+                        "graph, image (and radar image) in, depth in metres out (r4dyn/onnx_export.py)")
     u = sub.add_parser("upgrade-checkpoint", help="convert a checkpoint of an older r4dyn to the safe layout",
                        description="Checkpoints are read with torch.load(weights_only=True): tensors and plain values "
                                    "only, so a crafted file cannot run code. Older r4dyn stored its RNG state as "
@@ -525,6 +529,16 @@ def _export(args: argparse.Namespace) -> int:
     from r4dyn.train.checkpoint import export_weights
 
     src = Path(args.checkpoint)
+    if args.format == "onnx":
+        from r4dyn.onnx_export import export_onnx
+
+        if args.with_pose:
+            raise UserError("--with-pose: the ONNX graph is the depth network only")
+        if Path(args.out).exists():  # a graph is not a file we fingerprint: never write over an existing path
+            raise UserError(f"--out {args.out} exists: it is not overwritten (choose another path)")
+        out = export_onnx(src, args.out)
+        print(f"r4dyn: exported the depth network as ONNX: {out} ({out.stat().st_size / 1e6:.1f} MB)")
+        return 0
     out = export_weights(src, args.out, with_pose=args.with_pose)
     if src.is_file() or (src / "checkpoints" / "last.ckpt").is_file():
         size = src.stat().st_size if src.is_file() else (src / "checkpoints" / "last.ckpt").stat().st_size

@@ -31,7 +31,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("r4dyn.data",),
     ("r4dyn.train",),
     ("r4dyn.predict",),
-    ("r4dyn.eval",),  # the evaluation commands: run, external, compare, the studies' checks
+    ("r4dyn.eval", "r4dyn.onnx_export"),  # the evaluation commands: run, external, compare, the studies' checks
     ("r4dyn.viz",),
     ("r4dyn.transfer",),  # the nuScenes -> KITTI transfer study
     ("r4dyn.study",),  # the studies' orchestration (plans, stages, runs, statistics); studies/ scripts use it

@@ -1196,3 +1196,33 @@ def test_D_the_cross_cpu_figures_catch_a_real_change_of_the_radar(synth_root):
     assert changed(lambda r: r.__setitem__("rcs", r["rcs"] + 0.1)) == ["rcs_dbsm"]
     assert changed(lambda r: r["dyn_prop"].__setitem__(static[: len(recs) // 100], 0)) == ["moving"]
     assert changed(lambda r: r.__setitem__("vx_comp", r["vx_comp"] * 1.01)) == ["abs_vx_comp_mps"]
+
+
+def test_E_onnx_export_gives_the_depth_of_predict_within_1e_4_and_is_refused_over_a_file(ckpt, tmp_path, capsys):
+    """`r4dyn export --format onnx`: ONNX Runtime's depth equals the torch network's within 1e-4 m (r4dyn-li: image
+    and radar image in); the reflection-padded convolutions are exported as explicit pads (as they were, the
+    disparity was up to 0.04 off); an existing --out is not written over."""
+    ort = pytest.importorskip("onnxruntime")
+    from r4dyn.predict import load_depth_model, run_depth_net
+
+    out = tmp_path / "li.onnx"
+    assert r4dyn_main(["export", str(ckpt), "--format", "onnx", "--out", str(out)]) == 0
+    net, cfg = load_depth_model(ckpt)
+    w, h = cfg.data.size_wh
+    g = torch.Generator().manual_seed(3)
+    image, radar = torch.rand(2, 3, h, w, generator=g), torch.rand(2, 1, h, w, generator=g) * 40.0
+    session = ort.InferenceSession(str(out))
+    assert [i.name for i in session.get_inputs()] == ["image", "radar_image"]
+    got = session.run(["depth"], {"image": image.numpy(), "radar_image": radar.numpy()})[0]
+    want = run_depth_net(net, cfg, image, radar).numpy()
+    assert got.shape == want.shape == (2, 1, h, w)  # a batch of two: the batch axis is dynamic
+    assert np.abs(got - want).max() < 1e-4
+    capsys.readouterr()
+    assert r4dyn_main(["export", str(ckpt), "--format", "onnx", "--out", str(out)]) == 2
+    assert "exists: it is not overwritten" in one_error(capsys, "r4dyn")
+    from r4dyn.onnx_export import check_graph  # the export's own check refuses a graph that is off
+
+    feeds = {"image": image.numpy(), "radar_image": radar.numpy()}
+    assert check_graph(out.read_bytes(), feeds, want)
+    with pytest.raises(RuntimeError, match="m off torch's"):
+        check_graph(out.read_bytes(), feeds, want + 1e-3)
