@@ -298,6 +298,18 @@ def test_radar_reset_optimizer_starts_a_fresh_adam(synth_root, tmp_path):
     assert {float(s["step"]) for s in plain["optimizer"]["state"].values()} == {float(2 * spe)}
 
 
+def _assert_loads_as(folder: Path, src_depth, src_pose) -> None:
+    """Networks built with ``model.init_from=monodepth2:folder`` compute what ``src_depth`` / ``src_pose`` do."""
+    depth, pose = build_models(TrainConfig().replace({"data.size_wh": (64, 64),
+                                                         "model.init_from": f"monodepth2:{folder}"}))
+    image = torch.rand(1, 3, 64, 64)
+    for net in (src_depth, depth, src_pose, pose):
+        net.eval()
+    with torch.no_grad():
+        assert torch.equal(src_depth(image)[("disp", 0)], depth(image)[("disp", 0)])
+        assert torch.equal(src_pose(image, image)[1], pose(image, image)[1])
+
+
 def test_init_from_monodepth2_gives_the_same_networks(tmp_path):
     from r4dyn.models.monodepth2 import FILES, monodepth2_state_dicts
 
@@ -311,14 +323,7 @@ def test_init_from_monodepth2_gives_the_same_networks(tmp_path):
     assert "decoder.0.conv.conv.weight" in torch.load(folder / "depth.pth") and "net.3.bias" in torch.load(
         folder / "pose.pth")
     torch.manual_seed(6)  # another random start: everything must come from the files
-    depth, pose = build_models(TrainConfig().replace({"data.size_wh": (64, 64),
-                                                         "model.init_from": f"monodepth2:{folder}"}))
-    image = torch.rand(1, 3, 64, 64)
-    for net in (src_depth, depth, src_pose, pose):
-        net.eval()
-    with torch.no_grad():
-        assert torch.equal(src_depth(image)[("disp", 0)], depth(image)[("disp", 0)])
-        assert torch.equal(src_pose(image, image)[1], pose(image, image)[1])
+    _assert_loads_as(folder, src_depth, src_pose)
     (folder / "pose.pth").unlink()
     with pytest.raises(Exception, match="pose.pth"):
         build_models(TrainConfig().replace({"model.init_from": f"monodepth2:{folder}"}))
@@ -352,14 +357,7 @@ def test_a_published_monodepth2_folder_loads_for_training_predict_and_eval(synth
     src_depth, src_pose = DepthNet(), PoseNet()
     folder = _published_monodepth2_folder(tmp_path / "mono_640x192", src_depth, src_pose)
     assert torch.load(folder / "pose.pth")["net.3.weight"].shape == (12, 256, 1, 1)
-    depth, pose = build_models(TrainConfig().replace({"data.size_wh": (64, 64),
-                                                         "model.init_from": f"monodepth2:{folder}"}))
-    image = torch.rand(1, 3, 64, 64)
-    for net in (src_depth, depth, src_pose, pose):
-        net.eval()
-    with torch.no_grad():
-        assert torch.equal(src_depth(image)[("disp", 0)], depth(image)[("disp", 0)])
-        assert torch.equal(src_pose(image, image)[1], pose(image, image)[1])  # the first frame's transform
+    _assert_loads_as(folder, src_depth, src_pose)  # the pose: the first frame's transform of the 12 outputs
     ckpt = load_checkpoint(folder)  # predict / eval / viz / export read a folder through this
     cfg = TrainConfig.from_dict(ckpt["config"])
     assert cfg.data.size_wh == (640, 192) and cfg.eval.median_scaling and cfg.preset == "monodepth2"
