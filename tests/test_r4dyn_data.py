@@ -149,3 +149,21 @@ def test_real_scene_loads_one_item(real_data):
         ds.nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])["camera_intrinsic"][0][0] * 0.36, rel=1e-5
     )
     assert 0.0 < float(item[sample.TRANSLATION_NEXT].norm()) < 20.0  # key frame to key frame, 0.5 s
+
+
+def test_hsv_to_rgb_picks_each_sectors_channels_as_the_textbook_table_does():
+    """The gather implementation against the six-sector table written out (masked writes, the previous code): the
+    same values bit for bit, for hues in every sector and at the sector edges (the augmentation's bytes are kept)."""
+    g = torch.Generator().manual_seed(4)
+    hsv = torch.rand(3, 40, 60, generator=g)
+    hsv[0, 0, :7] = torch.tensor([0.0, 1 / 6, 2 / 6, 3 / 6, 4 / 6, 5 / 6, 0.999999])
+    h, s, v = hsv.unbind(-3)
+    i = torch.floor(h * 6.0)
+    f = h * 6.0 - i
+    i = i.long() % 6
+    p, q, t = v * (1.0 - s), v * (1.0 - s * f), v * (1.0 - s * (1.0 - f))
+    want = torch.zeros_like(hsv)
+    for k, rgb in enumerate([(v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q)]):
+        want = torch.where((i == k).unsqueeze(-3), torch.stack(rgb), want)
+    assert torch.equal(hsv_to_rgb(hsv), want)
+    assert torch.equal(hsv_to_rgb(torch.tensor([[[0.5]], [[1.0]], [[0.8]]])), torch.tensor([[[0.0]], [[0.8]], [[0.8]]]))
