@@ -42,6 +42,12 @@ def test_demo_command_end_to_end(tmp_path, capsys):
     # static world seen from the ego at 10 m/s: relative vx of stationary points is -10 m/s
     static = rec["dyn_prop"] == 1
     assert np.median(rec["vx"][static]) == pytest.approx(-EGO_SPEED_MPS, abs=0.3)
+    # the FoV edge on the analytic drive: no kept cluster beyond 63 deg (3 of 1297 lay at 65-69 deg before the
+    # azimuth error folded back inside the near beam's 60 deg)
+    from simradar.io.pcd import default_filter_mask
+
+    kept = np.concatenate([r[default_filter_mask(r)] for r in map(read_radar_pcd, pcds)])
+    assert len(kept) > 50 and np.degrees(np.abs(np.arctan2(kept["y"], kept["x"]))).max() <= 63.0
     # the overlay of the radar on camera 2, and next commands that work as printed (they converted 0 frames)
     from simradar.io.owned import written_by
 
