@@ -17,12 +17,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from simradar.errors import UserError
-from simradar.io.pcd import radar_pcd_size
-from simradar.pipeline import provenance_counts
-from simradar.runner import summarise, write_meta
+from simradar.runner import summarise, sweep_summary, write_meta
 
 __all__ = ["MergeResult", "merge_shards"]
 
@@ -91,14 +87,11 @@ def _merge_folder(folder: Path, prefix: str, n: int) -> MergeResult:
     files = _sweep_files(folder, prefix)
     summaries = []
     for pcd, side in files:
-        try:
-            prov = np.load(side, allow_pickle=False)
-        except (OSError, ValueError, EOFError):
-            raise UserError(f"sweep {pcd.name} has no readable sidecar {side.name}: rerun its shard", folder) from None
-        if pcd.stat().st_size != radar_pcd_size(len(prov)):
-            raise UserError(f"sweep {pcd.name} is not whole (its size is not the one of its {len(prov)} points): "
-                            "rerun its shard", folder)
-        summaries.append(provenance_counts(prov))
+        summary = sweep_summary(pcd, side)  # the test a resumed run uses to skip a finished sweep
+        if summary is None:
+            raise UserError(f"sweep {pcd.name} is not whole (no readable sidecar {side.name}, or a size other than "
+                            "its points give): rerun its shard", folder)
+        summaries.append(summary)
     if len(files) != total:
         raise UserError(f"the folder holds {len(files)} finished sweeps, the shards account for {total}", folder)
     ref_wh = tuple(first["config"]["density"]["reference_wh"])
@@ -108,10 +101,9 @@ def _merge_folder(folder: Path, prefix: str, n: int) -> MergeResult:
                  "summary": summarise(summaries, ref_wh, seconds, 0)})
     meta["options"] = {**(first.get("options") or {}), "workers": sorted({(m.get("options") or {}).get("workers")
                                                                           for m in metas} - {None})}
-    for key in ("tables",):  # the shard that found every sweep written wrote the derived table set
-        found = [m[key] for m in metas if key in m]
-        if found:
-            meta[key] = found[0]
+    tables = [m["tables"] for m in metas if "tables" in m]  # the shard that found every sweep written wrote them
+    if tables:
+        meta["tables"] = tables[0]
     path = folder / f"{prefix}meta.json"
     write_meta(path, meta)
     return MergeResult(path, n, total)

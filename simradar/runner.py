@@ -65,16 +65,21 @@ def write_frame(job: FrameJob, result: SimResult, depth_png: bytes | None = None
 
 
 def finished_summary(job: FrameJob) -> dict[str, int] | None:
-    """The frame summary of a finished job, or None when it must be (re)done: PCD, sidecar or depth PNG missing, a
-    sidecar that does not load, or a PCD whose size is not the one its sidecar's point count gives (truncated after
-    it was written); then the frame is simply converted again."""
-    if not (job.pcd_path.is_file() and job.provenance_path.is_file()):
-        return None
+    """The frame summary of a finished job, or None when it must be (re)done: PCD, sidecar or depth PNG missing, or
+    the sweep not whole (:func:`sweep_summary`); then the frame is simply converted again."""
     if job.depth_png_path is not None and not job.depth_png_path.is_file():
         return None
+    return sweep_summary(job.pcd_path, job.provenance_path)
+
+
+def sweep_summary(pcd_path: Path, provenance_path: Path) -> dict[str, int] | None:
+    """The frame summary of a written sweep, or None when it is not whole: PCD or sidecar missing, a sidecar that does
+    not load, or a PCD whose size is not the one its sidecar's point count gives (truncated after it was written)."""
+    if not (pcd_path.is_file() and provenance_path.is_file()):
+        return None
     try:
-        prov = np.load(job.provenance_path, allow_pickle=False)
-        if job.pcd_path.stat().st_size != radar_pcd_size(len(prov)):
+        prov = np.load(provenance_path, allow_pickle=False)
+        if pcd_path.stat().st_size != radar_pcd_size(len(prov)):
             return None
         return frame_summary(prov)
     except (OSError, ValueError, EOFError, KeyError):
