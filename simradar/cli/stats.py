@@ -84,6 +84,16 @@ def _json_safe(obj):
 TOOL = "simradar stats"
 
 
+def _check_outputs(args: argparse.Namespace, inputs) -> None:
+    """Before any work: --plot and --json are never an input, never a file of the user's, never one file."""
+    outputs = ([] if args.no_plot else [("--plot", args.plot)]) + ([("--json", args.json)] if args.json else [])
+    for option, out in outputs:
+        refuse_input_overlap(out, inputs, option)
+        check_own_file(out, option, TOOL)
+    if len(outputs) == 2 and Path(outputs[0][1]).resolve() == Path(outputs[1][1]).resolve():
+        raise UserError(f"--plot and --json name the same file {args.json}")
+
+
 def run(args: argparse.Namespace) -> int:
     from simradar import stats
     from simradar.io.nuscenes import open_nuscenes
@@ -91,12 +101,7 @@ def run(args: argparse.Namespace) -> int:
     if args.b is None:
         return _run_one(args)
     path_a, path_b = Path(args.a), Path(args.b)
-    outputs = ([] if args.no_plot else [("--plot", args.plot)]) + ([("--json", args.json)] if args.json else [])
-    for option, out in outputs:  # before any work: never an input, never a file of the user's
-        refuse_input_overlap(out, (path_a, path_b, args.nuscenes), option)
-        check_own_file(out, option, TOOL)
-    if len(outputs) == 2 and Path(outputs[0][1]).resolve() == Path(outputs[1][1]).resolve():
-        raise UserError(f"--plot and --json name the same file {args.json}")
+    _check_outputs(args, (path_a, path_b, args.nuscenes))
     names = tuple(args.names) if args.names else _default_names(path_a, path_b)
     apply_filters = not args.no_filter
     set_a = stats.load_radar_set(path_a, names[0], apply_filters)
@@ -138,7 +143,6 @@ def run(args: argparse.Namespace) -> int:
     return 1 if checks is not None and any(c["passed"] is False for c in checks) else 0
 
 
-
 def _run_one(args: argparse.Namespace) -> int:
     """``simradar stats A``: one set's figures (stdout), histograms (--plot) and JSON (--json)."""
     from simradar import stats
@@ -147,12 +151,7 @@ def _run_one(args: argparse.Namespace) -> int:
     if args.check:
         raise UserError("--check compares a real set A with a simulated set B: give both")
     path_a = Path(args.a)
-    outputs = ([] if args.no_plot else [("--plot", args.plot)]) + ([("--json", args.json)] if args.json else [])
-    for option, out in outputs:
-        refuse_input_overlap(out, (path_a, args.nuscenes), option)
-        check_own_file(out, option, TOOL)
-    if len(outputs) == 2 and Path(outputs[0][1]).resolve() == Path(outputs[1][1]).resolve():
-        raise UserError(f"--plot and --json name the same file {args.json}")
+    _check_outputs(args, (path_a, args.nuscenes))
     folder = (path_a if path_a.is_dir() else path_a.parent).resolve()
     # a KITTI radar folder is DRIVE/radar_sim/data: the drive names it
     name = args.names[0] if args.names else (folder.parent.parent.name if folder.name == "data" else folder.name)

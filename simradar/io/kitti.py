@@ -74,11 +74,11 @@ def read_velodyne_bin(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
                         f"{int(np.argmax(bad))})", path)
     # whole-array extremes first (contiguous, vectorised: 0.1 ms for 120k points; the per-point maximum over the
     # three strided columns took 2.9 ms, most of a read); the per-point test only when one may lie too far
-    far = (np.abs(scan[:, :3]).max(axis=1) > MAX_LIDAR_RANGE_M if scan.max() > MAX_LIDAR_RANGE_M
-           or scan.min() < -MAX_LIDAR_RANGE_M else np.zeros(len(scan), dtype=bool))
-    if far.any():
-        raise UserError(f"{int(far.sum())} of {len(scan)} points lie beyond {MAX_LIDAR_RANGE_M:g} m (first: point "
-                        f"{int(np.argmax(far))}): not a LiDAR scan in metres", path)
+    if scan.max() > MAX_LIDAR_RANGE_M or scan.min() < -MAX_LIDAR_RANGE_M:
+        far = np.abs(scan[:, :3]).max(axis=1) > MAX_LIDAR_RANGE_M
+        if far.any():
+            raise UserError(f"{int(far.sum())} of {len(scan)} points lie beyond {MAX_LIDAR_RANGE_M:g} m (first: "
+                            f"point {int(np.argmax(far))}): not a LiDAR scan in metres", path)
     return scan[:, :3].copy(), scan[:, 3].copy()
 
 
@@ -206,7 +206,6 @@ class KittiCameraCalib:
 
     def project_velo(self, points_velo_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """uv (N,2) pixels, depth_m (N,) camera-2 z, inside (N,) bool for velodyne-frame points."""
-
         return project_points(points_velo_m, self.T_cam2_from_velo, self.K_cam2, self.image_wh)
 
 
@@ -583,7 +582,6 @@ def points_in_boxes(points_velo_m: np.ndarray, boxes: Sequence[BoxState]) -> np.
     Oriented test: the point is rotated by -yaw about z around the box centre and compared with
     the half sizes (faces inclusive).
     """
-
     if not boxes:
         return np.full(len(np.asarray(points_velo_m).reshape(-1, 3)), -1, dtype=np.int64)
     return points_in_oriented_boxes(points_velo_m, np.stack([b.centre_velo_m for b in boxes]),
