@@ -168,7 +168,7 @@ def _cache(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     if len(dataset) == 0:
         raise UserError(f"no items in {root} ({version}, split {args.split}: {dataset.summary()})")
-    check_cache_out(dataset, args.out)
+    manifest = check_cache_out(dataset, args.out)  # refused before any line of progress
     print(f"r4dyn cache: {dataset.summary()}; preset {cfg.preset}, {cfg.data.size_wh[0]}x{cfg.data.size_wh[1]}",
           file=sys.stderr)
 
@@ -177,7 +177,7 @@ def _cache(args: argparse.Namespace) -> int:
             print(f"r4dyn cache: {done}/{total} items ({written} written)", file=sys.stderr)
 
     with folder_lock(args.out, "r4dyn cache"):
-        counts = write_cache(dataset, args.out, args.split, progress)
+        counts = write_cache(dataset, args.out, args.split, progress, manifest=manifest)  # rechecked under the lock
     print(f"r4dyn cache: {counts['items']} items in {args.out} ({counts['written']} written, {counts['kept']} "
           f"already there)")
     return 0

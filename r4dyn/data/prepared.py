@@ -34,7 +34,7 @@ from r4dyn.data.base import DepthDataset
 from r4dyn.data.spec import DataSpec
 from simradar.errors import UserError
 from simradar.io.atomic import atomic_write_bytes, atomic_write_text
-from simradar.io.owned import FINGERPRINT_KEY, written_by
+from simradar.io.owned import FINGERPRINT_KEY
 
 __all__ = ["MANIFEST", "PreparedItems", "cache_mismatches", "check_cache_out", "item_spec_key", "tables_fingerprint",
            "write_cache"]
@@ -157,11 +157,12 @@ def _spec_of(doc: dict[str, Any], path: Path) -> DataSpec:
         raise UserError(f"its data spec is not one this r4dyn reads ({exc})", path) from None
 
 
-def check_cache_out(dataset, out_dir: str | os.PathLike) -> dict[str, Any]:
-    """The manifest of a cache of ``dataset`` in ``out_dir``; UserError (one line) unless ``out_dir`` is new, empty
-    (but for a lock file) or a cache of the same key (then :func:`write_cache` completes it)."""
+def check_cache_out(dataset, out_dir: str | os.PathLike, manifest: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The manifest of a cache of ``dataset`` in ``out_dir`` (``manifest``: one computed before, so the table set is
+    not hashed again); UserError (one line) unless ``out_dir`` is new, empty (but for a lock file) or a cache of the
+    same key (then :func:`write_cache` completes it)."""
     out = Path(out_dir)
-    manifest = _manifest(dataset)
+    manifest = dict(manifest) if manifest is not None else _manifest(dataset)
     if out.exists() and not out.is_dir():
         raise UserError("--out exists and is not a directory", out)
     if (out / MANIFEST).exists():
@@ -178,13 +179,15 @@ def check_cache_out(dataset, out_dir: str | os.PathLike) -> dict[str, Any]:
 
 
 def write_cache(dataset, out_dir: str | os.PathLike, split: str,
-                progress: Callable[[int, int, int], None] | None = None) -> dict[str, int]:
+                progress: Callable[[int, int, int], None] | None = None,
+                manifest: dict[str, Any] | None = None) -> dict[str, int]:
     """Write the base item of every index of ``dataset`` (a :class:`r4dyn.data.NuScenesDepth`) under ``out_dir``;
     resumable: items already there are kept (a rerun after a crash writes the rest), each file is written whole
-    (temporary name, then rename). ``out_dir`` must be new, empty, or a cache of the same key (else UserError).
-    ``progress(done, total, written)`` after each item. Returns ``{"items", "written", "kept"}``."""
+    (temporary name, then rename). ``out_dir`` must be new, empty, or a cache of the same key (else UserError; checked
+    again here, under the caller's lock). ``manifest``: the one :func:`check_cache_out` returned. ``progress(done,
+    total, written)`` after each item. Returns ``{"items", "written", "kept"}``."""
     out = Path(out_dir)
-    manifest = check_cache_out(dataset, out)
+    manifest = check_cache_out(dataset, out, manifest)
     items_dir = out / "items"
     items_dir.mkdir(parents=True, exist_ok=True)
     tokens = [token for token, _ in dataset.items]
@@ -211,10 +214,8 @@ class PreparedItems(DepthDataset):
 
     def __init__(self, dataset, cache_dir: str | os.PathLike) -> None:
         self.cache_dir = Path(cache_dir)
-        doc = _read_manifest(self.cache_dir)
+        doc = _read_manifest(self.cache_dir)  # refuses a file without this tool's fingerprint
         path = self.cache_dir / MANIFEST
-        if written_by(path) != TOOL:
-            raise UserError(f"not written by `{TOOL}`", path)
         here = _manifest(dataset)
         for k, what in (("dataroot", "another dataroot"), ("version", "another table set"),
                         ("tables", "other tables (rewritten since the cache was made)"),
