@@ -77,9 +77,10 @@ def export_onnx(checkpoint: str | Path, out: str | Path) -> Path:
     inputs = (torch.rand(1, 3, h, w, generator=gen),) + ((torch.rand(1, 1, h, w, generator=gen) * 50.0,)
                                                          if radar else ())
     with torch.no_grad():
-        if not torch.equal(plain(*inputs), graph(*inputs)):  # the rewrite must not change the computation
+        want = plain(*inputs)
+        if not torch.equal(want, graph(*inputs)):  # the rewrite must not change the computation
             raise RuntimeError("explicit padding changed the depth network's output")
-        want = plain(*inputs).numpy()
+    want = want.numpy()
     names = ["image", "radar_image"][:len(inputs)]
     buf = io.BytesIO()
     try:

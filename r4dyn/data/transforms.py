@@ -53,12 +53,15 @@ MIN_IMAGE_SIDE_PX = 16
 def read_bgr(path: str | os.PathLike) -> np.ndarray:
     """A camera image as BGR uint8 (H, W, 3); :class:`simradar.errors.UserError` naming the file when it is
     missing, not an image, a truncated JPEG (no end-of-image marker) or smaller than ``MIN_IMAGE_SIDE_PX``."""
-
     p = Path(path)
-    data = read_input_bytes(p, "image")
+    return _decode_bgr(read_input_bytes(p, "image"), p)
+
+
+def _decode_bgr(data: bytes, p: Path, flag: int = cv2.IMREAD_COLOR) -> np.ndarray:
+    """:func:`read_bgr` on bytes already read (``flag``: OpenCV's decode flag, e.g. a reduced-size one)."""
     if data[:2] == b"\xff\xd8" and not data.rstrip(b"\x00").endswith(b"\xff\xd9"):
         raise UserError("truncated JPEG (no end-of-image marker)", p)
-    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if data else None
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), flag) if data else None
     if bgr is None:
         raise UserError("not a readable image", p)
     if min(bgr.shape[:2]) < MIN_IMAGE_SIDE_PX:
@@ -114,32 +117,19 @@ def load_image(path: str, size_wh: tuple[int, int], reduced: bool = False) -> tu
 
     Returns ``((3, H, W) float32 in [0, 1], (W_orig, H_orig))``; bad files: :func:`read_bgr`.
     """
-    bgr, (w0, h0) = _read_reduced(path, size_wh) if reduced else (None, (0, 0))
-    if bgr is None:
-        bgr = read_bgr(path)
-        h0, w0 = bgr.shape[:2]
+    p = Path(path)
+    data = read_input_bytes(p, "image")
+    wh = jpeg_size_wh(data) if reduced else None
+    f = reduced_factor(wh, size_wh) if wh is not None else 1
+    bgr = _decode_bgr(data, p, _REDUCED_FLAGS.get(f, cv2.IMREAD_COLOR))
+    if f > 1 and bgr.shape[:2] != (-(-wh[1] // f), -(-wh[0] // f)):  # the header and the decode disagree: in full
+        bgr, f = _decode_bgr(data, p), 1
+    w0, h0 = wh if f > 1 else (bgr.shape[1], bgr.shape[0])
     w, h = size_wh
     if bgr.shape[:2] != (h, w):
         bgr = cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA)
     rgb = np.ascontiguousarray(bgr[:, :, ::-1])
     return torch.from_numpy(rgb).permute(2, 0, 1).float().div_(255.0), (w0, h0)
-
-
-def _read_reduced(path: str, size_wh: tuple[int, int]) -> tuple[np.ndarray | None, tuple[int, int]]:
-    """(BGR decoded at the reduced size, the file's (W, H)) of a JPEG that can be decoded reduced; (None, (0, 0))
-    otherwise (the caller decodes in full, which also gives the one-line errors of :func:`read_bgr`)."""
-    p = Path(path)
-    data = read_input_bytes(p, "image")
-    wh = jpeg_size_wh(data)
-    if wh is None or min(wh) < MIN_IMAGE_SIDE_PX or not data.rstrip(b"\x00").endswith(b"\xff\xd9"):
-        return None, (0, 0)
-    f = reduced_factor(wh, size_wh)
-    if f == 1:
-        return None, (0, 0)
-    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), _REDUCED_FLAGS[f])
-    if bgr is None or bgr.shape[:2] != (-(-wh[1] // f), -(-wh[0] // f)):
-        return None, (0, 0)
-    return bgr, wh
 
 
 def flip_intrinsics(K: Tensor, width: int) -> Tensor:

@@ -207,7 +207,7 @@ def write_outputs(out_dir: str | Path, results: Results) -> dict[str, Path]:
 
     out = Path(out_dir)
     paths = output_paths(out)
-    check_own_files(paths.values(), "--out", TOOL)  # a user's file of these names is not written over
+    check_outputs(out)  # a user's file of these names is not written over
     out.mkdir(parents=True, exist_ok=True)
     write_results(paths["json"], results, TOOL)
     atomic_write_text(paths["md"], with_md_fingerprint(render_markdown(results), TOOL))
