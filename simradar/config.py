@@ -77,6 +77,9 @@ class DensityConfig:
         return self.density_percent / 100.0 * w * h
 
 
+UNKNOWN_RCS_MODELS = ("extent", "point")
+
+
 @dataclass(frozen=True)
 class DetectionConfig:
     """Radar-viewpoint visibility, RCS model and the per-cell detection decision."""
@@ -85,7 +88,16 @@ class DetectionConfig:
     visibility_elevation_bin_deg: float = 1.0
     visibility_depth_tolerance_m: float = 0.5
     class_rcs_dbsm: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_CLASS_RCS_DBSM))
-    # Unknown class: base + gain * reflectance + 10 log10(cos^2 incidence), floored.
+    # Unknown class (unlabelled structure: walls, fences, poles, vegetation), unknown_rcs_model:
+    # "extent": a distributed scatterer, sigma0 * A * cos(incidence) (Lambert's law on the surface's area A,
+    #   A cos the area it shows the radar), A cos taken as the cell's structure span, (height span + s) x
+    #   (cross-range span + s) of its unlabelled LiDAR points (s = structure_min_span_m, one point's patch), sigma0
+    #   = structure_sigma0_db + gain * reflectance; the same law as the synthetic world's ray-cast radar.
+    # "point": every cell a point target, base + gain * reflectance + 10 log10(cos^2 incidence) (the first model).
+    # Either floored at unknown_rcs_floor_dbsm.
+    unknown_rcs_model: str = "extent"
+    structure_sigma0_db: float = 5.0
+    structure_min_span_m: float = 0.2
     unknown_rcs_base_dbsm: float = 6.0
     unknown_rcs_reflectance_gain_db: float = 10.0
     unknown_rcs_floor_dbsm: float = -25.0
@@ -114,6 +126,13 @@ class DetectionConfig:
     detection_slope_db: float = 3.0
     # Bird's-eye grid (m) within which detected cells merge into one reported cluster; 0 = off.
     cluster_grid_m: float = 2.5
+
+    def __post_init__(self) -> None:
+        if self.unknown_rcs_model not in UNKNOWN_RCS_MODELS:
+            raise ValueError(f"unknown_rcs_model must be one of {', '.join(UNKNOWN_RCS_MODELS)}, "
+                             f"got {self.unknown_rcs_model!r}")
+        if not (isinstance(self.structure_min_span_m, int | float) and 0.0 < self.structure_min_span_m <= 10.0):
+            raise ValueError(f"structure_min_span_m must be in (0, 10] m, got {self.structure_min_span_m!r}")
 
 
 @dataclass(frozen=True)

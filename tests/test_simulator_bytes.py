@@ -22,7 +22,10 @@ KITTI one (there only the flagged rows' codes: every kept row, every position, v
 depth PNGs compared equal); the synthetic world's figures are unchanged. Since 2026-12-24 (the same issue) an
 annotated object's class RCS is shared by the cluster squares its cells occupy (10 log10 n less per cell): the KITTI
 and scene-0523 conversions (PCDs, sidecars, depth PNGs); the synthetic world's mesh radar keeps its own RCS (figures
-unchanged)."""
+unchanged). Since 2026-12-24 (the same issue) unlabelled structure is a distributed scatterer, sigma0 x its cell's
+span (height x cross-range) x cos incidence, instead of a point target of one base RCS: the KITTI and scene-0523
+conversions; both hashes the same with numpy's vector paths off (AMD EPYC); the synthetic world's figures
+unchanged."""
 
 from __future__ import annotations
 
@@ -33,11 +36,11 @@ from kitti_fixtures import make_raw_tree
 
 from simradar.cli.main import main as simradar_main
 
-KITTI_SHA1 = "41f180b5c59af45c57c730862f24b661bbb69919"
+KITTI_SHA1 = "25520b300216a0fd5e3b7cf2f33d0f75639a22a0"
 #: simradar nuscenes on the real scene-0523 (its own LiDAR): like the KITTI conversion (whose hash matched on an Intel
 #: Xeon and an AMD EPYC) a numpy / scipy computation from fixed input; recorded on the AMD EPYC, unchanged there with
 #: numpy's vectorised paths switched off (NPY_DISABLE_CPU_FEATURES up to AVX2 / FMA3 / AVX-512).
-NUSCENES_0523_SHA1 = "a66f7a8f47795507112ea6e84ff8294ae7c25d56"
+NUSCENES_0523_SHA1 = "9b2772fd54f3f1e116fd32617c4b205cfb090922"
 #: The synthetic world's mesh radar is ray cast (open3d / Embree), whose last bits differ between CPUs: no hash is
 #: pinned across machines, only figures that a real change of the radar model moves (recorded 2026-12-21; the
 #: tolerances are far above last-bit differences of a ray hit): sweeps, points, mean range (m), mean RCS (dBsm),

@@ -15,6 +15,8 @@ from simradar.stages.density import (
 )
 from simradar.stages.detect import (
     azimuth_cell,
+    cell_candidates,
+    cell_structure_area_m2,
     detect,
     detection_probability,
     estimate_normals,
@@ -136,7 +138,7 @@ def test_normals_of_a_plane_point_to_the_sensor():
 
 
 def test_rcs_from_class_or_reflectance_and_incidence():
-    cfg = DetectionConfig()
+    cfg = DetectionConfig(unknown_rcs_model="point")
     pts = RadarPoints.from_arrays(
         np.array([[10.0, 0, 0], [10.0, 0, 0], [10.0, 0, 0]]),
         class_id=[CLASS_ID["truck"], -1, -1],
@@ -146,6 +148,58 @@ def test_rcs_from_class_or_reflectance_and_incidence():
     rcs = estimate_rcs_dbsm(pts, cfg)
     # truck: table value; facing plane: 6 + 10 * 0.5 = 11; at 60 deg incidence: 11 + 10 log10(0.25)
     np.testing.assert_allclose(rcs, [18.0, 11.0, 11.0 + 10 * math.log10(0.25)], atol=1e-9)
+
+
+def test_structure_rcs_is_sigma0_times_the_cells_structure_span_and_cos_incidence():
+    """The "extent" law: sigma0 (5 dB) + gain * reflectance + 10 log10(area) + 10 log10(cos incidence)."""
+    cfg = DetectionConfig()
+    assert cfg.unknown_rcs_model == "extent" and cfg.structure_sigma0_db == 5.0
+    pts = RadarPoints.from_arrays(
+        np.array([[10.0, 0, 0], [10.0, 0, 0], [10.0, 0, 0]]), class_id=[CLASS_ID["truck"], -1, -1],
+        intensity=[0.0, 0.5, 0.0],
+        normal=[[0, 0, 0], [-1, 0, 0], [-math.cos(math.radians(60)), math.sin(math.radians(60)), 0]])
+    rcs = estimate_rcs_dbsm(pts, cfg, structure_area_m2=np.array([np.nan, 2.0, np.nan]))
+    # truck: its table value; a facing 2 m^2 span of reflectance 0.5: 5 + 5 + 3.01; a lone point (no span: s^2 =
+    # 0.04 m^2) at 60 deg: 5 - 13.98 - 3.01
+    np.testing.assert_allclose(rcs, [18.0, 10.0 + 10 * math.log10(2.0),
+                                     5.0 + 10 * math.log10(0.04) + 10 * math.log10(0.5)], atol=1e-9)
+    with pytest.raises(ValueError, match="structure span"):
+        estimate_rcs_dbsm(pts, cfg)
+
+
+def test_cell_structure_area_is_height_span_times_cross_range_span():
+    # two cells: a wall 2 m high and 1 m across at 10 m (points at its corners), a lone post at 20 m; a car point
+    # in the wall's cell does not count; a point outside the FoV (cell -1) has none
+    xyz = np.array([[10.0, -0.5, 0.0], [10.0, 0.5, 2.0], [10.0, 0.0, 1.0], [20.0, 3.0, 0.5], [10.0, 0.2, 5.0],
+                    [-5.0, 0.0, 0.0]])
+    cell = np.array([7, 7, 7, 9, 7, -1])
+    structure = np.array([True, True, True, True, False, True])
+    area = cell_structure_area_m2(xyz, cell, structure, 0.2)
+    across = 10.0 * 2 * math.atan2(0.5, 10.0)  # nearest range x azimuth span
+    wall_area = (2.0 + 0.2) * (across + 0.2)
+    np.testing.assert_allclose(area[[0, 1, 2, 4]], wall_area)  # the car point shares its cell's structure span
+    assert area[3] == pytest.approx(0.04)
+    assert math.isnan(area[5])
+
+
+def test_a_wall_filling_its_cells_returns_more_than_a_post():
+    """Known answer on the whole detection stage: a 6 m wide, 3 m high wall at 20 m and a 0.1 m post 2 m high in
+    beside it at about the same range; the wall's cells get sigma0 + 10 log10((height span + s) (r dAz + s)), the
+    post's one cell (2 m + s) x s."""
+    cfg = DetectionConfig(cluster_grid_m=0.0, rcs_fluctuation=False)
+    w = wall(20.0, y_range=(-3, 3), z_range=(0.0, 3.0), step_m=0.1)
+    post = np.column_stack([np.full(21, 20.0), np.full(21, 8.0), np.linspace(0.0, 2.0, 21)])
+    sw = sweep_from([(np.concatenate([w, post]), None, None)])
+    pts = to_radar_frame(sw, np.eye(4)).with_(visible=np.ones(len(sw), bool))
+    cand, _, _ = cell_candidates(pts, SPEC, cfg, rng())
+    on_post = np.abs(cand.xyz_m[:, 1] - 8.0) < 0.2
+    assert on_post.sum() == 1 and (~on_post).sum() >= 2
+    # the post: one cell, height 2 m + 0.2, no azimuth span; reflectance 0.5 (+5 dB); its incidence from its normal
+    ray = cand.xyz_m[on_post][0] / np.linalg.norm(cand.xyz_m[on_post][0])
+    cos_inc = abs(float(cand.normal[on_post][0] @ ray))
+    expect = 5.0 + 5.0 + 10 * math.log10(2.2 * 0.2) + 10 * math.log10(max(cos_inc, 1e-4))
+    np.testing.assert_allclose(cand.rcs_dbsm[on_post], expect, atol=1e-6)
+    assert cand.rcs_dbsm[~on_post].max() > 10.0 + 10 * math.log10(2.2 * 0.2) + 6.0  # a wall cell: over 4x the post
 
 
 def test_detections_of_a_plane_at_10m_have_10m_range():

@@ -34,7 +34,7 @@ def test_ground_mask_keeps_the_road_and_drops_walls_and_far_facades():
 
 
 def test_ground_rcs_is_sigma0_sin2_grazing_times_the_cell_footprint():
-    cfg = DetectionConfig()
+    cfg = DetectionConfig(unknown_rcs_model="point")
     pts = RadarPoints.from_arrays(np.array([[10.0, 0.0, ROAD_Z_M], [10.0, 0.0, ROAD_Z_M]]),
                                   normal=[[0, 0, 1.0], [0, 0, 1.0]], intensity=[0.5, 0.5])
     rcs = estimate_rcs_dbsm(pts, cfg, SPEC, ground=np.array([True, False]))

@@ -3,8 +3,11 @@ with the RCS margin over the radar-equation threshold.
 
 RCS per LiDAR point (dBsm): the object-level class value when the class is known; for unlabelled ground (low
 above its bird's-eye neighbourhood, :func:`ground_mask`) the distributed-scatterer law sigma0 + 10 log10(sin^2
-grazing) + 10 log10(cell footprint); for any other unlabelled surface base + gain * reflectance + 10 log10(cos^2
-incidence) from a PCA surface normal (a point target: structure, poles, walls).
+grazing) + 10 log10(cell footprint); for any other unlabelled surface (structure: walls, fences, poles,
+vegetation) a distributed scatterer too, sigma0 + gain * reflectance + 10 log10(the cell's structure span,
+:func:`cell_structure_area_m2`) + 10 log10(cos incidence) from a PCA surface normal: a wall filling its cell
+returns more than a post in it (``unknown_rcs_model = "point"``: the first model, every cell a point target of
+base + gain * reflectance + 10 log10(cos^2 incidence)).
 """
 
 from __future__ import annotations
@@ -86,11 +89,40 @@ def cell_footprint_m2(spec: RadarSpec, points: RadarPoints) -> np.ndarray:
     return out
 
 
+def cell_structure_area_m2(xyz_radar_m: np.ndarray, cell: np.ndarray, structure: np.ndarray,
+                           min_span_m: float) -> np.ndarray:
+    """(N,) m^2: the area the structure of each point's resolution cell shows the radar (NaN where its cell holds
+    none), (height span + s) x (cross-range span + s) of the cell's ``structure`` points (radar frame, z up;
+    cross-range = the cell's nearest range x its points' azimuth span in radians; s = ``min_span_m``, the patch
+    one LiDAR point stands for, so a lone point shows s^2). ``cell`` (N,) from :func:`resolution_cells` (-1 outside
+    the FoV: no area)."""
+    n = len(cell)
+    out = np.full(n, np.nan)
+    m = np.flatnonzero(np.asarray(structure, bool) & (cell >= 0))
+    if len(m) == 0:
+        return out
+    order = m[np.argsort(cell[m], kind="stable")]
+    c = cell[order]
+    start = np.flatnonzero(np.r_[True, c[1:] != c[:-1]])
+    xyz = xyz_radar_m[order]
+    z = xyz[:, 2]
+    az = np.arctan2(xyz[:, 1], xyz[:, 0])
+    r = np.hypot(xyz[:, 0], xyz[:, 1])
+    height = np.maximum.reduceat(z, start) - np.minimum.reduceat(z, start)
+    across = np.minimum.reduceat(r, start) * (np.maximum.reduceat(az, start) - np.minimum.reduceat(az, start))
+    area = (height + min_span_m) * (across + min_span_m)
+    cells_with = c[start]
+    has = np.isin(cell, cells_with) & (cell >= 0)
+    out[has] = area[np.searchsorted(cells_with, cell[has])]
+    return out
+
+
 def estimate_rcs_dbsm(points: RadarPoints, cfg: DetectionConfig, spec: RadarSpec | None = None,
-                      ground: np.ndarray | None = None) -> np.ndarray:
+                      ground: np.ndarray | None = None, structure_area_m2: np.ndarray | None = None) -> np.ndarray:
     """Mean RCS (dBsm) of each point; needs `normal` filled for unknown-class points. ``ground`` (N,) bool marks
     ground points (:func:`ground_mask`); their unlabelled ones follow the ground law, which needs ``spec`` (the
-    resolution cells; module docstring)."""
+    resolution cells; module docstring). ``structure_area_m2`` (N,) is each point's cell structure span
+    (:func:`cell_structure_area_m2`), which the "extent" law of the other unlabelled points needs."""
     rcs = np.empty(len(points))
     known = points.class_id != UNKNOWN_CLASS
     table = class_rcs_table(cfg)
@@ -101,9 +133,17 @@ def estimate_rcs_dbsm(points: RadarPoints, cfg: DetectionConfig, spec: RadarSpec
         cos_inc = np.abs(np.einsum("ij,ij->i", points.normal[u], ray))
         has_normal = np.linalg.norm(points.normal[u], axis=1) > 0.5
         cos_inc = np.where(has_normal, cos_inc, 1.0)
-        incidence_db = 10.0 * np.log10(np.maximum(cos_inc**2, 1e-8))
-        val = np.maximum(cfg.unknown_rcs_base_dbsm + cfg.unknown_rcs_reflectance_gain_db * points.intensity[u]
-                         + incidence_db, cfg.unknown_rcs_floor_dbsm)
+        reflectance_db = cfg.unknown_rcs_reflectance_gain_db * points.intensity[u]
+        if cfg.unknown_rcs_model == "point":
+            val = cfg.unknown_rcs_base_dbsm + reflectance_db + 10.0 * np.log10(np.maximum(cos_inc**2, 1e-8))
+        else:
+            if structure_area_m2 is None:
+                raise ValueError('the "extent" RCS law needs each cell\'s structure span (structure_area_m2)')
+            area = np.asarray(structure_area_m2, np.float64)[u]
+            area = np.where(np.isfinite(area), area, cfg.structure_min_span_m**2)
+            val = (cfg.structure_sigma0_db + reflectance_db + 10.0 * np.log10(np.maximum(area, 1e-6))
+                   + 10.0 * np.log10(np.maximum(cos_inc, 1e-4)))
+        val = np.maximum(val, cfg.unknown_rcs_floor_dbsm)
         g = None if ground is None else np.asarray(ground, bool)[u]
         if g is not None and g.any():
             if spec is None:
@@ -193,8 +233,11 @@ def cell_candidates(points: RadarPoints, spec: RadarSpec, cfg: DetectionConfig,
     both = np.concatenate([rep, high[probe]])
     normals = estimate_normals(vis.xyz_m, both, cfg.normal_neighbours)
     cand_all = vis.take(both).with_(normal=normals)
-    ground = ground_mask(vis.xyz_m, cfg.ground_grid_m, cfg.ground_height_m)[both]
-    rcs_all = estimate_rcs_dbsm(cand_all, cfg, spec, ground)
+    ground_vis = ground_mask(vis.xyz_m, cfg.ground_grid_m, cfg.ground_height_m)
+    area = None
+    if cfg.unknown_rcs_model == "extent":
+        area = cell_structure_area_m2(vis.xyz_m, cell, ~known & ~ground_vis, cfg.structure_min_span_m)[both]
+    rcs_all = estimate_rcs_dbsm(cand_all, cfg, spec, ground_vis[both], area)
     rcs, pick = rcs_all[:len(rep)].copy(), np.arange(len(rep))
     alt = np.flatnonzero(probe)
     stronger = rcs_all[len(rep):] > rcs[alt]
