@@ -30,7 +30,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from simradar.config import SimConfig  # noqa: E402
+from simradar.config import SimConfig, with_changes  # noqa: E402
 from simradar.convert import T_velo_from_radar_for, reference_view_for  # noqa: E402
 from simradar.geometry import apply_transform, invert_transform, project_points  # noqa: E402
 from simradar.io.kitti import KittiCameraCalib, read_velodyne_bin  # noqa: E402
@@ -185,6 +185,18 @@ def run(tmp: Path) -> int:
     print(f"{'total':<16}{total_ms:>10.2f}   (read + all stages)")
     print(f"{'floor':<16}{floor_ms:>10.2f}   (read + transform + project)")
     print(f"ratio total / floor: {total_ms / floor_ms:.2f}x (goal <= 2.0x)")
+
+    # The unlabelled-structure RCS law (detection.unknown_rcs_model), the cost of its per-cell span against the
+    # first model's point targets, alternated in one run.
+    point_cfg = with_changes(cfg, detection={"unknown_rcs_model": "point"})
+    laws: dict[str, list[float]] = {"extent": [], "point": []}
+    for _ in range(args.repeat):
+        for law, c in (("extent", cfg), ("point", point_cfg)):
+            p, r = read_velodyne_bin(scan_path)
+            res = simulate(LidarSweep.from_points(p, r), T_radar_from_velo, ego, view, c, sweep_rng(0, "bench"))
+            laws[law].append(res.stage_ms["detect"])
+    ext, pnt = statistics.median(laws["extent"]), statistics.median(laws["point"])
+    print(f"detect stage, structure law extent {ext:.2f} ms / point {pnt:.2f} ms: {ext / pnt:.2f}x")
 
     scene = Path(real) / "nuscenes-scene-0523" if real else None
     if scene is not None and (scene / "v1.0-mini").is_dir():
