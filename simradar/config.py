@@ -92,7 +92,8 @@ class DetectionConfig:
     # "extent": a distributed scatterer, sigma0 * A * cos(incidence) (Lambert's law on the surface's area A,
     #   A cos the area it shows the radar), A cos taken as the cell's structure span, (height span + s) x
     #   (cross-range span + s) of its unlabelled LiDAR points (s = structure_min_span_m, one point's patch), sigma0
-    #   = structure_sigma0_db + gain * reflectance; the same law as the synthetic world's ray-cast radar.
+    #   = structure_sigma0_db + gain * reflectance (the synthetic world's ray-cast radar sums sigma0 x its rays'
+    #   footprints per cell alike, there with cos^2 incidence).
     # "point": every cell a point target, base + gain * reflectance + 10 log10(cos^2 incidence) (the first model).
     # Either floored at unknown_rcs_floor_dbsm.
     unknown_rcs_model: str = "extent"

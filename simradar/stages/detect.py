@@ -93,7 +93,8 @@ def cell_structure_area_m2(xyz_radar_m: np.ndarray, cell: np.ndarray, structure:
                            min_span_m: float) -> np.ndarray:
     """(N,) m^2: the area the structure of each point's resolution cell shows the radar (NaN where its cell holds
     none), (height span + s) x (cross-range span + s) of the cell's ``structure`` points (radar frame, z up;
-    cross-range = the cell's nearest range x its points' azimuth span in radians; s = ``min_span_m``, the patch
+    cross-range = the cell's nearest range x its points' azimuth span in radians, no wrap at +-180 deg since a
+    cell lies in the radar's +-60 deg field of view; s = ``min_span_m``, the patch
     one LiDAR point stands for, so a lone point shows s^2). ``cell`` (N,) from :func:`resolution_cells` (-1 outside
     the FoV: no area)."""
     n = len(cell)
