@@ -64,3 +64,42 @@ def test_package_tables_are_measured_on_scene_0523_and_roots_pool(measure, real_
     with pytest.raises(SystemExit) as exc:
         measure.main([str(scene), str(tmp_path / "none"), "--out", str(tmp_path / "x.json")])
     assert exc.value.code == 2 and "no RADAR_FRONT sweeps under" in capsys.readouterr().err
+
+
+FIT = SCRIPT.with_name("fit_structure.py")
+
+
+def _row(model, sigma0, *scenes):
+    """A fit_structure row: per scene (count value, RCS KS value, every other check passing?)."""
+    out = []
+    for count, ks, rest_pass in scenes:
+        checks = [{"value": 0.0, "tolerance": 0.1, "passed": rest_pass} for _ in range(12)]
+        checks[0] = {"value": count, "tolerance": 0.25, "passed": count <= 0.25}
+        checks[11] = {"value": ks, "tolerance": 0.25, "passed": ks <= 0.25}
+        out.append({"scene": "s", "checks": checks})
+    return {"model": model, "sigma0": sigma0, "scenes": out}
+
+
+def test_structure_fit_selects_by_the_declared_rule():
+    """Of the extent rows passing every check on every scene, the smallest max over scenes of max(count, RCS KS)
+    (both over 0.25); the point-target row never; a row failing any check on any scene is out."""
+    fit = load_script(FIT, "ars408_fit_structure")
+    rows = [_row("point", None, (0.0, 0.0, True)),  # best figures, but the reference row
+            _row("extent", 0.0, (0.10, 0.05, True), (0.05, 0.20, True)),  # worst scene 0.20 -> score 0.8
+            _row("extent", 5.0, (0.02, 0.07, True), (0.15, 0.10, True)),  # worst scene 0.15 -> score 0.6
+            _row("extent", 7.5, (0.01, 0.01, True), (0.01, 0.01, False)),  # fails another check on scene 2
+            _row("extent", 10.0, (0.30, 0.01, True), (0.01, 0.01, True))]  # count fails on scene 1
+    assert fit.select_sigma0(rows) == 5.0
+    assert fit.select_sigma0(rows[:1] + rows[3:]) is None
+
+
+def test_structure_fit_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
+    fit = load_script(FIT, "ars408_fit_structure")
+    for argv, said in (([str(tmp_path / "missing")], "dataroot not found"),
+                       ([str(tmp_path), "--grid", "5,x"], "--grid must be"),
+                       ([str(tmp_path), "--grid", "500"], "--grid values")):
+        with pytest.raises(SystemExit) as e:
+            fit.main(argv)
+        assert e.value.code == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and said in err, err
