@@ -373,3 +373,20 @@ def test_the_transfer_stage_starts_from_an_empty_folder(tmp_path, monkeypatch):
     assert res == {"frames": {s: 7 for s in plan.seeds}, "variants": ["baseline"]}
     assert [c[0] for c in calls] == [f"s{s}" for s in plan.seeds]
     assert calls[0][1] is None and all(c[1] is not None and c[1].parent.parent.name == "s0" for c in calls[1:])
+
+
+def test_study_world_is_kept_on_resume_and_rendered_again_under_redo(tmp_path):
+    """A resumed study keeps the scenes it rendered (its training data must not change between sittings); --redo
+    (``rerender``) renders them again with the simulator at hand instead of reusing another version's renders."""
+    import dataclasses
+
+    from r4dyn.study.synthetic import synth_worlds
+
+    plan = dataclasses.replace(study.PLANS["quick"], scenes=1, seconds=1.0, kitti_drives=1, kitti_seconds=1.0,
+                               test_scenes=0, conditions=("clear",), synth_preset="tiny")
+    first = synth_worlds(plan, tmp_path, 1)
+    assert first["nuscenes"]["skipped_scene_renders"] == 0 and first["kitti"]["skipped_scene_renders"] == 0
+    again = synth_worlds(plan, tmp_path, 1)
+    assert again["nuscenes"]["skipped_scene_renders"] == 1 and again["kitti"]["skipped_scene_renders"] == 1
+    redo = synth_worlds(plan, tmp_path, 1, rerender=True)
+    assert redo["nuscenes"]["skipped_scene_renders"] == 0 and redo["kitti"]["skipped_scene_renders"] == 0

@@ -178,11 +178,14 @@ def overrides(plan: StudyPlan, model: str, seed: int, forward_m: float) -> list[
     return out
 
 
-def synth_worlds(plan: StudyPlan, work: Path, workers: int) -> dict:
+def synth_worlds(plan: StudyPlan, work: Path, workers: int, rerender: bool = False) -> dict:
+    """The study's two worlds. A scene already rendered in ``work`` with the same parameters is kept, whatever
+    simulator made it (a study resumed after a code change trains on the world it started with); ``rerender``
+    (``--redo``) renders every scene again with the simulator at hand."""
     s = synthesize(work / "data", "nuscenes", plan.scenes, plan.seconds, plan.world_seed, plan.synth_preset,
-                   plan.conditions, workers=workers, test_scenes=plan.test_scenes)
+                   plan.conditions, workers=workers, test_scenes=plan.test_scenes, overwrite=rerender)
     k = synthesize(work / "kitti_world", "kitti", plan.kitti_drives, plan.kitti_seconds, plan.world_seed + 1,
-                   "tiny", ("clear",), workers=workers)
+                   "tiny", ("clear",), workers=workers, overwrite=rerender)
     return {"nuscenes": s, "kitti": k}
 
 

@@ -513,7 +513,8 @@ def stages(study, plan, source: Source, seeds: tuple[int, ...], work: Path, stam
     """Every stage of the study in order, each skipped when stamped done (:class:`r4dyn.study.SittingOver` at a
     sitting's end)."""
     if source.synthetic:
-        study.timed(stamps, "synth", lambda: study.synth_worlds(plan, work, workers), durations, sitting)
+        study.timed(stamps, "synth", lambda: study.synth_worlds(plan, work, workers, rerender=stamps.redo), durations,
+                    sitting)
     odo = study.timed(stamps, "odometry", lambda: study.odometry(plan, work, source.root, source.version,
                                                                  source.config.get("data.use_sweeps", True)),
                       durations, sitting)
@@ -553,7 +554,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--report", default=None, help="report path (default studies/sim_to_real/REPORT[-plan].md; with "
                                                    "--dataroot OUT/REPORT.md)")
     ap.add_argument("--workers", type=int, default=2, help="simradar worker processes (default 2)")
-    ap.add_argument("--redo", action="store_true", help="run every stage again even when it is stamped done")
+    ap.add_argument("--redo", action="store_true", help="run every stage again even when it is stamped done (the "
+                    "worlds rendered again with the simulator at hand; without it a resumed study keeps its world)")
     ap.add_argument("--seeds", type=int, default=None, metavar="N",
                     help="only the first N seeds of the plan (a budget cut; the report says so)")
     args = ap.parse_args(argv)

@@ -543,7 +543,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None, help="work folder (default /tmp/r4dyn-study-<plan>)")
     ap.add_argument("--report", default=None, help="report path (default studies/synthetic/REPORT[-plan].md)")
     ap.add_argument("--workers", type=int, default=2, help="simradar synth worker processes (default 2)")
-    ap.add_argument("--redo", action="store_true", help="run every stage again even when it is stamped done")
+    ap.add_argument("--redo", action="store_true", help="run every stage again even when it is stamped done (the "
+                    "worlds rendered again with the simulator at hand; without it a resumed study keeps its world)")
     ap.add_argument("--real-scene", default=None, metavar="DATAROOT",
                     help="a real nuScenes dataroot (v1.0-mini tables) for the radar consistency table; default "
                          "$R4DYN_REAL_DATA/nuscenes-scene-0523 when that exists, else none")
@@ -596,7 +597,7 @@ def main(argv: list[str] | None = None) -> int:
 def stages(plan: StudyPlan, work: Path, stamps: Stamps, durations: dict, sitting: Sitting, workers: int,
            real: Path | None) -> None:
     """Every stage of the study in order, each skipped when stamped done (:class:`SittingOver` at a sitting's end)."""
-    timed(stamps, "synth", lambda: synth_worlds(plan, work, workers), durations, sitting)
+    timed(stamps, "synth", lambda: synth_worlds(plan, work, workers, rerender=stamps.redo), durations, sitting)
     odo = timed(stamps, "odometry", lambda: odometry(plan, work), durations, sitting)
     forward_m = float(odo["mean_translation_m"])
     timed(stamps, "photometric", lambda: photometric_check(plan, work), durations, sitting)
