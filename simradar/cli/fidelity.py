@@ -61,15 +61,18 @@ def _root_and_version(text: str) -> tuple[Path, str]:
     return path, found[0]
 
 
-def scene_checks(root: Path, version: str, work: Path, seed: int, fields_file: str = "") -> list[dict]:
+def scene_checks(root: Path, version: str, work: Path, seed: int, fields_file: str = "",
+                 detection: dict | None = None) -> list[dict]:
     """The fidelity checks of one scene (real RADAR_FRONT key frames against the default simulation; with
-    ``fields_file``, its field tables and validity model instead of the package's)."""
+    ``fields_file``, its field tables and validity model instead of the package's; ``detection``, DetectionConfig
+    fields changed from the default, as a fit of them does: ``studies/ars408_fields/fit_structure.py``)."""
     from simradar import stats
     from simradar.config import with_changes
     from simradar.convert import convert_nuscenes, nuscenes_default_config
     from simradar.io.nuscenes import open_nuscenes
 
-    cfg = with_changes(nuscenes_default_config(), seed=seed, measurement={"fields_file": fields_file})
+    cfg = with_changes(nuscenes_default_config(), seed=seed, measurement={"fields_file": fields_file},
+                       detection=detection or {})
     convert_nuscenes(root, version, cfg, out=work, key_frames_only=True, tables=None, progress=False)
     real = stats.load_radar_set(root / "samples" / "RADAR_FRONT", "real", True)
     sim = stats.load_radar_set(work / "samples" / "RADAR_FRONT_SIM", "sim", True)

@@ -65,9 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     grid = parse_grid(args.grid)
 
-    import simradar.convert as convert
     from simradar.cli.fidelity import _root_and_version, scene_checks
-    from simradar.config import with_changes
     from simradar.errors import UserError
 
     roots = []
@@ -76,22 +74,16 @@ def main(argv: list[str] | None = None) -> int:
             roots.append(_root_and_version(text))
         except UserError as e:
             raise user_exit(f"fit_structure: {e}") from None
-    default = convert.nuscenes_default_config
     rows = []
-    try:
-        for model, sigma0 in (("point", None), *(("extent", v) for v in grid)):
-            change = {"unknown_rcs_model": model} | ({} if sigma0 is None else {"structure_sigma0_db": sigma0})
-            # scene_checks converts with simradar.convert's default config: that default with this row's law
-            convert.nuscenes_default_config = lambda c=change, **kw: with_changes(default(**kw), detection=c)
-            scenes = []
-            for root, version in roots:
-                with tempfile.TemporaryDirectory(prefix="fit_structure_") as work:
-                    scenes.append({"scene": root.resolve().name,
-                                   "checks": scene_checks(root, version, Path(work), args.seed)})
-            rows.append({"model": model, "sigma0": sigma0, "scenes": scenes})
-            print(f"fit_structure: {model} {'' if sigma0 is None else f'{sigma0:g} dB'} done", file=sys.stderr)
-    finally:
-        convert.nuscenes_default_config = default
+    for model, sigma0 in (("point", None), *(("extent", v) for v in grid)):
+        change = {"unknown_rcs_model": model} | ({} if sigma0 is None else {"structure_sigma0_db": sigma0})
+        scenes = []
+        for root, version in roots:
+            with tempfile.TemporaryDirectory(prefix="fit_structure_") as work:
+                scenes.append({"scene": root.resolve().name,
+                               "checks": scene_checks(root, version, Path(work), args.seed, detection=change)})
+        rows.append({"model": model, "sigma0": sigma0, "scenes": scenes})
+        print(f"fit_structure: {model} {'' if sigma0 is None else f'{sigma0:g} dB'} done", file=sys.stderr)
     selected = select_sigma0(rows)
     head = ["law", "scene", "passed", *(name for _, name in SHOWN)]
     print("| " + " | ".join(head) + " |")
