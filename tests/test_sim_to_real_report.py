@@ -70,7 +70,7 @@ def test_rows_read_only_after_the_scale_check(s2r):
     row = {(r[0], r[1]): r for r in loss_rows}
     li_cars = row[("r4dyn-li", "Cars")]
     assert li_cars[2].startswith("+10.0 %") and li_cars[3].startswith("+30.0 %")  # sim, naive losses
-    assert li_cars[4].startswith("+20.0 %") and li_cars[5] == "67 %" and li_cars[6] == "agrees"
+    assert li_cars[4].startswith("+20.0 (") and li_cars[5] == "67 %" and li_cars[6] == "agrees"
     _, loss_rows = s2r.analysis_rows(study, _results(s2r, False), "day-clear")
     assert all(r[6].startswith("not read:") and "failed the scale check" in r[6] for r in loss_rows)
     # one seed of three fails: the bracket gives that seed's reason (not the first seed's "passes")
@@ -238,3 +238,17 @@ def test_channels_replace_the_worlds_own_but_never_a_dataroots(s2r, tmp_path, mo
         seen.clear()
         s2r.simulate_channels(s2r.Source(tmp_path, "v1.0-synth", synthetic=synthetic), plan, 1)
         assert seen == [(False, synthetic), (True, synthetic)]
+
+
+def test_the_report_says_where_its_radar_weight_came_from(s2r, tmp_path):
+    """The synthetic source falls back to the paper's lambda_3 without a selection; the report must say why."""
+    study, plan = s2r.study, s2r.study.PLANS["converged"]
+    (tmp_path / "stamps").mkdir()
+    src = s2r.synthetic_source(study, plan, tmp_path)
+    assert src.radar_weight == study.PAPER_WEIGHT
+    assert "has not run" in s2r.weight_origin(src, tmp_path)
+    (tmp_path / "stamps" / "select.json").write_text('{"selected": null}')
+    assert "chose no value" in s2r.weight_origin(s2r.synthetic_source(study, plan, tmp_path), tmp_path)
+    (tmp_path / "stamps" / "select.json").write_text('{"selected": 0.006}')
+    src = s2r.synthetic_source(study, plan, tmp_path)
+    assert src.radar_weight == 0.006 and s2r.weight_origin(src, tmp_path) == " (the synthetic study's selection on val)"

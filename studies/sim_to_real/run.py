@@ -331,12 +331,14 @@ def load_results(seeds: tuple[int, ...], work: Path, models: tuple[str, ...] = M
             for m in models for c in LABELS}
 
 
-def fmt_pct(values: list[float]) -> str:
+def fmt_pct(values: list[float], unit: str = " %") -> str:
+    """The mean of ``values`` then each of them, signed, one decimal; ``unit`` after the mean (" %" for losses,
+    "" for differences of two losses, which are percentage points)."""
     v = [x for x in values if math.isfinite(x)]
     if not v:
         return "-"
     mean = sum(v) / len(v)
-    return f"{mean:+.1f} % ({', '.join(f'{x:+.1f}' for x in values)})"
+    return f"{mean:+.1f}{unit} ({', '.join(f'{x:+.1f}' for x in values)})"
 
 
 def analysis_rows(study, results: dict, subset: str, val: dict | None = None
@@ -368,7 +370,7 @@ def analysis_rows(study, results: dict, subset: str, val: dict | None = None
                 v = "not read: " + ", ".join(f"{m} {c}" for c, ok in ok_all.items() if not ok) + \
                     " failed the scale check"
             share = recovered_share(loss["sim"], loss["naive"])
-            loss_rows.append([m, g, fmt_pct(loss["sim"]), fmt_pct(loss["naive"]), fmt_pct(gain),
+            loss_rows.append([m, g, fmt_pct(loss["sim"]), fmt_pct(loss["naive"]), fmt_pct(gain, ""),
                               "-" if not math.isfinite(share) else f"{share:.0f} %", v])
     return metric_rows, loss_rows
 
@@ -398,6 +400,19 @@ def earlier_commits(stamps, durations: dict) -> str:
     parts = [f"{c} ({len(v)} stage{'s' if len(v) > 1 else ''}: {', '.join(v[:3])}{', ...' if len(v) > 3 else ''})"
              for c, v in sorted(by_commit.items())]
     return " Stages of an earlier run ran at commit " + "; ".join(parts) + "; this report was written later."
+
+
+def weight_origin(source: Source, work: Path) -> str:
+    """Where the report's lambda_3 came from, in brackets: the synthetic study's selection, or the paper's value and
+    why (:func:`synthetic_source` falls back to it without a selection)."""
+    if not source.synthetic:
+        return " (the paper's)"
+    sel = work / "stamps" / "select.json"
+    if not sel.is_file():
+        return " (the paper's: the synthetic study's selection has not run in this folder)"
+    if json.loads(sel.read_text()).get("selected") is None:
+        return " (the paper's: the synthetic study's selection chose no value)"
+    return " (the synthetic study's selection on val)"
 
 
 def write_report(path: Path, study, plan, source: Source, seeds: tuple[int, ...], work: Path, stamps,
@@ -436,10 +451,10 @@ def write_report(path: Path, study, plan, source: Source, seeds: tuple[int, ...]
         "",
         world + "Simulated: `simradar nuscenes` on its LiDAR (`RADAR_FRONT_SIM`). Naive: `simradar nuscenes --naive` "
         "(`RADAR_FRONT_NAIVE`). Seeds: " + seed_list + f". Radar loss weight λ3 = {source.radar_weight:g}"
-        + (" (the synthetic study's selection on val)"
-           if source.synthetic and source.radar_weight != study.PAPER_WEIGHT else " (the paper's)")
+        + weight_origin(source, work)
         + f". Tables: {source.table_split} scenes; the scale check: val scenes"
-        + ("" if max_eval is None else f" (their first {max_eval} key frames only: a budget cut, --max-eval)")
+        + ("" if max_eval is None else f" (val and test: their first {max_eval} key frames only, a budget cut, "
+                                       "--max-eval)")
         + f"; `{EVAL_CHANNEL}` as the radar input "
         f"of every run, unscaled (metric) AbsRel, subset `{subset}`.",
         "",
@@ -452,11 +467,12 @@ def write_report(path: Path, study, plan, source: Source, seeds: tuple[int, ...]
                        stats_rows(stats)),
         "## Precondition: the scale check",
         "",
-        "AbsRel per class (mean ± sd over seeds), unscaled d1, and how many seeds pass the synthetic study's scale "
-        f"check (unscaled d1 >= {study.D1_MIN}, top third farther than the bottom quarter on >= "
+        f"AbsRel per class (mean ± sd over seeds; {source.table_split} scenes, subset `{subset}`), unscaled d1 "
+        f"({source.table_split} scenes, every condition), and how many seeds pass the synthetic study's scale check "
+        f"on the val scenes (unscaled d1 >= {study.D1_MIN}, top third farther than the bottom quarter on >= "
         f"{100 * study.STRUCTURE_MIN:.0f} % of images; the first failing seed's reason in brackets).",
         "",
-        study.md_table(["model", "trained on", *[f"AbsRel {g}" for g in GROUPS], "d1 (All)", "scale check"],
+        study.md_table(["model", "trained on", *[f"AbsRel {g}" for g in GROUPS], "d1 (All)", "scale check (val)"],
                        metric_rows),
         "## What is lost by training on simulated radar",
         "",
@@ -477,8 +493,9 @@ def write_report(path: Path, study, plan, source: Source, seeds: tuple[int, ...]
         "## Equivalent commands (seed 0)", "",
         "The study calls the libraries; these commands reproduce its stages one by one.", "", "```bash"]
     if source.synthetic:
-        lines.append(f"python studies/synthetic/run_study.py{' --quick' if plan.name == 'quick' else ''}   # the "
-                     "world, baseline (the stages this study reuses)")
+        flag = {"quick": " --quick", "full": ""}.get(plan.name, f" --plan {plan.name}")
+        lines.append(f"python studies/synthetic/run_study.py{flag}   # the world, baseline (the stages this study "
+                     "reuses)")
     lines += [f"simradar nuscenes {root} --version {version} --density 0.03%",
               f"simradar nuscenes {root} --version {version} --density 0.03% --naive"]
     forward = float(json.loads((work / "stamps" / "odometry.json").read_text())["mean_translation_m"])
