@@ -17,7 +17,7 @@ from simradar.sweep import (
     CameraView,
     EgoMotion,
 )
-from simradar.synth.radar_mesh import MeshRadarConfig, ray_fan, simulate_radar_mesh, trace_returns
+from simradar.synth.radar_mesh import MeshRadarConfig, ray_fan, simulate_radar_mesh, trace_returns, trihedral_rcs_dbsm
 from simradar.synth.scene import Body, FrameGeometry, Scene, Trajectory
 from simradar.synth.world import MAT, MATERIALS, generate_scene
 
@@ -233,3 +233,49 @@ def test_devkit_reads_a_written_sweep(street, tmp_path):
 def test_config_is_frozen():
     with pytest.raises(dataclasses.FrozenInstanceError):
         MeshRadarConfig().max_bounces = 2  # type: ignore[misc]
+
+
+def test_trihedral_corner_reflector_rcs_is_the_physical_optics_value():
+    # sigma = 4 pi a^4 / (3 lambda^2), lambda = c / f: a 10 cm reflector at 76.5 GHz, by hand
+    lam = 299_792_458.0 / 76.5e9  # 3.919 mm
+    assert trihedral_rcs_dbsm(0.1) == pytest.approx(10 * np.log10(4 * np.pi * 0.1**4 / (3 * lam**2)), abs=1e-9)
+    assert trihedral_rcs_dbsm(0.1) == pytest.approx(14.36, abs=0.01)
+    assert trihedral_rcs_dbsm(0.2) - trihedral_rcs_dbsm(0.1) == pytest.approx(40 * np.log10(2), abs=1e-9)  # a^4
+    with pytest.raises(ValueError, match="positive edge"):
+        trihedral_rcs_dbsm(0.0)
+
+
+def reflector_frame(distance_m, edge_m=0.1, size_m=0.3):
+    """A corner reflector at the radar's height, ``distance_m`` ahead, in an otherwise empty world: a small box of a
+    point-target material whose RCS is the trihedral's (its mount left out)."""
+    mats = MATERIALS + (dataclasses.replace(MATERIALS[MAT["metal"]], name="reflector", radar_specular=False,
+                                            radar_point_rcs_dbsm=trihedral_rcs_dbsm(edge_m)),)
+    mesh = trimesh.creation.box(extents=(size_m,) * 3)
+    body = Body("reflector", "static.manmade", np.asarray(mesh.vertices), np.asarray(mesh.faces),
+                np.full(len(mesh.faces), len(mats) - 1, np.int16),
+                Trajectory.static((distance_m, 0.0, RADAR_HEIGHT_M)), 0, (size_m,) * 3)
+    scene = Scene(name="reflector", seed=0, condition="clear", duration_s=1.0, materials=mats, bodies=(body,),
+                  ego=Trajectory.static((0.0, 0.0, 0.0)))
+    return FrameGeometry(scene, 0.0)
+
+
+def cell_rcs_dbsm(fg, **mesh):
+    from simradar.spec import ars408
+    from simradar.synth.radar_mesh import cells_from_returns
+
+    cfg = MeshRadarConfig(jitter=False, multipath=False, double_bounce=False, see_through=False, **mesh)
+    ret = trace_returns(fg, T_WORLD_FROM_RADAR, EgoMotion(), ars408(), cfg, np.random.default_rng(0))
+    cand, _, _ = cells_from_returns(ret, ars408(), EXACT, np.random.default_rng(0))
+    return len(ret), 10 * np.log10(np.sum(10 ** (cand.rcs_dbsm / 10)))
+
+
+def test_a_corner_reflector_returns_its_rcs_whatever_the_range_and_ray_density():
+    """A point target's echo is its RCS, not sigma0 x the area its rays sample: the same 14.36 dBsm at 10 m and 30 m
+    and with four times the rays (more rays hit it nearer and with the finer fan)."""
+    want = trihedral_rcs_dbsm(0.1)
+    got = [cell_rcs_dbsm(reflector_frame(d), **kw) for d, kw in
+           ((10.0, {}), (30.0, {}), (10.0, {"azimuth_step_deg": 0.0625}))]
+    assert all(n > 0 for n, _ in got)
+    assert got[2][0] > 3 * got[0][0] and got[0][0] > got[1][0]
+    for _, rcs in got:
+        assert rcs == pytest.approx(want, abs=1e-6)

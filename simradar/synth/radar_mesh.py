@@ -4,7 +4,10 @@ One sweep: a fan of rays over the beams' field of view (azimuth step x elevation
 standing for a solid angle dAz x dEl) is cast from the radar origin into a `FrameGeometry`.
 
 - Direct returns: every first hit within the beam's range gives a ray return of RCS
-  sigma0(material) + 10 log10((r dAz)(r dEl)) + 20 log10|cos incidence| (dBsm).
+  sigma0(material) + 10 log10((r dAz)(r dEl)) + 20 log10|cos incidence| (dBsm). A point-target material
+  (``Material.radar_point_rcs_dbsm``, e.g. a corner reflector) instead splits its one RCS evenly among the
+  rays of one path kind that hit the body, so their cell holds that RCS whatever the ray density, range or
+  incidence (a trihedral's response is broad: within about +-20 deg of its axis it stays near its maximum).
 - Multipath (PROV_GHOST_MIRROR): a ray whose hit is specular (a `radar_specular` material, or
   asphalt / markings at grazing incidence) is mirrored about the surface normal and cast again
   (up to `max_bounces`). The echo is taken to come back the same way (radar -> mirror -> target ->
@@ -115,6 +118,21 @@ def ray_fan(spec: RadarSpec, config: MeshRadarConfig, rng: np.random.Generator |
     return dirs, az, el, d_az, d_el
 
 
+SPEED_OF_LIGHT_MPS = 299_792_458.0
+ARS408_CARRIER_HZ = 76.5e9  # the ARS 408-21 transmits in the 76-77 GHz band
+
+
+def trihedral_rcs_dbsm(edge_m: float, frequency_hz: float = ARS408_CARRIER_HZ) -> float:
+    """Peak RCS (dBsm) of a triangular trihedral corner reflector of inner edge length ``edge_m`` (metres) along its
+    symmetry axis, the physical-optics result sigma = 4 pi a^4 / (3 lambda^2) (Knott, Shaeffer and Tuley, "Radar
+    Cross Section", table of canonical targets); lambda = c / ``frequency_hz``. A 10 cm reflector at 76.5 GHz:
+    14.4 dBsm."""
+    if edge_m <= 0 or frequency_hz <= 0:
+        raise ValueError(f"a corner reflector needs a positive edge and frequency, got {edge_m} m, {frequency_hz} Hz")
+    wavelength_m = SPEED_OF_LIGHT_MPS / frequency_hz
+    return 10.0 * math.log10(4.0 * math.pi * edge_m**4 / (3.0 * wavelength_m**2))
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
 
@@ -149,6 +167,8 @@ def _tables(fg: FrameGeometry, config: MeshRadarConfig) -> dict:
     grazing_deg = config.wet_grazing_specular_deg if scene.condition == "rain" else config.grazing_specular_deg
     return dict(
         sigma0=np.array([m.radar_rcs_dbsm_per_m2 for m in mats], float),
+        point_rcs=np.array([np.nan if m.radar_point_rcs_dbsm is None else m.radar_point_rcs_dbsm for m in mats],
+                           float),
         specular=np.array([m.radar_specular for m in mats], bool),
         grazing=np.array([m.name in config.grazing_specular_materials for m in mats], bool),
         sin_grazing=math.sin(math.radians(grazing_deg)),
@@ -175,9 +195,14 @@ def trace_returns(fg: FrameGeometry, T_world_from_radar: np.ndarray, ego: EgoMot
     r_lim = np.maximum(beam_range_limit_m(spec.near, az), beam_range_limit_m(spec.far, az)) / np.cos(el)
     footprint_db = 10.0 * math.log10(d_az * d_el)
 
-    def rcs_db(material, path_m, cos_inc):
-        return (tab["sigma0"][material] + footprint_db + 20.0 * np.log10(np.maximum(path_m, 1e-3))
-                + 20.0 * np.log10(np.maximum(np.abs(cos_inc), 1e-3)))
+    def rcs_db(material, path_m, cos_inc, body):
+        out = (tab["sigma0"][material] + footprint_db + 20.0 * np.log10(np.maximum(path_m, 1e-3))
+               + 20.0 * np.log10(np.maximum(np.abs(cos_inc), 1e-3)))
+        point = np.flatnonzero(np.isfinite(tab["point_rcs"][material]))
+        if len(point):  # one RCS per point-target body, shared by the rays (of this path kind) on it
+            _, inv, n_rays = np.unique(body[point], return_inverse=True, return_counts=True)
+            out[point] = tab["point_rcs"][material[point]] - 10.0 * np.log10(n_rays[inv])
+        return out
 
     def to_radar(v_world):
         return v_world @ R_wr  # rows: R_wr^T v
@@ -193,7 +218,7 @@ def trace_returns(fg: FrameGeometry, T_world_from_radar: np.ndarray, ego: EgoMot
     cos1 = -np.einsum("ij,ij->i", d1, n1)  # normals face the ray
     v1_w = fg.body_velocity_world(b1, p1)
     v1 = to_radar(v1_w)
-    rcs1 = rcs_db(m1, t1, cos1)
+    rcs1 = rcs_db(m1, t1, cos1, b1)
     out.add(ray, dirs_r[ray] * t1[:, None], v1, rcs1, to_radar(n1), b1, m1, PROV_REAL, tab)
     lap("direct")
 
@@ -239,7 +264,7 @@ def trace_returns(fg: FrameGeometry, T_world_from_radar: np.ndarray, ego: EgoMot
             # The apparent normal: the target's, mirrored back into the original ray's frame.
             n_app = np.einsum("kij,kj->ki", M[k], n2)
             out.add(g_ray[k], dirs_r[g_ray[k]] * path2[k][:, None], to_radar(v_eff),
-                    rcs_db(h2.material[k], path2[k], cos2) - loss[k],
+                    rcs_db(h2.material[k], path2[k], cos2, h2.body[k]) - loss[k],
                     to_radar(n_app), h2.body[k], h2.material[k],
                     np.where(displaced[k], PROV_GHOST_MIRROR, PROV_REAL), tab)
             # Chain: targets that are mirrors themselves reflect once more.
@@ -272,7 +297,7 @@ def trace_returns(fg: FrameGeometry, T_world_from_radar: np.ndarray, ego: EgoMot
             cos3 = -np.einsum("ij,ij->i", d[k], n3)
             v3 = fg.body_velocity_world(h3.body[k], h3.point_world_m[k])
             out.add(s_ray[k], dirs_r[s_ray[k]] * path3[k][:, None], to_radar(v3),
-                    rcs_db(h3.material[k], path3[k], cos3) - config.see_through_loss_db, to_radar(n3),
+                    rcs_db(h3.material[k], path3[k], cos3, h3.body[k]) - config.see_through_loss_db, to_radar(n3),
                     h3.body[k], h3.material[k], PROV_SEE_THROUGH, tab)
             s_ray, skip, pos, d = s_ray[inside], skip[inside], h3.point_world_m[inside], d[inside]
         lap("seethrough")

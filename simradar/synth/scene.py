@@ -20,7 +20,9 @@ from simradar.geometry import invert_transform
 class Material:
     """Surface properties for the camera (albedo, procedural texture), LiDAR (reflectance) and
     radar (rcs_dbsm_per_m2: backscatter per square metre at normal incidence; specular: a mirror
-    for multipath, e.g. metal, glass, wet road)."""
+    for multipath, e.g. metal, glass, wet road; point_rcs_dbsm: a point target instead, a body whose
+    whole echo is this RCS however many rays hit it, e.g. a corner reflector,
+    :func:`simradar.synth.radar_mesh.trihedral_rcs_dbsm`)."""
 
     name: str
     albedo_rgb: tuple[float, float, float]
@@ -30,6 +32,7 @@ class Material:
     radar_rcs_dbsm_per_m2: float = -20.0
     radar_specular: bool = False
     emissive_rgb: tuple[float, float, float] = (0.0, 0.0, 0.0)  # headlights, lamps (night)
+    radar_point_rcs_dbsm: float | None = None  # None: a distributed surface (radar_rcs_dbsm_per_m2)
 
 
 @dataclass(frozen=True)
