@@ -101,7 +101,7 @@ def scene_static_map(nusc, scene_token: str, voxel_m: float) -> tuple[np.ndarray
     """The scene's static map: the unlabelled LIDAR_TOP points (outside every annotated box of a class) of all its
     key frames, in the global frame (metres), one point per ``voxel_m`` voxel; with their reflectance. Cached per
     scene. Read without :func:`load_frame` (no velocities, camera view or ego motion); the same bytes, and about as
-    fast (0.87-1.11x, 2026-12-25): reading the 40 sweeps and the box test are its time."""
+    fast (0.87-1.17x in two runs, 2026-12-25): reading the 40 sweeps and the box test are its time."""
 
     key = (str(Path(nusc.dataroot).resolve()), str(nusc.version), scene_token, float(voxel_m))
     if key not in _STATIC_MAPS:
@@ -111,12 +111,17 @@ def scene_static_map(nusc, scene_token: str, voxel_m: float) -> tuple[np.ndarray
             sample = nusc.get("sample", tok)
             lidar = sample["data"].get("LIDAR_TOP")
             if lidar:
+                sd = nusc.get("sample_data", lidar)
+                xyz_lidar, intensity = read_lidar_points(nusc, sd)
+                T_global_from_lidar = T_global_from_sensor(nusc, sd)
+                keep = np.ones(len(xyz_lidar), dtype=bool)
                 boxes = nusc.get_boxes(lidar)
-                xyz_lidar, intensity, which = lidar_points_in_boxes(nusc, lidar, boxes)
-                # unlabelled as load_frame labels: outside every box, or in one of a category without a class
-                box_class = np.array([class_id_from_name(b.name) for b in boxes] + [UNKNOWN_CLASS], np.int16)
-                keep = box_class[which] == UNKNOWN_CLASS  # which = -1 picks the appended UNKNOWN_CLASS
-                pts.append(apply_transform(T_global_from_sensor(nusc, lidar), xyz_lidar[keep].astype(float)))
+                if boxes:  # unlabelled as load_frame labels: outside every box, or in one of a category without a class
+                    centers, sizes, rotations = boxes_in_lidar(boxes, invert_transform(T_global_from_lidar))
+                    which = points_in_oriented_boxes(xyz_lidar, centers, sizes, rotations=rotations)
+                    box_class = np.array([class_id_from_name(b.name) for b in boxes] + [UNKNOWN_CLASS], np.int16)
+                    keep = box_class[which] == UNKNOWN_CLASS  # which = -1 picks the appended UNKNOWN_CLASS
+                pts.append(apply_transform(T_global_from_lidar, xyz_lidar[keep].astype(float)))
                 inten.append(intensity[keep])
             tok = sample["next"]
         xyz = np.concatenate(pts) if pts else np.zeros((0, 3))
@@ -128,26 +133,12 @@ def scene_static_map(nusc, scene_token: str, voxel_m: float) -> tuple[np.ndarray
     return _STATIC_MAPS[key]
 
 
-def lidar_points_in_boxes(nusc, sd_token: str, boxes=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One LIDAR_TOP sweep's points (N,3) float32 in its sensor frame (metres), their intensity (N,) in [0, 1] and
-    the index (N,) of the annotated box each lies in (-1: none); ``boxes`` the sweep's ``nusc.get_boxes`` (global
-    frame, at the LiDAR timestamp; looked up when None). The static map needs only this, not a whole frame."""
-    sd = nusc.get("sample_data", sd_token)
+def read_lidar_points(nusc, sd: dict) -> tuple[np.ndarray, np.ndarray]:
+    """A LIDAR_TOP ``sample_data`` record's points (N,3) float32 in its sensor frame (metres) and their intensity (N,)
+    in [0, 1]."""
     raw = read_lidar_top(Path(nusc.dataroot) / sd["filename"])
-    pts = np.ascontiguousarray(raw[:, :3], dtype=np.float32)
-    intensity = np.clip(raw[:, 3].astype(np.float64) / 255.0, 0.0, 1.0)
-    boxes = nusc.get_boxes(sd_token) if boxes is None else boxes
-    if not boxes:
-        return pts, intensity, np.full(len(pts), -1, dtype=np.int64)
-    centers, sizes, rotations = boxes_in_lidar(boxes, lidar_from_global(nusc, sd))
-    return pts, intensity, points_in_oriented_boxes(pts, centers, sizes, rotations=rotations)
-
-
-def lidar_from_global(nusc, sd: dict) -> np.ndarray:
-    """T_lidar_from_global (4x4) of a LIDAR_TOP ``sample_data`` record, from its calibration and ego pose."""
-    T_ego_from_lidar = T_from_pose_record(nusc.get("calibrated_sensor", sd["calibrated_sensor_token"]))
-    T_global_from_ego = T_from_pose_record(nusc.get("ego_pose", sd["ego_pose_token"]))
-    return invert_transform(T_global_from_ego @ T_ego_from_lidar)
+    return (np.ascontiguousarray(raw[:, :3], dtype=np.float32),
+            np.clip(raw[:, 3].astype(np.float64) / 255.0, 0.0, 1.0))
 
 
 def boxes_in_lidar(boxes, T_lidar_from_global: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -167,8 +158,7 @@ def load_frame(nusc, sd_token: str, reference_wh: tuple[int, int],
     ``static_map_voxel_m`` > 0 attaches the scene's static map (:func:`scene_static_map`) in this sweep's frame,
     within 300 m."""
     sd = nusc.get("sample_data", sd_token)
-    boxes = nusc.get_boxes(sd_token)
-    pts, intensity, which = lidar_points_in_boxes(nusc, sd_token, boxes)
+    pts, intensity = read_lidar_points(nusc, sd)
     cs_lidar = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
     T_ego_from_lidar = T_from_pose_record(cs_lidar)
     ego_pose = nusc.get("ego_pose", sd["ego_pose_token"])
@@ -186,11 +176,13 @@ def load_frame(nusc, sd_token: str, reference_wh: tuple[int, int],
     class_id = np.full(len(pts), UNKNOWN_CLASS, dtype=np.int16)
     instance = np.full(len(pts), -1, dtype=np.int32)
     T_lidar_from_global = invert_transform(T_global_from_ego @ T_ego_from_lidar)
+    boxes = nusc.get_boxes(sd_token)
     object_boxes = None
     if boxes:
         inst_index = _instance_index(nusc)
         R = T_lidar_from_global[:3, :3]
         centers, sizes, rotations = boxes_in_lidar(boxes, T_lidar_from_global)
+        which = points_in_oriented_boxes(pts, centers, sizes, rotations=rotations)
         anns = [nusc.get("sample_annotation", box.token) for box in boxes]
         v_boxes = np.stack([np.nan_to_num(nusc.box_velocity(box.token), nan=0.0) for box in boxes]) @ R.T
         inside = which >= 0
