@@ -246,9 +246,10 @@ def test_the_report_says_where_its_radar_weight_came_from(s2r, tmp_path):
     (tmp_path / "stamps").mkdir()
     src = s2r.synthetic_source(study, plan, tmp_path)
     assert src.radar_weight == study.PAPER_WEIGHT
-    assert "has not run" in s2r.weight_origin(src, tmp_path)
+    assert "has not run" in src.radar_weight_origin
     (tmp_path / "stamps" / "select.json").write_text('{"selected": null}')
-    assert "chose no value" in s2r.weight_origin(s2r.synthetic_source(study, plan, tmp_path), tmp_path)
+    assert "chose no value" in s2r.synthetic_source(study, plan, tmp_path).radar_weight_origin
     (tmp_path / "stamps" / "select.json").write_text('{"selected": 0.006}')
     src = s2r.synthetic_source(study, plan, tmp_path)
-    assert src.radar_weight == 0.006 and s2r.weight_origin(src, tmp_path) == " (the synthetic study's selection on val)"
+    assert src.radar_weight == 0.006 and src.radar_weight_origin == " (the synthetic study's selection on val)"
+    assert s2r.Source(tmp_path, "v1.0-mini", synthetic=False).radar_weight_origin == " (the paper's)"

@@ -83,6 +83,8 @@ class Source:
     #: lambda_3 of every run: the synthetic study's selection on val (its ``select`` stamp) on its world, the
     #: paper's 0.2 on nuScenes
     radar_weight: float = PAPER_WEIGHT
+    #: where ``radar_weight`` came from, as the report prints it after the value (in brackets)
+    radar_weight_origin: str = " (the paper's)"
     #: the split of the loss table (the scale check is always on val): the world's test scenes when it has them
     table_split: str = "val"
 
@@ -124,9 +126,12 @@ def synthetic_source(study, plan, work: Path) -> Source:
     table on the test scenes when the plan has them."""
     sel = work / "stamps" / "select.json"
     chosen = json.loads(sel.read_text()).get("selected") if sel.is_file() else None
+    origin = (" (the synthetic study's selection on val)" if chosen is not None
+              else " (the paper's: the synthetic study's selection chose no value)" if sel.is_file()
+              else " (the paper's: the synthetic study's selection has not run in this folder)")
     return Source(work / "data" / "nuscenes", VERSION, synthetic=True,
                   radar_weight=float(chosen) if chosen is not None else study.PAPER_WEIGHT,
-                  table_split="test" if plan.test_scenes else "val")
+                  radar_weight_origin=origin, table_split="test" if plan.test_scenes else "val")
 
 
 def run_name(model: str, channel: str, seed: int) -> str:
@@ -402,19 +407,6 @@ def earlier_commits(stamps, durations: dict) -> str:
     return " Stages of an earlier run ran at commit " + "; ".join(parts) + "; this report was written later."
 
 
-def weight_origin(source: Source, work: Path) -> str:
-    """Where the report's lambda_3 came from, in brackets: the synthetic study's selection, or the paper's value and
-    why (:func:`synthetic_source` falls back to it without a selection)."""
-    if not source.synthetic:
-        return " (the paper's)"
-    sel = work / "stamps" / "select.json"
-    if not sel.is_file():
-        return " (the paper's: the synthetic study's selection has not run in this folder)"
-    if json.loads(sel.read_text()).get("selected") is None:
-        return " (the paper's: the synthetic study's selection chose no value)"
-    return " (the synthetic study's selection on val)"
-
-
 def write_report(path: Path, study, plan, source: Source, seeds: tuple[int, ...], work: Path, stamps,
                  durations: dict, started: str, argv: list[str], speed_s: float, max_eval: int | None = None) -> None:
     from simradar.io.atomic import atomic_write_text
@@ -451,7 +443,7 @@ def write_report(path: Path, study, plan, source: Source, seeds: tuple[int, ...]
         "",
         world + "Simulated: `simradar nuscenes` on its LiDAR (`RADAR_FRONT_SIM`). Naive: `simradar nuscenes --naive` "
         "(`RADAR_FRONT_NAIVE`). Seeds: " + seed_list + f". Radar loss weight λ3 = {source.radar_weight:g}"
-        + weight_origin(source, work)
+        + source.radar_weight_origin
         + f". Tables: {source.table_split} scenes; the scale check: val scenes"
         + ("" if max_eval is None else f" (val and test: their first {max_eval} key frames only, a budget cut, "
                                        "--max-eval)")
