@@ -31,17 +31,19 @@ EXACT = with_changes(SimConfig(), density={"density_percent": None}, detection={
 
 
 def box(name, center, size, material, category="static.manmade", instance=0, velocity=(0.0, 0.0, 0.0)):
-    """A box body; `center` is where it is at t = 0, moving at constant `velocity`."""
+    """A box body; `center` is where it is at t = 0, moving at constant `velocity`; `material` a name of MATERIALS
+    or an index into the scene's own material table."""
     mesh = trimesh.creation.box(extents=size)
     c, v = np.asarray(center, float), np.asarray(velocity, float)
     traj = (Trajectory.static(c) if not v.any()
             else Trajectory(np.array([-10.0, 10.0]), np.stack([c - 10 * v, c + 10 * v]), np.zeros(2)))
     return Body(name, category, np.asarray(mesh.vertices), np.asarray(mesh.faces),
-                np.full(len(mesh.faces), MAT[material], np.int16), traj, instance, tuple(size))
+                np.full(len(mesh.faces), MAT[material] if isinstance(material, str) else material, np.int16), traj,
+                instance, tuple(size))
 
 
-def frame(*bodies, condition="clear"):
-    scene = Scene(name="tiny", seed=0, condition=condition, duration_s=1.0, materials=MATERIALS,
+def frame(*bodies, condition="clear", materials=MATERIALS):
+    scene = Scene(name="tiny", seed=0, condition=condition, duration_s=1.0, materials=materials,
                   bodies=tuple(bodies), ego=Trajectory.static((0.0, 0.0, 0.0)))
     return FrameGeometry(scene, 0.0)
 
@@ -248,15 +250,10 @@ def test_trihedral_corner_reflector_rcs_is_the_physical_optics_value():
 def reflector_frame(distance_m, edge_m=0.1, size_m=0.3):
     """A corner reflector at the radar's height, ``distance_m`` ahead, in an otherwise empty world: a small box of a
     point-target material whose RCS is the trihedral's (its mount left out)."""
-    mats = MATERIALS + (dataclasses.replace(MATERIALS[MAT["metal"]], name="reflector", radar_specular=False,
-                                            radar_point_rcs_dbsm=trihedral_rcs_dbsm(edge_m)),)
-    mesh = trimesh.creation.box(extents=(size_m,) * 3)
-    body = Body("reflector", "static.manmade", np.asarray(mesh.vertices), np.asarray(mesh.faces),
-                np.full(len(mesh.faces), len(mats) - 1, np.int16),
-                Trajectory.static((distance_m, 0.0, RADAR_HEIGHT_M)), 0, (size_m,) * 3)
-    scene = Scene(name="reflector", seed=0, condition="clear", duration_s=1.0, materials=mats, bodies=(body,),
-                  ego=Trajectory.static((0.0, 0.0, 0.0)))
-    return FrameGeometry(scene, 0.0)
+    reflector = dataclasses.replace(MATERIALS[MAT["metal"]], name="reflector", radar_specular=False,
+                                    radar_point_rcs_dbsm=trihedral_rcs_dbsm(edge_m))
+    return frame(box("reflector", (distance_m, 0.0, RADAR_HEIGHT_M), (size_m,) * 3, len(MATERIALS)),
+                 materials=MATERIALS + (reflector,))
 
 
 def cell_rcs_dbsm(fg, **mesh):
