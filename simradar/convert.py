@@ -23,6 +23,7 @@ from simradar.geometry import (
     crop_resize_intrinsics,
     in_image,
     invert_transform,
+    matmul_portable,
     pixel_index,
     project_points,
     transform_from_xyz_yaw,
@@ -107,7 +108,8 @@ def reference_view_for(calib, T_velo_from_radar: np.ndarray, reference_wh: tuple
 
     window = aspect_crop_window(calib.image_wh, reference_wh[0] / reference_wh[1])
     K = crop_resize_intrinsics(calib.K_cam2, window, reference_wh)
-    return CameraView(K=K, size_wh=tuple(reference_wh), T_cam_from_radar=calib.T_cam2_from_velo @ T_velo_from_radar)
+    T_cam_from_radar = matmul_portable(calib.T_cam2_from_velo, T_velo_from_radar)
+    return CameraView(K=K, size_wh=tuple(reference_wh), T_cam_from_radar=T_cam_from_radar)
 
 
 def depth_png_bytes(records: np.ndarray, calib, T_velo_from_radar: np.ndarray) -> bytes:
@@ -118,7 +120,7 @@ def depth_png_bytes(records: np.ndarray, calib, T_velo_from_radar: np.ndarray) -
     records = records[default_filter_mask(records)]
     W, H = calib.image_wh
     xyz = np.column_stack([records["x"], records["y"], records["z"]]).astype(np.float64)
-    uv, z, _ = project_points(xyz, calib.T_cam2_from_velo @ T_velo_from_radar, calib.K_cam2, (W, H))
+    uv, z, _ = project_points(xyz, matmul_portable(calib.T_cam2_from_velo, T_velo_from_radar), calib.K_cam2, (W, H))
     front = np.flatnonzero(z > 0.1)
     pix = pixel_index(uv[front])
     keep = in_image(pix, (W, H))

@@ -47,27 +47,76 @@ def is_rigid_transform(T: np.ndarray) -> bool:
     return bool(np.abs(T[3] - (0.0, 0.0, 0.0, 1.0)).max() < ROTATION_TOL and is_rotation(T[:3, :3]))
 
 
+def matmul_portable(*factors: np.ndarray) -> np.ndarray:
+    """The float64 product ``A @ B @ ...`` of small matrices (transforms, rotations; a 1-D last factor is a vector),
+    left to right, each entry summed in index order from elementwise multiplies and adds: the same bits on every
+    x86-64 CPU. numpy's ``@`` hands even a 4x4 product to the BLAS, whose kernel (chosen per CPU, with fused
+    multiply-adds or without) changes last bits; composed into the global-frame poses they moved points by ~1e-12 m,
+    enough to flip a float32 field on one CPU and not another (a ``vy_comp`` near azimuth 0 on scene-0916).
+    Leading dimensions broadcast like ``@``'s."""
+    out = np.asarray(factors[0], np.float64)
+    for f in factors[1:]:
+        B = np.asarray(f, np.float64)
+        vector = B.ndim == 1
+        if vector:
+            B = B[:, None]
+        acc = out[..., :, 0:1] * B[..., 0:1, :]
+        for j in range(1, out.shape[-1]):
+            acc = acc + out[..., :, j:j + 1] * B[..., j:j + 1, :]
+        out = acc[..., 0] if vector else acc
+    return out
+
+
 def invert_transform(T: np.ndarray) -> np.ndarray:
     """Inverse of a rigid 4x4 transform (T_b_from_a from T_a_from_b)."""
-    R = T[:3, :3]
+    R = np.asarray(T, np.float64)[:3, :3]
     Ti = np.eye(4)
     Ti[:3, :3] = R.T
-    Ti[:3, 3] = -R.T @ T[:3, 3]
+    Ti[:3, 3] = -matmul_portable(R.T, T[:3, 3])
     return Ti
 
 
-def apply_transform(T: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply a 4x4 transform to (N,3) points; float32 points stay float32."""
-    dt = points.dtype if points.dtype in (np.float32, np.float64) else np.float64
-    out = np.asarray(points, dt) @ np.ascontiguousarray(T[:3, :3].T, dtype=dt)
-    out += T[:3, 3].astype(dt)
+def affine_rows(points: np.ndarray, A: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
+    """``points @ A.T + b`` for (N,3) points, A (M,3) and b (M,) (float32 points stay float32, others float64),
+    as float multiplies and adds in a fixed order: ``((x A[i,0] + y A[i,1]) + z A[i,2]) + b[i]``.
+
+    Each operation is a correctly rounded IEEE one, so the bits are the same on every x86-64 CPU; a BLAS product's
+    are not (OpenBLAS picks a kernel per CPU, with fused multiply-adds or without, and float32 rounding shows in the
+    output). Over contiguous columns it also measured faster than numpy's matmul for float32, and up to 2x slower for
+    float64 (120k points: 0.7-0.9 vs 1.2 ms; benchmarks/bench_simradar.py has the pipeline's figures)."""
+    pts = np.asarray(points)
+    dt = pts.dtype if pts.dtype in (np.float32, np.float64) else np.float64
+    pts = pts.astype(dt, copy=False).reshape(-1, 3)
+    A = np.asarray(A, np.float64).astype(dt)
+    n, m = len(pts), len(A)
+    out = np.empty((n, m), dt)
+    if n == 0:
+        return out
+    cols = [np.ascontiguousarray(pts[:, k]) for k in range(3)]
+    acc, tmp = np.empty(n, dt), np.empty(n, dt)
+    offset = None if b is None else np.asarray(b, np.float64).astype(dt)
+    for i in range(m):
+        np.multiply(cols[0], A[i, 0], out=acc)
+        np.multiply(cols[1], A[i, 1], out=tmp)
+        acc += tmp
+        np.multiply(cols[2], A[i, 2], out=tmp)
+        acc += tmp
+        if offset is not None:
+            acc += offset[i]
+        out[:, i] = acc
     return out
+
+
+def apply_transform(T: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 transform to (N,3) points; float32 points stay float32 (:func:`affine_rows`: the same bits on
+    every CPU)."""
+    T = np.asarray(T, np.float64)
+    return affine_rows(points, T[:3, :3], T[:3, 3])
 
 
 def rotate_vectors(T: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     """Rotate (N,3) free vectors (velocities, normals) by the rotation part of T."""
-    dt = vectors.dtype if vectors.dtype in (np.float32, np.float64) else np.float64
-    return np.asarray(vectors, dt) @ T[:3, :3].T.astype(dt)
+    return affine_rows(vectors, np.asarray(T, np.float64)[:3, :3])
 
 
 def project_points(points_src: np.ndarray, T_cam_from_src: np.ndarray, K: np.ndarray,
@@ -80,8 +129,8 @@ def project_points(points_src: np.ndarray, T_cam_from_src: np.ndarray, K: np.nda
     # One 3x4 product P = K [R|t]: camera z is its third row because K's third row is (0, 0, 1).
     pts = np.asarray(points_src)
     dt = pts.dtype if pts.dtype in (np.float32, np.float64) else np.float64
-    P = (np.asarray(K, float) @ np.asarray(T_cam_from_src, float)[:3, :4]).astype(dt)
-    uvw = pts.astype(dt, copy=False).reshape(-1, 3) @ P[:, :3].T + P[:, 3]
+    P = matmul_portable(K, np.asarray(T_cam_from_src, float)[:3, :4])
+    uvw = affine_rows(pts.astype(dt, copy=False), P[:, :3], P[:, 3])
     z = uvw[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         uv = uvw[:, :2] / z[:, None]

@@ -2,12 +2,14 @@ import numpy as np
 import pytest
 
 from simradar.geometry import (
+    affine_rows,
     apply_transform,
     aspect_crop_window,
     crop_resize_intrinsics,
     invert_transform,
     is_rigid_transform,
     is_rotation,
+    matmul_portable,
     nearest_depth_per_pixel,
     project_points,
     transform_from_xyz_yaw,
@@ -67,3 +69,55 @@ def test_nearest_depth_per_pixel_is_the_minimum_of_each_pixel():
     assert np.array_equal(nearest_depth_per_pixel(pix, depth, 500), want)
     with pytest.raises(ValueError, match="positive"):
         nearest_depth_per_pixel(np.array([0]), np.array([0.0]), 1)
+
+
+def test_affine_rows_and_matmul_portable_known_answers():
+    T = transform_from_xyz_yaw(1.0, 2.0, 3.0, np.pi / 2)  # x -> y, y -> -x, then + (1, 2, 3)
+    pts = np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.5]], np.float32)
+    out = apply_transform(T, pts)
+    assert out.dtype == np.float32 and out.shape == (2, 3)
+    np.testing.assert_allclose(out, [[1.0, 3.0, 3.0], [-1.0, 2.0, 3.5]], atol=1e-6)
+    assert affine_rows(np.zeros((0, 3)), np.eye(2, 3)).shape == (0, 2)
+    # the fixed order ((x a0 + y a1) + z a2) + b: 0.1 + 0.2 + 0.3 = 0.6000000000000001 in float64, 0.3 + 0.2 + 0.1 = 0.6
+    assert affine_rows(np.array([[0.1, 0.2, 0.3]]), np.ones((1, 3)))[0, 0] == (0.1 + 0.2) + 0.3 != 0.6
+    rng = np.random.default_rng(0)
+    A, B, C = rng.normal(size=(3, 4, 4))
+    v, Q = rng.normal(size=4), rng.normal(size=(5, 3, 3))
+    np.testing.assert_allclose(matmul_portable(A, B, C), A @ B @ C, atol=1e-13)
+    np.testing.assert_allclose(matmul_portable(A, v), A @ v, atol=1e-13)
+    np.testing.assert_allclose(matmul_portable(Q, A[:3, :3]), Q @ A[:3, :3], atol=1e-13)
+    assert matmul_portable(A[:3, :4], B).shape == (3, 4) and matmul_portable(A, v).shape == (4,)
+
+
+def test_point_transforms_give_the_same_bits_under_every_blas_kernel(tmp_path):
+    """OpenBLAS picks its kernel by CPU; the simulator's transforms must not depend on it. Here the old (Prescott,
+    no FMA) kernel against this CPU's own: ``@`` gives other last bits for both the float32 points and a 4x4 product
+    on an FMA CPU, the portable forms the same bytes."""
+    import os
+    import subprocess
+    import sys
+
+    import numpy.core._multiarray_umath as umath
+
+    if not umath.__cpu_features__.get("FMA3"):
+        pytest.skip("this CPU has no FMA kernel to compare with OpenBLAS's Prescott one")
+    code = """
+import hashlib, numpy as np
+from simradar.geometry import apply_transform, matmul_portable, transform_from_xyz_yaw
+rng = np.random.default_rng(4)
+T = transform_from_xyz_yaw(1234.5, -567.8, 2.0, 0.7)
+pts = (rng.normal(size=(5000, 3)) * 30).astype(np.float32)
+A, B = rng.normal(size=(2, 4, 4))
+for x in (pts @ T[:3, :3].T.astype(np.float32), A @ B, apply_transform(T, pts), matmul_portable(A, B)):
+    print(hashlib.sha1(np.ascontiguousarray(x).tobytes()).hexdigest())
+"""
+    def hashes(coretype: str | None) -> list[str]:
+        env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
+        env.update({"OPENBLAS_CORETYPE": coretype} if coretype else {})
+        run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, cwd=tmp_path)
+        assert run.returncode == 0, run.stderr
+        return run.stdout.split()
+
+    old, own = hashes("Prescott"), hashes(None)
+    assert old[0] != own[0] and old[1] != own[1]  # the BLAS products differ: the comparison can see one
+    assert old[2:] == own[2:]

@@ -1142,7 +1142,8 @@ def test_D_pinned_bytes_and_figures_hold_with_the_cpus_vector_paths_off(real_dat
     """The cross-machine promises, checked on this CPU as if it lacked its vector extensions: the KITTI and
     scene-0523 conversions keep their pinned hashes, the synthetic world's radar keeps its figures, with every numpy
     SIMD path this CPU dispatches switched off (an AMD EPYC without AVX-512 failed 2 of 678 on hashes recorded on an
-    Intel Xeon). Embree's ray casting keeps its own ISA: open3d creates its Embree device without reading Embree's
+    Intel Xeon) and OpenBLAS on its oldest x86-64 kernel (the scene-0523 hash failed there while its points went
+    through sgemm). Embree's ray casting keeps its own ISA: open3d creates its Embree device without reading Embree's
     config files (a ``.embree4`` with ``verbose=2`` beside the interpreter or in $HOME printed nothing), so the
     synthetic world is held to figures, not bytes."""
     import os
@@ -1150,8 +1151,10 @@ def test_D_pinned_bytes_and_figures_hold_with_the_cpus_vector_paths_off(real_dat
     import sys
 
     here = Path(__file__).parent
+    # OpenBLAS's SSE3 kernel (no AVX, no FMA), whatever this CPU would pick: the simulator keeps its products off the
+    # BLAS (geometry.affine_rows / matmul_portable), and this holds it to that.
     env = {**os.environ, "NPY_DISABLE_CPU_FEATURES": " ".join(_vector_features_of_this_cpu()),
-           "R4DYN_REAL_DATA": str(real_data.resolve()), "PYTHONPATH": str(here)}
+           "OPENBLAS_CORETYPE": "Prescott", "R4DYN_REAL_DATA": str(real_data.resolve()), "PYTHONPATH": str(here)}
     tests = [f"{here / 'test_simulator_bytes.py'}::{name}" for name in (
         "test_kitti_conversion_bytes", "test_nuscenes_conversion_bytes",
         "test_synthetic_world_radar_is_the_same_bytes_on_a_machine_and_the_same_figures_on_every_cpu")]
@@ -1160,6 +1163,10 @@ def test_D_pinned_bytes_and_figures_hold_with_the_cpus_vector_paths_off(real_dat
                            env=env, capture_output=True, text=True)
     assert check.returncode == 0, check.stderr
     assert not set(_vector_features_of_this_cpu()) & set(eval(check.stdout))  # the switch took effect
+    blas = subprocess.run([sys.executable, "-c", "import numpy, threadpoolctl; print([i.get('architecture') for i in "
+                           "threadpoolctl.threadpool_info() if i['internal_api'] == 'openblas'])"],
+                          env=env, capture_output=True, text=True)  # threadpoolctl: a scikit-learn (devkit) dependency
+    assert blas.returncode == 0 and eval(blas.stdout) == ["Prescott"], blas.stdout + blas.stderr
     run = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:randomly", "-p", "no:cacheprovider",
                           "-p", "no:xdist", "--basetemp", str(tmp_path / "t"), *tests],
                          env=env, capture_output=True, text=True, cwd=tmp_path)

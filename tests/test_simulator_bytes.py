@@ -25,7 +25,13 @@ and scene-0523 conversions (PCDs, sidecars, depth PNGs); the synthetic world's m
 unchanged). Since 2026-12-24 (the same issue) unlabelled structure is a distributed scatterer, sigma0 x its cell's
 span (height x cross-range) x cos incidence, instead of a point target of one base RCS: the KITTI and scene-0523
 conversions; both hashes the same with numpy's vector paths off (AMD EPYC); the synthetic world's figures
-unchanged."""
+unchanged. Since 2026-12-25 (issue "Speed") the point transforms and the small pose products are float multiplies
+and adds in a fixed order (``affine_rows``, ``matmul_portable``) instead of BLAS products, whose kernel OpenBLAS
+picks per CPU: the scene-0523 hash had failed under OpenBLAS's non-FMA kernels (Prescott, Nehalem, SandyBridge,
+Atom). scene-0523 conversion only, last bits: 631 of 4957 records differ in vx_comp / vy_comp (at most 4.6e-6 m/s)
+and one in RCS (one 0.5 dB step), the sidecars' elevation_m in 730 rows (at most 1e-6 m); the KITTI hash and the
+synthetic world's figures are unchanged; all four conversions of the check (scene-0523 with and without the map,
+scene-0916, a KITTI drive) gave the same bytes under all seven kernels."""
 
 from __future__ import annotations
 
@@ -40,7 +46,7 @@ KITTI_SHA1 = "25520b300216a0fd5e3b7cf2f33d0f75639a22a0"
 #: simradar nuscenes on the real scene-0523 (its own LiDAR): like the KITTI conversion (whose hash matched on an Intel
 #: Xeon and an AMD EPYC) a numpy / scipy computation from fixed input; recorded on the AMD EPYC, unchanged there with
 #: numpy's vectorised paths switched off (NPY_DISABLE_CPU_FEATURES up to AVX2 / FMA3 / AVX-512).
-NUSCENES_0523_SHA1 = "9b2772fd54f3f1e116fd32617c4b205cfb090922"
+NUSCENES_0523_SHA1 = "c864e2bac481a1136c7c8a65afb4cd45656fcff3"
 #: The synthetic world's mesh radar is ray cast (open3d / Embree), whose last bits differ between CPUs: no hash is
 #: pinned across machines, only figures that a real change of the radar model moves (recorded 2026-12-21; the
 #: tolerances are far above last-bit differences of a ray hit): sweeps, points, mean range (m), mean RCS (dBsm),

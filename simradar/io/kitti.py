@@ -20,7 +20,14 @@ from pathlib import Path
 import numpy as np
 
 from simradar.errors import UserError, read_input_bytes
-from simradar.geometry import invert_transform, is_rotation, make_transform, points_in_oriented_boxes, project_points
+from simradar.geometry import (
+    invert_transform,
+    is_rotation,
+    make_transform,
+    matmul_portable,
+    points_in_oriented_boxes,
+    project_points,
+)
 from simradar.sweep import class_id_from_name
 
 DEFAULT_IMAGE_WH: tuple[int, int] = (1242, 375)
@@ -186,7 +193,7 @@ def rectified_cam_from_velo(P_rect: np.ndarray, R_rect_00: np.ndarray,
     T_base[0, 3] = P_rect[0, 3] / P_rect[0, 0]
     R4 = np.eye(4)
     R4[:3, :3] = np.asarray(R_rect_00, dtype=np.float64).reshape(3, 3)
-    return T_base @ R4 @ np.asarray(T_cam0_from_velo, dtype=np.float64)
+    return matmul_portable(T_base, R4, T_cam0_from_velo)
 
 
 @dataclass(frozen=True)
@@ -559,9 +566,9 @@ def boxes_at_frame(tracklets: Sequence[Tracklet], frame: int, dt_s: float = FRAM
             T_a = _pose_at(T_world_from_velo, trk.first_frame + a)
             T_b = _pose_at(T_world_from_velo, trk.first_frame + b)
             R_k = _pose_at(T_world_from_velo, frame)[:3, :3]
-            p_a_world = T_a[:3, :3] @ t[a] + T_a[:3, 3]
-            p_b_world = T_b[:3, :3] @ t[b] + T_b[:3, 3]
-            v_ground = R_k.T @ ((p_b_world - p_a_world) / span_s)
+            p_a_world = matmul_portable(T_a[:3, :3], t[a]) + T_a[:3, 3]
+            p_b_world = matmul_portable(T_b[:3, :3], t[b]) + T_b[:3, 3]
+            v_ground = matmul_portable(R_k.T, (p_b_world - p_a_world) / span_s)
         out.append(BoxState(
             object_type=trk.object_type,
             class_id=class_id_from_name(trk.object_type),
@@ -590,4 +597,4 @@ def points_in_boxes(points_velo_m: np.ndarray, boxes: Sequence[BoxState]) -> np.
 
 def world_from_velo_poses(T_world_from_imu: np.ndarray, T_velo_from_imu: np.ndarray) -> np.ndarray:
     """T_world_from_velo (n,4,4) = T_world_from_imu @ inv(T_velo_from_imu)."""
-    return np.asarray(T_world_from_imu, dtype=np.float64) @ invert_transform(T_velo_from_imu)
+    return matmul_portable(T_world_from_imu, invert_transform(T_velo_from_imu))

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from simradar.errors import UserError
-from simradar.geometry import transform_from_quaternion
+from simradar.geometry import matmul_portable, transform_from_quaternion
 
 # nuScenes RADAR_FRONT and LIDAR_TOP calibration (calibrated_sensor.json, ego frame = rear axle on the ground), used
 # when a dataset carries no radar calibration of its own (facts of the nuScenes rig, so they live with its tables).
@@ -223,4 +223,4 @@ def T_global_from_ego(nusc, sd: str | dict) -> np.ndarray:
 def T_global_from_sensor(nusc, sd: str | dict) -> np.ndarray:
     """Sensor frame -> global frame of a ``sample_data`` record: ``T_global_from_ego @ T_ego_from_sensor``."""
     rec = _sample_data(nusc, sd)
-    return T_global_from_ego(nusc, rec) @ T_ego_from_sensor(nusc, rec)
+    return matmul_portable(T_global_from_ego(nusc, rec), T_ego_from_sensor(nusc, rec))

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from simradar.errors import UserError
-from simradar.geometry import rotate_vectors
+from simradar.geometry import matmul_portable, rotate_vectors
 from simradar.io.kitti import (
     FRAME_PERIOD_S,
     BoxState,
@@ -338,7 +338,7 @@ def ego_motion_in_frame(oxts: OxtsMotion, T_radar_from_velo: np.ndarray, T_velo_
     into radar axes; lever_arm_m is the radar origin minus the IMU origin in radar axes, so the
     radar moves at velocity + omega x lever_arm.
     """
-    T_radar_from_imu = np.asarray(T_radar_from_velo, float) @ np.asarray(T_velo_from_imu, float)
+    T_radar_from_imu = matmul_portable(T_radar_from_velo, T_velo_from_imu)
     return EgoMotion(
         velocity_mps=rotate_vectors(T_radar_from_imu, oxts.velocity_imu_mps.reshape(1, 3))[0],
         angular_velocity_rps=rotate_vectors(T_radar_from_imu, oxts.angular_velocity_imu_rps.reshape(1, 3))[0],

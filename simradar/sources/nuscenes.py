@@ -11,9 +11,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from simradar.errors import UserError
-from simradar.geometry import apply_transform, invert_transform, points_in_oriented_boxes
+from simradar.geometry import (
+    affine_rows,
+    apply_transform,
+    invert_transform,
+    matmul_portable,
+    points_in_oriented_boxes,
+    rotate_vectors,
+)
 from simradar.io.nuscenes import T_from_pose_record, T_global_from_sensor, read_lidar_top
 from simradar.stages.mount import NUSCENES_T_EGO_FROM_RADAR_FRONT
 from simradar.stages.static_map import voxel_downsample
@@ -53,10 +61,8 @@ def ego_motion_ego_frame(nusc, sd_token: str) -> tuple[np.ndarray, np.ndarray]:
     T = T_from_pose_record(nusc.get("ego_pose", sd["ego_pose_token"]))
     dt = (next_sd["timestamp"] - prev_sd["timestamp"]) * 1e-6
     v_global = (Tb[:3, 3] - Ta[:3, 3]) / dt
-    from scipy.spatial.transform import Rotation
-
-    dR = Rotation.from_matrix(Ta[:3, :3].T @ Tb[:3, :3]).as_rotvec() / dt  # body rates, frame a
-    return T[:3, :3].T @ v_global, dR
+    dR = Rotation.from_matrix(matmul_portable(Ta[:3, :3].T, Tb[:3, :3])).as_rotvec() / dt  # body rates, frame a
+    return matmul_portable(T[:3, :3].T, v_global), dR
 
 
 def _instance_index(nusc) -> dict[str, int]:
@@ -88,8 +94,8 @@ def reference_view(nusc, sample_token: str, T_ego_from_radar: np.ndarray,
     K = np.array(cs["camera_intrinsic"], float)
     W, H = cam.get("width") or NUSCENES_IMAGE_WH[0], cam.get("height") or NUSCENES_IMAGE_WH[1]
     sx, sy = reference_wh[0] / W, reference_wh[1] / H
-    K = np.diag([sx, sy, 1.0]) @ K
-    T_cam_from_radar = invert_transform(T_from_pose_record(cs)) @ T_ego_from_radar
+    K = matmul_portable(np.diag([sx, sy, 1.0]), K)
+    T_cam_from_radar = matmul_portable(invert_transform(T_from_pose_record(cs)), T_ego_from_radar)
     return CameraView(K=K, size_wh=tuple(reference_wh), T_cam_from_radar=T_cam_from_radar)
 
 
@@ -148,8 +154,10 @@ def boxes_in_lidar(boxes, T_lidar_from_global: np.ndarray) -> tuple[np.ndarray, 
     """(centres (B,3) m, sizes (B,3) length-width-height m, rotations (B,3,3)) of devkit boxes (global frame) in
     the LiDAR frame. Full box orientation: LIDAR_TOP is tilted ~1-2 deg against the upright boxes."""
     R = T_lidar_from_global[:3, :3]
-    centers = np.stack([box.center for box in boxes]) @ R.T + T_lidar_from_global[:3, 3]
-    rotations = np.stack([R @ box.rotation_matrix for box in boxes])
+    centers = affine_rows(np.stack([box.center for box in boxes]), R, T_lidar_from_global[:3, 3])
+    # scipy's quaternion -> matrix, not pyquaternion's (a 4x4 BLAS product: last bits per CPU)
+    box_R = Rotation.from_quat(np.stack([np.roll(box.orientation.elements, -1) for box in boxes])).as_matrix()
+    rotations = matmul_portable(R, box_R)
     sizes = np.stack([[box.wlh[1], box.wlh[0], box.wlh[2]] for box in boxes])  # wlh -> lwh
     return centers, sizes, rotations
 
@@ -173,22 +181,22 @@ def load_frame(nusc, sd_token: str, reference_wh: tuple[int, int],
         radar_sd = _sensor_record(nusc, sd["sample_token"], "RADAR_FRONT")
         T_ego_from_radar = (T_from_pose_record(nusc.get("calibrated_sensor", radar_sd["calibrated_sensor_token"]))
                             if radar_sd is not None else NUSCENES_T_EGO_FROM_RADAR_FRONT)
-    T_radar_from_lidar = invert_transform(T_ego_from_radar) @ T_ego_from_lidar
+    T_radar_from_lidar = matmul_portable(invert_transform(T_ego_from_radar), T_ego_from_lidar)
 
     # Boxes at the LiDAR timestamp (interpolated for sweeps), into the LiDAR frame.
     velocity = np.zeros(pts.shape)
     class_id = np.full(len(pts), UNKNOWN_CLASS, dtype=np.int16)
     instance = np.full(len(pts), -1, dtype=np.int32)
-    T_lidar_from_global = invert_transform(T_global_from_ego @ T_ego_from_lidar)
+    T_lidar_from_global = invert_transform(matmul_portable(T_global_from_ego, T_ego_from_lidar))
     boxes = nusc.get_boxes(sd_token)
     object_boxes = None
     if boxes:
         inst_index = _instance_index(nusc)
-        R = T_lidar_from_global[:3, :3]
         centers, sizes, rotations = boxes_in_lidar(boxes, T_lidar_from_global)
         which = points_in_oriented_boxes(pts, centers, sizes, rotations=rotations)
         anns = [nusc.get("sample_annotation", box.token) for box in boxes]
-        v_boxes = np.nan_to_num(np.stack([nusc.box_velocity(box.token) for box in boxes]), nan=0.0) @ R.T
+        v_global = np.nan_to_num(np.stack([nusc.box_velocity(box.token) for box in boxes]), nan=0.0)
+        v_boxes = rotate_vectors(T_lidar_from_global, v_global)
         inside = which >= 0
         box_class = np.array([class_id_from_name(a["category_name"]) for a in anns], np.int16)
         box_instance = np.array([inst_index.get(a["instance_token"], -1) for a in anns], np.int32)
@@ -202,9 +210,9 @@ def load_frame(nusc, sd_token: str, reference_wh: tuple[int, int],
     v_ego, w_ego = ego_motion_ego_frame(nusc, sd_token)
     R_radar_from_ego = T_ego_from_radar[:3, :3].T
     ego = EgoMotion(
-        velocity_mps=R_radar_from_ego @ v_ego,
-        angular_velocity_rps=R_radar_from_ego @ w_ego,
-        lever_arm_m=R_radar_from_ego @ T_ego_from_radar[:3, 3],
+        velocity_mps=matmul_portable(R_radar_from_ego, v_ego),
+        angular_velocity_rps=matmul_portable(R_radar_from_ego, w_ego),
+        lever_arm_m=matmul_portable(R_radar_from_ego, T_ego_from_radar[:3, 3]),
     )
     map_xyz = map_refl = None
     if static_map_voxel_m > 0:  # the global frame's map, moved once per sweep by the stage that reads it

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from simradar.geometry import apply_transform, invert_transform, rotate_vectors
+from simradar.geometry import apply_transform, invert_transform, matmul_portable, rotate_vectors
 from simradar.io.nuscenes import NUSCENES_T_EGO_FROM_LIDAR_TOP, NUSCENES_T_EGO_FROM_RADAR_FRONT
 from simradar.sweep import LidarSweep, RadarPoints
 
@@ -18,7 +18,7 @@ KITTI_RADAR_IN_VELO_XYZ_M = (2.4, 0.0, 0.5 - KITTI_VELODYNE_HEIGHT_M)
 
 
 def nuscenes_default_T_radar_from_lidar() -> np.ndarray:
-    return invert_transform(NUSCENES_T_EGO_FROM_RADAR_FRONT) @ NUSCENES_T_EGO_FROM_LIDAR_TOP
+    return matmul_portable(invert_transform(NUSCENES_T_EGO_FROM_RADAR_FRONT), NUSCENES_T_EGO_FROM_LIDAR_TOP)
 
 
 def kitti_default_T_velo_from_radar() -> np.ndarray:

@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from simradar.geometry import apply_transform
+from simradar.geometry import apply_transform, matmul_portable
 from simradar.spec import RadarSpec
 from simradar.stages.fov import fov_mask_and_azimuth
 from simradar.sweep import PROV_STATIC_MAP, LidarSweep, RadarPoints
@@ -55,7 +55,7 @@ def static_map_points(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, spec: R
         return RadarPoints.empty()
     T_radar_from_map = np.asarray(T_radar_from_lidar, float)
     if sweep.T_sweep_from_map is not None:
-        T_radar_from_map = T_radar_from_map @ np.asarray(sweep.T_sweep_from_map, float)
+        T_radar_from_map = matmul_portable(T_radar_from_map, sweep.T_sweep_from_map)
     xyz = apply_transform(T_radar_from_map, np.asarray(sweep.static_map_m, float))
     # The tests on column views and index arrays, the (n,3) points gathered once at the end (three row gathers of
     # ~100k points were a third of this stage); the FoV test's azimuths serve the coverage bins.

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from simradar.geometry import apply_transform
+from simradar.geometry import apply_transform, rotate_vectors
 from simradar.spec import RadarSpec
 from simradar.stages.fov import fov_mask
 from simradar.sweep import PROV_UNSEEN_OBJECT, UNKNOWN_CLASS, ObjectBoxes, RadarPoints
@@ -44,5 +44,5 @@ def unseen_object_points(boxes: ObjectBoxes | None, T_radar_from_sweep: np.ndarr
     xyz, sel = xyz[ok], sel[ok]
     n = len(sel)
     return RadarPoints.from_arrays(
-        xyz, velocity_mps=boxes.velocity_mps[sel] @ T[:3, :3].T, class_id=boxes.class_id[sel],
+        xyz, velocity_mps=rotate_vectors(T, boxes.velocity_mps[sel]), class_id=boxes.class_id[sel],
         instance=boxes.instance[sel], provenance=np.full(n, PROV_UNSEEN_OBJECT), source_index=np.full(n, -1))
