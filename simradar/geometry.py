@@ -60,6 +60,8 @@ def matmul_portable(*factors: np.ndarray) -> np.ndarray:
         vector = B.ndim == 1
         if vector:
             B = B[:, None]
+        if out.shape[-1] != B.shape[-2]:
+            raise ValueError(f"matmul_portable: shapes {out.shape} and {np.shape(f)} do not chain")
         acc = out[..., :, 0:1] * B[..., 0:1, :]
         for j in range(1, out.shape[-1]):
             acc = acc + out[..., :, j:j + 1] * B[..., j:j + 1, :]

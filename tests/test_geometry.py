@@ -87,6 +87,8 @@ def test_affine_rows_and_matmul_portable_known_answers():
     np.testing.assert_allclose(matmul_portable(A, v), A @ v, atol=1e-13)
     np.testing.assert_allclose(matmul_portable(Q, A[:3, :3]), Q @ A[:3, :3], atol=1e-13)
     assert matmul_portable(A[:3, :4], B).shape == (3, 4) and matmul_portable(A, v).shape == (4,)
+    with pytest.raises(ValueError, match="do not chain"):
+        matmul_portable(A[:1, :3], B)  # (1,3) @ (4,4): numpy's broadcasting alone would not refuse every such pair
 
 
 def test_point_transforms_give_the_same_bits_under_every_blas_kernel(tmp_path):
