@@ -136,6 +136,7 @@ def run(tmp: Path) -> int:
     ap.add_argument("--repeat", type=int, default=30)
     ap.add_argument("--frames", type=int, default=200, help="frames of the throughput drive")
     ap.add_argument("--skip-throughput", action="store_true")
+    ap.add_argument("--throughput-repeat", type=int, default=3, help="alternated 1- and 2-worker runs of the drive")
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
@@ -188,6 +189,17 @@ def run(tmp: Path) -> int:
     print(f"{'floor':<16}{floor_ms:>10.2f}   (read + transform + project)")
     print(f"ratio total / floor: {total_ms / floor_ms:.2f}x (goal <= 2.0x)")
 
+    # The portable transform (geometry.affine_rows: the same bits on every CPU) against numpy's BLAS product, on the
+    # scan's points as float32 (the LiDAR's) and float64 (the static map's), alternated.
+    R, t = T_radar_from_velo[:3, :3], T_radar_from_velo[:3, 3]
+    for dt in (np.float32, np.float64):
+        q = pts.astype(dt)
+        Rt, tt = np.ascontiguousarray(R.T, dtype=dt), t.astype(dt)
+        portable_ms, blas_ms = alternated_median_ms([lambda q=q: apply_transform(T_radar_from_velo, q),
+                                                     lambda q=q, Rt=Rt, tt=tt: q @ Rt + tt], args.repeat)
+        print(f"transform of {len(q)} {np.dtype(dt).name} points: portable {portable_ms:.2f} ms / BLAS "
+              f"{blas_ms:.2f} ms: {portable_ms / blas_ms:.2f}x")
+
     # The unlabelled-structure RCS law (detection.unknown_rcs_model), the cost of its per-cell span against the
     # first model's point targets, alternated in one run.
     point_cfg = with_changes(cfg, detection={"unknown_rcs_model": "point"})
@@ -210,18 +222,25 @@ def run(tmp: Path) -> int:
         if hasattr(os, "sched_setaffinity"):
             os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
         tree = make_drive(tmp / "drive", scan_path, args.frames)
-        print(f"\nthroughput, one drive of {args.frames} frames ({source}):")
-        rates = {}
-        for workers in (1, 2):
-            out = tmp / f"out{workers}"
-            t0 = time.perf_counter()
-            with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
-                rc = simradar_main(["kitti", str(tree), "--out", str(out), "--workers", str(workers)])
-            dt = time.perf_counter() - t0
-            meta = json.loads(next(out.rglob("meta.json")).read_text())
-            rates[workers] = meta["summary"]["sweeps_per_second"]
-            print(f"  workers {workers}: {rates[workers]:7.1f} sweeps/s converting "
-                  f"({args.frames / dt:.1f} sweeps/s counting start-up: {dt:.2f} s, rc {rc})", flush=True)
+        print(f"\nthroughput, one drive of {args.frames} frames ({source}), 1 and 2 workers alternated:")
+        # 1 and 2 workers alternate, args.throughput_repeat times (this VM's speed drifts between runs of a few
+        # seconds); the medians of the converting rates and their ratio.
+        rates: dict[int, list[float]] = {1: [], 2: []}
+        for i in range(args.throughput_repeat):
+            for workers in (1, 2):
+                out = tmp / f"out{workers}-{i}"
+                t0 = time.perf_counter()
+                with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
+                    rc = simradar_main(["kitti", str(tree), "--out", str(out), "--workers", str(workers)])
+                dt = time.perf_counter() - t0
+                meta = json.loads(next(out.rglob("meta.json")).read_text())
+                rates[workers].append(meta["summary"]["sweeps_per_second"])
+                print(f"  workers {workers}: {rates[workers][-1]:7.1f} sweeps/s converting "
+                      f"({args.frames / dt:.1f} sweeps/s counting start-up: {dt:.2f} s, rc {rc})", flush=True)
+                shutil.rmtree(out, ignore_errors=True)
+        med = {w: statistics.median(r) for w, r in rates.items()}
+        print(f"  medians of {args.throughput_repeat}: workers 1 {med[1]:.1f}, workers 2 {med[2]:.1f} sweeps/s")
+        rates = med
         print(f"  speed-up 2 workers / 1: {rates[2] / rates[1]:.2f}x (goal >= 1.9x)")
     return 0
 

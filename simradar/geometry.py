@@ -84,8 +84,8 @@ def affine_rows(points: np.ndarray, A: np.ndarray, b: np.ndarray | None = None) 
 
     Each operation is a correctly rounded IEEE one, so the bits are the same on every x86-64 CPU; a BLAS product's
     are not (OpenBLAS picks a kernel per CPU, with fused multiply-adds or without, and float32 rounding shows in the
-    output). Over contiguous columns it also measured faster than numpy's matmul for float32, and up to 2x slower for
-    float64 (120k points: 0.7-0.9 vs 1.2 ms; benchmarks/bench_simradar.py has the pipeline's figures)."""
+    output). Its cost against numpy's BLAS product, 120k points, benchmarks/bench_simradar.py (2026-12-25, this
+    project's 2-core VM): float32 0.5-0.7x, float64 0.9-1.9x."""
     pts = np.asarray(points)
     dt = pts.dtype if pts.dtype in (np.float32, np.float64) else np.float64
     pts = pts.astype(dt, copy=False).reshape(-1, 3)
