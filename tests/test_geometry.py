@@ -93,8 +93,8 @@ def test_affine_rows_and_matmul_portable_known_answers():
 
 def test_point_transforms_give_the_same_bits_under_every_blas_kernel(tmp_path):
     """OpenBLAS picks its kernel by CPU; the simulator's transforms must not depend on it. Here the old (Prescott,
-    no FMA) kernel against this CPU's own: ``@`` gives other last bits for both the float32 points and a 4x4 product
-    on an FMA CPU, the portable forms the same bytes."""
+    no FMA) kernel against this CPU's own: ``@`` gives other last bits for the float32 points on an FMA CPU (and
+    for a 4x4 product on this project's VMs), the portable forms the same bytes."""
     import os
     import subprocess
     import sys
@@ -121,5 +121,5 @@ for x in (pts @ T[:3, :3].T.astype(np.float32), A @ B, apply_transform(T, pts), 
         return run.stdout.split()
 
     old, own = hashes("Prescott"), hashes(None)
-    assert old[0] != own[0] and old[1] != own[1]  # the BLAS products differ: the comparison can see one
+    assert old[0] != own[0]  # sgemm's float32 points differ (and here the 4x4 dgemm too): the comparison sees it
     assert old[2:] == own[2:]

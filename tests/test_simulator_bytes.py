@@ -45,7 +45,8 @@ from simradar.cli.main import main as simradar_main
 KITTI_SHA1 = "25520b300216a0fd5e3b7cf2f33d0f75639a22a0"
 #: simradar nuscenes on the real scene-0523 (its own LiDAR): like the KITTI conversion (whose hash matched on an Intel
 #: Xeon and an AMD EPYC) a numpy / scipy computation from fixed input; recorded on the AMD EPYC, unchanged there with
-#: numpy's vectorised paths switched off (NPY_DISABLE_CPU_FEATURES up to AVX2 / FMA3 / AVX-512).
+#: numpy's vectorised paths switched off (NPY_DISABLE_CPU_FEATURES up to AVX2 / FMA3 / AVX-512) and, since 2026-12-25,
+#: under each of OpenBLAS's seven x86-64 kernel types (OPENBLAS_CORETYPE).
 NUSCENES_0523_SHA1 = "c864e2bac481a1136c7c8a65afb4cd45656fcff3"
 #: The synthetic world's mesh radar is ray cast (open3d / Embree), whose last bits differ between CPUs: no hash is
 #: pinned across machines, only figures that a real change of the radar model moves (recorded 2026-12-21; the
