@@ -192,12 +192,12 @@ def run(tmp: Path) -> int:
     # The portable transform (geometry.affine_rows: the same bits on every CPU) against numpy's BLAS product, on the
     # scan's points as float32 (the LiDAR's) and float64 (the static map's), alternated.
     R, t = T_radar_from_velo[:3, :3], T_radar_from_velo[:3, 3]
-    for dt in (np.float32, np.float64):
-        q = pts.astype(dt)
-        Rt, tt = np.ascontiguousarray(R.T, dtype=dt), t.astype(dt)
+    for dtype in (np.float32, np.float64):
+        q = pts.astype(dtype)
+        Rt, tt = np.ascontiguousarray(R.T, dtype=dtype), t.astype(dtype)
         portable_ms, blas_ms = alternated_median_ms([lambda q=q: apply_transform(T_radar_from_velo, q),
                                                      lambda q=q, Rt=Rt, tt=tt: q @ Rt + tt], args.repeat)
-        print(f"transform of {len(q)} {np.dtype(dt).name} points: portable {portable_ms:.2f} ms / BLAS "
+        print(f"transform of {len(q)} {np.dtype(dtype).name} points: portable {portable_ms:.2f} ms / BLAS "
               f"{blas_ms:.2f} ms: {portable_ms / blas_ms:.2f}x")
 
     # The unlabelled-structure RCS law (detection.unknown_rcs_model), the cost of its per-cell span against the
@@ -240,8 +240,7 @@ def run(tmp: Path) -> int:
                 shutil.rmtree(out, ignore_errors=True)
         med = {w: statistics.median(r) for w, r in rates.items()}
         print(f"  medians of {args.throughput_repeat}: workers 1 {med[1]:.1f}, workers 2 {med[2]:.1f} sweeps/s")
-        rates = med
-        print(f"  speed-up 2 workers / 1: {rates[2] / rates[1]:.2f}x (goal >= 1.9x)")
+        print(f"  speed-up 2 workers / 1: {med[2] / med[1]:.2f}x (goal >= 1.9x)")
     return 0
 
 

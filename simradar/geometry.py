@@ -129,10 +129,8 @@ def project_points(points_src: np.ndarray, T_cam_from_src: np.ndarray, K: np.nda
     for points in front of the camera (z > min_depth_m) that land in [0,W) x [0,H).
     """
     # One 3x4 product P = K [R|t]: camera z is its third row because K's third row is (0, 0, 1).
-    pts = np.asarray(points_src)
-    dt = pts.dtype if pts.dtype in (np.float32, np.float64) else np.float64
     P = matmul_portable(K, np.asarray(T_cam_from_src, float)[:3, :4])
-    uvw = affine_rows(pts.astype(dt, copy=False), P[:, :3], P[:, 3])
+    uvw = affine_rows(points_src, P[:, :3], P[:, 3])  # float32 points stay float32, as affine_rows keeps them
     z = uvw[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         uv = uvw[:, :2] / z[:, None]
