@@ -305,3 +305,12 @@ def test_depth_colormap_ramp():
     assert c.shape == (11, 3)
     assert c[0, 2] > c[0, 0] and c[-1, 0] > c[-1, 2]  # blue end to red end
     assert (depth_colormap(np.array([-1.0, 2.0])) == depth_colormap(np.array([0.0, 1.0]))).all()
+
+
+def test_tonemap_is_the_curve_per_channel_in_rgb_order():
+    """(3,H,W) linear radiance to (H,W,3) bytes: (1 - exp(-e x))^(1/2.2) x 255, each channel in its own place.
+    At exposure 0.5: x = 0 gives 0, x = 2 gives (1 - e^-1)^(1/2.2) x 255 = 207.0, x = 100 saturates at 255."""
+    lin = np.stack([np.zeros((2, 3)), np.full((2, 3), 2.0), np.full((2, 3), 100.0)]).astype(np.float32)
+    rgb = camera._tonemap(lin, 0.5)
+    assert rgb.shape == (2, 3, 3) and rgb.dtype == np.uint8 and rgb.flags.c_contiguous
+    assert (rgb.reshape(-1, 3) == [0, 207, 255]).all()

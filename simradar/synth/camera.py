@@ -680,9 +680,14 @@ def _tone_lut(exposure: float) -> tuple[np.ndarray, float]:
 
 
 def _tonemap(lin: np.ndarray, exposure: float) -> np.ndarray:
+    """(H,W,3) uint8 of the (3,H,W) linear radiance: a channel at a time, interleaved by OpenCV (numpy's transposed
+    copy of the (3,H,W) bytes took about twice the lookups' time, 1600x900)."""
+    import cv2
+
     lut, k = _tone_lut(float(exposure))
-    i = np.minimum(np.maximum(lin * np.float32(k) + np.float32(0.5), 0), len(lut) - 1).astype(np.int32)
-    return np.take(lut, i)
+    planes = [np.take(lut, np.minimum(np.maximum(c * np.float32(k) + np.float32(0.5), 0), len(lut) - 1)
+                      .astype(np.int32)) for c in lin]
+    return cv2.merge(planes)
 
 
 def _workers() -> int:
@@ -745,7 +750,7 @@ def render_camera(fg: FrameGeometry, T_world_from_cam: np.ndarray, K: np.ndarray
     if look.wet:
         streak = _rain_streaks((H, W), seed) * np.float32(0.3)
         lin += (np.float32(0.85) - lin) * streak
-    rgb = np.ascontiguousarray(_tonemap(lin, look.exposure).transpose(1, 2, 0))
+    rgb = _tonemap(lin, look.exposure)
     t = np.concatenate([m[0] for m in maps])
     depth = np.where(np.isfinite(t), t, 0.0).astype(np.float32).reshape(H, W)
     instance = np.concatenate([m[1] for m in maps]).astype(np.int32).reshape(H, W)
