@@ -303,7 +303,10 @@ def _sample_tiles(kind: np.ndarray, a: np.ndarray, b: np.ndarray, level: np.ndar
             out = s
         else:
             s -= out
-            s *= (level - l0)[:, None]
+            # float32 and exact (a float32 less its floor), so the products round as float64 ones did
+            frac = level - l0.astype(np.float32)
+            s[:, 0] *= frac  # per column: numpy's broadcast of (n, 1) over (n, 2) took 3.5x as long
+            s[:, 1] *= frac
             out += s
     return out
 
