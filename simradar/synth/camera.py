@@ -26,7 +26,9 @@ few ms.) Everything is deterministic; the only random numbers are the rain strea
 Speed: primary rays go straight to FrameGeometry's open3d raycaster (the public `cast` loops
 over every body in view; the result is the same, see the tests) and shadows use its occlusion
 test; without that handle it falls back to `FrameGeometry.cast`. Rays are shaded in fixed-size
-chunks on a few threads (the bytes do not depend on the thread count).
+chunks on a few threads (the bytes do not depend on the thread count). open3d's casts run on every
+core but hold the GIL, so the threads overlap only the numpy shading between them; casting every
+chunk before the threads start measured no faster (benchmarks/bench_synth.py, docs/benchmarks.md).
 """
 
 from __future__ import annotations
