@@ -28,7 +28,7 @@ over every body in view; the result is the same, see the tests) and shadows use 
 test; without that handle it falls back to `FrameGeometry.cast`. Rays are shaded in fixed-size
 chunks on a few threads (the bytes do not depend on the thread count). open3d's casts run on every
 core but hold the GIL, so the threads overlap only the numpy shading between them; casting every
-chunk before the threads start measured no faster (benchmarks/bench_synth.py, docs/benchmarks.md).
+chunk before the threads start measured no faster (docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -305,7 +305,8 @@ def _sample_tiles(kind: np.ndarray, a: np.ndarray, b: np.ndarray, level: np.ndar
             out = s
         else:
             s -= out
-            # float32 and exact (a float32 less its floor), so the products round as float64 ones did
+            # float32 and exact (a float32 less its floor); a float32 product rounds as the exact float64 one cast
+            # back did: the bits of the float64 fraction this replaced
             frac = level - l0.astype(np.float32)
             s[:, 0] *= frac  # per column: numpy's broadcast of (n, 1) over (n, 2) took 3.5x as long
             s[:, 1] *= frac
