@@ -141,9 +141,10 @@ def cell_structure_area_m2(xyz_radar_m: np.ndarray, cell: np.ndarray, structure:
     height = np.maximum.reduceat(z, start) - np.minimum.reduceat(z, start)
     across = np.minimum.reduceat(r, start) * (np.maximum.reduceat(az, start) - np.minimum.reduceat(az, start))
     area = (height + min_span_m) * (across + min_span_m)
-    cells_with = c[start]
-    has = np.isin(cell, cells_with) & (cell >= 0)
-    out[has] = area[np.searchsorted(cells_with, cell[has])]
+    cells_with = c[start]  # ascending: each point's cell looked up by bisection (np.isin sorted both again)
+    at = np.minimum(np.searchsorted(cells_with, cell), len(cells_with) - 1)
+    has = (cells_with[at] == cell) & (cell >= 0)
+    out[has] = area[at[has]]
     return out
 
 

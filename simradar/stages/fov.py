@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from simradar.spec import BeamSpec, RadarSpec
@@ -9,19 +11,32 @@ from simradar.spec import BeamSpec, RadarSpec
 NEAR, FAR, OUTSIDE = 0, 1, -1
 
 
+@lru_cache(maxsize=16)
+def _limit_knots(azimuth_limits: tuple[tuple[float, float], ...]) -> tuple[np.ndarray, np.ndarray]:
+    knots_a = np.array([k for k, _ in azimuth_limits])
+    knots_r = np.array([r for _, r in azimuth_limits])
+    knots_a.setflags(write=False)
+    knots_r.setflags(write=False)
+    return knots_a, knots_r
+
+
+def _range_limit_at(beam: BeamSpec, abs_azimuth_rad: np.ndarray) -> np.ndarray:
+    knots_a, knots_r = _limit_knots(beam.azimuth_limits)
+    return np.where(abs_azimuth_rad <= knots_a[-1], np.interp(abs_azimuth_rad, knots_a, knots_r), 0.0)
+
+
 def beam_range_limit_m(beam: BeamSpec, azimuth_rad: np.ndarray) -> np.ndarray:
     """Max range (m) of a beam in each direction (knots interpolated); 0 outside its azimuth span."""
-    a = np.abs(np.asarray(azimuth_rad, float))
-    knots_a = np.array([k for k, _ in beam.azimuth_limits])
-    knots_r = np.array([r for _, r in beam.azimuth_limits])
-    return np.where(a <= knots_a[-1], np.interp(a, knots_a, knots_r), 0.0)
+    return _range_limit_at(beam, np.abs(np.asarray(azimuth_rad, float)))
 
 
 def beam_index(spec: RadarSpec, range_m: np.ndarray, azimuth_rad: np.ndarray) -> np.ndarray:
     """NEAR where the near beam covers a point, else FAR where the far beam does, else OUTSIDE."""
-    near_ok = range_m <= beam_range_limit_m(spec.near, azimuth_rad)
-    far_ok = range_m <= beam_range_limit_m(spec.far, azimuth_rad)
-    return np.where(near_ok, NEAR, np.where(far_ok, FAR, OUTSIDE)).astype(np.int8)
+    a = np.abs(np.asarray(azimuth_rad, float))  # once for both beams
+    out = np.full(np.broadcast_shapes(np.shape(range_m), a.shape), OUTSIDE, dtype=np.int8)
+    out[range_m <= _range_limit_at(spec.far, a)] = FAR
+    out[range_m <= _range_limit_at(spec.near, a)] = NEAR
+    return out
 
 
 def fov_mask(spec: RadarSpec, xyz_radar_m: np.ndarray) -> np.ndarray:
