@@ -12,6 +12,7 @@ from simradar.geometry import (
     matmul_portable,
     nearest_depth_per_pixel,
     project_points,
+    row_norms,
     transform_from_xyz_yaw,
 )
 
@@ -123,3 +124,19 @@ for x in (pts @ T[:3, :3].T.astype(np.float32), A @ B, apply_transform(T, pts), 
     old, own = hashes("Prescott"), hashes(None)
     assert old[0] != own[0]  # sgemm's float32 points differ (and here the 4x4 dgemm too): the comparison sees it
     assert old[2:] == own[2:]
+
+
+def test_row_norms_are_np_linalg_norms_bits_at_rows_of_every_scale():
+    """A (3, 4, 12) row is 13; and on rows of every scale float64 (1e-150 to 1e150) and float32 (1e-30 to 1e30)
+    holds, with zeros, signed zeros, subnormals, inf and NaN, every bit equals np.linalg.norm(axis=1), which the
+    simulator's bytes were pinned with."""
+    assert row_norms(np.array([[3.0, 4.0, 12.0]]))[0] == 13.0
+    rng = np.random.default_rng(7)
+    specials = [[0, 0, 0], [-0.0, 0, -0.0], [np.inf, 1, 0], [np.nan, 1, 0], [1e-40, 0, 1e-40]]
+    for dtype, exp in ((np.float64, 150), (np.float32, 30)):
+        v = rng.normal(size=(20000, 3)) * 10.0 ** rng.integers(-exp, exp, size=(20000, 1))
+        v = np.concatenate([specials, v]).astype(dtype)
+        with np.errstate(over="ignore", invalid="ignore"):  # float32 squares past 3.4e38 are inf for both
+            ours, numpys = row_norms(v), np.linalg.norm(v, axis=1)
+        assert ours.dtype == numpys.dtype == dtype
+        assert ours.tobytes() == numpys.tobytes()

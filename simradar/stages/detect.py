@@ -19,6 +19,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from simradar.config import DetectionConfig
+from simradar.geometry import row_norms
 from simradar.spec import BeamSpec, RadarSpec, interp_table
 from simradar.stages.fov import FAR, NEAR, beam_index
 from simradar.sweep import CLASS_ID, UNKNOWN_CLASS, RadarPoints
@@ -160,9 +161,9 @@ def estimate_rcs_dbsm(points: RadarPoints, cfg: DetectionConfig, spec: RadarSpec
     rcs[known] = table[points.class_id[known]]
     u = ~known
     if u.any():
-        ray = points.xyz_m[u] / np.maximum(np.linalg.norm(points.xyz_m[u], axis=1, keepdims=True), 1e-9)
+        ray = points.xyz_m[u] / np.maximum(row_norms(points.xyz_m[u]), 1e-9)[:, None]
         cos_inc = np.abs(np.einsum("ij,ij->i", points.normal[u], ray))
-        has_normal = np.linalg.norm(points.normal[u], axis=1) > 0.5
+        has_normal = row_norms(points.normal[u]) > 0.5
         cos_inc = np.where(has_normal, cos_inc, 1.0)
         reflectance_db = cfg.unknown_rcs_reflectance_gain_db * points.intensity[u]
         if cfg.unknown_rcs_model == "point":
@@ -180,7 +181,7 @@ def estimate_rcs_dbsm(points: RadarPoints, cfg: DetectionConfig, spec: RadarSpec
             if spec is None:
                 raise ValueError("the ground law needs the radar spec (its resolution cells)")
             sel = np.flatnonzero(u)[g]
-            sin_grazing = np.abs(points.xyz_m[sel, 2]) / np.maximum(np.linalg.norm(points.xyz_m[sel], axis=1), 1e-9)
+            sin_grazing = np.abs(points.xyz_m[sel, 2]) / np.maximum(row_norms(points.xyz_m[sel]), 1e-9)
             val[g] = np.maximum(cfg.ground_sigma0_db + 10.0 * np.log10(np.maximum(sin_grazing**2, 1e-8))
                                 + 10.0 * np.log10(np.maximum(cell_footprint_m2(spec, points.take(sel)), 1e-6)),
                                 cfg.ground_rcs_floor_dbsm)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from simradar.geometry import row_norms
 from simradar.sweep import RadarPoints
 
 
@@ -16,7 +17,7 @@ def radar_visibility_mask(xyz_radar_m: np.ndarray, azimuth_bin_rad: float, eleva
                           depth_tolerance_m: float) -> np.ndarray:
     if len(xyz_radar_m) == 0:
         return np.zeros(0, dtype=bool)
-    rng3 = np.linalg.norm(xyz_radar_m, axis=1)
+    rng3 = row_norms(xyz_radar_m)
     az = np.arctan2(xyz_radar_m[:, 1], xyz_radar_m[:, 0])
     el = np.arcsin(np.clip(xyz_radar_m[:, 2] / np.maximum(rng3, 1e-9), -1.0, 1.0))
     ia = np.floor((az + np.pi) / azimuth_bin_rad).astype(np.int64)
