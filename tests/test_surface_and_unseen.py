@@ -159,6 +159,25 @@ def test_static_map_points_come_from_beyond_the_sweeps_reach():
     assert not pts.velocity_mps.any()
 
 
+def test_the_map_keeps_exactly_the_points_whose_hypot_range_is_past_the_reach():
+    """The current sweep reaches 20 m at azimuth 0, so its bin's reach is 21 m (the 1 m margin). Map points within a
+    few ulps of 21 m in that bin are kept exactly where np.hypot(x, y) > 21 m, the test the simulator's bytes were
+    pinned with; sqrt(x*x + y*y), which the stage computes first, decides some of them the other way."""
+    from simradar.stages.static_map import static_map_points
+
+    rng = np.random.default_rng(3)
+    az = rng.uniform(1e-4, math.radians(0.45), 4000)  # inside the 0.5 deg bin of azimuth 0
+    r = 21.0 * (1.0 + rng.integers(-6, 7, len(az)) * 2.0**-52)
+    m = np.column_stack([r * np.cos(az), r * np.sin(az), np.zeros(len(az))])
+    want = np.hypot(m[:, 0], m[:, 1]) > 21.0
+    assert (np.sqrt(m[:, 0] ** 2 + m[:, 1] ** 2) > 21.0).tolist() != want.tolist()  # the ties are there
+    near = np.array([[20.0, 0.0, 0.0]])
+    sw = dataclasses.replace(sweep_from([(near, None, None)]), static_map_m=m, static_map_intensity=np.zeros(len(m)))
+    pts = static_map_points(sw, np.eye(4), SPEC, near)
+    assert 0 < len(pts) < len(m)
+    assert pts.xyz_m.tobytes() == m[want].tobytes()
+
+
 def test_a_map_in_its_own_frame_is_moved_by_the_sweeps_transform():
     """The map handed over in another frame (nuScenes: global) with T_sweep_from_map gives the points of the same
     map handed over in the sweep's frame: the building at x = 90 m, whatever the map frame's pose."""

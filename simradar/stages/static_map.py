@@ -18,7 +18,7 @@ import numpy as np
 
 from simradar.geometry import apply_transform, matmul_portable
 from simradar.spec import RadarSpec
-from simradar.stages.fov import fov_mask_and_azimuth
+from simradar.stages.fov import fov_mask_azimuth_range
 from simradar.sweep import PROV_STATIC_MAP, LidarSweep, RadarPoints
 
 AZIMUTH_BIN_DEG = 0.5
@@ -57,17 +57,23 @@ def static_map_points(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, spec: R
     if sweep.T_sweep_from_map is not None:
         T_radar_from_map = matmul_portable(T_radar_from_map, sweep.T_sweep_from_map)
     xyz = apply_transform(T_radar_from_map, np.asarray(sweep.static_map_m, float))
-    # The tests on column views and index arrays, the (n,3) points gathered once at the end (three row gathers of
-    # ~100k points were a third of this stage); the FoV test's azimuths serve the coverage bins.
-    inside, az = fov_mask_and_azimuth(spec, xyz)
+    # The tests on index arrays, the (n,3) points gathered once at the end (three row gathers of ~100k points were a
+    # third of this stage); the FoV test's azimuths and ranges serve the coverage bins.
+    inside, az, r_bev = fov_mask_azimuth_range(spec, xyz)
     idx = np.flatnonzero(inside)
-    x, y = xyz[idx, 0], xyz[idx, 1]
-    front = x > 0  # implied by the FoV test of a beam narrower than +-90 deg; kept for any other
-    idx, az, x, y = idx[front], az[front], x[front], y[front]
+    if max(b.half_azimuth_rad for b in spec.beams) >= math.pi / 2:  # narrower beams imply x > 0
+        front = xyz[idx, 0] > 0
+        idx, az, r_bev = idx[front], az[front], r_bev[front]
     bin_rad = math.radians(AZIMUTH_BIN_DEG)
     cover, offset = coverage_range_m(fov_xyz_m, bin_rad)
     b = np.floor(az / bin_rad).astype(np.int64) + offset
-    beyond = np.hypot(x, y) > cover[b] + MARGIN_M
+    reach = cover[b] + MARGIN_M
+    beyond = r_bev > reach
+    # The test is np.hypot's; sqrt(x*x + y*y) is within a few ulps of it (libm's hypot is within one), far inside
+    # the 1e-12 below: only the points that close to their bin's reach take hypot (10-15x a sqrt's time).
+    tie = np.flatnonzero(np.abs(r_bev - reach) <= 1e-12 * reach)
+    if len(tie):
+        beyond[tie] = np.hypot(xyz[idx[tie], 0], xyz[idx[tie], 1]) > reach[tie]
     idx = idx[beyond]
     xyz = xyz[idx]
     inten = (np.zeros(len(idx)) if sweep.static_map_intensity is None
