@@ -68,6 +68,16 @@ class RadarSpec:
     def beams(self) -> tuple[BeamSpec, BeamSpec]:
         return (self.near, self.far)
 
+    @property
+    def half_azimuth_rad(self) -> float:
+        """Half the azimuth field of view (rad) of the widest beam."""
+        return max(b.half_azimuth_rad for b in self.beams)
+
+    @property
+    def max_range_m(self) -> float:
+        """The farthest range (m) either beam reaches."""
+        return max(b.max_range_m for b in self.beams)
+
 
 def _deg_pairs(pairs: tuple[tuple[float, float], ...], scale_second: bool) -> tuple[tuple[float, float], ...]:
     return tuple(

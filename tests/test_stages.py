@@ -89,6 +89,13 @@ def test_beam_membership(xy, expected):
     assert beam_index(SPEC, np.array([r]), np.array([az]))[0] == expected
 
 
+def test_the_radars_field_of_view_is_its_widest_beams_and_its_reach_its_farthest():
+    # the ARS 408: the near beam is the wide one (+-60 deg, 100 m), the far beam the long one (+-9 deg, 250 m)
+    assert math.isclose(math.degrees(SPEC.half_azimuth_rad), 60.0)
+    assert SPEC.half_azimuth_rad == SPEC.near.half_azimuth_rad
+    assert SPEC.max_range_m == SPEC.far.max_range_m == 250.0
+
+
 def test_fov_min_range_and_elevation():
     pts = np.array([[0.1, 0, 0], [10, 0, 1.0], [10, 0, 1.5], [200, 0, 0], [260, 0, 0]])
     # 1 m at 10 m is 5.7 deg (inside 7), 1.5 m is 8.5 deg (outside); 260 m beyond the far beam

@@ -62,8 +62,7 @@ def fov_mask_azimuth_range(spec: RadarSpec,
     x, y, z = xyz_radar_m[:, 0], xyz_radar_m[:, 1], xyz_radar_m[:, 2]
     r2 = x * x + y * y
     tan_e = np.tan(spec.elevation_half_fov_rad)
-    half = max(b.half_azimuth_rad for b in spec.beams)
-    max_r = max(b.max_range_m for b in spec.beams)
+    half, max_r = spec.half_azimuth_rad, spec.max_range_m
     ok = (x > np.cos(half) * np.sqrt(r2)) if half < np.pi / 2 else np.ones(len(x), dtype=bool)
     ok &= (r2 >= spec.min_range_m**2) & (r2 <= max_r * max_r) & (z * z <= tan_e * tan_e * r2)
     idx = np.flatnonzero(ok)  # the per-beam tests need azimuths: only for the points still in

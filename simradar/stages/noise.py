@@ -42,7 +42,7 @@ def add_position_noise(points: RadarPoints, spec: RadarSpec, rng: np.random.Gene
     az = points.azimuth_rad
     s_r, s_a = position_sigmas(spec, r, az)
     r2 = np.maximum(r + rng.normal(0.0, 1.0, len(r)) * s_r, spec.min_range_m)
-    az2 = fold_into_fov(az + rng.normal(0.0, 1.0, len(r)) * s_a, max(b.half_azimuth_rad for b in spec.beams))
+    az2 = fold_into_fov(az + rng.normal(0.0, 1.0, len(r)) * s_a, spec.half_azimuth_rad)
     xyz = points.xyz_m.copy()
     xyz[:, 0] = r2 * np.cos(az2)
     xyz[:, 1] = r2 * np.sin(az2)

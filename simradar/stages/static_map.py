@@ -61,7 +61,7 @@ def static_map_points(sweep: LidarSweep, T_radar_from_lidar: np.ndarray, spec: R
     # third of this stage); the FoV test's azimuths and ranges serve the coverage bins.
     inside, az, r_bev = fov_mask_azimuth_range(spec, xyz)
     idx = np.flatnonzero(inside)
-    if max(b.half_azimuth_rad for b in spec.beams) >= math.pi / 2:  # narrower beams imply x > 0
+    if spec.half_azimuth_rad >= math.pi / 2:  # narrower beams imply x > 0
         front = xyz[idx, 0] > 0
         idx, az, r_bev = idx[front], az[front], r_bev[front]
     bin_rad = math.radians(AZIMUTH_BIN_DEG)

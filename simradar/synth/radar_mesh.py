@@ -99,7 +99,7 @@ def ray_fan(spec: RadarSpec, config: MeshRadarConfig, rng: np.random.Generator |
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
     """(directions (N,3) unit radar frame, azimuth (N,), elevation (N,), dAz, dEl) of one sweep's rays:
     the cells of an azimuth x elevation grid over the widest beam, at their centres or jittered."""
-    half_az = max(b.half_azimuth_rad for b in spec.beams)
+    half_az = spec.half_azimuth_rad
     d_az = math.radians(config.azimuth_step_deg)
     n_az = max(int(math.ceil(2.0 * half_az / d_az - 1e-9)), 1)
     half_el = (spec.elevation_half_fov_rad if config.elevation_half_fov_deg is None
