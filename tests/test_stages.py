@@ -30,7 +30,7 @@ from simradar.stages.detect import (
 )
 from simradar.stages.doppler import to_records
 from simradar.stages.elevation import collapse_elevation
-from simradar.stages.fov import FAR, NEAR, OUTSIDE, beam_index, fov_mask, fov_mask_and_azimuth
+from simradar.stages.fov import FAR, NEAR, OUTSIDE, beam_index, fov_mask, fov_mask_azimuth_range
 from simradar.stages.mount import nuscenes_default_T_radar_from_lidar, to_radar_frame
 from simradar.stages.multipath import make_ghosts, mirror_across_planes
 from simradar.stages.noise import add_position_noise
@@ -102,15 +102,17 @@ def test_fov_min_range_and_elevation():
     assert fov_mask(SPEC, pts).tolist() == [False, True, False, True, False]
 
 
-def test_fov_mask_hands_over_the_azimuths_of_its_points():
+def test_fov_mask_hands_over_the_azimuths_and_ranges_of_its_points():
     # 30 deg left at 20 m, 50 deg right at 10 m (inside the near beam), 70 deg (outside), behind, 10 deg at 5 m
     deg = np.radians([30.0, -50.0, 70.0, 180.0, 10.0])
     r = np.array([20.0, 10.0, 10.0, 10.0, 5.0])
     pts = np.column_stack([r * np.cos(deg), r * np.sin(deg), np.zeros(5)])
-    mask, az = fov_mask_and_azimuth(SPEC, pts)
+    mask, az, r_bev = fov_mask_azimuth_range(SPEC, pts)
     assert mask.tolist() == [True, True, False, False, True] == fov_mask(SPEC, pts).tolist()
     np.testing.assert_allclose(np.degrees(az), [30.0, -50.0, 10.0], atol=1e-9)
     assert np.array_equal(az, np.arctan2(pts[mask, 1], pts[mask, 0]))  # the very values a caller would compute
+    np.testing.assert_allclose(r_bev, [20.0, 10.0, 5.0], atol=1e-9)
+    assert np.array_equal(r_bev, np.sqrt(pts[mask, 0] ** 2 + pts[mask, 1] ** 2))
 
 
 # --- 3. visibility ---------------------------------------------------------------------------------

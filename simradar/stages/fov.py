@@ -45,20 +45,14 @@ def fov_mask(spec: RadarSpec, xyz_radar_m: np.ndarray) -> np.ndarray:
     Cheap tests without trigonometry first (they run on every LiDAR point of a sweep), the
     azimuth-dependent beam limits only on the points that pass them.
     """
-    return fov_mask_and_azimuth(spec, xyz_radar_m)[0]
-
-
-def fov_mask_and_azimuth(spec: RadarSpec, xyz_radar_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(:func:`fov_mask` (N,) bool, the azimuths atan2(y, x) (radians) of its True points, in their order): the
-    azimuths the beam test computes anyway, for a caller that needs them next."""
-    ok, az, _ = fov_mask_azimuth_range(spec, xyz_radar_m)
-    return ok, az
+    return fov_mask_azimuth_range(spec, xyz_radar_m)[0]
 
 
 def fov_mask_azimuth_range(spec: RadarSpec,
                            xyz_radar_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(:func:`fov_mask` (N,) bool, the azimuths atan2(y, x) (radians) and bird's-eye ranges sqrt(x*x + y*y) (m)
-    of its True points, in their order; radar frame): what the beam test computes anyway."""
+    of its True points, in their order; radar frame): what the beam test computes anyway, for a caller that needs
+    them next."""
     x, y, z = xyz_radar_m[:, 0], xyz_radar_m[:, 1], xyz_radar_m[:, 2]
     r2 = x * x + y * y
     tan_e = np.tan(spec.elevation_half_fov_rad)
