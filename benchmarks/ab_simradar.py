@@ -24,15 +24,21 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
-# Run inside each tree (its own simradar on sys.path first): prints {"kitti": ms, "nuscenes": ms} as JSON.
+# Run inside each tree (its own simradar on sys.path first): prints {"kitti": ms, "nuscenes": ms} as JSON. It sets
+# the KITTI sweep up as bench_simradar.run does, written out here from public simradar names because a base tree
+# predates any helper this checkout could share with it.
 _TIMER = r'''
 import json, os, statistics, sys, time
 from pathlib import Path
 import numpy as np
 sys.path.insert(0, str(Path.cwd() / "benchmarks"))
-from bench_simradar import (K_CAM2, T_CAM2_FROM_VELO, EgoMotion, KittiCameraCalib, LidarSweep, SimConfig,
-                            invert_transform, read_velodyne_bin, reference_view_for, simulate, sweep_rng,
-                            T_velo_from_radar_for)
+from bench_simradar import K_CAM2, T_CAM2_FROM_VELO
+from simradar.config import SimConfig
+from simradar.convert import T_velo_from_radar_for, reference_view_for
+from simradar.geometry import invert_transform
+from simradar.io.kitti import KittiCameraCalib, read_velodyne_bin
+from simradar.pipeline import simulate, sweep_rng
+from simradar.sweep import EgoMotion, LidarSweep
 repeat, scan_arg, scene_arg = int(sys.argv[1]), sys.argv[2], sys.argv[3]
 scan = Path(scan_arg)
 calib = KittiCameraCalib(T_cam2_from_velo=T_CAM2_FROM_VELO, K_cam2=K_CAM2, image_wh=(1242, 375),
